@@ -1,0 +1,1 @@
+"""Closed-loop simulation: settings, the reference (NumPy) and compiled (numba) paths."""

@@ -1,0 +1,128 @@
+"""Run settings: every option of a closed-loop run, validated once.
+
+A :class:`RunSettings` is immutable and serialises to JSON (the ``settings``
+attribute of every result), so a result says exactly how it was made.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from nmsim.control.force_sharing.criteria import Criterion, get_criterion
+from nmsim.control.inner_loop import INNER_MODES, KF_PAPER
+from nmsim.control.trajectory import PaperTrajectory, SampledTrajectory
+
+#: Built-in outer-loop gains (1/s^2 and 1/s), settled in docs/reproduction.md.
+KP_DEFAULT = (400.0, 400.0)
+KD_DEFAULT = (40.0, 40.0)
+#: Inner-loop mode of the built-in runs (docs/reproduction.md).
+INNER_DEFAULT = "paper"
+#: Controller rate, Hz (sample and hold).
+CONTROL_RATE_DEFAULT = 1000.0
+#: Integration substeps per control step (h = 0.1 ms at 1 kHz; convergence in docs/reproduction.md).
+SUBSTEPS_DEFAULT = 10
+INTEGRATOR = "lie-split: exact activation (1), semi-implicit Euler skeleton (13), backward-Euler fiber (10) by safeguarded Newton"
+#: Runaway limits: a run stops when |q| or |qd| exceeds these (rad, rad/s).
+Q_LIMIT = 4.0 * math.pi
+QD_LIMIT = 200.0
+
+
+def _positive(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise TypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _gains(name, value, n):
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)) if np.ndim(value) == 0 else np.asarray(value, dtype=float)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be a number or {n} numbers (one per joint), got {value!r}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+    return tuple(float(x) for x in arr)
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """All options of one closed-loop run (SI units)."""
+
+    criterion: Criterion
+    duration: float = 5.0
+    kp: tuple = KP_DEFAULT
+    kd: tuple = KD_DEFAULT
+    kf: float = KF_PAPER
+    inner_loop: str = INNER_DEFAULT
+    control_rate: float = CONTROL_RATE_DEFAULT
+    substeps: int = SUBSTEPS_DEFAULT
+    save_every: int = 1
+    trajectory: object = field(default_factory=PaperTrajectory)
+
+    @property
+    def dt_control(self) -> float:
+        return 1.0 / self.control_rate
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / (self.control_rate * self.substeps)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control steps; the result has ``n_steps + 1`` ticks before decimation."""
+        return int(round(self.duration * self.control_rate))
+
+    def to_json(self) -> str:
+        d = {
+            "criterion": self.criterion.describe(),
+            "alpha": None if math.isnan(self.criterion.alpha) else self.criterion.alpha,
+            "duration_s": self.duration,
+            "kp_per_s2": list(self.kp),
+            "kd_per_s": list(self.kd),
+            "kf_per_s": self.kf,
+            "inner_loop": self.inner_loop,
+            "control_rate_hz": self.control_rate,
+            "substeps": self.substeps,
+            "integration_step_s": self.dt,
+            "integrator": INTEGRATOR,
+            "save_every": self.save_every,
+            "trajectory": self.trajectory.describe(),
+            "initial_state": "rest at q_des(0), static equilibrium (see nmsim.simulation.initial)",
+        }
+        return json.dumps(d, sort_keys=True)
+
+
+def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, trajectory=None,
+                  kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_PAPER, inner_loop=INNER_DEFAULT,
+                  control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=1) -> RunSettings:
+    """Validate every run option and build :class:`RunSettings`; raises
+    ``ValueError``/``TypeError`` naming the argument and the value received."""
+    crit = get_criterion(criterion, alpha=alpha)
+    duration = _positive("duration", duration)
+    control_rate = _positive("control_rate", control_rate)
+    kf = _positive("kf", kf)
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise ValueError(f"substeps must be an integer >= 1 (integration steps per control step), got {substeps!r}")
+    if isinstance(save_every, bool) or not isinstance(save_every, (int, np.integer)) or save_every < 1:
+        raise ValueError(f"save_every must be an integer >= 1 (keep every n-th control tick), got {save_every!r}")
+    n_steps = duration * control_rate
+    if abs(n_steps - round(n_steps)) > 1e-9 * max(1.0, n_steps) or round(n_steps) < 1:
+        raise ValueError(f"duration ({duration} s) must be a whole number (>= 1) of control steps of 1/control_rate = {1 / control_rate} s")
+    if inner_loop not in INNER_MODES:
+        raise ValueError(f"unknown inner_loop {inner_loop!r}; choose one of {INNER_MODES}")
+    if trajectory is not None and tm is not None:
+        raise ValueError("give either tm (the paper's motion (16)) or trajectory, not both")
+    if trajectory is None:
+        trajectory = PaperTrajectory(tm=3.0 if tm is None else _positive("tm", tm))
+    elif not isinstance(trajectory, (PaperTrajectory, SampledTrajectory)):
+        raise TypeError(f"trajectory must be a PaperTrajectory or SampledTrajectory, got {type(trajectory).__name__}")
+    if trajectory.n_joints != n_joints:
+        raise ValueError(f"trajectory has {trajectory.n_joints} joints, the model has {n_joints}")
+    return RunSettings(criterion=crit, duration=duration, kp=_gains("kp", kp, n_joints),
+                       kd=_gains("kd", kd, n_joints), kf=kf, inner_loop=inner_loop,
+                       control_rate=control_rate, substeps=int(substeps), save_every=int(save_every),
+                       trajectory=trajectory)

@@ -1,0 +1,39 @@
+"""Per-step event flags and stop causes shared by the reference and compiled paths.
+
+``step_flags`` in a result is a bitmask per control tick; a flag marked *stop*
+ends the run early (the data up to that tick are kept and ``run_status`` says
+why).
+"""
+
+FLAG_NONFINITE = 1          # stop: NaN or inf in the state
+FLAG_FIBER_RANGE = 2        # lbar outside [LBAR_VALID_MIN, LBAR_VALID_MAX], the curves' fitted range
+FLAG_TENDON_RUPTURE = 4     # stop: lt > 1.1 ls, past the tendon's rupture length (Section 2.2)
+FLAG_RUNAWAY = 8            # stop: |q| or |qd| beyond the runaway limits of RunSettings
+FLAG_FIBER_NEWTON = 16      # the backward-Euler fiber solve hit its iteration cap (bisection result kept)
+FLAG_TENDON_SLACK = 32      # some tendon is below slack (carries no force): information
+FLAG_ACTIVATION_CLIPPED = 64  # the inner loop asked for a > 1 or a < a_min and was clipped: information
+FLAG_FIBER_COLLAPSE = 128   # stop: lbar <= 0 (fiber length non-positive)
+
+STOP_FLAGS = FLAG_NONFINITE | FLAG_TENDON_RUPTURE | FLAG_RUNAWAY | FLAG_FIBER_COLLAPSE
+
+FLAG_NAMES = {
+    FLAG_NONFINITE: "non-finite state",
+    FLAG_FIBER_RANGE: "fiber length outside [0.25, 1.75] lo",
+    FLAG_TENDON_RUPTURE: "tendon past rupture (lt > 1.1 ls)",
+    FLAG_RUNAWAY: "runaway joint (|q| or |qdot| beyond limits)",
+    FLAG_FIBER_NEWTON: "fiber solver iteration cap",
+    FLAG_TENDON_SLACK: "tendon slack",
+    FLAG_ACTIVATION_CLIPPED: "activation command clipped to [a_min, 1]",
+    FLAG_FIBER_COLLAPSE: "fiber length <= 0",
+}
+
+LBAR_VALID_MIN = 0.25
+LBAR_VALID_MAX = 1.75
+
+
+def describe_flags(flags: int) -> str:
+    """Comma-separated names of the bits set in ``flags``."""
+    return ", ".join(name for bit, name in FLAG_NAMES.items() if flags & bit) or "none"
+
+#: qp_status of a tick where no QP was solved (the run stopped at that tick).
+QP_NOT_RUN = -1
