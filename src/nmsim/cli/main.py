@@ -57,4 +57,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run through the imported module, so subcommands register on the same ``cli``.
+    from nmsim.cli.main import main as _main
+
+    sys.exit(_main())

@@ -1,0 +1,1 @@
+"""Built-in model files (TOML), listed by nmsim.models.BUILTIN_MODELS."""
