@@ -23,8 +23,8 @@ class _Group(click.Group):
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
-        except (NmsimError, ValueError, TypeError, FileNotFoundError, IsADirectoryError,
-                PermissionError) as exc:
+        except (NmsimError, ValueError, TypeError, FileNotFoundError, FileExistsError,
+                IsADirectoryError, PermissionError) as exc:
             click.echo(f"nmsim: error: {exc}", err=True)
             ctx.exit(EXIT_USAGE)
 

@@ -111,8 +111,11 @@ def _label_time(axes) -> None:
         ax.tick_params(labelbottom=True)
 
 
-def _pretty(name: str) -> str:
-    return str(name).replace("_", " ")
+def _panel_title(j: int, name: str) -> str:
+    """``m3 elbow flexor`` from ``m3_elbow_flexor``; ``m3: NAME`` otherwise."""
+    name = str(name).replace("_", " ")
+    tag = f"m{j + 1}"
+    return name if name.split(" ")[0] == tag else f"{tag}: {name}"
 
 
 def force_figure(ds, path, title=None, *, fo=None, tol_fraction=1e-6) -> Path:
@@ -142,7 +145,7 @@ def force_figure(ds, path, title=None, *, fo=None, tol_fraction=1e-6) -> Path:
             ax.plot(t, get("force", j), color="black", ls="-", lw=1.3)
             ax.plot(t, get("force_des", j), color="tab:blue", ls=":", lw=1.8)
             _mark_stop(ax, ds)
-            ax.set_title(f"m{j + 1}: {_pretty(names[j])}", loc="left")
+            ax.set_title(_panel_title(j, names[j]), loc="left")
             ax.set_ylabel(rf"$f_{{mt{j + 1}}}/f_{{o{j + 1}}}$")
             ax.set_ylim(bottom=0.0)
             ax.set_xlim(0.0, _t_end(ds))
@@ -154,8 +157,8 @@ def force_figure(ds, path, title=None, *, fo=None, tol_fraction=1e-6) -> Path:
             handles.append(Patch(color=ABOVE_COLOR, alpha=SHADE_ALPHA + 0.2, label="desired > max"))
         if "below_min" in shaded:
             handles.append(Patch(color=BELOW_COLOR, alpha=SHADE_ALPHA + 0.2, label="desired < min"))
-        fig.legend(handles=handles, loc="outside upper center", ncol=min(len(handles), 3),
-                   frameon=False)
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), frameon=False,
+                   handlelength=2.4, columnspacing=1.2)
         if title:
             fig.suptitle(title)
         return _save(fig, path)
@@ -175,14 +178,15 @@ def activation_figure(ds_a, ds_b, path, labels=("criterion (21)", "criterion (27
             for ds, style in ((ds_a, STYLE_A), (ds_b, STYLE_B)):
                 ax.plot(_time(ds), ds["activation"].isel(muscle=j).values, clip_on=False, **style)
                 _mark_stop(ax, ds, style)
-            ax.set_title(f"m{j + 1}: {_pretty(names[j])}", loc="left")
+            ax.set_title(_panel_title(j, names[j]), loc="left")
             ax.set_ylabel(rf"$a_{{{j + 1}}}$")
             ax.set_ylim(0.0, 1.0)
             ax.set_yticks([0.0, 0.5, 1.0])
             ax.set_xlim(0.0, _t_end(ds_a, ds_b))
         _label_time(axes)
         handles = [Line2D([], [], label=labels[0], **STYLE_A), Line2D([], [], label=labels[1], **STYLE_B)]
-        fig.legend(handles=handles, loc="outside upper center", ncol=2, frameon=False)
+        fig.legend(handles=handles, loc="outside lower center", ncol=2, frameon=False,
+                   handlelength=2.4, columnspacing=1.6)
         if title:
             fig.suptitle(title)
         return _save(fig, path)
@@ -217,12 +221,13 @@ def tracking_error_figure(ds_a, ds_b, path, labels=("criterion (21)", "criterion
             for ds, style in ((ds_a, STYLE_A), (ds_b, STYLE_B)):
                 a.plot(_time(ds), _error_deg(ds, joint, idx), **style)
                 _mark_stop(a, ds, style)
-            a.set_ylabel(f"{joint} error (deg)")
+            a.set_ylabel(f"{joint} error (deg)" if joint == "elbow" else f"{joint} (deg)")
             a.set_xlim(0.0, _t_end(ds_a, ds_b))
             lim = max(float(np.nanmax(np.abs(_error_deg(ds, joint, idx)))) for ds in (ds_a, ds_b))
             if np.isfinite(lim) and lim > 0:
                 a.set_ylim(-1.1 * lim, 1.1 * lim)
-        ax.set_title(r"elbow position tracking error $q_{d2} - q_2$", loc="left")
+        if not title:
+            ax.set_title(r"elbow position tracking error $q_{d2} - q_2$", loc="left")
         rows[-1][0].set_xlabel("time (s)")
         handles = [Line2D([], [], label=labels[0], **STYLE_A), Line2D([], [], label=labels[1], **STYLE_B)]
         ax.legend(handles=handles, loc="best", frameon=False)

@@ -22,7 +22,7 @@ from nmsim.control.computed_torque import computed_torque
 from nmsim.control.force_sharing.qp import solve_qp
 from nmsim.control.inner_loop import excitation, wanted_activation
 from nmsim.geometry import musculotendon_length, musculotendon_velocity
-from nmsim.muscle.activation import activation_step
+from nmsim.muscle.activation import activation_rate, activation_step
 from nmsim.muscle.contraction import (
     TENDON_RUPTURE_STRAIN,
     fiber_velocity,
@@ -189,14 +189,43 @@ def integrate_control_step(model, settings, q, qd, a, lbar, u):
     return q, qd, a, lbar, flags
 
 
-def run_reference(model, settings, *, qp=solve_qp, progress=None):
+def plant_rhs(model, u, x):
+    """Right-hand side of the full plant state ``x = (q, qd, a, lbar)`` with the
+    excitation ``u`` held: (13), (1) and (10). Units: rad/s, rad/s^2, 1/s, 1/s."""
+    nj, nm = model.n_joints, model.n_muscles
+    q, qd, a, lbar = x[:nj], x[nj:2 * nj], x[2 * nj:2 * nj + nm], x[2 * nj + nm:]
+    lmt = musculotendon_length(model, q)
+    force = output_force(lbar, lmt, model.fo, model.lo, model.ls, model.Kt)
+    qdd = forward_dynamics(model, q, qd, model.moment_arms @ force)
+    da = activation_rate(u, a, model.tau_a, model.tau_d)
+    dl = fiber_velocity(lbar, a, lmt, model.fo, model.lo, model.ls, model.Kt)
+    return np.concatenate([qd, qdd, da, dl])
+
+
+def integrate_control_step_radau(model, settings, q, qd, a, lbar, u, rtol=1e-10, atol=1e-12):
+    """The stiff reference integrator: the same control step solved by
+    ``scipy.integrate.solve_ivp(method="Radau")`` at tight tolerances. Used by the
+    convergence tests, never by default. Returns ``(q, qd, a, lbar, flags)``."""
+    from scipy.integrate import solve_ivp
+
+    nj, nm = model.n_joints, model.n_muscles
+    x0 = np.concatenate([q, qd, a, lbar])
+    sol = solve_ivp(lambda t, x: plant_rhs(model, u, x), (0.0, settings.dt_control), x0,
+                    method="Radau", rtol=rtol, atol=atol)
+    x = sol.y[:, -1]
+    return x[:nj], x[nj:2 * nj], x[2 * nj:2 * nj + nm], x[2 * nj + nm:], 0 if sol.success else st.FLAG_FIBER_NEWTON
+
+
+def run_reference(model, settings, *, qp=solve_qp, progress=None, integrator=None):
     """Run the closed loop on the reference path.
 
     Returns a dict: one array per name of :data:`VARIABLES` with the time axis
     first, plus ``time``, ``qp_status``, ``step_flags``, ``run_status`` (a
     string) and ``initial_qp_status``. Ticks are kept every ``save_every``; when
     the run stops early the last tick kept is the one where it stopped.
-    ``progress`` is an optional callable given the fraction done.
+    ``progress`` is an optional callable given the fraction done; ``integrator``
+    replaces :func:`integrate_control_step` (e.g. by
+    :func:`integrate_control_step_radau`).
     """
     q, qd, a, lbar, init_status = initial_state(model, settings)
     n = settings.n_steps
@@ -229,7 +258,8 @@ def run_reference(model, settings, *, qp=solve_qp, progress=None):
             break
         if k == n:
             break
-        q, qd, a, lbar, carry_flags = integrate_control_step(model, settings, q, qd, a, lbar, rec["excitation"])
+        q, qd, a, lbar, carry_flags = (integrator or integrate_control_step)(model, settings, q, qd, a, lbar,
+                                                                              rec["excitation"])
         if progress is not None and k % 100 == 0:
             progress((k + 1) / n)
     out = {name: np.stack(v) for name, v in rows.items()}

@@ -18,9 +18,9 @@ from nmsim.control.trajectory import PaperTrajectory, SampledTrajectory
 
 #: Built-in outer-loop gains (1/s^2 and 1/s), settled in docs/reproduction.md.
 KP_DEFAULT = (400.0, 400.0)
-KD_DEFAULT = (40.0, 40.0)
+KD_DEFAULT = (80.0, 80.0)
 #: Inner-loop mode of the built-in runs (docs/reproduction.md).
-INNER_DEFAULT = "paper"
+INNER_DEFAULT = "inverse-activation"
 #: Controller rate, Hz (sample and hold).
 CONTROL_RATE_DEFAULT = 1000.0
 #: Integration substeps per control step (h = 0.1 ms at 1 kHz; convergence in docs/reproduction.md).

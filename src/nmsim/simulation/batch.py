@@ -1,0 +1,380 @@
+"""Many closed-loop runs in one call: :func:`simulate_batch`.
+
+All runs are validated up front (each run's options through
+:func:`nmsim.simulation.settings.make_settings`, exactly as :func:`nmsim.simulate`
+does), their initial states are computed in Python
+(:func:`nmsim.simulation.reference.initial_state`, shared between runs that
+have the same model, criterion and starting posture), their parameters are
+packed into stacked arrays, and one compiled driver loops over the runs with
+``numba.prange``, calling the same kernel as :func:`nmsim.simulate`
+(:func:`nmsim.simulation.kernel.closed_loop_kernel`) on slices of stacked
+preallocated outputs. A batch run is therefore bit-for-bit the single run with
+the same options and ``save_every``.
+
+All runs share ``duration``, ``control_rate`` and the model's joints and
+muscles (names and count); everything else (criterion, alpha, motion, gains,
+inner loop, substeps, model parameters) may differ per run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time as _time
+
+import numba
+import numpy as np
+import xarray as xr
+from numba import njit, prange
+
+from nmsim import __version__
+from nmsim.control.trajectory import PaperTrajectory
+from nmsim.io.dataset import VARIABLE_META
+from nmsim.models.loader import load_model
+from nmsim.models.model import Model
+from nmsim.simulation import status as st
+from nmsim.simulation.kernel import (
+    _OUT_NAMES,
+    allocate_outputs,
+    closed_loop_kernel,
+    pack_model,
+    pack_settings,
+)
+from nmsim.simulation.reference import initial_state
+from nmsim.simulation.settings import make_settings
+
+#: Options that may differ from run to run (keys of each dict of ``runs``).
+RUN_KEYS = ("criterion", "alpha", "tm", "trajectory", "kp", "kd", "kf", "inner_loop", "substeps",
+            "model", "model_changes")
+#: Options that must be the same for all runs (keywords of :func:`simulate_batch` only).
+SHARED_KEYS = ("duration", "control_rate")
+#: Options accepted as ``**common`` (apply to every run; a run's own value wins).
+COMMON_KEYS = tuple(k for k in RUN_KEYS if k != "model") + SHARED_KEYS
+
+#: Padding of the integer per-tick variables after a run's stop tick.
+INT_PAD = -1
+
+
+# ---------------------------------------------------------------- compiled driver
+@njit(parallel=True, cache=True)
+def _batch_driver(mus, sk, R, ctrl, traj_idx, qdes, qddes, qdddes, q_init, a_init, lbar_init,
+                  o_time, o_q, o_qd, o_qdes, o_qddes, o_taud, o_tau, o_fd, o_f, o_fmin, o_fmax,
+                  o_a, o_u, o_lbar, o_vbar, o_lmt, o_qp, o_flags, result):
+    """Run ``mus.shape[0]`` closed loops in parallel; ``result[r] = (n_saved,
+    stop_flags, stop_tick)`` of run ``r``. Inputs and outputs are stacked along
+    a leading run axis; trajectories are shared through ``traj_idx``."""
+    for r in prange(mus.shape[0]):
+        t = traj_idx[r]
+        n_saved, flags, tick = closed_loop_kernel(
+            mus[r], sk[r], R[r], ctrl[r], qdes[t], qddes[t], qdddes[t], q_init[r], a_init[r], lbar_init[r],
+            o_time[r], o_q[r], o_qd[r], o_qdes[r], o_qddes[r], o_taud[r], o_tau[r], o_fd[r], o_f[r],
+            o_fmin[r], o_fmax[r], o_a[r], o_u[r], o_lbar[r], o_vbar[r], o_lmt[r], o_qp[r], o_flags[r])
+        result[r, 0] = n_saved
+        result[r, 1] = flags
+        result[r, 2] = tick
+
+
+# ---------------------------------------------------------------- validation
+def _check_keys(where, d, allowed):
+    if not isinstance(d, dict):
+        raise TypeError(f"{where} must be a dict of run options, got {type(d).__name__} {d!r}")
+    for key in d:
+        if key not in allowed:
+            if key in SHARED_KEYS:
+                raise TypeError(f"{where}: {key!r} must be the same for all runs; pass it as "
+                                f"simulate_batch(..., {key}=...)")
+            raise TypeError(f"{where}: unknown run option {key!r}; allowed: {', '.join(allowed)}")
+
+
+def _resolve_model(where, base, opts, cache):
+    m = opts.get("model", base)
+    if not isinstance(m, Model):
+        key = ("load", m if isinstance(m, str) else id(m))
+        if key not in cache:
+            try:
+                cache[key] = load_model(m)
+            except (TypeError, ValueError) as exc:
+                raise type(exc)(f"{where}: model: {exc}") from None
+        m = cache[key]
+    changes = opts.get("model_changes")
+    if changes is None:
+        return m, {}
+    if not isinstance(changes, dict):
+        raise TypeError(f"{where}: model_changes must be a dict of Model.replace() fields, "
+                        f"got {type(changes).__name__}")
+    if not changes:
+        return m, {}
+    try:
+        return m.replace(**changes), dict(changes)
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"{where}: model_changes: {exc}") from None
+
+
+def _prepare(runs, model, save_every, common):
+    """Validate and build ``(models, settings, changes)`` per run."""
+    if isinstance(runs, (dict, str, bytes)) or not hasattr(runs, "__iter__"):
+        raise TypeError(f"runs must be a list of dicts of run options, got {type(runs).__name__}")
+    runs = list(runs)
+    if not runs:
+        raise ValueError("runs is empty: give at least one dict of run options")
+    _check_keys("simulate_batch()", common, COMMON_KEYS)
+    if isinstance(save_every, bool) or not isinstance(save_every, (int, np.integer)) or save_every < 1:
+        raise ValueError(f"save_every must be an integer >= 1 (keep every n-th control tick), got {save_every!r}")
+    base = load_model(model)
+    cache = {}
+    models, settings, changes = [], [], []
+    for i, run in enumerate(runs):
+        where = f"runs[{i}]"
+        _check_keys(where, run, RUN_KEYS)
+        opts = {**common, **run}
+        if "model_changes" in common and "model_changes" in run:
+            opts["model_changes"] = {**common["model_changes"], **(run["model_changes"] or {})}
+        if "criterion" not in opts:
+            raise TypeError(f"{where}: missing 'criterion' (give it per run or as a keyword of simulate_batch)")
+        m, ch = _resolve_model(where, base, opts, cache)
+        try:
+            kw = {k: v for k, v in opts.items() if k not in ("model", "model_changes")}
+            s = make_settings(m.n_joints, save_every=int(save_every), **kw)
+        except (TypeError, ValueError) as exc:
+            raise type(exc)(f"{where}: {exc}") from None
+        if m.n_joints != 2:
+            raise ValueError(f"{where}: the compiled kernel is for the two-link chain, got {m.n_joints} joints")
+        if i and (m.muscle_names != models[0].muscle_names or m.joint_names != models[0].joint_names):
+            raise ValueError(f"{where}: all runs must have the same joints and muscles; model "
+                             f"{m.name!r} differs from runs[0]'s {models[0].name!r}")
+        models.append(m)
+        settings.append(s)
+        changes.append(ch)
+    return models, settings, changes
+
+
+# ---------------------------------------------------------------- coordinates
+def _model_change_coord(key, models):
+    """Actual value of field ``key`` in every run's model: ``(dims, values)``."""
+    vals = [getattr(m, key) for m in models]
+    if key in ("name", "angle_reference"):
+        return ("run",), np.array([str(v) for v in vals])
+    arrs = [np.asarray(v, dtype=float) for v in vals]
+    if arrs[0].ndim == 0:
+        return ("run",), np.array(arrs, dtype=float)
+    if all(np.all(a == a.flat[0]) for a in arrs):
+        return ("run",), np.array([a.flat[0] for a in arrs], dtype=float)
+    if key == "moment_arms":
+        return ("run", "joint", "muscle"), np.stack(arrs)
+    if key == "q_rest":
+        return ("run", "joint"), np.stack(arrs)
+    if key in ("mass", "length", "com", "inertia"):
+        return ("run", "segment"), np.stack(arrs)
+    return ("run", "muscle"), np.stack(arrs)
+
+
+def _tm_of(s):
+    return float(s.trajectory.tm) if isinstance(s.trajectory, PaperTrajectory) else math.nan
+
+
+# ---------------------------------------------------------------- entry point
+def simulate_batch(runs, *, model="rengifo2010", save_every=10, workers=None, progress=False, **common):
+    """Run many closed loops of Rengifo et al. (2010) in parallel and return one
+    :class:`xarray.Dataset` with dims ``(run, time, joint, muscle)``.
+
+    Parameters
+    ----------
+    runs : list of dicts, one per run, of any of ``criterion``, ``alpha``, ``tm``,
+        ``trajectory``, ``kp``, ``kd``, ``kf``, ``inner_loop``, ``substeps``
+        (same meaning as in :func:`nmsim.simulate`), ``model`` (a
+        :class:`nmsim.Model`, built-in name or model file replacing the batch's
+        ``model``) and ``model_changes`` (a dict for :meth:`nmsim.Model.replace`,
+        e.g. ``{"Kt": 30.0}``). Unknown keys raise ``TypeError``.
+    model : the model of runs without their own ``model``.
+    save_every : keep every n-th control tick (10 = 100 Hz at the 1 kHz control
+        rate); the same ticks a single :func:`nmsim.simulate` keeps.
+    workers : threads (default: all cores numba sees).
+    progress : show a progress bar (the batch is then run in chunks).
+    **common : options applied to every run (a run's own value wins), among
+        them ``duration`` and ``control_rate``, which must be common.
+
+    Returns
+    -------
+    The variables of :func:`nmsim.simulate` with a leading ``run`` dimension and
+    the coordinates ``criterion`` (equation number), ``alpha`` (NaN unless
+    (21)), ``tm`` (NaN for a sampled trajectory), ``kp_<joint>``, ``kd_<joint>``,
+    ``kf``, ``inner_loop``, ``substeps``, ``model_name``, ``run_status``,
+    ``stop_time`` (NaN when completed), ``initial_qp_status``,
+    ``qp_fallback_steps`` and one per ``model_changes`` key (the run's actual
+    value; per muscle when the muscles differ). ``run_settings`` holds each
+    run's settings JSON. A run that stopped early is NaN after its stop tick
+    (``qp_status`` and ``step_flags`` are -1 there); its stop tick itself is
+    kept when it falls on the saved grid (as in :func:`nmsim.simulate`).
+
+    Example
+    -------
+    >>> from nmsim.simulation.batch import simulate_batch
+    >>> ds = simulate_batch([{"criterion": 21}, {"criterion": 27, "tm": 2.0}], duration=0.05)
+    >>> dict(ds.sizes)["run"], ds.criterion.values.tolist()
+    (2, [21, 27])
+    """
+    if not isinstance(progress, bool):
+        raise TypeError(f"progress must be True or False, got {progress!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer))
+                                or workers < 1):
+        raise ValueError(f"workers must be an integer >= 1 or None, got {workers!r}")
+    t_start = _time.perf_counter()
+    models, settings, changes = _prepare(runs, model, save_every, common)
+    n_runs = len(settings)
+    s0, m0 = settings[0], models[0]
+    nm = m0.n_muscles
+    n = s0.n_steps
+    dtc = s0.dt_control
+    for i, s in enumerate(settings):  # duration and control_rate are common; double-check
+        if s.n_steps != n or s.dt_control != dtc:
+            raise ValueError(f"runs[{i}]: all runs must share duration and control_rate")
+
+    # ---- trajectories, shared between runs with the same motion
+    times = np.arange(n + 1) * dtc
+    traj_key, traj_list, traj_idx = {}, [], np.empty(n_runs, dtype=np.int64)
+    for i, s in enumerate(settings):
+        tr = s.trajectory
+        key = json.dumps(tr.describe(), sort_keys=True) if isinstance(tr, PaperTrajectory) else ("id", id(tr))
+        if key not in traj_key:
+            traj_key[key] = len(traj_list)
+            traj_list.append(tr.evaluate(times))
+        traj_idx[i] = traj_key[key]
+    qdes = np.ascontiguousarray(np.stack([t[0] for t in traj_list]))
+    qddes = np.ascontiguousarray(np.stack([t[1] for t in traj_list]))
+    qdddes = np.ascontiguousarray(np.stack([t[2] for t in traj_list]))
+    del traj_list
+
+    # ---- initial states (Python), shared between identical (model, criterion, q_des(0))
+    q_init = np.empty((n_runs, 2))
+    a_init = np.empty((n_runs, nm))
+    lbar_init = np.empty((n_runs, nm))
+    init_qp = np.empty(n_runs, dtype=np.int64)
+    init_cache = {}
+    for i, (m, s) in enumerate(zip(models, settings)):
+        key = (m.source or id(m), json.dumps(s.criterion.describe(), sort_keys=True),
+               qdes[traj_idx[i], 0].tobytes())
+        if key not in init_cache:
+            init_cache[key] = initial_state(m, s)
+        q, _, a, lbar, status = init_cache[key]
+        q_init[i], a_init[i], lbar_init[i], init_qp[i] = q, a, lbar, status
+
+    # ---- packed parameters
+    packed = {}
+    mus = np.empty((n_runs, nm, 7))
+    sk = np.empty((n_runs, 11))
+    Rm = np.empty((n_runs, 2, nm))
+    for i, m in enumerate(models):
+        if id(m) not in packed:
+            packed[id(m)] = pack_model(m)
+        mus[i], sk[i], Rm[i] = packed[id(m)]
+    ctrl = np.ascontiguousarray(np.stack([pack_settings(s) for s in settings]))
+
+    # ---- stacked outputs: the kept grid plus one row for an off-grid stop tick
+    n_grid = n // int(save_every) + 1
+    n_rows = n_grid + 1
+    outs = [np.empty((n_runs,) + a.shape, dtype=a.dtype) for a in allocate_outputs(n_rows, nm)]
+    result = np.zeros((n_runs, 3), dtype=np.int64)
+
+    # ---- run
+    old_threads = numba.get_num_threads()
+    nthreads = min(int(workers) if workers is not None else numba.config.NUMBA_NUM_THREADS,
+                   numba.config.NUMBA_NUM_THREADS)
+    set_chunk = getattr(numba, "set_parallel_chunksize", None)
+    old_chunk = set_chunk(1) if set_chunk is not None else None  # dynamic scheduling: runs differ in cost
+    numba.set_num_threads(nthreads)
+    try:
+        if progress:
+            from tqdm import tqdm
+
+            chunk = max(nthreads * 4, -(-n_runs // 50))
+            bounds = list(range(0, n_runs, chunk)) + [n_runs]
+            with tqdm(total=n_runs, desc="simulate_batch", unit="run") as bar:
+                for lo, hi in zip(bounds[:-1], bounds[1:]):
+                    sl = slice(lo, hi)
+                    _batch_driver(mus[sl], sk[sl], Rm[sl], ctrl[sl], traj_idx[sl], qdes, qddes, qdddes,
+                                  q_init[sl], a_init[sl], lbar_init[sl], *(o[sl] for o in outs), result[sl])
+                    bar.update(hi - lo)
+        else:
+            _batch_driver(mus, sk, Rm, ctrl, traj_idx, qdes, qddes, qdddes, q_init, a_init, lbar_init,
+                          *outs, result)
+    finally:
+        numba.set_num_threads(old_threads)
+        if set_chunk is not None:
+            set_chunk(old_chunk)
+    wall = _time.perf_counter() - t_start
+
+    # ---- NaN-pad stopped runs, build the Dataset
+    rec = dict(zip(_OUT_NAMES, outs))
+    run_status, stop_time = [], np.full(n_runs, np.nan)
+    for i in range(n_runs):
+        n_saved, flags, tick = (int(v) for v in result[i])
+        if tick < 0:
+            run_status.append("completed")
+            continue
+        stop_time[i] = times[tick]
+        run_status.append(f"stopped at t = {times[tick]:.4f} s: {st.describe_flags(flags)}")
+        valid = n_saved if tick % int(save_every) == 0 else n_saved - 1
+        for name, arr in rec.items():
+            if name == "time":
+                continue
+            arr[i, valid:] = INT_PAD if arr.dtype.kind == "i" else np.nan
+
+    grid_time = np.arange(n_grid) * int(save_every) * dtc
+    data_vars = {}
+    for name, (dims, units, long_name) in VARIABLE_META.items():
+        data_vars[name] = (("run",) + dims, rec[name][:, :n_grid], {"units": units, "long_name": long_name})
+    if all(np.array_equal(m.moment_arms, m0.moment_arms) for m in models):
+        data_vars["moment_arm"] = (("joint", "muscle"), np.array(m0.moment_arms),
+                                   {"units": "m", "long_name": "moment-arm matrix R (14), constant"})
+    else:
+        data_vars["moment_arm"] = (("run", "joint", "muscle"), np.stack([m.moment_arms for m in models]),
+                                   {"units": "m", "long_name": "moment-arm matrix R (14) of each run"})
+    data_vars["run_settings"] = (("run",), np.array([s.to_json() for s in settings]),
+                                 {"long_name": "settings of each run (JSON, as attrs['settings'] of simulate)"})
+    qp_all = rec["qp_status"][:, :n_grid]
+    coords = {
+        "run": ("run", np.arange(n_runs)),
+        "time": ("time", grid_time, {"units": "s"}),
+        "joint": ("joint", list(m0.joint_names)),
+        "muscle": ("muscle", list(m0.muscle_names)),
+        "criterion": ("run", np.array([s.criterion.code for s in settings]),
+                      {"long_name": "force-sharing criterion (equation number)"}),
+        "alpha": ("run", np.array([s.criterion.alpha for s in settings], dtype=float),
+                  {"long_name": "shift alpha of criterion (21); NaN for the others"}),
+        "tm": ("run", np.array([_tm_of(s) for s in settings]), {"units": "s",
+               "long_name": "half period of the motion (16); NaN for a sampled trajectory"}),
+        "kf": ("run", np.array([s.kf for s in settings]), {"units": "1/s"}),
+        "inner_loop": ("run", np.array([s.inner_loop for s in settings])),
+        "substeps": ("run", np.array([s.substeps for s in settings])),
+        "model_name": ("run", np.array([m.name for m in models])),
+        "run_status": ("run", np.array(run_status)),
+        "stop_time": ("run", stop_time, {"units": "s", "long_name": "time of the stop tick; NaN when completed"}),
+        "initial_qp_status": ("run", init_qp),
+        "qp_fallback_steps": ("run", np.sum(qp_all == 1, axis=1)),
+    }
+    for j, jn in enumerate(m0.joint_names):
+        coords[f"kp_{jn}"] = ("run", np.array([s.kp[j] for s in settings]), {"units": "1/s^2"})
+        coords[f"kd_{jn}"] = ("run", np.array([s.kd[j] for s in settings]), {"units": "1/s"})
+    change_keys = sorted({k for ch in changes for k in ch})
+    for key in change_keys:
+        if key in coords:
+            raise ValueError(f"model_changes key {key!r} clashes with a run coordinate")
+        dims, vals = _model_change_coord(key, models)
+        coords[key] = (dims, vals, {"long_name": f"model parameter {key} of each run (Model.replace)"})
+        if "segment" in dims and "segment" not in coords:
+            coords["segment"] = ("segment", list(m0.segment_names))
+    ds = xr.Dataset(data_vars, coords=coords)
+    ds.attrs.update({
+        "model": m0.source,
+        "model_name": m0.name,
+        "duration_s": s0.duration,
+        "control_rate_hz": s0.control_rate,
+        "save_every": int(save_every),
+        "n_runs": n_runs,
+        "runs_completed": int(sum(r == "completed" for r in run_status)),
+        "nmsim_version": __version__,
+        "wall_time_s": float(wall),
+        "workers": int(nthreads),
+        "padding": "after a run's stop tick: NaN; qp_status and step_flags -1",
+    })
+    return ds

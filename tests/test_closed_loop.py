@@ -1,0 +1,124 @@
+"""The closed loop: compiled path vs NumPy reference, integrator convergence,
+and the reproduced numbers of the paper's Section 5 (pinned)."""
+
+import numpy as np
+import pytest
+
+import nmsim
+from nmsim.analysis.summary import summarize, window_overlap
+from nmsim.io.dataset import VARIABLE_META
+from nmsim.simulation.reference import integrate_control_step_radau, run_reference
+from nmsim.simulation.settings import make_settings
+
+FLOAT_VARS = [k for k in VARIABLE_META if k not in ("qp_status", "step_flags")]
+
+
+@pytest.fixture(scope="module")
+def model():
+    return nmsim.load_model("rengifo2010")
+
+
+def _rel(a, b):
+    scale = np.maximum(np.abs(b), 1.0)
+    return float(np.max(np.abs(a - b) / scale))
+
+
+@pytest.mark.parametrize("criterion,tm,duration,inner", [
+    (21, 3.0, 0.3, "inverse-activation"),
+    (27, 3.0, 0.3, "inverse-activation"),
+    (20, 0.6, 0.4, "paper"),
+    (25, 0.6, 0.4, "inverse-activation"),
+    (21, 0.6, 0.6, "inverse-activation"),   # fast motion: saturation and out-of-envelope steps
+    (27, 0.6, 0.6, "paper"),
+])
+def test_compiled_matches_reference(model, criterion, tm, duration, inner):
+    ref = nmsim.simulate(model, criterion=criterion, tm=tm, duration=duration, inner_loop=inner, backend="reference")
+    fast = nmsim.simulate(model, criterion=criterion, tm=tm, duration=duration, inner_loop=inner, backend="compiled")
+    assert ref.sizes == fast.sizes
+    for name in FLOAT_VARS:
+        assert _rel(fast[name].values, ref[name].values) < 1e-9, name
+    np.testing.assert_array_equal(fast.qp_status.values, ref.qp_status.values)
+    np.testing.assert_array_equal(fast.step_flags.values, ref.step_flags.values)
+    assert fast.attrs["run_status"] == ref.attrs["run_status"]
+
+
+def test_fast_motion_exercises_limits(model):
+    """The fast case above is not trivial: forces leave the envelope and
+    activations saturate, so the comparison covers the clipped branches."""
+    ds = nmsim.simulate(model, criterion=21, tm=0.6, duration=0.6)
+    assert (ds.force_des > ds.force_max).any()
+    assert (ds.activation >= 0.99).any()
+
+
+def test_decimation_keeps_every_nth_tick(model):
+    full = nmsim.simulate(model, criterion=27, duration=0.1)
+    dec = nmsim.simulate(model, criterion=27, duration=0.1, save_every=10)
+    np.testing.assert_array_equal(dec.time.values, full.time.values[::10])
+    np.testing.assert_array_equal(dec.q.values, full.q.values[::10])
+
+
+def test_initial_state_is_static_equilibrium(model):
+    for crit in (20, 21, 25, 27):
+        ds = nmsim.simulate(model, criterion=crit, duration=0.01)
+        first = ds.isel(time=0)
+        # at a = a_min (criterion (20) leaves muscles at the envelope floor) one ulp of
+        # lbar moves vbar by ~1e-8 1/s, so 1e-6 1/s is the meaningful floor here
+        np.testing.assert_allclose(first.fiber_velocity_norm.values, 0.0, atol=1e-6)
+        np.testing.assert_allclose(first.torque.values, first.torque_des.values, atol=1e-6)
+        assert np.all(first.qdot.values == 0.0)
+
+
+def test_lie_split_converges_to_stiff_radau_reference(model):
+    """Against solve_ivp(Radau, rtol 1e-10) with the same sample-and-hold
+    controller: the error of the default integrator is small and first order
+    (halves when the step halves)."""
+    common = dict(criterion=27, tm=0.6, duration=0.05)
+    radau = run_reference(model, make_settings(2, **common), integrator=integrate_control_step_radau)
+    errs = []
+    for sub in (10, 20):
+        rec = run_reference(model, make_settings(2, substeps=sub, **common))
+        errs.append(np.max(np.abs(rec["q"] - radau["q"])))
+    assert errs[0] < 1e-5           # rad
+    assert 1.6 < errs[0] / errs[1] < 2.5
+
+
+@pytest.fixture(scope="module")
+def paper_runs(model):
+    return {sub: {c: nmsim.simulate(model, criterion=c, duration=5.0, substeps=sub) for c in (21, 27)}
+            for sub in (10, 20)}
+
+
+def test_halving_the_step_changes_little(paper_runs):
+    for crit in (21, 27):
+        a = summarize(paper_runs[10][crit])["peak_elbow_error_deg"]
+        b = summarize(paper_runs[20][crit])["peak_elbow_error_deg"]
+        assert abs(a - b) / b < 0.01, (crit, a, b)
+    w10 = summarize(paper_runs[10][21])["envelope_windows"]["m3_elbow_flexor"]["above_max"]
+    w20 = summarize(paper_runs[20][21])["envelope_windows"]["m3_elbow_flexor"]["above_max"]
+    assert len(w10) == len(w20) == 1
+    assert abs(w10[0][0] - w20[0][0]) < 0.005 and abs(w10[0][1] - w20[0][1]) < 0.005
+
+
+def test_reproduced_numbers_are_pinned(paper_runs):
+    """Regression pins of docs/reproduction.md (built-in model and settings).
+    The paper's claims these support or refute are discussed there."""
+    s21 = summarize(paper_runs[10][21])
+    s27 = summarize(paper_runs[10][27])
+    # (21): m3 alone exceeds its maximal force, in one window matching [1.3, 2.1] s
+    over = {m: w["above_max"] for m, w in s21["envelope_windows"].items() if w["above_max"]}
+    assert list(over) == ["m3_elbow_flexor"]
+    (start, end), = over["m3_elbow_flexor"]
+    assert start == pytest.approx(1.304, abs=0.01) and end == pytest.approx(2.036, abs=0.01)
+    ov, un = window_overlap(over["m3_elbow_flexor"], (1.3, 2.1))
+    assert ov / un >= 0.5
+    ds = paper_runs[10][21]
+    inside = (ds.time >= start) & (ds.time <= end)
+    assert float(ds.activation.sel(muscle="m3_elbow_flexor").where(inside).max()) >= 0.99
+    assert s21["peak_elbow_error_deg"] == pytest.approx(6.80, abs=0.05)
+    assert 3.0 <= s21["peak_elbow_error_deg"] <= 10.0
+    # (27): inside the envelope, never saturated after 0.2 s ...
+    assert all(not w["above_max"] and not w["below_min"] for w in s27["envelope_windows"].values())
+    assert s27["saturated_time_after_0.2s_s"] == 0.0
+    assert s27["qp_fallback_steps"] == 0
+    # ... but its peak elbow error is NOT a third of (21)'s (docs/reproduction.md, "what fails")
+    assert s27["peak_elbow_error_deg"] == pytest.approx(8.06, abs=0.05)
