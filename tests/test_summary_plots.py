@@ -1,0 +1,216 @@
+"""Summary numbers, Figs. 10-13 and the ``nmsim simulate`` / ``reproduce`` commands."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+from click.testing import CliRunner
+
+from nmsim.analysis import muscle_fo, summarize, window_overlap
+from nmsim.cli import main as cli_main
+from nmsim.io.dataset import read_netcdf, write_netcdf
+
+MODEL_TOML = """name = "toy"
+[[muscles]]
+name = "m1_flexor"
+fo = 100.0
+[[muscles]]
+name = "m2_extensor"
+fo = 200.0
+"""
+
+RESULT_VARIABLES = {"q", "qdot", "q_des", "qdot_des", "torque_des", "torque", "force_des", "force",
+                    "force_min", "force_max", "activation", "excitation", "fiber_length_norm",
+                    "fiber_velocity_norm", "lmt", "moment_arm", "qp_status"}
+
+
+def synthetic(joints=("shoulder", "elbow"), run_status="completed") -> xr.Dataset:
+    """11 ticks 0.1 s apart, 2 joints, 2 muscles with known envelope windows,
+    tracking errors, saturated ticks and QP statuses."""
+    n = 11
+    t = np.arange(n) * 0.1
+    fmin = np.tile([10.0, 20.0], (n, 1))
+    fmax = np.tile([50.0, 100.0], (n, 1))
+    fd = np.tile([30.0, 50.0], (n, 1))
+    fd[2:5, 0] = 60.0          # m1 above max: ticks 2-4 -> [0.2, 0.4]
+    fd[7, 0] = 5.0             # m1 below min: tick 7 -> [0.7, 0.7]
+    fd[9, 0] = 50.0 + 1e-5     # within tol * fo = 1e-4: not a violation
+    fd[9:, 1] = 150.0          # m2 above max: ticks 9-10 -> [0.9, 1.0]
+    q = np.zeros((n, 2))
+    q_des = np.zeros((n, 2))
+    q_des[1, 0] = 0.05         # shoulder error peak 0.05 rad
+    q_des[5, 1] = 0.1
+    q_des[6, 1] = -0.2         # elbow error peak |-0.2| rad
+    act = np.full((n, 2), 0.5)
+    act[1, 0], act[2, 0] = 0.995, 1.0
+    act[2, 1], act[8, 1] = 0.99, 0.999   # 0.99 counts as saturated
+    qp = np.zeros(n, dtype=np.int8)
+    qp[1:3] = 1                # two fallback steps
+    qp[3] = 2
+    qp[10] = 3                 # four non-optimal steps in all
+    tj, tm = ("time", "joint"), ("time", "muscle")
+    zj, zm = np.zeros((n, 2)), np.zeros((n, 2))
+    data = {
+        "q": (tj, q), "qdot": (tj, zj), "q_des": (tj, q_des), "qdot_des": (tj, zj),
+        "torque_des": (tj, zj), "torque": (tj, zj),
+        "force_des": (tm, fd), "force": (tm, np.minimum(fd, fmax)), "force_min": (tm, fmin),
+        "force_max": (tm, fmax), "activation": (tm, act), "excitation": (tm, act),
+        "fiber_length_norm": (tm, zm + 1.0), "fiber_velocity_norm": (tm, zm), "lmt": (tm, zm + 0.3),
+        "qp_status": (("time",), qp), "step_flags": (("time",), np.zeros(n, dtype=np.int32)),
+        "moment_arm": (("joint", "muscle"), np.array([[0.02, -0.02], [0.03, -0.03]])),
+    }
+    return xr.Dataset(data, coords={"time": t, "joint": list(joints), "muscle": ["m1_flexor", "m2_extensor"]},
+                      attrs={"criterion": "27", "model": MODEL_TOML, "run_status": run_status,
+                             "wall_time_s": 1.5, "settings": json.dumps({"duration_s": 1.0}),
+                             "nmsim_version": "test"})
+
+
+# --- summarize ---------------------------------------------------------------
+
+def test_summarize_exact_values():
+    s = summarize(synthetic())
+    assert s["criterion"] == 27
+    assert s["peak_elbow_error_deg"] == pytest.approx(math.degrees(0.2), abs=1e-12)
+    assert s["peak_shoulder_error_deg"] == pytest.approx(math.degrees(0.05), abs=1e-12)
+    assert s["envelope_windows"] == {
+        "m1_flexor": {"above_max": [[0.2, 0.4]], "below_min": [[0.7, 0.7]]},
+        "m2_extensor": {"above_max": [[0.9, 1.0]], "below_min": []},
+    }
+    assert s["envelope_time_s"] == {"m1_flexor": pytest.approx(0.4), "m2_extensor": pytest.approx(0.2)}
+    assert s["worst_muscle"] == "m1_flexor"
+    assert s["saturated_time_s"] == pytest.approx(0.3)            # ticks 1, 2, 8
+    assert s["saturated_time_after_0.2s_s"] == pytest.approx(0.1)  # tick 8 only (t > 0.2)
+    assert s["saturated_time_per_muscle_s"] == {"m1_flexor": pytest.approx(0.2),
+                                                "m2_extensor": pytest.approx(0.2)}
+    assert s["qp_fallback_steps"] == 2
+    assert s["qp_nonoptimal_steps"] == 4
+    assert s["run_status"] == "completed"
+    assert s["wall_time_s"] == 1.5
+    assert s["n_ticks"] == 11
+    json.dumps(s)  # plain types only
+
+
+def test_summarize_tolerance_and_fallbacks():
+    ds = synthetic(joints=("j0", "j1"))
+    del ds.attrs["wall_time_s"]
+    s = summarize(ds, tol_fraction=0.0)
+    # without the slack, tick 9 of m1 (1e-5 N above the max) joins the windows
+    assert s["envelope_windows"]["m1_flexor"]["above_max"] == [[0.2, 0.4], [0.9, 0.9]]
+    assert s["peak_elbow_error_deg"] == pytest.approx(math.degrees(0.2))  # joint index 1
+    assert s["peak_shoulder_error_deg"] == pytest.approx(math.degrees(0.05))  # joint index 0
+    assert s["wall_time_s"] is None
+    # a looser tolerance (0.2 fo = 20 N for m1) removes m1's windows but not m2's (100 % over)
+    loose = summarize(ds, tol_fraction=0.2)["envelope_windows"]
+    assert loose["m1_flexor"] == {"above_max": [], "below_min": []}
+    assert loose["m2_extensor"]["above_max"] == [[0.9, 1.0]]
+
+
+def test_muscle_fo_from_model_text():
+    assert muscle_fo(synthetic()).tolist() == [100.0, 200.0]
+    ds = synthetic()
+    ds.attrs["model"] = ""
+    with pytest.raises(ValueError, match="fo"):
+        muscle_fo(ds)
+
+
+def test_window_overlap():
+    assert window_overlap([[1.0, 1.5], [1.8, 2.5]], (1.3, 2.1)) == pytest.approx((0.5, 1.5))
+    assert window_overlap([[1.3, 2.1]], (1.3, 2.1)) == pytest.approx((0.8, 0.8))
+    assert window_overlap([[0.0, 1.0], [0.5, 2.0]], (3.0, 4.0)) == pytest.approx((0.0, 3.0))
+    assert window_overlap([], (1.3, 2.1)) == pytest.approx((0.0, 0.8))
+    with pytest.raises(ValueError):
+        window_overlap([[2.0, 1.0]], (0.0, 1.0))
+
+
+# --- figures -----------------------------------------------------------------
+
+def test_figures_write_pngs(tmp_path):
+    from nmsim.plots.closed_loop import activation_figure, force_figure, tracking_error_figure
+
+    a, b = synthetic(), synthetic(run_status="stopped at t = 1.0000 s: runaway joint")
+    paths = [force_figure(a, tmp_path / "f10.png", "criterion (27)"),
+             force_figure(a, tmp_path / "f10_fo.png", None, fo=[100.0, 200.0]),
+             activation_figure(a, b, tmp_path / "f12.png"),
+             tracking_error_figure(a, b, tmp_path / "f13.png", labels=("A", "B")),
+             tracking_error_figure(a, b, tmp_path / "f13_elbow.png", shoulder=False)]
+    for p in paths:
+        data = p.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+# --- CLI -----------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def runner():
+    cli_main._register()
+    return CliRunner()
+
+
+def _one_error_line(result):
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("nmsim: error: "), result.stderr
+    assert "Traceback" not in result.output
+
+
+def test_simulate_cli_writes_netcdf_and_refuses_overwrite(runner, tmp_path):
+    out = tmp_path / "run.nc"
+    args = ["simulate", "--criterion", "27", "--duration", "0.05", "--backend", "reference",
+            "--out", str(out)]
+    result = runner.invoke(cli_main.cli, args)
+    assert result.exit_code == 0, result.output + result.stderr
+    assert "run status: completed" in result.stdout and "QP fallback steps" in result.stdout
+    ds = read_netcdf(out)
+    assert RESULT_VARIABLES <= set(ds.data_vars)
+    assert {"criterion", "model", "settings", "nmsim_version"} <= set(ds.attrs)
+    assert str(ds.attrs["criterion"]) == "27" and ds.sizes["time"] == 51
+    assert json.loads(ds.attrs["settings"])["duration_s"] == 0.05
+
+    before = out.read_bytes()
+    again = runner.invoke(cli_main.cli, args)
+    assert again.exit_code == 2
+    _one_error_line(again)
+    assert "exists" in again.stderr and out.read_bytes() == before
+
+
+def test_simulate_cli_bad_options(runner, tmp_path):
+    for extra in (["--criterion", "22"], [], ["--criterion", "21", "--alpha", "2"],
+                  ["--criterion", "21", "--kp", "abc"]):
+        result = runner.invoke(cli_main.cli, ["simulate", *extra, "--duration", "0.05",
+                                              "--out", str(tmp_path / "bad.nc")])
+        assert result.exit_code == 2, (extra, result.output)
+        _one_error_line(result)
+    assert not list(tmp_path.iterdir())
+
+
+def test_simulate_cli_stopped_run_exits_1(runner, tmp_path, monkeypatch):
+    import nmsim.simulation.api as api
+
+    stopped = synthetic(run_status="stopped at t = 1.0000 s: runaway joint")
+    monkeypatch.setattr(api, "simulate", lambda *a, **k: stopped)
+    out = tmp_path / "stopped.nc"
+    result = runner.invoke(cli_main.cli, ["simulate", "--criterion", "27", "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    assert "stopped early" in result.stderr and "runaway" in result.stderr
+    assert read_netcdf(out).attrs["run_status"].startswith("stopped")
+
+
+def test_reproduce_refuses_before_running(runner, tmp_path, monkeypatch):
+    import nmsim.simulation.api as api
+    from nmsim.reproduce import reproduce
+
+    def boom(*a, **k):
+        raise AssertionError("simulate must not run when a target exists")
+
+    monkeypatch.setattr(api, "simulate", boom)
+    write_netcdf(synthetic(), tmp_path / "c25.nc")
+    with pytest.raises(FileExistsError, match="c25.nc"):
+        reproduce(tmp_path, progress=False)
+    result = runner.invoke(cli_main.cli, ["reproduce", "--out", str(tmp_path), "--no-progress"])
+    assert result.exit_code == 2
+    _one_error_line(result)
+    with pytest.raises(TypeError, match="criterion"):
+        reproduce(tmp_path / "new", progress=False, criterion=20)
