@@ -16,6 +16,12 @@ clipped to ``[a_min, 1]``. The excitation ``u`` then comes from one of the modes
 - ``"inverse-activation"``: ``u`` is the constant excitation that brings the
   activation exactly to ``a_w`` by the end of the control step, inverting the
   exact solution of (1) over one step (clipped to ``[a_min, 1]``).
+
+Why ``"paper"`` fails with (1) in the plant: the stiff fiber keeps
+``ft ~ fp + a fl fo`` and the command differs from the current activation only by
+``a_w - a ~ 3 a |vbar_w| = 3 a ls kf (ft_d - ft) / (Kt fo lo)``; (1) turns that into
+``da/dt = (a_w - a)/tau_a``, so ``dft/dt ~ (3 a fl ls kf / (Kt lo tau_a)) (ft_d - ft)``,
+about 1.4 1/s for the paper's arm instead of kf = 10 1/s (docs/reproduction.md).
 """
 
 from __future__ import annotations
