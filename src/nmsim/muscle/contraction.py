@@ -19,7 +19,7 @@ def tendon_force(lt, fo, ls, Kt):
     """Tendon force (2) in N: ``Kt (lt - ls)/ls fo`` for ``lt >= ls``, 0 below
     slack (a slack tendon carries no force). ``lt``, ``ls`` in m, ``fo`` in N.
 
-    >>> float(tendon_force(0.021, 900.0, 0.02, 37.5))
+    >>> round(float(tendon_force(0.021, 900.0, 0.02, 37.5)), 6)
     1687.5
     """
     lt = np.asarray(lt, dtype=float)

@@ -100,7 +100,8 @@ def fv(vbar):
     (1.0, 1.8)
     """
     v = np.clip(np.asarray(vbar, dtype=float), V_MIN, V_MAX)
-    return 2.0 / (1.0 + np.exp(-FV_SLOPE * v))
+    # the upper plateau is FV_MAX exactly (the sigmoid at V_MAX is 1 ulp below it)
+    return np.where(v >= V_MAX, FV_MAX, 2.0 / (1.0 + np.exp(-FV_SLOPE * v)))
 
 
 def gcd(fv_star):
@@ -109,8 +110,8 @@ def gcd(fv_star):
     ``-(1/6) ln(2/fv* - 1)`` for ``fv* in [FV_MIN, FV_MAX]``, saturated to
     ``V_MIN`` below and ``V_MAX`` above (this also covers ``fv* <= 0``).
 
-    >>> float(gcd(1.0))
-    0.0
+    >>> float(gcd(1.0)) == 0.0
+    True
     """
     f = np.clip(np.asarray(fv_star, dtype=float), FV_MIN, FV_MAX)
     return -np.log(2.0 / f - 1.0) / FV_SLOPE

@@ -78,7 +78,9 @@ def dfp_s(L):
 @njit(cache=True, inline="always")
 def fv_s(v):
     """(5)."""
-    v = min(max(v, V_MIN), V_MAX)
+    if v >= V_MAX:
+        return FV_MAX
+    v = max(v, V_MIN)
     return 2.0 / (1.0 + math.exp(-FV_SLOPE * v))
 
 
