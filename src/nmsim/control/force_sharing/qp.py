@@ -36,10 +36,15 @@ monotone and piecewise linear with at most ``2 n`` breakpoints, so its root is
 found by evaluating the breakpoints and interpolating inside the bracketing
 piece.  On the final piece the full Newton step solves ``A x = b`` exactly on
 the identified free set, so the iteration stops when the residual is at
-roundoff: ``|F_j| <= 1e-13 (|b_j| + sum_k |A_jk x_k|)`` for every row ``j``.
+roundoff: ``|F_j| <= 1e-13 (|b_j| + sum_k |A_jk x_k|)`` for every row ``j``
+(or, when ill-conditioning puts the roundoff floor higher, ``|F_j| <= 1e-13`` of
+the scale that includes ``|A^T lambda|/(2w)`` of the free variables and
+``<= 1e-10 (|b_j| + sum_k |A_jk x_k|)``).
 If ``lambda`` grows so large that ``c + A^T lambda/(2w)`` loses 8 digits, or the
 iteration does not converge, ``b`` is on the edge of ``Z`` to roundoff and (for
-m = 2) the edge solution below is used instead when ``b`` is within 1e-12 of it.
+m = 2) the edge solution below is used instead: status ``QP_OPTIMAL`` when ``b``
+is within the feasibility tolerance of it, else ``QP_INFEASIBLE_FALLBACK``
+(possible only within 1e-12 of a sharp vertex of ``Z``).
 Typical iteration counts are 1-4 for the paper's problem.  The Newton solve
 supports any small ``m``; the infeasibility machinery below needs ``m <= 2``.
 
@@ -130,7 +135,9 @@ _MAX_ITER = 100
 """Newton iterations per solve; the paper's problems take 1-4."""
 _RES_RTOL = 1e-13
 """Converged when |A x - b|_j <= _RES_RTOL * (roundoff scale of row j) (about 450 eps)."""
-_RES_LOOSE = 1e-9
+_RES_FLOOR = 1e-10
+"""Also converged when |F_j| is below _RES_RTOL of its roundoff scale including |A^T lambda|/(2w) and below this."""
+_RES_LOOSE = 1e-10
 """If the line search stalls at roundoff, the iterate is accepted when the residual is below this."""
 _FEAS_RTOL = 1e-12
 """Relative tolerance of the zonotope feasibility test."""
@@ -275,15 +282,22 @@ def _core(w, c, lb, ub, Af, m, n, b, x, lam, ws, maxit):
         for j in range(m):
             r = -b[j]
             sc = abs(b[j])
+            scl = 0.0  # roundoff carried by free x_k = c_k + A^T lambda / (2 w_k)
             for k in range(n):
                 ajk = Af[j * n + k]
                 v = ajk * x[k]
                 r += v
                 sc += abs(v)
+                if lb[k] < u[k] and u[k] < ub[k]:
+                    e = 0.0
+                    for l2 in range(m):
+                        e += abs(Af[l2 * n + k] * lam[l2])
+                    scl += abs(ajk) * e / (2.0 * w[k])
             F[j] = r
-            if abs(r) > _RES_RTOL * sc:
+            ar = abs(r)
+            if ar > _RES_RTOL * sc and (ar > _RES_RTOL * (sc + scl) or ar > _RES_FLOOR * sc):
                 conv = False
-            if abs(r) > _RES_LOOSE * sc:
+            if ar > _RES_LOOSE * sc:
                 loose = False
         if conv:
             return _C_CONV, it
@@ -684,6 +698,9 @@ def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit):
                 r1 += Af[n + k] * x_out[k]
             if np.hypot(r0, r1) <= _FEAS_RTOL * _scale2(lb, ub, Af, n, b):
                 return QP_OPTIMAL, it
+            # b passed every facet test by < _FEAS_RTOL yet is farther than that
+            # from Z (a sharp vertex): honest answer is the flagged fallback
+            return QP_INFEASIBLE_FALLBACK, it
         for k in range(n):
             x_out[k] = xkeep[k]
     return QP_MAX_ITER, it
