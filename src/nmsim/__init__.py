@@ -11,5 +11,6 @@ __version__ = "0.1.0"
 from nmsim.errors import ModelFileError, NmsimError  # noqa: E402
 from nmsim.models import Model, load_model  # noqa: E402
 from nmsim.simulation.api import simulate  # noqa: E402
+from nmsim.simulation.batch import simulate_batch  # noqa: E402
 
-__all__ = ["Model", "ModelFileError", "NmsimError", "load_model", "simulate", "__version__"]
+__all__ = ["Model", "ModelFileError", "NmsimError", "load_model", "simulate", "simulate_batch", "__version__"]

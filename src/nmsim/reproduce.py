@@ -90,6 +90,23 @@ def reproduce(out_dir, *, force=False, progress=True, model="rengifo2010", **sim
     if fixed:
         raise TypeError(f"reproduce() fixes {', '.join(fixed)} (the paper's scenario); "
                         "use nmsim.simulate for other values")
+    # validate every option before creating anything (a typo costs nothing)
+    import inspect
+
+    from nmsim.models.loader import load_model
+    from nmsim.simulation.api import BACKENDS, simulate as _simulate
+    from nmsim.simulation.settings import make_settings
+
+    allowed = set(inspect.signature(_simulate).parameters) - {"model", "progress", *_FIXED}
+    unknown = sorted(set(simulate_options) - allowed)
+    if unknown:
+        raise TypeError(f"reproduce() got unexpected keyword argument(s) {', '.join(map(repr, unknown))}")
+    opts = dict(simulate_options)
+    backend = opts.pop("backend", "compiled")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    model = load_model(model)
+    make_settings(model.n_joints, criterion=27, tm=TM, duration=DURATION, **opts)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"{out} exists and is not a directory")

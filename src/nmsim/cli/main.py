@@ -23,8 +23,10 @@ class _Group(click.Group):
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
-        except (NmsimError, ValueError, TypeError, FileNotFoundError, FileExistsError,
-                IsADirectoryError, PermissionError) as exc:
+        except click.UsageError as exc:   # unknown command, missing argument...: one line too
+            click.echo(f"nmsim: error: {' '.join(exc.format_message().split())}", err=True)
+            ctx.exit(EXIT_USAGE)
+        except (NmsimError, ValueError, TypeError, OSError) as exc:
             click.echo(f"nmsim: error: {exc}", err=True)
             ctx.exit(EXIT_USAGE)
 

@@ -8,6 +8,7 @@ accelerations (rad/s^2), each of shape ``(len(t), n_joints)``.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,10 +39,15 @@ class PaperTrajectory:
     q1_d: float = 0.0
 
     def __post_init__(self):
-        if not (isinstance(self.tm, (int, float)) and math.isfinite(self.tm) and self.tm > 0):
+        for name in ("tm", "qf", "q1_d"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                raise TypeError(f"{name} must be a number, got {type(v).__name__} {v!r}")
+        if not (math.isfinite(self.tm) and self.tm > 0):
             raise ValueError(f"tm must be a finite number > 0 (s), got {self.tm!r}")
-        if not math.isfinite(self.qf) or not math.isfinite(self.q1_d):
-            raise ValueError("qf and q1_d must be finite (rad)")
+        for name in ("qf", "q1_d"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite (rad), got {getattr(self, name)!r}")
 
     n_joints = 2
 
@@ -66,6 +72,20 @@ class PaperTrajectory:
         return {"kind": "rengifo2010-(16)", "tm": self.tm, "qf": self.qf, "q1_d": self.q1_d}
 
 
+def _float_array(name, value):
+    """``value`` as a float array; a non-numeric input names the argument."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"trajectory {name} must be numbers, got {type(value).__name__} "
+                        f"{_short_repr(value)}") from None
+
+
+def _short_repr(value, limit=60):
+    r = repr(value)
+    return r if len(r) <= limit else r[:limit - 3] + "..."
+
+
 class SampledTrajectory:
     """A desired trajectory from samples ``time`` (s, strictly increasing) and
     ``q`` (rad, shape ``(len(time), n_joints)``), differentiated smoothly by a
@@ -80,16 +100,19 @@ class SampledTrajectory:
     """
 
     def __init__(self, time, q):
-        time = np.asarray(time, dtype=float)
-        q = np.asarray(q, dtype=float)
+        time = _float_array("time", time)
+        q = _float_array("q", q)
         if time.ndim != 1:
             raise ValueError(f"trajectory time must be 1-D, got shape {time.shape}")
         if time.size < 6:
             raise ValueError(f"trajectory needs at least 6 samples for a quintic spline, got {time.size}")
         if q.ndim != 2 or q.shape[0] != time.size:
             raise ValueError(f"trajectory q must have shape (len(time), n_joints) = ({time.size}, n), got {q.shape}")
-        if not (np.all(np.isfinite(time)) and np.all(np.isfinite(q))):
-            raise ValueError("trajectory time and q must be finite (no NaN or inf)")
+        for name, v in (("time", time), ("q", q)):
+            if not np.all(np.isfinite(v)):
+                idx = tuple(int(i) for i in np.argwhere(~np.isfinite(v))[0])
+                where = ", ".join(map(str, idx))
+                raise ValueError(f"trajectory {name} must be finite (no NaN or inf), got {name}[{where}] = {v[idx]}")
         if np.any(np.diff(time) <= 0):
             k = int(np.argmax(np.diff(time) <= 0))
             raise ValueError(f"trajectory time must be strictly increasing; time[{k + 1}] = {time[k + 1]} <= time[{k}] = {time[k]}")

@@ -70,6 +70,12 @@ def write_netcdf(ds: xr.Dataset, path, *, force: bool = False) -> Path:
     """Write ``ds`` to NetCDF (h5netcdf) atomically: to a temporary file in the
     same folder, then renamed. Refuses to overwrite an existing file unless
     ``force=True`` (raises ``FileExistsError``)."""
+    if not isinstance(ds, xr.Dataset):
+        raise TypeError(f"ds must be an xarray.Dataset (a result of nmsim.simulate), got {type(ds).__name__}")
+    if not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__} {path!r}")
+    if not isinstance(force, bool):
+        raise TypeError(f"force must be True or False, got {force!r}")
     path = Path(path)
     if path.exists() and not force:
         raise FileExistsError(f"{path} exists; pass force=True (CLI: --force) to overwrite it")
@@ -89,6 +95,15 @@ def write_netcdf(ds: xr.Dataset, path, *, force: bool = False) -> Path:
 
 
 def read_netcdf(path) -> xr.Dataset:
-    """Open a result file written by :func:`write_netcdf` (loaded into memory)."""
-    with xr.open_dataset(path, engine="h5netcdf") as ds:
-        return ds.load()
+    """Open a result file written by :func:`write_netcdf` (loaded into memory).
+    A missing file raises ``FileNotFoundError``, a file that is not NetCDF/HDF5
+    ``OSError``; both messages name the file."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__} {path!r}")
+    if not Path(path).exists():
+        raise FileNotFoundError(f"{os.fspath(path)}: no such file")
+    try:
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            return ds.load()
+    except OSError as exc:
+        raise OSError(f"{os.fspath(path)}: cannot read as NetCDF: {' '.join(str(exc).split())}") from None

@@ -40,6 +40,12 @@ def _positive(name, value):
 
 
 def _gains(name, value, n):
+    if isinstance(value, (str, bytes, bool)) or value is None:
+        raise TypeError(f"{name} must be a number or {n} numbers (one per joint), got {type(value).__name__} {value!r}")
+    try:
+        np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number or {n} numbers (one per joint), got {type(value).__name__} {value!r}") from None
     arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)) if np.ndim(value) == 0 else np.asarray(value, dtype=float)
     if arr.shape != (n,):
         raise ValueError(f"{name} must be a number or {n} numbers (one per joint), got {value!r}")
