@@ -110,13 +110,15 @@ def fiber_velocity_s(L, a, lmt, fo, lo, ls, kt):
 
 
 @njit(cache=True)
-def fiber_backward_euler_s(L0, a, lmt, h, fo, lo, ls, kt):
-    """Backward Euler on (10) for one muscle; returns (L, capped). Same
-    iteration as the reference ``fiber_backward_euler``."""
+def fiber_backward_euler_s(L0, a, lmt, h, fo, lo, ls, kt, v_guess):
+    """Backward Euler on (10) for one muscle, Newton started from
+    ``L0 + h v_guess``; returns (L, capped). Same iteration as the reference
+    ``fiber_backward_euler``."""
     lo_b = L0 + h * V_MIN
     hi_b = L0 + h * V_MAX
-    v0, _ = fiber_velocity_s(L0, a, lmt, fo, lo, ls, kt)
-    L = min(max(L0 + h * v0, lo_b), hi_b)
+    if math.isnan(v_guess):
+        v_guess, _ = fiber_velocity_s(L0, a, lmt, fo, lo, ls, kt)
+    L = min(max(L0 + h * v_guess, lo_b), hi_b)
     for _ in range(FIBER_MAX_ITER):
         v, dv = fiber_velocity_s(L, a, lmt, fo, lo, ls, kt)
         g = L - L0 - h * v
@@ -200,6 +202,7 @@ def closed_loop_kernel(mus, sk, R, ctrl, qdes, qddes, qdddes, q_init, a_init, lb
     fbmax = np.empty(nm)
     fdes = np.empty(nm)
     terms = np.empty(7)
+    vguess = np.empty(nm)
     q0, q1 = q_init[0], q_init[1]
     qd0, qd1 = 0.0, 0.0
     qr0, qr1 = sk[QR0], sk[QR1]
@@ -322,6 +325,8 @@ def closed_loop_kernel(mus, sk, R, ctrl, qdes, qddes, qdddes, q_init, a_init, lb
             break
         # ---- integrate one control step with u held
         carry = 0
+        for i in range(nm):
+            vguess[i] = np.nan       # first substep: explicit-Euler predictor
         for _ in range(nsub):
             for i in range(nm):
                 tau = mus[i, TAU_A] if u[i] >= a[i] else mus[i, TAU_D]
@@ -347,7 +352,9 @@ def closed_loop_kernel(mus, sk, R, ctrl, qdes, qddes, qdddes, q_init, a_init, lb
             for i in range(nm):
                 fo, lo, ls, kt = mus[i, FO], mus[i, LO], mus[i, LS], mus[i, KT]
                 lm = mus[i, LMT_REST] - (R[0, i] * (q0 - qr0) + R[1, i] * (q1 - qr1))
-                L[i], capped = fiber_backward_euler_s(L[i], a[i], lm, h, fo, lo, ls, kt)
+                L0 = L[i]
+                L[i], capped = fiber_backward_euler_s(L0, a[i], lm, h, fo, lo, ls, kt, vguess[i])
+                vguess[i] = (L[i] - L0) / h   # next substep starts from this velocity
                 if capped:
                     carry |= _F_NEWTON
     return n_saved, 0, -1

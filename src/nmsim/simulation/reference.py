@@ -47,17 +47,22 @@ VARIABLES = ("q", "qdot", "q_des", "qdot_des", "torque_des", "torque", "force_de
              "fiber_velocity_norm", "lmt")
 
 
-def fiber_backward_euler(lbar0, a, lmt, h, fo, lo, ls, Kt):
+def fiber_backward_euler(lbar0, a, lmt, h, fo, lo, ls, Kt, v_guess=None):
     """One backward-Euler step of the contraction dynamics (10) over ``h`` s.
 
-    Solves ``L = lbar0 + h gcd(L, a, lmt)`` per muscle. The root lies in
-    ``lbar0 + h [V_MIN, V_MAX]`` because ``gcd`` is bounded; Newton steps that
-    leave the current bracket are replaced by bisection. Returns ``(L, capped)``
-    with ``capped`` True where the iteration cap was reached.
+    Solves ``L = lbar0 + h gcd(L, a, lmt)`` per muscle, Newton started from
+    ``lbar0 + h v_guess`` (default: the explicit-Euler predictor; the
+    integrator passes the previous substep's velocity, which saves one
+    evaluation of (10) per solve). The root lies in ``lbar0 + h [V_MIN, V_MAX]``
+    because ``gcd`` is bounded; Newton steps that leave the current bracket are
+    replaced by bisection. Returns ``(L, capped)`` with ``capped`` True where the
+    iteration cap was reached.
     """
     lo_b = lbar0 + h * V_MIN
     hi_b = lbar0 + h * V_MAX
-    L = np.clip(lbar0 + h * fiber_velocity(lbar0, a, lmt, fo, lo, ls, Kt), lo_b, hi_b)
+    if v_guess is None:
+        v_guess = fiber_velocity(lbar0, a, lmt, fo, lo, ls, Kt)
+    L = np.clip(lbar0 + h * v_guess, lo_b, hi_b)
     active = np.ones(L.shape, dtype=bool)
     for _ in range(FIBER_MAX_ITER):
         g = L - lbar0 - h * fiber_velocity(L, a, lmt, fo, lo, ls, Kt)
@@ -177,13 +182,16 @@ def integrate_control_step(model, settings, q, qd, a, lbar, u):
     h = settings.dt
     fo, lo, ls, Kt = model.fo, model.lo, model.ls, model.Kt
     flags = 0
+    v_guess = None
     for _ in range(settings.substeps):
         a = activation_step(u, a, h, model.tau_a, model.tau_d)
         force = output_force(lbar, musculotendon_length(model, q), fo, lo, ls, Kt)
         qdd = forward_dynamics(model, q, qd, model.moment_arms @ force)
         qd = qd + h * qdd
         q = q + h * qd
-        lbar, capped = fiber_backward_euler(lbar, a, musculotendon_length(model, q), h, fo, lo, ls, Kt)
+        lbar0 = lbar
+        lbar, capped = fiber_backward_euler(lbar0, a, musculotendon_length(model, q), h, fo, lo, ls, Kt, v_guess)
+        v_guess = (lbar - lbar0) / h
         if capped.any():
             flags |= st.FLAG_FIBER_NEWTON
     return q, qd, a, lbar, flags
