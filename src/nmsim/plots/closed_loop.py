@@ -25,6 +25,8 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib import rc_context  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+
+from nmsim.plots.style import DPI, FONT_SIZE, save_figure  # noqa: E402,F401
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
@@ -32,10 +34,6 @@ from nmsim.analysis.summary import muscle_fo, out_of_envelope_windows  # noqa: E
 
 __all__ = ["force_figure", "activation_figure", "tracking_error_figure", "muscle_fo"]
 
-#: Resolution of every PNG (dots per inch).
-DPI = 200
-#: Base font size, pt.
-FONT_SIZE = 11
 #: Panels of the 3 x 2 muscle grids, in model order row by row (m1 m2 / m3 m4 / m5 m6).
 GRID = (3, 2)
 #: Shading of the windows where force_des > force_max (red) and < force_min (blue).
@@ -59,14 +57,6 @@ _RC = {
     "axes.spines.top": False,
     "axes.spines.right": False,
 }
-
-
-def _save(fig: Figure, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    fig.clf()
-    return path
 
 
 def _time(ds) -> np.ndarray:
@@ -161,7 +151,7 @@ def force_figure(ds, path, title=None, *, fo=None, tol_fraction=1e-6) -> Path:
                    handlelength=2.4, columnspacing=1.2)
         if title:
             fig.suptitle(title)
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 def activation_figure(ds_a, ds_b, path, labels=("criterion (21)", "criterion (27)"),
@@ -189,7 +179,7 @@ def activation_figure(ds_a, ds_b, path, labels=("criterion (21)", "criterion (27
                    handlelength=2.4, columnspacing=1.6)
         if title:
             fig.suptitle(title)
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 def _joint(ds, name: str, fallback: int) -> int:
@@ -233,4 +223,4 @@ def tracking_error_figure(ds_a, ds_b, path, labels=("criterion (21)", "criterion
         ax.legend(handles=handles, loc="best", frameon=False)
         if title:
             fig.suptitle(title)
-        return _save(fig, path)
+        return save_figure(fig, path)

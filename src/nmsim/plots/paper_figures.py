@@ -20,15 +20,13 @@ import numpy as np  # noqa: E402
 from matplotlib import cm  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from nmsim.plots.style import DPI, FONT_SIZE, save_figure  # noqa: E402,F401
+
 from nmsim.muscle.curves import A_MIN, FV_MAX, FV_MIN, V_MAX, V_MIN, fl, fv  # noqa: E402
 from nmsim.muscle.envelope import force_envelope  # noqa: E402
 
 __all__ = ["figure3", "figure5", "figure6", "write_paper_figures", "FIGURE_FILES"]
 
-#: Resolution of every PNG (dots per inch).
-DPI = 200
-#: Base font size, pt.
-FONT_SIZE = 11
 #: Grid of Figs. 5-6: lbar in [0.5, 1.5], vbar in [-1, 0.5], 61 x 61 points (paper's axes).
 LBAR_RANGE, VBAR_RANGE, N_GRID = (0.5, 1.5), (-1.0, 0.5), 61
 #: View of the surfaces (deg), close to the paper's: vbar axis on the left, lbar on the right.
@@ -48,14 +46,6 @@ _RC = {
     "legend.fontsize": FONT_SIZE - 1,
     "mathtext.fontset": "dejavusans",
 }
-
-
-def _save(fig: Figure, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    fig.clf()
-    return path
 
 
 def figure3(path) -> Path:
@@ -95,7 +85,7 @@ def figure3(path) -> Path:
         ax_v.grid(alpha=0.3)
 
         fig.suptitle(f"{_CITE}, Fig. 3: active force-length and force-velocity relations")
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 def _envelope_surface(path, which: str) -> Path:
@@ -136,7 +126,7 @@ def _envelope_surface(path, which: str) -> Path:
         fig.text(0.46, 0.94, title, ha="center", va="center", fontsize=FONT_SIZE + 1)
         fig.text(0.46, 0.90, label + ", eq. (12)", ha="center", va="center",
                  fontsize=FONT_SIZE - 1, color="0.25")
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 def figure5(path) -> Path:
