@@ -8,7 +8,7 @@ import nmsim
 from nmsim.analysis.summary import summarize, window_overlap
 from nmsim.io.dataset import VARIABLE_META
 from nmsim.simulation.reference import integrate_control_step_radau, run_reference
-from nmsim.simulation.settings import make_settings
+from nmsim.simulation.settings import SUBSTEPS_DEFAULT, make_settings
 
 FLOAT_VARS = [k for k in VARIABLE_META if k not in ("qp_status", "step_flags")]
 
@@ -84,17 +84,18 @@ def test_lie_split_converges_to_stiff_radau_reference(model):
 
 @pytest.fixture(scope="module")
 def paper_runs(model):
+    # the built-in step (SUBSTEPS_DEFAULT substeps per control step) and half of it
     return {sub: {c: nmsim.simulate(model, criterion=c, duration=5.0, substeps=sub) for c in (21, 27)}
-            for sub in (10, 20)}
+            for sub in (SUBSTEPS_DEFAULT, 2 * SUBSTEPS_DEFAULT)}
 
 
 def test_halving_the_step_changes_little(paper_runs):
     for crit in (21, 27):
-        a = summarize(paper_runs[10][crit])["peak_elbow_error_deg"]
-        b = summarize(paper_runs[20][crit])["peak_elbow_error_deg"]
+        a = summarize(paper_runs[SUBSTEPS_DEFAULT][crit])["peak_elbow_error_deg"]
+        b = summarize(paper_runs[2 * SUBSTEPS_DEFAULT][crit])["peak_elbow_error_deg"]
         assert abs(a - b) / b < 0.01, (crit, a, b)
-    w10 = summarize(paper_runs[10][21])["envelope_windows"]["m3_elbow_flexor"]["above_max"]
-    w20 = summarize(paper_runs[20][21])["envelope_windows"]["m3_elbow_flexor"]["above_max"]
+    w10 = summarize(paper_runs[SUBSTEPS_DEFAULT][21])["envelope_windows"]["m3_elbow_flexor"]["above_max"]
+    w20 = summarize(paper_runs[2 * SUBSTEPS_DEFAULT][21])["envelope_windows"]["m3_elbow_flexor"]["above_max"]
     assert len(w10) == len(w20) == 1
     assert abs(w10[0][0] - w20[0][0]) < 0.005 and abs(w10[0][1] - w20[0][1]) < 0.005
 
@@ -102,8 +103,8 @@ def test_halving_the_step_changes_little(paper_runs):
 def test_reproduced_numbers_are_pinned(paper_runs):
     """Regression pins of docs/reproduction.md (built-in model and settings).
     The paper's claims these support or refute are discussed there."""
-    s21 = summarize(paper_runs[10][21])
-    s27 = summarize(paper_runs[10][27])
+    s21 = summarize(paper_runs[SUBSTEPS_DEFAULT][21])
+    s27 = summarize(paper_runs[SUBSTEPS_DEFAULT][27])
     # (21): m3 alone exceeds its maximal force, in one window matching [1.3, 2.1] s
     over = {m: w["above_max"] for m, w in s21["envelope_windows"].items() if w["above_max"]}
     assert list(over) == ["m3_elbow_flexor"]
@@ -111,7 +112,7 @@ def test_reproduced_numbers_are_pinned(paper_runs):
     assert start == pytest.approx(1.304, abs=0.01) and end == pytest.approx(2.036, abs=0.01)
     ov, un = window_overlap(over["m3_elbow_flexor"], (1.3, 2.1))
     assert ov / un >= 0.5
-    ds = paper_runs[10][21]
+    ds = paper_runs[SUBSTEPS_DEFAULT][21]
     inside = (ds.time >= start) & (ds.time <= end)
     assert float(ds.activation.sel(muscle="m3_elbow_flexor").where(inside).max()) >= 0.99
     assert s21["peak_elbow_error_deg"] == pytest.approx(6.80, abs=0.05)

@@ -505,11 +505,16 @@ def test_fault_fiber_collapse_stops_at_t0():
 KT2 = MODEL.replace(Kt=2.0)
 
 
+#: The rupture scenarios pin their integration step (h = 0.1 ms): the tick at which
+#: a non-physical Kt = 2 tendon passes 1.1 ls moves by a millisecond with h.
+RUPTURE_SUBSTEPS = 10
+
+
 @pytest.mark.parametrize("backend", ["compiled", "reference"])
 def test_fault_tendon_rupture_mid_run(backend):
     """Kt = 2 and the fast motion tm = 0.3 s: a tendon passes 1.1 ls at
     t = 0.054 s; the 54 ticks before are kept and finite; both backends agree."""
-    ds = nmsim.simulate(KT2, criterion=20, tm=0.3, duration=0.1, backend=backend)
+    ds = nmsim.simulate(KT2, criterion=20, tm=0.3, duration=0.1, substeps=RUPTURE_SUBSTEPS, backend=backend)
     _assert_stopped_cleanly(ds, 0.054, 55, st.FLAG_TENDON_RUPTURE)
     lt = ds.lmt.values[-1] - ds.fiber_length_norm.values[-1] * KT2.lo
     assert np.any(lt > 1.1 * KT2.ls)
@@ -525,7 +530,7 @@ def test_fault_tendon_rupture_at_rest():
 
 def test_fault_stop_tick_kept_when_decimating():
     """save_every = 10: the stop tick (0.054 s, off the saved grid) is kept."""
-    ds = nmsim.simulate(KT2, criterion=20, tm=0.3, duration=0.1, save_every=10)
+    ds = nmsim.simulate(KT2, criterion=20, tm=0.3, duration=0.1, substeps=RUPTURE_SUBSTEPS, save_every=10)
     assert ds.time.values[:-1] == pytest.approx([0.0, 0.01, 0.02, 0.03, 0.04, 0.05])
     assert float(ds.time[-1]) == pytest.approx(0.054)
     assert ds.attrs["run_status"].startswith("stopped at t = 0.0540 s")
@@ -604,7 +609,7 @@ def test_cli_faulting_run_writes_file_and_exits_1(capsys, tmp_path):
     model.write_text(model_to_toml(KT2))
     out = tmp_path / "f.nc"
     rc, stdout, err = _cli(capsys, "simulate", "--model", model, "--criterion", "20", "--tm", "0.3",
-                           "--duration", "0.1", "--out", out)
+                           "--duration", "0.1", "--substeps", str(RUPTURE_SUBSTEPS), "--out", out)
     assert rc == 1
     assert "Traceback" not in err
     assert "run status: stopped at t = 0.0540 s: tendon past rupture" in stdout

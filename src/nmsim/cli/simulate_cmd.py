@@ -71,13 +71,15 @@ def _deg(x) -> str:
 @click.option("--inner-loop", type=click.Choice(INNER_MODES), default=None,
               help="Inner force loop: the paper's u = a, or inverting the activation dynamics.")
 @click.option("--save-every", type=int, default=1, show_default=True, help="Keep every n-th control tick.")
+@click.option("--substeps", type=int, default=None,
+              help="Integration steps per 1-kHz control step (default 5, i.e. h = 0.2 ms).")
 @click.option("--backend", type=click.Choice(BACKENDS), default="compiled", show_default=True)
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
               metavar="FILE.nc", help="Result file (NetCDF), written atomically.")
 @click.option("--force", is_flag=True, help="Overwrite FILE.nc if it exists.")
 @click.pass_context
 def simulate_cmd(ctx, model, criterion, alpha, tm, duration, kp, kd, inner_loop, save_every,
-                 backend, out, force):
+                 substeps, backend, out, force):
     """Run one closed loop of Rengifo et al. (2010) and write it to FILE.nc."""
     from nmsim.analysis.summary import summarize
     from nmsim.io.dataset import write_netcdf
@@ -87,7 +89,8 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, duration, kp, kd, inner_loop,
         _fail(f"{out} exists; pass --force to overwrite it")
     if out.is_dir():
         _fail(f"{out} is a directory")
-    options = {"kp": _gains("--kp", kp), "kd": _gains("--kd", kd), "inner_loop": inner_loop}
+    options = {"kp": _gains("--kp", kp), "kd": _gains("--kd", kd), "inner_loop": inner_loop,
+               "substeps": substeps}
     options = {k: v for k, v in options.items() if v is not None}
     try:
         ds = simulate(model, criterion=int(criterion), alpha=alpha, tm=tm, duration=duration,

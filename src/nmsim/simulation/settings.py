@@ -23,8 +23,8 @@ KD_DEFAULT = (80.0, 80.0)
 INNER_DEFAULT = "inverse-activation"
 #: Controller rate, Hz (sample and hold).
 CONTROL_RATE_DEFAULT = 1000.0
-#: Integration substeps per control step (h = 0.1 ms at 1 kHz; convergence in docs/reproduction.md).
-SUBSTEPS_DEFAULT = 10
+#: Integration substeps per control step (h = 0.2 ms at 1 kHz; convergence table in docs/reproduction.md).
+SUBSTEPS_DEFAULT = 5
 INTEGRATOR = "lie-split: exact activation (1), semi-implicit Euler skeleton (13), backward-Euler fiber (10) by safeguarded Newton"
 #: Runaway limits: a run stops when |q| or |qd| exceeds these (rad, rad/s).
 Q_LIMIT = 4.0 * math.pi
