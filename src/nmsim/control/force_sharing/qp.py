@@ -462,12 +462,14 @@ def _scale2(lb, ub, Af, n, b):
 
 
 @njit(cache=True, error_model="numpy")
-def _feasible2(lb, ub, Af, n, b):
-    """Exact zonotope test b in {A x : lb <= x <= ub} for m = 2 (tolerance _FEAS_RTOL)."""
+def _feasible2(lb, ub, Af, n, b, nrm):
+    """Exact zonotope test b in {A x : lb <= x <= ub} for m = 2 (tolerance _FEAS_RTOL).
+    ``nrm`` (length n) is scratch: it receives the column norms, computed once."""
     kmax = -1
     nmax = 0.0
     for k in range(n):
         nk = np.hypot(Af[k], Af[n + k])
+        nrm[k] = nk
         if nk > nmax:
             nmax = nk
             kmax = k
@@ -476,7 +478,7 @@ def _feasible2(lb, ub, Af, n, b):
     tol = _FEAS_RTOL * _scale2(lb, ub, Af, n, b)
     for jj in range(n + 1):
         j = jj if jj < n else kmax
-        nj = np.hypot(Af[j], Af[n + j])
+        nj = nrm[j]
         if nj == 0.0:
             continue
         if jj < n:  # normal of the edges parallel to column j
@@ -496,7 +498,7 @@ def _feasible2(lb, ub, Af, n, b):
                 a0 = Af[k]
                 a1 = Af[n + k]
                 sk = d0 * a0 + d1 * a1
-                tiny = _PAR_RTOL * np.hypot(a0, a1)
+                tiny = _PAR_RTOL * nrm[k]
                 if sk > tiny:
                     if ub[k] == np.inf:
                         infinite = True
@@ -675,7 +677,7 @@ def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit):
         st, it = _solve_1row(w, c, lb, ub, Af, n, beta, x_out, lam, ws, maxit, True)
         return st, it
     if m == 2:
-        if not _feasible2(lb, ub, Af, n, b):
+        if not _feasible2(lb, ub, Af, n, b, srow):  # srow: scratch until the fallback
             st, it = _fallback2(w, c, lb, ub, Af, n, b, x_out, sublb, subub, srow, beta, lam1, ws, maxit)
             if st == QP_MAX_ITER:
                 return QP_MAX_ITER, it
