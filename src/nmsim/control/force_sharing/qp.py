@@ -50,6 +50,10 @@ supports any small ``m``; the infeasibility machinery below needs ``m <= 2``.
 
 Feasibility (exact, ``m <= 2``)
 -------------------------------
+The Newton solve runs first: a converged iterate is a box-feasible ``x`` with
+``A x = b`` to the residual tolerance above, which certifies feasibility, so the
+test below runs only when the Newton solve fails (it is then what tells an
+infeasible ``b`` from one on the edge of ``Z``).
 The achievable torques ``Z = {A x : lb <= x <= ub}`` form an interval (m = 1)
 or a zonotope, i.e. a convex polygon (m = 2).  ``b`` is feasible iff for every
 facet normal ``d`` (unit vector perpendicular to a column ``a_k``, both signs)
@@ -676,16 +680,17 @@ def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit):
         beta[0] = b[0]
         st, it = _solve_1row(w, c, lb, ub, Af, n, beta, x_out, lam, ws, maxit, True)
         return st, it
-    if m == 2:
-        if not _feasible2(lb, ub, Af, n, b, srow):  # srow: scratch until the fallback
-            st, it = _fallback2(w, c, lb, ub, Af, n, b, x_out, sublb, subub, srow, beta, lam1, ws, maxit)
-            if st == QP_MAX_ITER:
-                return QP_MAX_ITER, it
-            return QP_INFEASIBLE_FALLBACK, it
+    # A converged dual iterate is a box-feasible x with A x = b: that certifies
+    # feasibility, so the exact zonotope test runs only when the dual fails.
     code, it = _core(w, c, lb, ub, Af, m, n, b, x_out, lam, ws, maxit)
     if code == _C_CONV:
         return QP_OPTIMAL, it
     if m == 2:
+        if not _feasible2(lb, ub, Af, n, b, srow):  # srow: scratch until the fallback
+            st, it2 = _fallback2(w, c, lb, ub, Af, n, b, x_out, sublb, subub, srow, beta, lam1, ws, maxit)
+            if st == QP_MAX_ITER:
+                return QP_MAX_ITER, it + it2
+            return QP_INFEASIBLE_FALLBACK, it + it2
         # b passed the feasibility test but the dual diverges or stalls: b is on
         # the edge of Z.  The edge solution is exact if b is within tolerance of it.
         for k in range(n):
