@@ -8,6 +8,10 @@ quadratic program.
 
 __version__ = "0.1.0"
 
+from nmsim import _jit_cache  # noqa: E402
+
+_jit_cache.configure()  # before any compiled module is imported
+
 from nmsim.errors import ModelFileError, NmsimError  # noqa: E402
 from nmsim.models import Model, load_model  # noqa: E402
 from nmsim.simulation.api import simulate  # noqa: E402
