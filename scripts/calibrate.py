@@ -11,7 +11,6 @@ a kp x kd grid, and writes ``docs/reproduction_sweeps.json`` plus figures under
 from __future__ import annotations
 
 import json
-import math
 import sys
 from pathlib import Path
 

@@ -74,7 +74,7 @@ def kkt_violation(w, c, lb, ub, A, b, x):
     gs = np.abs(g) + 2.0 * w * xs
     atl = x - lb <= TOL * xs
     atu = ub - x <= TOL * xs
-    rows, rhs, kinds = [], [], []
+    rows, rhs = [], []
     for i in range(n):
         a, gi = A[:, i] / gs[i], g[i] / gs[i]
         if not atl[i]:  # need r_i <= s

@@ -22,7 +22,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from nmsim.plots.style import DPI, FONT_SIZE, save_figure  # noqa: E402,F401
 
-from nmsim.muscle.curves import A_MIN, FV_MAX, FV_MIN, V_MAX, V_MIN, fl, fv  # noqa: E402
+from nmsim.muscle.curves import FV_MAX, FV_MIN, V_MAX, V_MIN, fl, fv  # noqa: E402
 from nmsim.muscle.envelope import force_envelope  # noqa: E402
 
 __all__ = ["figure3", "figure5", "figure6", "write_paper_figures", "FIGURE_FILES"]
