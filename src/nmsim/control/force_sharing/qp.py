@@ -465,6 +465,20 @@ def _scale2(lb, ub, Af, n, b):
     return sc
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _side(d0, d1, a0, a1, norm):
+    """Which way column ``a = (a0, a1)`` (length ``norm``) points across a face
+    with normal ``d``: +1 (out, the variable sits at its upper bound on that face),
+    -1 (in, lower bound), 0 (parallel to the face, within _PAR_RTOL)."""
+    sk = d0 * a0 + d1 * a1
+    tiny = _PAR_RTOL * norm
+    if sk > tiny:
+        return 1
+    if sk < -tiny:
+        return -1
+    return 0
+
+
 @njit(cache=True, error_model="numpy")
 def _feasible2(lb, ub, Af, n, b, nrm):
     """Exact zonotope test b in {A x : lb <= x <= ub} for m = 2 (tolerance _FEAS_RTOL).
@@ -502,13 +516,13 @@ def _feasible2(lb, ub, Af, n, b, nrm):
                 a0 = Af[k]
                 a1 = Af[n + k]
                 sk = d0 * a0 + d1 * a1
-                tiny = _PAR_RTOL * nrm[k]
-                if sk > tiny:
+                side = _side(d0, d1, a0, a1, nrm[k])
+                if side > 0:
                     if ub[k] == np.inf:
                         infinite = True
                         break
                     h += sk * ub[k]
-                elif sk < -tiny:
+                elif side < 0:
                     if lb[k] == -np.inf:
                         infinite = True
                         break
@@ -556,13 +570,12 @@ def _fallback2(w, c, lb, ub, Af, n, b, x, sublb, subub, srow, beta, lam1, ws, ma
             for k in range(n):
                 a0 = Af[k]
                 a1 = Af[n + k]
-                sk = d0 * a0 + d1 * a1
-                tiny = _PAR_RTOL * np.hypot(a0, a1)
-                if sk > tiny:
+                side = _side(d0, d1, a0, a1, np.hypot(a0, a1))
+                if side > 0:
                     v = _capped(ub[k])
                     p0 += a0 * v
                     p1 += a1 * v
-                elif sk < -tiny:
+                elif side < 0:
                     v = _capped(lb[k])
                     p0 += a0 * v
                     p1 += a1 * v
@@ -602,14 +615,13 @@ def _fallback2(w, c, lb, ub, Af, n, b, x, sublb, subub, srow, beta, lam1, ws, ma
     for k in range(n):
         a0 = Af[k]
         a1 = Af[n + k]
-        sk = d0 * a0 + d1 * a1
-        tiny = _PAR_RTOL * np.hypot(a0, a1)
-        if sk > tiny:
+        side = _side(d0, d1, a0, a1, np.hypot(a0, a1))
+        if side > 0:
             v = _capped(ub[k])
             sublb[k] = v
             subub[k] = v
             srow[k] = 0.0
-        elif sk < -tiny:
+        elif side < 0:
             v = _capped(lb[k])
             sublb[k] = v
             subub[k] = v
