@@ -185,6 +185,19 @@ def support_point(A, lb, ub, d):
     return np.where(s > 0, ub, lb)
 
 
+
+def random_support_point(rng, A, lb, ub, tries=100):
+    """A random unit direction d and the box corner whose image A x is Z's support
+    point in that direction (``(d, None)`` if every try hit an unbounded direction)."""
+    for _ in range(tries):
+        d = rng.normal(size=2)
+        d /= np.linalg.norm(d)
+        xs = support_point(A, lb, ub, d)
+        if xs is not None:
+            return d, xs
+    return d, None
+
+
 def random_instance(rng, i):
     """Cycle through A type, b type (inside / 1e-8 from the edge / many active)."""
     A = paper_A(rng) if i % 2 == 0 else dense_A(rng)
@@ -198,13 +211,8 @@ def random_instance(rng, i):
         lo_side = rng.random(n) < 0.5
         c = np.where(lo_side, lb - rng.uniform(0, 1, n), ubf + rng.uniform(0, 1, n))
     if kind == 1:  # boundary point pulled in by 1e-8 of the size of Z
-        for _ in range(100):
-            d = rng.normal(size=2)
-            d /= np.linalg.norm(d)
-            xs = support_point(A, lb, ub, d)
-            if xs is not None:
-                break
-        else:
+        d, xs = random_support_point(rng, A, lb, ub)
+        if xs is None:
             return None
         p = A @ xs
         b = p + 1e-8 * (A @ ((lb + ubf) / 2) - p)
@@ -297,13 +305,8 @@ def _outside_instance(rng, i):
     c = rng.uniform(-0.5, 2.5, n)
     if i % 5 == 0:
         w, c = 1.0 / (np.where(np.isinf(ub), lb + 2, ub) - lb), (lb + np.where(np.isinf(ub), lb + 2, ub)) / 2
-    for _ in range(100):
-        d = rng.normal(size=2)
-        d /= np.linalg.norm(d)
-        xs = support_point(A, lb, ub, d)
-        if xs is not None:
-            break
-    else:
+    d, xs = random_support_point(rng, A, lb, ub)
+    if xs is None:
         return None
     size = np.linalg.norm(np.abs(A) @ (np.where(np.isinf(ub), lb + 2, ub) - lb))
     b = A @ xs + d * size * rng.choice([1e-6, 1e-3, 0.1, 1.0, 10.0])

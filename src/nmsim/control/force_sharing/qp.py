@@ -396,12 +396,7 @@ def _end_point(w, c, lb, ub, row, n, sgn, x):
         elif a < 0.0:
             x[k] = lb[k]
         else:
-            v = c[k]
-            if v < lb[k]:
-                v = lb[k]
-            if v > ub[k]:
-                v = ub[k]
-            x[k] = v
+            x[k] = min(max(c[k], lb[k]), ub[k])
 
 
 @njit(cache=True, error_model="numpy")
@@ -600,12 +595,7 @@ def _fallback2(w, c, lb, ub, Af, n, b, x, sublb, subub, srow, beta, lam1, ws, ma
                 bbeta = be
     if bj < 0:  # A = 0: Z = {0}, every x gives A x = 0
         for k in range(n):
-            v = c[k]
-            if v < lb[k]:
-                v = lb[k]
-            if v > ub[k]:
-                v = ub[k]
-            x[k] = v
+            x[k] = min(max(c[k], lb[k]), ub[k])
         return QP_OPTIMAL, 0
     nj = np.hypot(Af[bj], Af[n + bj])
     e0 = Af[bj] / nj
