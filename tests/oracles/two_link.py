@@ -1,4 +1,9 @@
-"""Skeletal dynamics (13) of a planar two-link chain (Rengifo et al. 2010, Section 3.1).
+"""Test oracle: skeletal dynamics (13) of a planar two-link chain in closed form
+(Rengifo et al. 2010, Section 3.1). nmsim itself uses the general chain
+(:mod:`nmsim.skeleton.chain`); this file is kept only to check it.
+
+The functions take a :class:`PlanarArm` (or any object with its attributes),
+made from a format-1 model file by :func:`planar_arm`.
 
 ``D(q2) qdd + C(q, qd) qd + G(q) = Gamma`` with joint angles ``q = (q1, q2)``
 in rad (shoulder, elbow), torques in N m. Functions broadcast over leading batch
@@ -19,7 +24,34 @@ from __future__ import annotations
 
 import numpy as np
 
-from nmsim.models.model import ANGLE_REFERENCES
+from typing import NamedTuple
+
+ANGLE_REFERENCES = ("horizontal", "hanging")
+
+
+class PlanarArm(NamedTuple):
+    """The planar two-link parameters of a format-1 model file (SI units)."""
+
+    mass: np.ndarray
+    length: np.ndarray
+    com: np.ndarray
+    inertia: np.ndarray
+    gravity: float
+    angle_reference: str
+
+
+def planar_arm(source="rengifo2010", **changes) -> PlanarArm:
+    """The :class:`PlanarArm` of a format-1 model file (a built-in name or TOML
+    text), with optional field ``changes`` (e.g. ``angle_reference="horizontal"``)."""
+    import tomllib
+
+    from nmsim.models.loader import BUILTIN_MODELS, builtin_text
+
+    d = tomllib.loads(builtin_text(source) if source in BUILTIN_MODELS else source)
+    segs = d["segments"]
+    arm = PlanarArm(*(np.array([float(s[k]) for s in segs]) for k in ("mass", "length", "com", "inertia")),
+                    float(d["gravity"]), d["angle_reference"])
+    return arm._replace(**changes)
 
 
 def _params(model):
