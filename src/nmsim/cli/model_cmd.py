@@ -12,7 +12,8 @@ import click
 import numpy as np
 
 from nmsim.cli.main import cli
-from nmsim.models.loader import BUILTIN_MODELS, builtin_text, load_model
+from nmsim.errors import ModelFileError
+from nmsim.models.loader import BUILTIN_MODELS, builtin_text, load_model, model_from_text, model_to_toml
 from nmsim.models.model import Model
 
 _REFERENCE = {"hanging": "joint angles from the downward vertical",
@@ -36,16 +37,27 @@ def list_cmd():
 
 @model_group.command("show")
 @click.argument("name", metavar="NAME")
-def show_cmd(name: str):
+@click.option("--format", "fmt", type=click.Choice(["as-is", "2"]), default="as-is", show_default=True,
+              help="as-is: the built-in file byte for byte; 2: converted to model file format 2.")
+def show_cmd(name: str, fmt: str):
     """Print the TOML text of the built-in model NAME (e.g. rengifo2010)."""
-    click.echo(builtin_text(name), nl=False)
+    if fmt == "2":
+        click.echo(model_to_toml(load_model(name if name in BUILTIN_MODELS else builtin_text(name))), nl=False)
+    else:
+        click.echo(builtin_text(name), nl=False)
 
 
 @model_group.command("check")
 @click.argument("file", metavar="FILE")
-def check_cmd(file: str):
+@click.option("--strict", is_flag=True, help="Treat plausibility warnings as errors (exit 2).")
+def check_cmd(file: str, strict: bool):
     """Validate the model file FILE (or a built-in name) and summarize it."""
     model = load_model(file)
+    for w in model.warnings:
+        click.echo(f"nmsim: warning: {w}", err=True)
+    if strict and model.warnings:
+        raise ModelFileError(f"{file}: {len(model.warnings)} plausibility warning"
+                             f"{'s' if len(model.warnings) > 1 else ''} (--strict)")
     click.echo(summary(model))
 
 
@@ -60,10 +72,10 @@ def _g(x: float, digits: int = 4) -> str:
     return f"{x:.{digits}g}"
 
 
-def tendon_state(lmt_rest: float, lo: float, ls: float) -> str:
-    """The tendon at rest with the fiber at its optimal length (lbar = 1):
-    lt = lmt_rest - lo against the slack length ls and the rupture length 1.1 ls."""
-    strain = (lmt_rest - lo - ls) / ls
+def tendon_state(lmt: float, lo: float, ls: float) -> str:
+    """The tendon at ``lmt`` with the fiber at its optimal length (lbar = 1):
+    lt = lmt - lo against the slack length ls and the rupture length 1.1 ls."""
+    strain = (lmt - lo - ls) / ls
     if math.isclose(strain, 0.0, abs_tol=1e-9):
         return "at slack"
     if strain < 0:
@@ -73,33 +85,42 @@ def tendon_state(lmt_rest: float, lo: float, ls: float) -> str:
     return f"beyond rupture ({strain * 100:.3g}% > 10%)"
 
 
+def _vec(v, scale=1.0, digits=4) -> str:
+    return "[" + ", ".join(_g(scale * float(x), digits) for x in v) + "]"
+
+
 def summary(model: Model) -> str:
     """The one-screen summary printed by ``nmsim model check``."""
+    fmt = f"format {model.file_format}"
+    if model.angle_reference:
+        fmt += f", angle reference {model.angle_reference!r} ({_REFERENCE[model.angle_reference]})"
     lines = [f"model {model.name!r}  ({model.path})  OK",
-             f"  gravity {_g(model.gravity)} m/s^2, angle reference {model.angle_reference!r} "
-             f"({_REFERENCE[model.angle_reference]})",
+             f"  {fmt}; gravity {_vec(model.gravity)} m/s^2",
              "", "segments:"]
-    lines += _table(["name", "mass kg", "length m", "com m", "inertia kg m^2"],
-                    [[n, _g(model.mass[i]), _g(model.length[i]), _g(model.com[i]),
-                      _g(model.inertia[i])] for i, n in enumerate(model.segment_names)])
-    lines += ["", "joints:"]
-    lines += _table(["name", "q_rest deg"],
-                    [[n, f"{np.degrees(model.q_rest[i]):.2f}"]
-                     for i, n in enumerate(model.joint_names)])
+    lines += _table(["name", "mass kg", "com m", "inertia kg m^2 (Ixx Iyy Izz Ixy Ixz Iyz)"],
+                    [[sg.name, _g(sg.mass), _vec(sg.com), _vec(sg.inertia, digits=3)] for sg in model.segments])
+    lines += ["", "joints (a tree, from the root outwards):"]
+    lines += _table(["name", "parent", "origin m", "axis", "q_rest deg", "range deg"],
+                    [[j.name, j.parent, _vec(j.origin), _vec(j.axis, digits=3), f"{np.degrees(j.q_rest):.2f}",
+                      _vec(j.range, scale=180 / math.pi, digits=4)] for j in model.joints])
+    keys = sorted({k for m in model.muscles for k in m.params}, key=lambda k: list(model.muscles[0].params).index(k)
+                  if k in model.muscles[0].params else 99)
     lines += ["", "muscles:"]
-    lines += _table(["name", "fo N", "lo m", "ls m", "Kt", "tau_a s", "tau_d s", "lmt_rest m"],
-                    [[n] + [_g(getattr(model, k)[i]) for k in
-                            ("fo", "lo", "ls", "Kt", "tau_a", "tau_d", "lmt_rest")]
-                     for i, n in enumerate(model.muscle_names)])
-    lines += ["", "moment arms R of (14), mm (rows: joints, columns: muscles in the order above):"]
+    lines += _table(["name", "family", "path"] + keys,
+                    [[m.name, m.family, m.path.type] + [_g(m.params[k]) if k in m.params else "-" for k in keys]
+                     for m in model.muscles])
+    R = model.moment_arms(model.q_rest)
+    lines += ["", "moment arms R(q_rest) = -d lmt/dq, mm (rows: joints, columns: muscles in the order above):"]
     lines += _table(["joint"] + [f"m{i + 1}" for i in range(model.n_muscles)],
-                    [[n] + [f"{1e3 * r:+.1f}" if r else "0" for r in model.moment_arms[j]]
+                    [[n] + [f"{1e3 * r:+.1f}" if r else "0" for r in R[j]]
                      for j, n in enumerate(model.joint_names)])
-    lines += ["", "at rest (q = q_rest): lbar_rest = (lmt_rest - ls)/lo, "
+    lmt = model.musculotendon_lengths(model.q_rest)
+    lbar = (lmt - model.ls) / model.lo
+    lines += ["", "at rest (q = q_rest): lbar_rest = (lmt - ls)/lo, "
                   "the fiber length with the tendon at slack; tendon with lbar = 1:"]
-    lbar = (model.lmt_rest - model.ls) / model.lo
-    lines += _table(["name", "lmt_rest m", "lbar_rest", "tendon at lbar = 1"],
-                    [[n, _g(model.lmt_rest[i]), f"{lbar[i]:.3f}",
-                      tendon_state(model.lmt_rest[i], model.lo[i], model.ls[i])]
+    lines += _table(["name", "lmt m", "lbar_rest", "tendon at lbar = 1"],
+                    [[n, _g(lmt[i]), f"{lbar[i]:.3f}", tendon_state(lmt[i], model.lo[i], model.ls[i])]
                      for i, n in enumerate(model.muscle_names)])
+    if model.warnings:
+        lines += ["", f"{len(model.warnings)} plausibility warning(s): see above (stderr)"]
     return "\n".join(lines)

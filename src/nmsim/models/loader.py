@@ -1,30 +1,73 @@
 """Loading model files: TOML text -> validated schema -> immutable :class:`Model`.
 
+Two file formats are read (``docs/models.md`` is the reference):
+
+- **format 2** (``format = 2``): a tree of revolute joints in 3-D, muscles of
+  any registered family with constant or polynomial paths
+  (:mod:`nmsim.models.schema`);
+- **format 1** (no ``format`` key, or ``format = 1``): the planar two-link files
+  of version 0.1, such as ``builtin/rengifo2010.toml``, validated by the
+  format-1 rules (:data:`~nmsim.models.schema.ModelSchema1`) and then
+  converted to the format-2 structure:
+
+  - gravity ``[0, -g, 0]``: the chain moves in the vertical x-y plane;
+  - joint 1's parent is ``"ground"``, origin ``[0, 0, 0]``; joint k's parent is
+    segment k-1, its origin at the end of that segment; joint k moves segment k;
+    all orientations ``[0, 0, 0]``, all axes ``[0, 0, 1]``;
+  - ``angle_reference = "hanging"``: each segment's long axis is -y in its own
+    frame (``com = [0, -c, 0]``, next joint at ``[0, -l, 0]``), so q = 0 hangs
+    straight down; ``"horizontal"``: +x (``com = [c, 0, 0]``, next joint at
+    ``[l, 0, 0]``). The last segment's ``length`` places nothing and is dropped;
+  - ``inertia = [I, I, I, 0, 0, 0]``: only Izz enters planar motion, and an
+    isotropic body satisfies the triangle inequality;
+  - each joint's ``range`` is ``[-pi, pi]``, widened to contain ``q_rest``
+    (format 1 has no ranges);
+  - each muscle is of family ``"rengifo2010"`` with a constant path:
+    ``moment_arms = {joint: R[j][i]}`` over the joints where R of (14) is
+    nonzero, and its ``lmt_rest``.
+
+  The skeletal dynamics are then exactly the paper's (13): for ``"hanging"``,
+  ``G1 = g (M1 c1 + M2 l1) sin q1 + g M2 c2 sin(q1 + q2)``, ``G2 = g M2 c2 sin(q1 + q2)``;
+  cos for ``"horizontal"``. ``Model.file_format`` is 1 and
+  ``Model.angle_reference`` keeps the file's value.
+
 Every malformed input raises :class:`~nmsim.errors.ModelFileError` with a one-line
 message ``"<file>: <field path>: <what is wrong>"``, e.g.
-``"arm.toml: muscles[2](m3_elbow_flexor).fo: must be > 0, got -3.0"``.
+``"arm.toml: muscles[2](m3_elbow_flexor).fo: must be > 0, got -3.0"``. A model
+that loads may still carry plausibility warnings (:mod:`nmsim.models.plausibility`)
+in ``Model.warnings``.
 
 >>> m = load_model("rengifo2010")
->>> m.n_joints, m.n_muscles, m.path
-(2, 6, 'builtin:rengifo2010')
+>>> m.n_joints, m.n_muscles, m.path, m.file_format
+(2, 6, 'builtin:rengifo2010', 1)
+>>> load_model("arm3").n_muscles
+8
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import tomli_w
 from pydantic import ValidationError
 
 from nmsim.errors import ModelFileError
-from nmsim.models.model import Model
-from nmsim.models.schema import ModelSchema, format_validation_error
+from nmsim.models.model import (GROUND, ConstantPath, Joint, Model, Muscle, PolynomialPath,
+                                   Segment)
+from nmsim.models.plausibility import plausibility_warnings
+from nmsim.models.schema import (FORMAT, ModelSchema1, ModelSchema2, _got,
+                                    format_validation_error, problem_message)
+from nmsim.muscle.families import FAMILIES
 
-__all__ = ["BUILTIN_MODELS", "builtin_text", "load_model", "model_from_dict",
-           "model_from_text", "model_to_dict", "model_to_toml"]
+__all__ = ["BUILTIN_MODELS", "builtin_text", "format1_to_format2", "load_model",
+           "model_from_dict", "model_from_text", "model_to_dict", "model_to_toml"]
 
 _BUILTIN_DIR = resources.files("nmsim.models").joinpath("builtin")
 
@@ -33,8 +76,9 @@ BUILTIN_MODELS: tuple[str, ...] = tuple(sorted(
     entry.name[:-len(".toml")] for entry in _BUILTIN_DIR.iterdir()
     if entry.name.endswith(".toml") and entry.is_file()))
 
-_MUSCLE_KEYS = ("fo", "lo", "ls", "Kt", "tau_a", "tau_d", "lmt_rest")
-_SEGMENT_KEYS = ("mass", "length", "com", "inertia")
+#: The family of every muscle of a converted format-1 file.
+FORMAT1_FAMILY = "rengifo2010"
+_FORMAT1_MUSCLE_KEYS = ("fo", "lo", "ls", "Kt", "tau_a", "tau_d")
 
 
 def _one_line(text: str) -> str:
@@ -55,7 +99,8 @@ def builtin_text(name: str) -> str:
 
 def load_model(source) -> Model:
     """A :class:`Model` from ``source``: a ``Model`` (returned as is), the name of
-    a built-in model (see :data:`BUILTIN_MODELS`), or the path of a TOML file.
+    a built-in model (see :data:`BUILTIN_MODELS`), or the path of a TOML file
+    of format 1 or 2.
 
     An existing file takes precedence over a built-in of the same name.
 
@@ -91,10 +136,11 @@ def load_model(source) -> Model:
 
 
 def model_from_text(text: str, origin: str = "<string>") -> Model:
-    """A :class:`Model` from the TOML text of a model file; ``origin`` names it in
-    error messages and becomes ``Model.path``.
+    """A :class:`Model` from the TOML text of a model file (format 1 or 2);
+    ``origin`` names it in error messages and warnings and becomes
+    ``Model.path``; ``Model.source`` is ``text``.
 
-    >>> model_from_text(builtin_text("rengifo2010"), origin="arm.toml").path
+    >>> model_from_text(builtin_text("arm3"), origin="arm.toml").path
     'arm.toml'
     """
     if not isinstance(text, str):
@@ -103,81 +149,304 @@ def model_from_text(text: str, origin: str = "<string>") -> Model:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ModelFileError(f"{origin}: not valid TOML: {_one_line(exc)}") from None
-    return _build(_validate(data, origin), source=text, origin=origin)
+    return _load(data, origin, source=text)
 
 
 def model_from_dict(d: dict, origin: str = "<dict>") -> Model:
-    """A :class:`Model` from the dict form of a model file (as parsed from TOML,
-    or from :func:`model_to_dict`); ``Model.source`` is regenerated as TOML.
+    """A :class:`Model` from the dict form of a model file of format 1 or 2 (as
+    parsed from TOML, or from :func:`model_to_dict`); ``Model.source`` is
+    regenerated as TOML (of the dict's format).
 
-    >>> d = model_to_dict(load_model("rengifo2010"))
+    >>> d = model_to_dict(load_model("arm3"))
     >>> d["muscles"][0]["fo"] = 1500.0
     >>> float(model_from_dict(d, origin="edited").fo[0])
     1500.0
     """
     if not isinstance(d, dict):
         raise TypeError(f"model_from_dict(): d must be a dict, got {type(d).__name__}")
-    schema = _validate(d, origin)
-    return _build(schema, source=tomli_w.dumps(schema.model_dump()), origin=origin)
+    return _load(d, origin, source=None)
+
+
+def format1_to_format2(d: dict, origin: str = "<dict>") -> dict:
+    """The format-2 dict of the format-1 model file dict ``d`` (validated by the
+    format-1 rules first; the mapping is in this module's docstring).
+
+    >>> import tomllib
+    >>> d2 = format1_to_format2(tomllib.loads(builtin_text("rengifo2010")))
+    >>> d2["joints"][1]["origin"], d2["segments"][1]["com"]
+    ([0.0, -0.32, 0.0], [0.0, -0.16, 0.0])
+    """
+    if not isinstance(d, dict):
+        raise TypeError(f"format1_to_format2(): d must be a dict, got {type(d).__name__}")
+    d = dict(d)
+    if _read_format(d, origin) != 1:
+        raise ModelFileError(f"{origin}: format: must be 1 for a conversion, got {d['format']!r}")
+    d.pop("format", None)
+    return _convert_format1(_validate1(d, origin))
 
 
 def model_to_dict(model: Model) -> dict:
-    """The dict form of ``model`` (plain Python floats and lists), accepted back by
-    :func:`model_from_dict`.
+    """The format-2 dict form of ``model`` (plain Python floats, ints, strings,
+    lists and dicts, ``"format": 2`` included), accepted back by
+    :func:`model_from_dict`. Muscle parameters sit directly in each muscle's
+    dict, next to ``name``, ``family`` and ``path``.
 
-    >>> sorted(model_to_dict(load_model("rengifo2010")))[:3]
-    ['angle_reference', 'gravity', 'joints']
+    >>> sorted(model_to_dict(load_model("rengifo2010")))
+    ['format', 'gravity', 'joints', 'muscles', 'name', 'segments']
     """
     if not isinstance(model, Model):
         raise TypeError(f"model_to_dict(): model must be a Model, got {type(model).__name__}")
+
+    def floats(a):
+        return [float(x) for x in a]
+
+    def path(p):
+        if p.type == "constant":
+            return {"type": "constant",
+                    "moment_arms": {str(k): float(v) for k, v in p.moment_arms.items()},
+                    "lmt_rest": float(p.lmt_rest)}
+        return {"type": "polynomial", "coordinates": [str(c) for c in p.coordinates],
+                "exponents": [[int(e) for e in row] for row in p.exponents],
+                "coefficients": floats(p.coefficients)}
+
     return {
+        "format": FORMAT,
         "name": model.name,
-        "gravity": float(model.gravity),
-        "angle_reference": model.angle_reference,
-        "segments": [{"name": n, **{k: float(getattr(model, k)[i]) for k in _SEGMENT_KEYS}}
-                     for i, n in enumerate(model.segment_names)],
-        "joints": [{"name": n, "q_rest": float(model.q_rest[i])}
-                   for i, n in enumerate(model.joint_names)],
-        "muscles": [{"name": n, **{k: float(getattr(model, k)[i]) for k in _MUSCLE_KEYS}}
-                    for i, n in enumerate(model.muscle_names)],
-        "moment_arms": [[float(x) for x in row] for row in model.moment_arms],
+        "gravity": floats(model.gravity),
+        "segments": [{"name": s.name, "mass": float(s.mass), "com": floats(s.com),
+                      "inertia": floats(s.inertia)} for s in model.segments],
+        "joints": [{"name": j.name, "parent": j.parent, "child": j.child,
+                    "origin": floats(j.origin), "orientation": floats(j.orientation),
+                    "axis": floats(j.axis), "q_rest": float(j.q_rest), "range": floats(j.range)}
+                   for j in model.joints],
+        "muscles": [{"name": m.name, "family": m.family,
+                     **{k: float(v) for k, v in m.params.items()}, "path": path(m.path)}
+                    for m in model.muscles],
     }
 
 
 def model_to_toml(model: Model) -> str:
-    """``model`` as the text of a TOML model file (no comments).
+    """``model`` as the text of a TOML model file of format 2: one
+    ``[[segments]]``, ``[[joints]]`` or ``[[muscles]]`` table per item, inline
+    arrays, a ``[muscles.path]`` table per muscle. Numbers are written exactly
+    (shortest round-trip repr), so ``model_from_text(model_to_toml(m))`` has
+    every number of ``m``.
 
-    >>> m = load_model("rengifo2010")
-    >>> bool((model_from_text(model_to_toml(m)).moment_arms == m.moment_arms).all())
+    >>> m = load_model("arm3")
+    >>> model_to_toml(model_from_text(model_to_toml(m))) == model_to_toml(m)
     True
     """
-    return tomli_w.dumps(model_to_dict(model))
+    return _dict_to_toml(model_to_dict(model))
 
 
-# --------------------------------------------------------------------------- internals
+# --------------------------------------------------------------------------- loading
 
-def _validate(data: dict, origin: str) -> ModelSchema:
+def _read_format(data: dict, origin: str) -> int:
+    fmt = data.get("format", 1)
+    if isinstance(fmt, int) and not isinstance(fmt, bool) and fmt in (1, FORMAT):
+        return fmt
+    raise ModelFileError(f"{origin}: format: must be 1 or {FORMAT} (the model-file format; "
+                         f"a file without it is format 1), got {_got(fmt)}")
+
+
+def _looks_like_format2(data: dict) -> bool:
+    def items(kind):
+        v = data.get(kind)
+        return [x for x in v if isinstance(x, dict)] if isinstance(v, list) else []
+    return (isinstance(data.get("gravity"), list)
+            or any("parent" in j or "axis" in j for j in items("joints"))
+            or any("path" in m or "family" in m for m in items("muscles")))
+
+
+def _validate1(data: dict, origin: str):
     try:
-        return ModelSchema.model_validate(data)
+        return ModelSchema1.model_validate(data)
+    except ValidationError as exc:
+        msg = f"{origin}: {format_validation_error(exc, data)}"
+        if _looks_like_format2(data):
+            msg += (" (the file has no 'format' key, so it was read as format 1; "
+                    "write format = 2 at the top of a format-2 file)")
+        raise ModelFileError(msg) from None
+
+
+def _validate2(data: dict, origin: str) -> ModelSchema2:
+    try:
+        return ModelSchema2.model_validate(data)
     except ValidationError as exc:
         raise ModelFileError(f"{origin}: {format_validation_error(exc, data)}") from None
 
 
-def _build(s: ModelSchema, source: str, origin: str) -> Model:
-    def col(items, key):
-        return [getattr(it, key) for it in items]
+def _load(data: dict, origin: str, source: str | None) -> Model:
+    if _read_format(data, origin) == 1:
+        d1 = {k: v for k, v in data.items() if k != "format"}
+        s1 = _validate1(d1, origin)
+        d2 = _convert_format1(s1)
+        if source is None:
+            source = tomli_w.dumps(s1.model_dump())
+        model = _build(_validate2(d2, origin), d2, source=source, origin=origin,
+                       file_format=1, angle_reference=s1.angle_reference)
+    else:
+        s2 = _validate2(data, origin)
+        model = _build(s2, data, source=source or "", origin=origin, file_format=FORMAT,
+                       angle_reference="")
+        if source is None:
+            model = dataclasses.replace(model, source=model_to_toml(model))
+    return dataclasses.replace(model, warnings=plausibility_warnings(model))
 
-    return Model(
+
+def _signless(x: float) -> float:
+    """``x`` with a zero written as 0.0, never -0.0."""
+    return float(x) if x != 0.0 else 0.0
+
+
+def _convert_format1(s) -> dict:
+    """The format-2 dict of a validated format-1 schema (module docstring)."""
+    hanging = s.angle_reference == "hanging"
+
+    def along(x: float) -> list[float]:
+        return [0.0, _signless(-x), 0.0] if hanging else [_signless(x), 0.0, 0.0]
+
+    segs, jnts = s.segments, s.joints
+    joints = []
+    for k, j in enumerate(jnts):
+        lo, hi = min(-math.pi, j.q_rest), max(math.pi, j.q_rest)
+        joints.append({
+            "name": j.name, "parent": GROUND if k == 0 else segs[k - 1].name,
+            "child": segs[k].name, "origin": [0.0, 0.0, 0.0] if k == 0 else along(segs[k - 1].length),
+            "orientation": [0.0, 0.0, 0.0], "axis": [0.0, 0.0, 1.0],
+            "q_rest": float(j.q_rest), "range": [float(lo), float(hi)]})
+    muscles = []
+    for i, m in enumerate(s.muscles):
+        arms = {jnts[j].name: float(row[i]) for j, row in enumerate(s.moment_arms) if row[i] != 0.0}
+        muscles.append({"name": m.name, "family": FORMAT1_FAMILY,
+                        **{k: float(getattr(m, k)) for k in _FORMAT1_MUSCLE_KEYS},
+                        "path": {"type": "constant", "moment_arms": arms,
+                                 "lmt_rest": float(m.lmt_rest)}})
+    return {
+        "format": FORMAT,
+        "name": s.name,
+        "gravity": [0.0, _signless(-s.gravity), 0.0],
+        "segments": [{"name": g.name, "mass": float(g.mass), "com": along(g.com),
+                      "inertia": [float(g.inertia)] * 3 + [0.0, 0.0, 0.0]} for g in segs],
+        "joints": joints,
+        "muscles": muscles,
+    }
+
+
+def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format: int,
+           angle_reference: str) -> Model:
+    by_name = {g.name: g for g in s.segments}
+    segments = [by_name[j.child] for j in s.joints]   # Model's contract: segments[i] is joints[i].child
+
+    def path(p):
+        if p.type == "constant":
+            return ConstantPath(moment_arms=dict(p.moment_arms), lmt_rest=float(p.lmt_rest))
+        n = len(p.coordinates)
+        return PolynomialPath(coordinates=tuple(p.coordinates),
+                              exponents=np.array(p.exponents, dtype=np.int64).reshape(len(p.exponents), n),
+                              coefficients=np.array(p.coefficients, dtype=float))
+
+    model = Model(
         name=s.name,
-        gravity=float(s.gravity),
-        angle_reference=s.angle_reference,
-        segment_names=tuple(col(s.segments, "name")),
-        **{k: col(s.segments, k) for k in _SEGMENT_KEYS},
-        joint_names=tuple(col(s.joints, "name")),
-        q_rest=col(s.joints, "q_rest"),
-        muscle_names=tuple(col(s.muscles, "name")),
-        **{k: col(s.muscles, k) for k in _MUSCLE_KEYS},
-        moment_arms=s.moment_arms,
+        gravity=s.gravity,
+        segments=[Segment(name=g.name, mass=float(g.mass), com=g.com, inertia=g.inertia)
+                  for g in segments],
+        joints=[Joint(name=j.name, parent=j.parent, child=j.child, origin=j.origin,
+                      orientation=j.orientation, axis=j.axis, q_rest=float(j.q_rest),
+                      range=j.range) for j in s.joints],
+        muscles=[Muscle(name=m.name, family=m.family,
+                        params={k: float(getattr(m, k)) for k in FAMILIES[m.family].parameters},
+                        path=path(m.path)) for m in s.muscles],
         source=source,
         path=origin,
+        file_format=file_format,
+        angle_reference=angle_reference,
     )
+    _check_rest_lengths(model, data, origin)
+    return model
+
+
+def _check_rest_lengths(model: Model, data: dict, origin: str) -> None:
+    """A polynomial path must give a positive, finite length at q_rest (a
+    constant path's ``lmt_rest > 0`` is a field rule)."""
+    poly = [i for i, m in enumerate(model.muscles) if m.path.type == "polynomial"]
+    if not poly:
+        return
+    with np.errstate(all="ignore"):
+        lmt = model.musculotendon_lengths(np.array(model.q_rest))
+    for i in poly:
+        if not (math.isfinite(lmt[i]) and lmt[i] > 0.0):
+            raise ModelFileError(f"{origin}: " + problem_message(
+                ("muscles", i, "path"), f"the musculotendon length at q_rest must be > 0 m, "
+                                        f"got {float(lmt[i])!r} (check the coefficients)", data))
+
+
+# --------------------------------------------------------------------------- TOML writer
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f",
+            "\r": "\\r"}
+
+
+def _string(s: str) -> str:
+    """A TOML basic string (control characters and DEL escaped)."""
+    out = []
+    for ch in s:
+        if ch in _ESCAPES:
+            out.append(_ESCAPES[ch])
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _key(k: str) -> str:
+    return k if _BARE_KEY.fullmatch(k) else _string(k)
+
+
+def _value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)      # shortest repr that round-trips; 'inf'/'nan' are TOML too
+    if isinstance(v, str):
+        return _string(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        if not v:
+            return "{}"
+        return "{ " + ", ".join(f"{_key(str(k))} = {_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+#: Arrays whose inline form would make a line longer than this are written one item a line.
+_LINE = 88
+
+
+def _table(d: dict) -> list[str]:
+    lines = []
+    for k, v in d.items():
+        if isinstance(v, list) and len(v) > 1 and len(f"{_key(k)} = {_value(v)}") > _LINE:
+            lines.append(f"{_key(k)} = [")
+            lines += [f"    {_value(x)}," for x in v]
+            lines.append("]")
+        else:
+            lines.append(f"{_key(k)} = {_value(v)}")
+    return lines
+
+
+def _dict_to_toml(d: dict) -> str:
+    lines = [f"# Model {d['name']!r}: a model file of format {FORMAT} (docs/models.md), "
+             f"written by nmsim.", "# SI units: kg, m, kg m^2, N, s, rad.",
+             *_table({k: d[k] for k in ("format", "name", "gravity")})]
+    for kind in ("segments", "joints"):
+        for item in d[kind]:
+            lines += ["", f"[[{kind}]]", *_table(item)]
+    for m in d["muscles"]:
+        lines += ["", "[[muscles]]", *_table({k: v for k, v in m.items() if k != "path"}),
+                  "", "[muscles.path]", *_table(m["path"])]
+    return "\n".join(lines) + "\n"

@@ -1,83 +1,313 @@
 """The immutable, validated in-memory model (the pinocchio-style "Model").
 
-A :class:`Model` is built only by :func:`nmsim.models.load_model` from a TOML
-model file (or the text of one), after validation. Arrays are read-only and in
-SI units: kg, m, kg m^2, N, s, rad.
+A :class:`Model` is built only by :func:`nmsim.models.load_model` (from a TOML
+model file of format 1 or 2, or the text or dict of one), after validation.
+Arrays are read-only and in SI units: kg, m, kg m^2, N, s, rad.
+
+Layout (format 2, see ``docs/models.md``): a tree of one-degree-of-freedom
+revolute joints; joint ``i`` moves segment ``i`` (``segments[i]`` is
+``joints[i].child``), and joints are listed from the root outwards (a joint's
+parent segment is the child of an earlier joint, or the ground). Each muscle
+has a ``family`` (its musculotendon laws, :mod:`nmsim.muscle.families`), the
+family's parameters and a path (:mod:`nmsim.geometry.paths`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
 import numpy as np
 
-ANGLE_REFERENCES = ("horizontal", "hanging")
+GROUND = "ground"
 
 
-def _frozen(a) -> np.ndarray:
-    arr = np.array(a, dtype=float)
+def _frozen(a, dtype=float) -> np.ndarray:
+    arr = np.array(a, dtype=dtype)
     arr.setflags(write=False)
     return arr
 
 
 @dataclass(frozen=True, eq=False)
+class Segment:
+    """A rigid body: ``mass`` (kg), ``com`` (3,) m in the segment frame,
+    ``inertia`` (6,) = [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] kg m^2 about the centre
+    of mass, in the segment frame (OpenSim's order)."""
+
+    name: str
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "com", _frozen(self.com))
+        object.__setattr__(self, "inertia", _frozen(self.inertia))
+
+
+@dataclass(frozen=True, eq=False)
+class Joint:
+    """A revolute joint. ``origin`` (3,) m and ``orientation`` (3,) rad
+    (body-fixed X-Y-Z rotations) place the joint frame in the parent's frame;
+    the child segment's frame is the joint frame rotated by ``q`` about
+    ``axis`` (unit, joint frame). ``q_rest`` and ``range`` are in rad."""
+
+    name: str
+    parent: str
+    child: str
+    origin: np.ndarray
+    orientation: np.ndarray
+    axis: np.ndarray
+    q_rest: float
+    range: np.ndarray
+
+    def __post_init__(self):
+        for k in ("origin", "orientation", "axis", "range"):
+            object.__setattr__(self, k, _frozen(getattr(self, k)))
+
+
+@dataclass(frozen=True, eq=False)
+class ConstantPath:
+    """The paper's path (14)-(15): ``lmt = lmt_rest - sum_j r_j (q_j - q_rest_j)``
+    with ``moment_arms = {joint name: r_j}`` (m) and ``lmt_rest`` (m)."""
+
+    moment_arms: dict
+    lmt_rest: float
+    type: str = "constant"
+
+    def __post_init__(self):
+        object.__setattr__(self, "moment_arms", MappingProxyType(dict(self.moment_arms)))
+
+
+@dataclass(frozen=True, eq=False)
+class PolynomialPath:
+    """``lmt = sum_k coefficients[k] prod_j q_{coordinates[j]}^exponents[k][j]`` (m)."""
+
+    coordinates: tuple
+    exponents: np.ndarray
+    coefficients: np.ndarray
+    type: str = "polynomial"
+
+    def __post_init__(self):
+        object.__setattr__(self, "coordinates", tuple(self.coordinates))
+        object.__setattr__(self, "exponents", _frozen(self.exponents, dtype=np.int64))
+        object.__setattr__(self, "coefficients", _frozen(self.coefficients))
+
+
+@dataclass(frozen=True, eq=False)
+class Muscle:
+    """A musculotendon unit: ``family`` names its laws
+    (:data:`nmsim.muscle.families.FAMILIES`), ``params`` the family's
+    parameters (SI units), ``path`` a :class:`ConstantPath` or
+    :class:`PolynomialPath`."""
+
+    name: str
+    family: str
+    params: dict
+    path: object
+
+    def __post_init__(self):
+        object.__setattr__(self, "params", MappingProxyType(dict(self.params)))
+
+
+@dataclass(frozen=True, eq=False)
 class Model:
-    """A planar musculoskeletal chain with Hill-type musculotendon units.
+    """A musculoskeletal model: a revolute tree with muscles.
 
-    Attributes (n_s segments, n_j joints, n_m muscles):
+    - ``name``; ``gravity`` (3,) m/s^2 in the ground frame;
+    - ``segments``, ``joints``, ``muscles``: tuples of :class:`Segment`,
+      :class:`Joint`, :class:`Muscle`;
+    - ``source``: the TOML text it was loaded from; ``path``: its file or
+      ``"builtin:NAME"``; ``file_format``: 1 or 2 (format 1 is converted on load);
+      ``angle_reference``: a format-1 file's ``"hanging"``/``"horizontal"`` (else "");
+    - ``warnings``: one-line plausibility warnings found at load time
+      (:func:`nmsim.models.plausibility.plausibility_warnings`), ``()`` if none.
 
-    - ``name``; ``gravity`` (m/s^2); ``angle_reference`` ("horizontal": joint
-      angles from the horizontal; "hanging": from the downward vertical).
-    - segments: ``segment_names``, ``mass`` (kg), ``length`` (m), ``com`` (m, from
-      the proximal joint), ``inertia`` (kg m^2, about the centre of mass).
-    - joints: ``joint_names``, ``q_rest`` (rad), the posture of (15).
-    - muscles: ``muscle_names``, ``fo`` (N), ``lo`` (m), ``ls`` (m), ``Kt`` (-),
-      ``tau_a`` (s), ``tau_d`` (s), ``lmt_rest`` (m) of (15).
-    - ``moment_arms``: the constant matrix R of (14), n_j x n_m (m).
-    - ``source``: the TOML text the model was loaded from; ``path``: its file or
-      ``"builtin:NAME"``.
+    >>> from nmsim import load_model
+    >>> m = load_model("rengifo2010")
+    >>> m.n_joints, m.n_muscles, m.joint_names
+    (2, 6, ('shoulder', 'elbow'))
     """
 
     name: str
-    gravity: float
-    angle_reference: str
-    segment_names: tuple[str, ...]
-    mass: np.ndarray
-    length: np.ndarray
-    com: np.ndarray
-    inertia: np.ndarray
-    joint_names: tuple[str, ...]
-    q_rest: np.ndarray
-    muscle_names: tuple[str, ...]
-    fo: np.ndarray
-    lo: np.ndarray
-    ls: np.ndarray
-    Kt: np.ndarray
-    tau_a: np.ndarray
-    tau_d: np.ndarray
-    lmt_rest: np.ndarray
-    moment_arms: np.ndarray
+    gravity: np.ndarray
+    segments: tuple
+    joints: tuple
+    muscles: tuple
     source: str = field(default="", repr=False)
     path: str = ""
+    file_format: int = 2
+    angle_reference: str = ""
+    warnings: tuple = ()
 
     def __post_init__(self):
-        for name in ("mass", "length", "com", "inertia", "q_rest", "fo", "lo", "ls",
-                     "Kt", "tau_a", "tau_d", "lmt_rest", "moment_arms"):
-            object.__setattr__(self, name, _frozen(getattr(self, name)))
+        object.__setattr__(self, "gravity", _frozen(self.gravity))
+        object.__setattr__(self, "warnings", tuple(self.warnings))
+        for k in ("segments", "joints", "muscles"):
+            object.__setattr__(self, k, tuple(getattr(self, k)))
+        object.__setattr__(self, "_cache", {})
 
+    # ------------------------------------------------------------ names, sizes
     @property
     def n_joints(self) -> int:
-        return len(self.joint_names)
+        return len(self.joints)
 
     @property
     def n_muscles(self) -> int:
-        return len(self.muscle_names)
+        return len(self.muscles)
 
+    @property
+    def joint_names(self) -> tuple:
+        return tuple(j.name for j in self.joints)
+
+    @property
+    def muscle_names(self) -> tuple:
+        return tuple(m.name for m in self.muscles)
+
+    @property
+    def segment_names(self) -> tuple:
+        return tuple(s.name for s in self.segments)
+
+    @property
+    def families(self) -> tuple:
+        return tuple(m.family for m in self.muscles)
+
+    @property
+    def q_rest(self) -> np.ndarray:
+        """Rest posture (rad), (n_joints,)."""
+        return self._cached("q_rest", lambda: _frozen([j.q_rest for j in self.joints]))
+
+    @property
+    def q_range(self) -> np.ndarray:
+        """Joint ranges (rad), (n_joints, 2)."""
+        return self._cached("q_range", lambda: _frozen([j.range for j in self.joints]))
+
+    def muscle_param(self, key: str) -> np.ndarray:
+        """Parameter ``key`` of every muscle, (n_muscles,) (SI units); a
+        ``KeyError`` names the muscles whose family lacks it."""
+        def build():
+            missing = [m.name for m in self.muscles if key not in m.params]
+            if missing:
+                raise KeyError(f"muscle parameter {key!r} is not defined for {', '.join(missing)}")
+            return _frozen([m.params[key] for m in self.muscles])
+        return self._cached(("param", key), build)
+
+    fo = property(lambda self: self.muscle_param("fo"), doc="Maximal isometric force (N).")
+    lo = property(lambda self: self.muscle_param("lo"), doc="Optimal fiber length (m).")
+    ls = property(lambda self: self.muscle_param("ls"), doc="Tendon slack length (m).")
+    Kt = property(lambda self: self.muscle_param("Kt"), doc="Tendon stiffness of (2) (-).")
+    tau_a = property(lambda self: self.muscle_param("tau_a"), doc="Activation time constant (s).")
+    tau_d = property(lambda self: self.muscle_param("tau_d"), doc="Deactivation time constant (s).")
+
+    # ------------------------------------------------------------ packed forms
+    def _cached(self, key, build):
+        c = self._cache
+        if key not in c:
+            c[key] = build()
+        return c[key]
+
+    @property
+    def chain(self):
+        """The packed skeleton (:class:`nmsim.skeleton.chain.Chain`)."""
+        def build():
+            from nmsim.skeleton.chain import build_chain
+
+            index = {s.name: i for i, s in enumerate(self.segments)}
+            return build_chain(
+                parent=np.array([-1 if j.parent == GROUND else index[j.parent] for j in self.joints]),
+                origin=np.array([j.origin for j in self.joints]),
+                orientation=np.array([j.orientation for j in self.joints]),
+                axis=np.array([j.axis for j in self.joints]),
+                mass=np.array([s.mass for s in self.segments]),
+                com=np.array([s.com for s in self.segments]),
+                inertia=np.array([s.inertia for s in self.segments]),
+                gravity=np.array(self.gravity))
+        return self._cached("chain", build)
+
+    @property
+    def path_table(self):
+        """All paths as one sparse polynomial (:class:`nmsim.geometry.paths.PathTable`)."""
+        def build():
+            from nmsim.geometry.paths import build_path_table
+
+            jidx = {j.name: i for i, j in enumerate(self.joints)}
+            terms = []
+            for i, mus in enumerate(self.muscles):
+                p = mus.path
+                if p.type == "constant":
+                    c0 = p.lmt_rest + sum(r * self.joints[jidx[jn]].q_rest for jn, r in p.moment_arms.items())
+                    terms.append((i, c0, {}))
+                    terms += [(i, -r, {jidx[jn]: 1}) for jn, r in p.moment_arms.items() if r != 0.0]
+                else:
+                    cols = [jidx[c] for c in p.coordinates]
+                    for coef, row in zip(p.coefficients, p.exponents):
+                        terms.append((i, float(coef), {cols[k]: int(e) for k, e in enumerate(row) if e}))
+            return build_path_table(self.n_joints, terms)
+        return self._cached("path_table", build)
+
+    @property
+    def lmt_rest(self) -> np.ndarray:
+        """``lmt_rest`` (m) of each constant path of (15); NaN for a polynomial path."""
+        return self._cached("lmt_rest", lambda: _frozen([m.path.lmt_rest if m.path.type == "constant"
+                                                         else np.nan for m in self.muscles]))
+
+    @property
+    def constant_paths(self) -> bool:
+        """True when every path is constant, so R does not depend on q."""
+        return all(m.path.type == "constant" for m in self.muscles)
+
+    # ------------------------------------------------------------ physics
+    def mass_matrix(self, q) -> np.ndarray:
+        """Joint-space mass matrix M(q) of (13) (CRBA), kg m^2, (n, n)."""
+        from nmsim.skeleton.chain import mass_matrix
+
+        return mass_matrix(self.chain, np.asarray(q, dtype=float))
+
+    def bias_forces(self, q, qdot) -> np.ndarray:
+        """``C(q, qdot) qdot + G(q)`` of (13) (RNEA with qdd = 0), N m, (n,)."""
+        from nmsim.skeleton.chain import bias_forces
+
+        return bias_forces(self.chain, np.asarray(q, dtype=float), np.asarray(qdot, dtype=float))
+
+    def gravity_torque(self, q) -> np.ndarray:
+        """``G(q)`` of (13), N m, (n,)."""
+        return self.bias_forces(q, np.zeros(self.n_joints))
+
+    def inverse_dynamics(self, q, qdot, qddot) -> np.ndarray:
+        """Joint torques ``M qdd + C qd + G`` of (13) (RNEA), N m, (n,)."""
+        from nmsim.skeleton.chain import inverse_dynamics
+
+        return inverse_dynamics(self.chain, *(np.asarray(v, dtype=float) for v in (q, qdot, qddot)))
+
+    def forward_dynamics(self, q, qdot, tau) -> np.ndarray:
+        """Joint accelerations solving (13) for ``tau`` (N m), rad/s^2, (n,)."""
+        from nmsim.skeleton.chain import forward_dynamics_py
+
+        return forward_dynamics_py(self.chain, *(np.asarray(v, dtype=float) for v in (q, qdot, tau)))
+
+    def musculotendon_lengths(self, q) -> np.ndarray:
+        """``lmt(q)`` (m), (n_muscles,) or (..., n_muscles): (15) or polynomial."""
+        from nmsim.geometry.paths import musculotendon_lengths
+
+        return musculotendon_lengths(self, q)
+
+    def moment_arms(self, q=None) -> np.ndarray:
+        """``R(q) = -d lmt/dq`` (m), (n_joints, n_muscles); ``q`` defaults to
+        ``q_rest`` (any posture for constant paths)."""
+        from nmsim.geometry.paths import moment_arms
+
+        return moment_arms(self, self.q_rest if q is None else q)
+
+    # ------------------------------------------------------------ editing
     def replace(self, **changes) -> "Model":
         """A copy with some fields changed, re-validated through the loader.
 
-        Muscle parameters accept a scalar (applied to all muscles) or an array.
-        ``source`` is regenerated so the copy still round-trips to TOML.
+        Muscle parameters (``fo``, ``lo``, ``Kt``...) and ``lmt_rest``
+        (constant paths) accept a scalar (all muscles) or one value per muscle;
+        ``q_rest`` one value or one per joint; ``mass`` one value or one per
+        segment; ``inertia`` 6 values (or one isotropic moment), for all or per
+        segment; ``name`` and ``gravity``
+        (3 numbers) replace the top-level keys. ``source`` is regenerated, so
+        the copy still round-trips to TOML (format 2).
 
         >>> from nmsim import load_model
         >>> m = load_model("rengifo2010").replace(Kt=30.0)
@@ -87,23 +317,38 @@ class Model:
         from nmsim.models.loader import model_from_dict, model_to_dict
 
         d = model_to_dict(self)
+        params = {k for mus in self.muscles for k in mus.params}
         for key, value in changes.items():
-            if key in ("name", "gravity", "angle_reference"):
-                d[key] = value
-            elif key == "moment_arms":
-                d["moment_arms"] = np.asarray(value, dtype=float).tolist()
-            elif key in ("fo", "lo", "ls", "Kt", "tau_a", "tau_d", "lmt_rest"):
+            if key == "name":
+                d["name"] = value
+            elif key == "gravity":
+                d["gravity"] = [float(x) for x in np.asarray(value, dtype=float)]
+            elif key in params:
                 vals = np.broadcast_to(np.asarray(value, dtype=float), (self.n_muscles,))
                 for mus, v in zip(d["muscles"], vals):
                     mus[key] = float(v)
-            elif key in ("mass", "length", "com", "inertia"):
-                vals = np.broadcast_to(np.asarray(value, dtype=float), (len(self.segment_names),))
+            elif key == "mass":
+                vals = np.broadcast_to(np.asarray(value, dtype=float), (len(self.segments),))
                 for seg, v in zip(d["segments"], vals):
-                    seg[key] = float(v)
+                    seg["mass"] = float(v)
+            elif key == "inertia":
+                vals = np.asarray(value, dtype=float)
+                if vals.shape[-1:] != (6,):   # moments of an isotropic body, one or one per segment
+                    vals = np.stack([[v, v, v, 0.0, 0.0, 0.0] for v in np.broadcast_to(vals, (len(self.segments),))])
+                for seg, v in zip(d["segments"], np.broadcast_to(vals, (len(self.segments), 6))):
+                    seg["inertia"] = [float(x) for x in v]
+            elif key == "lmt_rest":
+                vals = np.broadcast_to(np.asarray(value, dtype=float), (self.n_muscles,))
+                for mus, v in zip(d["muscles"], vals):
+                    if mus["path"]["type"] != "constant":
+                        raise TypeError(f"Model.replace(lmt_rest=...): muscle {mus['name']!r} has a "
+                                        f"{mus['path']['type']} path, which has no lmt_rest")
+                    mus["path"]["lmt_rest"] = float(v)
             elif key == "q_rest":
                 vals = np.broadcast_to(np.asarray(value, dtype=float), (self.n_joints,))
                 for jnt, v in zip(d["joints"], vals):
-                    jnt[key] = float(v)
+                    jnt["q_rest"] = float(v)
             else:
-                raise TypeError(f"Model.replace() got an unexpected field {key!r}")
+                raise TypeError(f"Model.replace() got an unexpected field {key!r} (allowed: name, gravity, "
+                                f"mass, inertia, q_rest, lmt_rest, {', '.join(sorted(params))})")
         return model_from_dict(d, origin=f"{self.path} (modified)")

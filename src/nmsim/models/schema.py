@@ -1,0 +1,466 @@
+"""The schema of a TOML model file of format 2 (pydantic v2), and its error messages.
+
+A format-2 file describes a tree of revolute joints in 3-D with muscles of any
+registered family (``docs/models.md`` is the reference). Top-level keys:
+``format = 2``, ``name``, ``gravity = [gx, gy, gz]`` (m/s^2, ground frame), and
+the arrays of tables ``[[segments]]``, ``[[joints]]`` and ``[[muscles]]``:
+
+- segment: ``name``, ``mass`` (kg), ``com = [x, y, z]`` (m, segment frame),
+  ``inertia = [Ixx, Iyy, Izz, Ixy, Ixz, Iyz]`` (kg m^2 about the centre of mass,
+  segment frame, OpenSim's order; the matrix is
+  ``[[Ixx, Ixy, Ixz], [Ixy, Iyy, Iyz], [Ixz, Iyz, Izz]]``);
+- joint: ``name``, ``parent`` (``"ground"`` or a segment), ``child`` (a
+  segment), ``origin`` (m) and ``orientation`` (rad, body-fixed X-Y-Z) of the
+  joint frame in the parent's frame, ``axis`` (unit vector, joint frame),
+  ``q_rest`` and ``range = [lo, hi]`` (rad);
+- muscle: ``name``, ``family`` (a key of
+  :data:`nmsim.muscle.families.FAMILIES`), that family's parameters (its
+  ``parameters``: a :class:`~nmsim.muscle.families.Parameter` whose ``default`` is
+  None is required, ``positive`` means > 0), and a ``[muscles.path]`` table,
+  either ``type = "constant"`` with ``moment_arms = {joint = r, ...}`` (m) and
+  ``lmt_rest`` (m), or ``type = "polynomial"`` with ``coordinates`` (joint
+  names), ``exponents`` (one row of non-negative integers per term, one per
+  coordinate, each <= :data:`MAX_EXPONENT`) and ``coefficients`` (m).
+
+Types are strict, as in format 1 (:mod:`nmsim.models.schema`): a number takes a
+TOML integer or float, never a string or a boolean, never ``nan`` or ``inf``;
+an exponent takes an integer only. Unknown keys are errors, with a did-you-mean.
+
+Checks on one item: ``mass > 0``; inertia positive definite, its principal
+moments satisfying the triangle inequality ``I1 + I2 >= I3``; ``|axis|``
+within :data:`AXIS_TOL` of 1; ``range`` with ``lo < hi`` and ``q_rest`` inside
+it; a segment not named ``"ground"``; a polynomial with at least one term, one
+exponent per coordinate in each row, one coefficient per row, no repeated
+coordinate; ``lmt_rest > 0``.
+
+Cross-checks (:meth:`ModelSchema2._cross_checks`): at least one segment, one
+joint and one muscle; unique names among the segments, among the joints and
+among the muscles; the tree: each joint's child is a segment that no earlier
+joint moves, each joint's parent is ``"ground"`` or the child of an *earlier*
+joint (joints are listed from the root outwards, so every chain of joints ends
+at the ground and there are no cycles; several roots at the ground are
+allowed), and every segment is the child of exactly one joint; paths only over
+existing joints.
+
+:func:`format_validation_error` turns a :class:`pydantic.ValidationError` of
+either format into the one-line message ``"<field path>: <what is wrong>"``, the
+path naming the item, e.g. ``muscles[2](m3_elbow_flexor).path.moment_arms``.
+
+>>> ModelSchema2.model_json_schema()["required"]
+['format', 'name', 'gravity', 'segments', 'joints', 'muscles']
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+from pydantic import (BaseModel, ConfigDict, Field, ValidationError, create_model,
+                      model_validator)
+
+from nmsim.models import schema1 as _format1
+from nmsim.models.model import GROUND
+from nmsim.models.schema1 import Finite, Name, Positive, SchemaProblem, _got, format_loc
+from nmsim.muscle.families import FAMILIES
+
+__all__ = ["AXIS_TOL", "FORMAT", "GROUND", "MAX_EXPONENT", "ConstantPathSchema",
+           "JointSchema2", "ModelSchema1", "ModelSchema2", "PolynomialPathSchema",
+           "SchemaProblem", "SegmentSchema2", "format_validation_error", "muscle_schema",
+           "principal_moments", "problem_message"]
+
+#: The format number of this schema (``format = 2`` in the file).
+FORMAT = 2
+#: A joint axis is a unit vector to within this (a typed-in 0.7071 is not).
+AXIS_TOL = 1e-6
+#: Largest exponent of a polynomial path: bounds the kernel's table of powers.
+MAX_EXPONENT = 10
+#: Slack of the inertia checks, relative to the trace (rounding of exact cases
+#: such as a thin plate, I3 = I1 + I2, or an isotropic body).
+INERTIA_RTOL = 1e-12
+
+#: The format-1 schema (the planar two-link files of version 0.1), unchanged.
+ModelSchema1 = _format1.ModelSchema
+
+_Strict = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+def _vector(n: int):
+    return Annotated[list[Finite], Field(min_length=n, max_length=n)]
+
+
+Vec3 = _vector(3)
+Exponent = Annotated[int, Field(strict=True, ge=0, le=MAX_EXPONENT)]
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.6g}"
+
+
+def principal_moments(inertia) -> tuple[np.ndarray, float]:
+    """``(lam, scale)``: the eigenvalues ``lam * scale`` (ascending, kg m^2) of
+    the inertia matrix of ``[Ixx, Iyy, Izz, Ixy, Ixz, Iyz]``, computed on the
+    matrix divided by its largest entry ``scale``, so that huge finite values
+    neither overflow nor make the checks compare ``inf`` with ``inf``.
+
+    >>> lam, scale = principal_moments([2.0, 3.0, 4.0, 0.0, 0.0, 0.0])
+    >>> (lam * scale).tolist()
+    [2.0, 3.0, 4.0]
+    """
+    Ixx, Iyy, Izz, Ixy, Ixz, Iyz = (float(v) for v in inertia)
+    m = np.array([[Ixx, Ixy, Ixz], [Ixy, Iyy, Iyz], [Ixz, Iyz, Izz]])
+    scale = float(np.max(np.abs(m)))
+    if scale == 0.0:
+        return np.zeros(3), 1.0
+    return np.linalg.eigvalsh(m / scale), scale
+
+
+class SegmentSchema2(BaseModel):
+    """One rigid segment: mass, centre of mass and inertia in its own frame."""
+
+    model_config = _Strict
+
+    name: Name
+    mass: Positive = Field(description="kg")
+    com: Vec3 = Field(description="m, centre of mass in the segment frame")
+    inertia: _vector(6) = Field(description="kg m^2, [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] about "
+                                            "the centre of mass, segment frame")
+
+    @model_validator(mode="after")
+    def _checks(self):
+        if self.name == GROUND:
+            raise SchemaProblem(("name",), f"{GROUND!r} is the fixed frame's name; "
+                                           "choose another segment name")
+        lam, scale = principal_moments(self.inertia)
+        with np.errstate(over="ignore"):
+            shown = "[" + ", ".join(_fmt(v) for v in lam * scale) + "] kg m^2"
+        if not lam[0] > 0.0:
+            raise SchemaProblem(("inertia",), f"must be positive definite, got principal "
+                                              f"moments {shown}")
+        if lam[0] + lam[1] < lam[2] - INERTIA_RTOL * float(np.sum(lam)):
+            raise SchemaProblem(("inertia",), (
+                f"principal moments must satisfy the triangle inequality I1 + I2 >= I3 "
+                f"(no rigid body has others), got {shown}"))
+        return self
+
+
+class JointSchema2(BaseModel):
+    """One revolute joint: its frame in the parent's frame, axis, rest and range."""
+
+    model_config = _Strict
+
+    name: Name
+    parent: Name = Field(description='"ground" or a segment that an earlier joint moves')
+    child: Name = Field(description="the segment this joint moves")
+    origin: Vec3 = Field(description="m, the joint frame's origin in the parent's frame")
+    orientation: Vec3 = Field(description="rad, body-fixed X-Y-Z rotations of the joint "
+                                          "frame in the parent's frame")
+    axis: Vec3 = Field(description="unit vector in the joint frame")
+    q_rest: Finite = Field(description="rad, rest posture")
+    range: _vector(2) = Field(description="rad, [lo, hi]")
+
+    @model_validator(mode="after")
+    def _checks(self):
+        norm = math.hypot(*self.axis)
+        if not abs(norm - 1.0) <= AXIS_TOL:
+            raise SchemaProblem(("axis",), f"must be a unit vector (|axis| within {AXIS_TOL:g} "
+                                           f"of 1), got norm {norm!r}")
+        lo, hi = self.range
+        if not lo < hi:
+            raise SchemaProblem(("range",), f"must be [lo, hi] with lo < hi (rad), got "
+                                            f"[{lo!r}, {hi!r}]")
+        if not lo <= self.q_rest <= hi:
+            raise SchemaProblem(("q_rest",), f"must be within range [{lo!r}, {hi!r}] rad, "
+                                             f"got {self.q_rest!r}")
+        return self
+
+
+class ConstantPathSchema(BaseModel):
+    """The paper's path (14)-(15): ``lmt = lmt_rest - sum_j r_j (q_j - q_rest_j)``."""
+
+    model_config = _Strict
+
+    type: Literal["constant"]
+    moment_arms: dict[str, Finite] = Field(description="m, {joint name: r}")
+    lmt_rest: Positive = Field(description="m, musculotendon length at q_rest")
+
+
+class PolynomialPathSchema(BaseModel):
+    """``lmt = sum_k coefficients[k] prod_j q_{coordinates[j]}^exponents[k][j]`` (m)."""
+
+    model_config = _Strict
+
+    type: Literal["polynomial"]
+    coordinates: list[Name] = Field(description="joint names")
+    exponents: list[list[Exponent]] = Field(description="one row per term, one exponent "
+                                                        "per coordinate")
+    coefficients: list[Finite] = Field(description="m, one per term")
+
+    @model_validator(mode="after")
+    def _checks(self):
+        seen: dict[str, int] = {}
+        for k, c in enumerate(self.coordinates):
+            if c in seen:
+                raise SchemaProblem(("coordinates", k),
+                                    f"duplicate coordinate {c!r} (also coordinates[{seen[c]}])")
+            seen[c] = k
+        if not self.exponents:
+            raise SchemaProblem(("exponents",), "at least one term is needed, got none")
+        n = len(self.coordinates)
+        for k, row in enumerate(self.exponents):
+            if len(row) != n:
+                raise SchemaProblem(("exponents", k), (
+                    f"must have one exponent per coordinate ({n}: "
+                    f"{', '.join(map(repr, self.coordinates)) or 'none'}), got {len(row)}"))
+        if len(self.coefficients) != len(self.exponents):
+            raise SchemaProblem(("coefficients",), (
+                f"must have one coefficient per row of exponents ({len(self.exponents)}), "
+                f"got {len(self.coefficients)}"))
+        return self
+
+
+Path = Annotated[Union[ConstantPathSchema, PolynomialPathSchema], Field(discriminator="type")]
+_PATHS = {"constant": ConstantPathSchema, "polynomial": PolynomialPathSchema}
+
+
+class _MuscleBase(BaseModel):
+    model_config = _Strict
+
+    name: Name
+    path: Path
+
+
+def muscle_schema(family: str) -> type[BaseModel]:
+    """The schema of a ``[[muscles]]`` table of ``family``: ``name``, ``family``,
+    ``path`` and the family's parameters (:attr:`MuscleFamily.parameters`).
+
+    >>> list(muscle_schema("rengifo2010").model_fields)
+    ['name', 'path', 'family', 'fo', 'lo', 'ls', 'Kt', 'tau_a', 'tau_d']
+    """
+    cls = FAMILIES[family]
+    fields: dict[str, Any] = {"family": (Literal[family], Field(description="muscle family"))}
+    for key, p in cls.parameters.items():
+        typ = Positive if p.positive else Finite
+        default = ... if p.default is None else float(p.default)
+        fields[key] = (typ, Field(default, description=f"{p.unit}, {p.description}"))
+    return create_model(f"Muscle_{family}", __base__=_MuscleBase,
+                        __doc__=f"A muscle of family {family!r} ({cls.citation}).", **fields)
+
+
+_MUSCLES = {name: muscle_schema(name) for name in FAMILIES}
+Muscle = Annotated[Union[tuple(_MUSCLES.values())], Field(discriminator="family")]
+
+
+def _check_unique(items, kind: str) -> None:
+    seen: dict[str, int] = {}
+    for i, item in enumerate(items):
+        if item.name in seen:
+            raise SchemaProblem((kind, i, "name"),
+                                f"duplicate name {item.name!r} (also {kind}[{seen[item.name]}])")
+        seen[item.name] = i
+
+
+def _did_you_mean(name: str, known: list[str], kind: str) -> str:
+    close = difflib.get_close_matches(name, known, n=1)
+    if close:
+        return f" (did you mean {close[0]!r}?)"
+    return f" ({kind}: {', '.join(map(repr, known))})" if known else ""
+
+
+def _no_such(kind: str, name: str, known: list[str]) -> str:
+    return f"no {kind} named {name!r}{_did_you_mean(name, known, kind + 's')}"
+
+
+class ModelSchema2(BaseModel):
+    """The whole model file, format 2."""
+
+    model_config = _Strict
+
+    format: Literal[2]
+    name: Name
+    gravity: Vec3 = Field(description="m/s^2, ground frame")
+    segments: list[SegmentSchema2]
+    joints: list[JointSchema2]
+    muscles: list[Muscle]
+
+    @model_validator(mode="after")
+    def _cross_checks(self):
+        for kind in ("segments", "joints", "muscles"):
+            if not getattr(self, kind):
+                raise SchemaProblem((kind,), f"at least one {kind[:-1]} is needed, got none")
+        _check_unique(self.segments, "segments")
+        _check_unique(self.joints, "joints")
+        _check_unique(self.muscles, "muscles")
+        segments = [s.name for s in self.segments]
+        moved_by: dict[str, int] = {}          # segment -> the joint that moves it
+        for k, j in enumerate(self.joints):
+            if j.child not in segments:
+                raise SchemaProblem(("joints", k, "child"), (
+                    f"must be a segment, got {j.child!r}"
+                    f"{_did_you_mean(j.child, segments, 'segments')}"))
+            if j.child in moved_by:
+                other = moved_by[j.child]
+                raise SchemaProblem(("joints", k, "child"), (
+                    f"segment {j.child!r} is already the child of joints[{other}]"
+                    f"({self.joints[other].name}); each segment is moved by exactly one joint"))
+            if j.parent != GROUND:
+                if j.parent not in segments:
+                    raise SchemaProblem(("joints", k, "parent"), (
+                        f"must be {GROUND!r} or a segment, got {j.parent!r}"
+                        f"{_did_you_mean(j.parent, [GROUND] + segments, 'segments')}"))
+                if j.parent not in moved_by:
+                    later = next((m for m, o in enumerate(self.joints) if o.child == j.parent), None)
+                    if later == k:
+                        where = "it is this joint's own child"
+                    elif later is not None:
+                        where = (f"it is the child of joints[{later}]({self.joints[later].name}), "
+                                 f"which is not listed before this joint")
+                    else:
+                        where = "no joint moves it"
+                    raise SchemaProblem(("joints", k, "parent"), (
+                        f"segment {j.parent!r} must be {GROUND!r} or the child of an earlier joint, "
+                        f"but {where}: list the joints from the root outwards"))
+            moved_by[j.child] = k
+        for i, s in enumerate(self.segments):
+            if s.name not in moved_by:
+                raise SchemaProblem(("segments", i), (
+                    "is not the child of any joint (each segment is moved by exactly one joint)"))
+        joints = [j.name for j in self.joints]
+        for i, mus in enumerate(self.muscles):
+            p = mus.path
+            if p.type == "constant":
+                for jn in p.moment_arms:
+                    if jn not in joints:
+                        raise SchemaProblem(("muscles", i, "path", "moment_arms"),
+                                            _no_such("joint", jn, joints))
+            else:
+                for k, c in enumerate(p.coordinates):
+                    if c not in joints:
+                        raise SchemaProblem(("muscles", i, "path", "coordinates", k),
+                                            _no_such("joint", c, joints))
+        return self
+
+
+# --------------------------------------------------------------------------- errors
+
+_TOP = list(ModelSchema2.model_fields)
+_ITEMS = {"segments": SegmentSchema2, "joints": JointSchema2}
+
+
+def _strip_tags(loc: tuple) -> tuple[tuple, str | None, str | None]:
+    """Drop the union tags pydantic inserts into an error location: the family
+    after ``("muscles", i)`` and the path type after ``"path"``. Returns the
+    location and the two tags (None where absent)."""
+    loc = tuple(p for p in loc if not (isinstance(p, str) and p.startswith("function-")))
+    family = ptype = None
+    if len(loc) >= 3 and loc[0] == "muscles" and isinstance(loc[1], int) and loc[2] in _MUSCLES:
+        family, loc = loc[2], loc[:2] + loc[3:]
+        if len(loc) >= 4 and loc[2] == "path" and loc[3] in _PATHS:
+            ptype, loc = loc[3], loc[:3] + loc[4:]
+    return loc, family, ptype
+
+
+def _unknown_field(loc: tuple, family: str | None, ptype: str | None) -> tuple[tuple, str]:
+    key = str(loc[-1]) if loc else "?"
+    loc = loc[:-1]
+    if not loc:
+        known = _TOP
+    elif loc[0] in _ITEMS and len(loc) == 2:
+        known = list(_ITEMS[loc[0]].model_fields)
+    elif loc[0] == "muscles" and len(loc) == 2 and family:
+        known = list(_MUSCLES[family].model_fields)
+    elif loc[0] == "muscles" and len(loc) == 3 and ptype:
+        known = list(_PATHS[ptype].model_fields)
+    else:
+        known = []
+    msg = f"unknown field {key!r}"
+    if loc and key in _TOP:
+        return loc, msg + (f" (it follows a [[{loc[0]}]] header, so TOML puts it in that table: "
+                           f"move top-level keys above the first [[...]] header)")
+    if len(loc) == 3 and loc[2] == "path" and family and key in _MUSCLES[family].model_fields:
+        return loc, msg + (" (it follows a [muscles.path] header, so TOML puts it in the path: "
+                           "move the muscle's keys above its [muscles.path] header)")
+    close = ([k for k in known if k.lower() == key.lower()]
+             or difflib.get_close_matches(key, known, n=1))
+    if close:
+        msg += f" (did you mean {close[0]!r}?)"
+    elif known:
+        msg += f" (expected one of {', '.join(known)})"
+    return loc, msg
+
+
+def _describe2(err: dict) -> tuple[tuple, str]:
+    """(location, message) for one pydantic error of a format-2 model."""
+    loc, family, ptype = _strip_tags(err["loc"])
+    typ, inp, ctx = err["type"], err.get("input"), err.get("ctx") or {}
+    if typ == "extra_forbidden":
+        return _unknown_field(loc, family, ptype)
+    if typ == "union_tag_not_found":
+        key = "family" if loc and loc[-1] != "path" else "type"
+        allowed = ", ".join(map(repr, _MUSCLES if key == "family" else _PATHS))
+        return loc + (key,), f"missing required field (one of {allowed})"
+    if typ == "union_tag_invalid":
+        key = "family" if loc and loc[-1] != "path" else "type"
+        allowed = ", ".join(map(repr, _MUSCLES if key == "family" else _PATHS))
+        got = inp.get(key) if isinstance(inp, dict) else inp
+        what = "muscle families of nmsim.muscle.families" if key == "family" else "path types"
+        return loc + (key,), f"must be one of {allowed} (the {what}), got {_got(got)}"
+    if typ in ("too_short", "too_long"):
+        lo, hi = ctx.get("min_length"), ctx.get("max_length")
+        n = ctx.get("actual_length")
+        want = (f"exactly {lo}" if typ == "too_short" else f"exactly {hi}")
+        return loc, f"must have {want} items, got {n if n is not None else '?'}"
+    if typ in ("int_type", "int_parsing", "int_from_float"):
+        return loc, f"must be an integer, got {_got(inp)}"
+    if typ == "literal_error" and loc == ("format",):
+        return loc, f"must be {FORMAT}, got {_got(inp)}"
+    return _format1._describe({**err, "loc": loc})
+
+
+def _with_name(loc: tuple, data: Any) -> str:
+    """The path, with the item's name when the input names it:
+    ``muscles[2](m3_elbow_flexor).fo``, ``segments[0](upper_arm)`` (not for the
+    ``name`` field itself, the subject of the message)."""
+    path = format_loc(loc)
+    if (len(loc) >= 2 and loc[0] in ("segments", "joints", "muscles") and isinstance(loc[1], int)
+            and loc[2:3] != ("name",) and isinstance(data, dict)):
+        items = data.get(loc[0])
+        if isinstance(items, list) and 0 <= loc[1] < len(items):
+            item = items[loc[1]]
+            name = item.get("name") if isinstance(item, dict) else None
+            if isinstance(name, str) and name.strip() and len(name) <= 40 and name.isprintable():
+                head = format_loc(loc[:2])
+                path = f"{head}({name})" + path[len(head):]
+    return path
+
+
+def format_validation_error(exc: ValidationError, data: Any = None) -> str:
+    """One line ``"<field path>: <what is wrong>"`` for the first error of
+    ``exc`` (from :class:`ModelSchema2` or the format-1 :data:`ModelSchema1`),
+    plus ``" (and N more problems)"``; ``data`` (the validated input) lets the
+    path carry the item's name: ``muscles[2](m3_elbow_flexor).fo``.
+    """
+    if exc.title == ModelSchema1.__name__:
+        return _format1.format_validation_error(exc, data)
+    errors = exc.errors(include_url=False)
+    # An unknown key usually explains a missing one (a typo): report it first.
+    errors.sort(key=lambda e: e["type"] != "extra_forbidden")
+    loc, msg = _describe2(errors[0])
+    path = _with_name(loc, data) or "top level"
+    line = f"{path}: {msg}"
+    if len(errors) > 1:
+        n = len(errors) - 1
+        line += f" (and {n} more problem{'s' if n > 1 else ''})"
+    return " ".join(line.split())
+
+
+def problem_message(loc: tuple, message: str, data: Any = None) -> str:
+    """The one-line ``"<field path>: <message>"`` of a problem found after
+    validation (e.g. by the loader), in the style of :func:`format_validation_error`.
+
+    >>> problem_message(("muscles", 0, "path"), "bad", {"muscles": [{"name": "m1"}]})
+    'muscles[0](m1).path: bad'
+    """
+    return " ".join(f"{_with_name(tuple(loc), data) or format_loc(tuple(loc)) or 'top level'}: "
+                    f"{message}".split())
