@@ -1,10 +1,5 @@
-"""Moment arms (14) and musculotendon lengths (15)."""
+"""Musculotendon paths: lengths lmt(q) and moment arms R(q) = -d lmt/dq ((14)-(15) or polynomial)."""
 
-from nmsim.geometry.moment_arms import (
-    joint_torques,
-    moment_arm_matrix,
-    musculotendon_length,
-    musculotendon_velocity,
-)
+from nmsim.geometry.paths import PathTable, build_path_table, moment_arms, musculotendon_lengths, path_eval
 
-__all__ = ["joint_torques", "moment_arm_matrix", "musculotendon_length", "musculotendon_velocity"]
+__all__ = ["PathTable", "build_path_table", "moment_arms", "musculotendon_lengths", "path_eval"]

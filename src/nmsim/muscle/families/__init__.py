@@ -1,0 +1,11 @@
+"""Muscle families: each published musculotendon model is one class.
+
+``FAMILIES`` maps the ``family`` key of a model file to its class.
+"""
+
+from nmsim.muscle.families.base import MuscleFamily, Parameter
+from nmsim.muscle.families.rengifo2010 import Rengifo2010
+
+FAMILIES = {Rengifo2010.name: Rengifo2010}
+
+__all__ = ["FAMILIES", "MuscleFamily", "Parameter", "Rengifo2010"]

@@ -1,0 +1,41 @@
+"""The contract of a muscle family: one class per published set of laws.
+
+A family (as sympy's ``physics.biomechanics`` curve classes) names its source,
+lists its parameters with units (:attr:`MuscleFamily.parameters`, which the
+model-file schema validates), and provides small compiled scalar functions
+that the closed-loop kernel composes. ``nmsim.muscle.families.FAMILIES`` maps
+a model file's ``family = "..."`` to its class.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+
+class Parameter(NamedTuple):
+    """One family parameter: ``unit`` (SI), ``description``, ``default`` (None:
+    required in the model file), and validity: ``positive`` (> 0) or any finite."""
+
+    unit: str
+    description: str
+    default: float | None = None
+    positive: bool = True
+
+
+class MuscleFamily:
+    """Contract for implementers (class attributes):
+
+    1. ``name``: the ``family`` string of model files; ``citation``: the source.
+    2. ``parameters``: ``{name: Parameter}`` in the order of the packed
+       per-muscle parameter row (column ``k`` of the kernel's muscle table).
+    3. compiled scalar laws (``@njit``), all normalized by ``fo`` where forces
+       appear, named in each family module's docstring.
+    """
+
+    name = "abstract"
+    citation = ""
+    parameters: dict = {}
+
+    @classmethod
+    def parameter_names(cls) -> tuple:
+        return tuple(cls.parameters)
