@@ -3,19 +3,23 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from nmsim.skeleton import coriolis, gravity_torque, mass_matrix
+from nmsim.skeleton.chain import rnea
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def computed_torque(chain, q, qd, q_des, qd_des, qdd_des, kp, kd, eta, tau_out, work):
+    """Desired joint torques (17), N m, into ``tau_out``:
+    ``Gamma_d = M(q) eta + C(q, qd) qd + G(q)`` = RNEA(q, qd, eta), with the
+    commanded accelerations (18) ``eta_i = qdd_d,i + kp_i (q_d,i - q_i) +
+    kd_i (qd_d,i - qd_i)`` (rad/s^2; ``kp`` 1/s^2, ``kd`` 1/s) written to
+    ``eta``."""
+    for j in range(q.shape[0]):
+        eta[j] = qdd_des[j] + kp[j] * (q_des[j] - q[j]) + kd[j] * (qd_des[j] - qd[j])
+    rnea(chain, q, qd, eta, tau_out, work)
 
 
 def outer_loop_acceleration(q, qd, q_des, qd_des, qdd_des, kp, kd):
-    """Commanded accelerations (18), rad/s^2:
-    ``eta_i = qdd_d,i + kp_i (q_d,i - q_i) + kd_i (qd_d,i - qd_i)``; ``kp`` in 1/s^2,
-    ``kd`` in 1/s, per joint."""
+    """Commanded accelerations (18), rad/s^2 (NumPy, broadcasting over time)."""
     return qdd_des + np.asarray(kp) * (q_des - q) + np.asarray(kd) * (qd_des - qd)
-
-
-def computed_torque(model, q, qd, q_des, qd_des, qdd_des, kp, kd):
-    """Desired joint torques (17), N m: ``Gamma_d = D(q2) eta + C(q, qd) qd + G(q)``."""
-    eta = outer_loop_acceleration(q, qd, q_des, qd_des, qdd_des, kp, kd)
-    D = mass_matrix(model, q)
-    return (D @ eta[..., None])[..., 0] + coriolis(model, q, qd) + gravity_torque(model, q)

@@ -1,13 +1,14 @@
 """Inner loop: the feedback-linearizing muscle-force controller (Section 4).
 
-Differentiating (11) gives ``dft/dt = (Kt fo/ls)(dlmt/dt - lo vbar)``. Imposing
+Differentiating the tendon law (11) gives ``dft/dt = k_t (dlmt/dt - lo vbar)``
+with ``k_t`` the tendon's local stiffness (N/m; ``Kt fo/ls`` for (2)). Imposing
 ``dft/dt = kf (ft_d - ft)`` fixes the wanted fiber velocity
 
-    vbar_w = (dlmt/dt - ls kf (ft_d - ft) / (Kt fo)) / lo                 (1/s)
+    vbar_w = (dlmt/dt - kf (ft_d - ft) / k_t) / lo                         (1/s)
 
 and the activation that produces it follows from (9) on the middle branch of (8):
 
-    a_w = (ft - fp(lbar)) / (fl(lbar) fv(vbar_w) fo)                        (-)
+    a_w = (ft - fp(lbar)) / (fl(lbar) fv(vbar_w))          (forces / fo, -)
 
 clipped to ``[a_min, 1]``. The excitation ``u`` then comes from one of the modes:
 
@@ -26,38 +27,31 @@ about 1.4 1/s for the paper's arm instead of kf = 10 1/s (docs/reproduction.md).
 
 from __future__ import annotations
 
-import numpy as np
+from numba import njit
 
-from nmsim.muscle.activation import excitation_for_activation
-from nmsim.muscle.curves import A_MIN, fl, fp, fv
+from nmsim.muscle.families import rengifo2010 as fam
 
 #: Force-loop gain of the paper, 1/s (Section 4: kf = 10).
 KF_PAPER = 10.0
+#: Inner-loop modes; the kernel receives a mode's index in this tuple.
 INNER_MODES = ("paper", "inverse-activation")
-INNER_MODE_CODES = {"paper": 0, "inverse-activation": 1}
-#: Floor on fl fv in the division above (fl > 0 always; fv >= fv_min ~ 5e-3).
-ACTIVE_FLOOR = 1e-12
+INNER_MODE_CODES = {m: i for i, m in enumerate(INNER_MODES)}
+_PAPER = INNER_MODE_CODES["paper"]
 
 
-def wanted_fiber_velocity(force_des, force, lmt_dot, fo, lo, ls, Kt, kf=KF_PAPER):
-    """Fiber velocity that makes ``dft/dt = kf (ft_d - ft)``, in 1/s (forces N,
-    ``lmt_dot`` m/s)."""
-    return (lmt_dot - ls * kf * (force_des - force) / (Kt * fo)) / lo
-
-
-def wanted_activation(force_des, force, lbar, lmt_dot, fo, lo, ls, Kt, kf=KF_PAPER, *, clip=True):
-    """Activation from the inversion of (9) at the wanted velocity (dimensionless),
-    clipped to ``[A_MIN, 1]`` unless ``clip=False``."""
-    v = wanted_fiber_velocity(force_des, force, lmt_dot, fo, lo, ls, Kt, kf)
-    active = np.maximum(fl(lbar) * fv(v), ACTIVE_FLOOR)
-    raw = (force / fo - fp(lbar)) / active
-    return np.clip(raw, A_MIN, 1.0) if clip else raw
-
-
-def excitation(mode, a_wanted, a, dt, tau_a, tau_d):
-    """Excitation ``u`` for the inner-loop ``mode`` (see module docstring)."""
-    if mode == "paper":
-        return np.asarray(a_wanted, dtype=float).copy()
-    if mode == "inverse-activation":
-        return excitation_for_activation(a_wanted, a, dt, tau_a, tau_d)
-    raise ValueError(f"unknown inner-loop mode {mode!r}; choose one of {INNER_MODES}")
+@njit(cache=True, error_model="numpy", _nrt=False)
+def excitation(mode, force_des, force, lbar, lmt, lmt_dot, a, kf, dt, p):
+    """Excitation ``u`` of one muscle for the inner-loop ``mode`` (an index of
+    :data:`INNER_MODES`): forces in N, ``lmt`` m, ``lmt_dot`` m/s, ``kf`` 1/s,
+    ``dt`` the control period (s), ``p`` the muscle's parameter row. Returns
+    ``(u, clipped)`` with ``clipped`` True when the wanted activation was
+    outside ``[a_min, 1]``."""
+    fo, lo = p[fam.FO], p[fam.LO]
+    k_t = fam.tendon_stiffness(fam.tendon_length(lmt, lbar, p), p)
+    v_w = (lmt_dot - kf * (force_des - force) / k_t) / lo
+    raw = fam.activation_for_velocity(lbar, v_w, force / fo)
+    clipped = raw > 1.0 or raw < fam.A_MIN or raw != raw
+    a_w = min(max(raw, fam.A_MIN), 1.0)
+    if mode == _PAPER:
+        return a_w, clipped
+    return fam.excitation_for_activation(a_w, a, dt, p), clipped

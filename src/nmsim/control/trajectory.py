@@ -132,3 +132,90 @@ class SampledTrajectory:
 
     def describe(self) -> dict:
         return {"kind": "sampled", "t0": float(self.time[0]), "t1": float(self.time[-1]), "samples": int(self.time.size)}
+
+
+@dataclass(frozen=True)
+class ReachingTrajectory:
+    """A smooth point-to-point reach: minimum jerk (Flash & Hogan 1985) from
+    ``q_start`` to ``q_goal`` (rad, one value per joint) in ``move_time`` s,
+    a hold of ``hold_time`` s, then (``returns=True``) the same motion back,
+    repeating with period ``2 (move_time + hold_time)``.
+
+    ``q = q0 + (q1 - q0) (10 s^3 - 15 s^4 + 6 s^5)``, ``s = t / move_time``;
+    velocity and acceleration are analytic and zero at both ends.
+
+    >>> tr = ReachingTrajectory((0.0, 0.3), (0.6, 1.4), move_time=1.0, hold_time=0.5)
+    >>> q, qd, qdd = tr.evaluate([0.0, 0.5, 1.2, 3.0])
+    >>> np.round(q[:, 1], 4).tolist(), float(abs(qd[2]).max())
+    ([0.3, 0.85, 1.4, 0.3], 0.0)
+    """
+
+    q_start: tuple
+    q_goal: tuple
+    move_time: float = 1.0
+    hold_time: float = 0.5
+    returns: bool = True
+
+    def __post_init__(self):
+        q0, q1 = _float_array("q_start", self.q_start), _float_array("q_goal", self.q_goal)
+        if q0.ndim != 1 or q0.shape != q1.shape or not (np.all(np.isfinite(q0)) and np.all(np.isfinite(q1))):
+            raise ValueError(f"q_start and q_goal must be finite, one value per joint, got {self.q_start!r} "
+                             f"and {self.q_goal!r}")
+        object.__setattr__(self, "q_start", tuple(float(x) for x in q0))
+        object.__setattr__(self, "q_goal", tuple(float(x) for x in q1))
+        for name in ("move_time", "hold_time"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be a finite number >= 0 (s), got {v!r}")
+        if not self.move_time > 0:
+            raise ValueError(f"move_time must be > 0 (s), got {self.move_time!r}")
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.q_start)
+
+    def evaluate(self, t):
+        """Desired (q, qd, qdd) at times ``t`` (s); analytic derivatives."""
+        t = np.asarray(t, dtype=float)
+        T, H = self.move_time, self.hold_time
+        q0, q1 = np.array(self.q_start), np.array(self.q_goal)
+        half = T + H
+        tau = np.mod(t, 2.0 * half) if self.returns else t
+        back = (tau >= half) if self.returns else np.zeros(t.shape, dtype=bool)
+        s = np.clip(np.where(back, tau - half, tau) / T, 0.0, 1.0)
+        moving = (np.where(back, tau - half, tau) < T)[..., None]
+        p = 10 * s**3 - 15 * s**4 + 6 * s**5
+        dp = (30 * s**2 - 60 * s**3 + 30 * s**4) / T
+        ddp = (60 * s - 180 * s**2 + 120 * s**3) / T**2
+        start = np.where(back[..., None], q1, q0)
+        delta = np.where(back[..., None], q0 - q1, q1 - q0)
+        q = start + delta * p[..., None]
+        qd = np.where(moving, delta * dp[..., None], 0.0)
+        qdd = np.where(moving, delta * ddp[..., None], 0.0)
+        return q, qd, qdd
+
+    def describe(self) -> dict:
+        return {"kind": "minimum-jerk reach", "q_start": list(self.q_start), "q_goal": list(self.q_goal),
+                "move_time": self.move_time, "hold_time": self.hold_time, "returns": self.returns}
+
+
+#: The built-in motion of each built-in model that is not the paper's arm.
+BUILTIN_MOTIONS = {
+    # arm3: shoulder 0 -> 0.6 rad, elbow 0.3 -> 1.4 rad, wrist 0 -> 0.3 rad in 1.5 s, hold 0.5 s, back.
+    "arm3": ReachingTrajectory((0.0, 0.3, 0.0), (0.6, 1.4, 0.3), move_time=1.5, hold_time=0.5),
+}
+
+
+def default_trajectory(model, tm=None):
+    """The motion a run uses when none is given: the paper's (16) (``tm``,
+    default 3 s) for a two-joint model, else the model's built-in motion
+    (:data:`BUILTIN_MOTIONS`); ``ValueError`` when there is none."""
+    if model.n_joints == 2 and (tm is not None or model.name not in BUILTIN_MOTIONS):
+        return PaperTrajectory(tm=3.0 if tm is None else tm)   # validates tm
+    if tm is not None:
+        raise ValueError(f"tm sets the paper's two-joint motion (16); model {model.name!r} has "
+                         f"{model.n_joints} joints: give trajectory=... instead")
+    if model.name in BUILTIN_MOTIONS:
+        return BUILTIN_MOTIONS[model.name]
+    raise ValueError(f"model {model.name!r} has {model.n_joints} joints and no built-in motion: give "
+                     f"trajectory=nmsim.SampledTrajectory(time, q) or a ReachingTrajectory")
