@@ -52,7 +52,7 @@ def test_save_every_one_and_workers_one():
 
 
 def test_coordinates(batch):
-    assert batch.criterion.values.tolist() == [21, 21, 27, 25]
+    assert batch.criterion.values.tolist() == ["21", "21", "27", "25"]
     a = batch.alpha.values
     assert a[0] == pytest.approx(1 / 3) and a[1] == 0.2 and math.isnan(a[2]) and math.isnan(a[3])
     assert batch.tm.values.tolist() == [3.0, 2.0, 3.0, 3.0]
@@ -108,5 +108,5 @@ def test_bad_runs_rejected_up_front(runs, common, exc, word):
 def test_common_options_apply_and_run_wins():
     ds = simulate_batch([{"tm": 2.0}, {}], criterion=27, tm=2.5, duration=0.02, save_every=5)
     assert ds.tm.values.tolist() == [2.0, 2.5]
-    assert ds.criterion.values.tolist() == [27, 27]
+    assert ds.criterion.values.tolist() == ["27", "27"]
     assert ds.sizes["time"] == 5

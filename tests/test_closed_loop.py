@@ -1,16 +1,19 @@
-"""The closed loop: compiled path vs NumPy reference, integrator convergence,
-and the reproduced numbers of the paper's Section 5 (pinned)."""
+"""The closed loop: integrator convergence against solve_ivp(Radau), the
+reproduced numbers of the paper's Section 5 (pinned), and the same numbers as
+nmsim 0.1 before the general-models redesign (tests/data, 1e-6 relative)."""
+
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import nmsim
 from nmsim.analysis.summary import summarize, window_overlap
-from nmsim.io.dataset import VARIABLE_META
-from nmsim.simulation.reference import integrate_control_step_radau, run_reference
-from nmsim.simulation.settings import SUBSTEPS_DEFAULT, make_settings
+from nmsim.simulation import status as st
+from nmsim.simulation.settings import SUBSTEPS_DEFAULT
 
-FLOAT_VARS = [k for k in VARIABLE_META if k not in ("qp_status", "step_flags")]
+PINS = json.loads((Path(__file__).parent / "data" / "rengifo2010_v01_pins.json").read_text())
 
 
 @pytest.fixture(scope="module")
@@ -21,25 +24,6 @@ def model():
 def _rel(a, b):
     scale = np.maximum(np.abs(b), 1.0)
     return float(np.max(np.abs(a - b) / scale))
-
-
-@pytest.mark.parametrize("criterion,tm,duration,inner", [
-    (21, 3.0, 0.3, "inverse-activation"),
-    (27, 3.0, 0.3, "inverse-activation"),
-    (20, 0.6, 0.4, "paper"),
-    (25, 0.6, 0.4, "inverse-activation"),
-    (21, 0.6, 0.6, "inverse-activation"),   # fast motion: saturation and out-of-envelope steps
-    (27, 0.6, 0.6, "paper"),
-])
-def test_compiled_matches_reference(model, criterion, tm, duration, inner):
-    ref = nmsim.simulate(model, criterion=criterion, tm=tm, duration=duration, inner_loop=inner, backend="reference")
-    fast = nmsim.simulate(model, criterion=criterion, tm=tm, duration=duration, inner_loop=inner, backend="compiled")
-    assert ref.sizes == fast.sizes
-    for name in FLOAT_VARS:
-        assert _rel(fast[name].values, ref[name].values) < 1e-9, name
-    np.testing.assert_array_equal(fast.qp_status.values, ref.qp_status.values)
-    np.testing.assert_array_equal(fast.step_flags.values, ref.step_flags.values)
-    assert fast.attrs["run_status"] == ref.attrs["run_status"]
 
 
 def test_fast_motion_exercises_limits(model):
@@ -69,17 +53,49 @@ def test_initial_state_is_static_equilibrium(model):
 
 
 def test_lie_split_converges_to_stiff_radau_reference(model):
-    """Against solve_ivp(Radau, rtol 1e-10) with the same sample-and-hold
-    controller: the error of the default integrator is small and first order
+    """Against solve_ivp(Radau, rtol 1e-10) between the same compiled control
+    ticks: the error of the default integrator is small and first order
     (halves when the step halves)."""
     common = dict(criterion=27, tm=0.6, duration=0.05)
-    radau = run_reference(model, make_settings(2, **common), integrator=integrate_control_step_radau)
+    radau = nmsim.simulate(model, integrator="radau", **common)
     errs = []
     for sub in (10, 20):
-        rec = run_reference(model, make_settings(2, substeps=sub, **common))
-        errs.append(np.max(np.abs(rec["q"] - radau["q"])))
+        ds = nmsim.simulate(model, substeps=sub, **common)
+        errs.append(float(np.max(np.abs(ds.q.values - radau.q.values))))
     assert errs[0] < 1e-5           # rad
     assert 1.6 < errs[0] / errs[1] < 2.5
+
+
+@pytest.mark.parametrize("crit", ["21", "27"])
+def test_same_results_as_before_the_redesign(model, crit):
+    """nmsim 0.1's (21)/(27) paper runs (tests/data, made by the pre-redesign
+    code): peaks and the traces every 0.1 s agree to 1e-6 relative."""
+    pin = PINS["runs"][crit]
+    ds = nmsim.simulate(model, criterion=int(crit), duration=5.0)
+    s = summarize(ds)
+    assert s["peak_elbow_error_deg"] == pytest.approx(pin["peak_elbow_error_deg"], rel=1e-6)
+    np.testing.assert_allclose(np.abs(ds.q_des - ds.q).max("time").values, pin["peak_error_rad"], rtol=1e-6)
+    sel = slice(None, None, 100)
+    np.testing.assert_array_equal(ds.time.values[sel], pin["time"])
+    for name in ("q", "force", "activation", "force_des"):
+        assert _rel(ds[name].values[sel], np.array(pin[name])) < 1e-6, name
+    for m, w in pin["windows"].items():
+        for kind in ("above_max", "below_min"):
+            got = s["envelope_windows"][m][kind]
+            assert len(got) == len(w[kind]), (m, kind)
+            for (a0, a1), (b0, b1) in zip(got, w[kind]):
+                assert abs(a0 - b0) <= 1e-3 and abs(a1 - b1) <= 1e-3
+
+
+def test_criterion_20_converges_in_the_step(model):
+    """With the fiber solve fixed (no capped Newton), (20)'s peak elbow error
+    is the same at 2, 5 and 20 substeps (it moved by +-20 % before)."""
+    peaks = []
+    for sub in (2, 5, 20):
+        ds = nmsim.simulate(model, criterion=20, duration=5.0, substeps=sub)
+        assert not ((ds.step_flags.values & st.FLAG_FIBER_NEWTON) != 0).any()
+        peaks.append(summarize(ds)["peak_elbow_error_deg"])
+    assert max(peaks) - min(peaks) < 0.01 * min(peaks), peaks
 
 
 @pytest.fixture(scope="module")

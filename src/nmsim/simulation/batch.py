@@ -3,7 +3,7 @@
 All runs are validated up front (each run's options through
 :func:`nmsim.simulation.settings.make_settings`, exactly as :func:`nmsim.simulate`
 does), their initial states are computed in Python
-(:func:`nmsim.simulation.reference.initial_state`, shared between runs that
+(:func:`nmsim.simulation.initial.initial_state`, shared between runs that
 have the same model, criterion and starting posture), their parameters are
 packed into stacked arrays, and one compiled driver loops over the runs with
 ``numba.prange``, calling the same kernel as :func:`nmsim.simulate`
@@ -25,23 +25,19 @@ import time as _time
 import numba
 import numpy as np
 import xarray as xr
-from numba import njit, prange
+from numba.typed import List
 
 from nmsim import __version__
-from nmsim.control.trajectory import PaperTrajectory
-from nmsim.io.dataset import VARIABLE_META
+from nmsim.control.trajectory import PaperTrajectory, default_trajectory
+from nmsim.io.dataset import VARIABLE_META, annotate
+from nmsim.io.limits import check_output_size
 from nmsim.models.loader import load_model
 from nmsim.models.model import Model
 from nmsim.simulation import status as st
-from nmsim.simulation.kernel import (
-    _OUT_NAMES,
-    allocate_outputs,
-    closed_loop_kernel,
-    pack_model,
-    pack_settings,
-)
-from nmsim.simulation.reference import initial_state
-from nmsim.simulation.settings import make_settings
+from nmsim.simulation.data import Outputs, allocate_outputs, pack_model, pack_settings
+from nmsim.simulation.initial import initial_state
+from nmsim.simulation.runner import criterion_list
+from nmsim.simulation.settings import SAVE_EVERY_DEFAULT, make_settings
 
 #: Options that may differ from run to run (keys of each dict of ``runs``).
 RUN_KEYS = ("criterion", "alpha", "tm", "trajectory", "kp", "kd", "kf", "inner_loop", "substeps",
@@ -53,25 +49,6 @@ COMMON_KEYS = tuple(k for k in RUN_KEYS if k != "model") + SHARED_KEYS
 
 #: Padding of the integer per-tick variables after a run's stop tick.
 INT_PAD = -1
-
-
-# ---------------------------------------------------------------- compiled driver
-@njit(parallel=True, cache=True)
-def _batch_driver(mus, sk, R, ctrl, traj_idx, qdes, qddes, qdddes, q_init, a_init, lbar_init,
-                  o_time, o_q, o_qd, o_qdes, o_qddes, o_taud, o_tau, o_fd, o_f, o_fmin, o_fmax,
-                  o_a, o_u, o_lbar, o_vbar, o_lmt, o_qp, o_flags, result):
-    """Run ``mus.shape[0]`` closed loops in parallel; ``result[r] = (n_saved,
-    stop_flags, stop_tick)`` of run ``r``. Inputs and outputs are stacked along
-    a leading run axis; trajectories are shared through ``traj_idx``."""
-    for r in prange(mus.shape[0]):
-        t = traj_idx[r]
-        n_saved, flags, tick = closed_loop_kernel(
-            mus[r], sk[r], R[r], ctrl[r], qdes[t], qddes[t], qdddes[t], q_init[r], a_init[r], lbar_init[r],
-            o_time[r], o_q[r], o_qd[r], o_qdes[r], o_qddes[r], o_taud[r], o_tau[r], o_fd[r], o_f[r],
-            o_fmin[r], o_fmax[r], o_a[r], o_u[r], o_lbar[r], o_vbar[r], o_lmt[r], o_qp[r], o_flags[r])
-        result[r, 0] = n_saved
-        result[r, 1] = flags
-        result[r, 2] = tick
 
 
 # ---------------------------------------------------------------- validation
@@ -134,11 +111,11 @@ def _prepare(runs, model, save_every, common):
         m, ch = _resolve_model(where, base, opts, cache)
         try:
             kw = {k: v for k, v in opts.items() if k not in ("model", "model_changes")}
+            if kw.get("trajectory") is None:
+                kw["trajectory"] = default_trajectory(m, kw.pop("tm", None))
             s = make_settings(m.n_joints, save_every=int(save_every), **kw)
         except (TypeError, ValueError) as exc:
             raise type(exc)(f"{where}: {exc}") from None
-        if m.n_joints != 2:
-            raise ValueError(f"{where}: the compiled kernel is for the two-link chain, got {m.n_joints} joints")
         if i and (m.muscle_names != models[0].muscle_names or m.joint_names != models[0].joint_names):
             raise ValueError(f"{where}: all runs must have the same joints and muscles; model "
                              f"{m.name!r} differs from runs[0]'s {models[0].name!r}")
@@ -173,7 +150,7 @@ def _tm_of(s):
 
 
 # ---------------------------------------------------------------- entry point
-def simulate_batch(runs, *, model="rengifo2010", save_every=10, workers=None, progress=False, **common):
+def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, workers=None, progress=False, **common):
     """Run many closed loops of Rengifo et al. (2010) in parallel and return one
     :class:`xarray.Dataset` with dims ``(run, time, joint, muscle)``.
 
@@ -186,8 +163,10 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=10, workers=None, pr
         ``model``) and ``model_changes`` (a dict for :meth:`nmsim.Model.replace`,
         e.g. ``{"Kt": 30.0}``). Unknown keys raise ``TypeError``.
     model : the model of runs without their own ``model``.
-    save_every : keep every n-th control tick (10 = 100 Hz at the 1 kHz control
-        rate); the same ticks a single :func:`nmsim.simulate` keeps.
+    save_every : keep every n-th control tick (default 1, as :func:`nmsim.simulate`;
+        10 = 100 Hz at the 1 kHz control rate); the same ticks a single
+        :func:`nmsim.simulate` keeps. Output larger than the memory limit is
+        refused up front (:func:`nmsim.io.limits.check_output_size`).
     workers : threads (default: all cores numba sees).
     progress : show a progress bar (the batch is then run in chunks).
     **common : options applied to every run (a run's own value wins), among
@@ -211,7 +190,7 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=10, workers=None, pr
     >>> from nmsim.simulation.batch import simulate_batch
     >>> ds = simulate_batch([{"criterion": 21}, {"criterion": 27, "tm": 2.0}], duration=0.05)
     >>> dict(ds.sizes)["run"], ds.criterion.values.tolist()
-    (2, [21, 27])
+    (2, ['21', '27'])
     """
     if not isinstance(progress, bool):
         raise TypeError(f"progress must be True or False, got {progress!r}")
@@ -229,6 +208,8 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=10, workers=None, pr
         if s.n_steps != n or s.dt_control != dtc:
             raise ValueError(f"runs[{i}]: all runs must share duration and control_rate")
 
+    check_output_size(n, m0.n_joints, nm, save_every=int(save_every), n_runs=n_runs)
+
     # ---- trajectories, shared between runs with the same motion
     times = np.arange(n + 1) * dtc
     traj_key, traj_list, traj_idx = {}, [], np.empty(n_runs, dtype=np.int64)
@@ -245,37 +226,34 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=10, workers=None, pr
     del traj_list
 
     # ---- initial states (Python), shared between identical (model, criterion, q_des(0))
-    q_init = np.empty((n_runs, 2))
+    nj = m0.n_joints
+    q_init = np.empty((n_runs, nj))
     a_init = np.empty((n_runs, nm))
     lbar_init = np.empty((n_runs, nm))
     init_qp = np.empty(n_runs, dtype=np.int64)
     init_cache = {}
     for i, (m, s) in enumerate(zip(models, settings)):
-        key = (m.source or id(m), json.dumps(s.criterion.describe(), sort_keys=True),
-               qdes[traj_idx[i], 0].tobytes())
+        key = (id(m), json.dumps(s.criterion.describe(), sort_keys=True), qdes[traj_idx[i], 0].tobytes())
         if key not in init_cache:
             init_cache[key] = initial_state(m, s)
-        q, _, a, lbar, status = init_cache[key]
-        q_init[i], a_init[i], lbar_init[i], init_qp[i] = q, a, lbar, status
+        q_init[i], a_init[i], lbar_init[i], init_qp[i] = init_cache[key]
 
-    # ---- packed parameters
-    packed = {}
-    mus = np.empty((n_runs, nm, 7))
-    sk = np.empty((n_runs, 11))
-    Rm = np.empty((n_runs, 2, nm))
-    for i, m in enumerate(models):
-        if id(m) not in packed:
-            packed[id(m)] = pack_model(m)
-        mus[i], sk[i], Rm[i] = packed[id(m)]
-    ctrl = np.ascontiguousarray(np.stack([pack_settings(s) for s in settings]))
+    # ---- packed models, settings and criteria, one per run
+    pks, pss = List(), List()
+    for m, s in zip(models, settings):
+        pks.append(pack_model(m))
+        pss.append(pack_settings(s))
+    crits = criterion_list([s.criterion for s in settings])
 
     # ---- stacked outputs: the kept grid plus one row for an off-grid stop tick
     n_grid = n // int(save_every) + 1
     n_rows = n_grid + 1
-    outs = [np.empty((n_runs,) + a.shape, dtype=a.dtype) for a in allocate_outputs(n_rows, nm)]
+    out = allocate_outputs(n_runs, n_rows, nj, nm)
     result = np.zeros((n_runs, 3), dtype=np.int64)
 
     # ---- run
+    from nmsim.simulation.kernel import batch_driver
+
     old_threads = numba.get_num_threads()
     nthreads = min(int(workers) if workers is not None else numba.config.NUMBA_NUM_THREADS,
                    numba.config.NUMBA_NUM_THREADS)
@@ -283,20 +261,24 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=10, workers=None, pr
     old_chunk = set_chunk(1) if set_chunk is not None else None  # dynamic scheduling: runs differ in cost
     numba.set_num_threads(nthreads)
     try:
+        chunk = max(nthreads * 4, -(-n_runs // 50)) if progress else n_runs
+        bounds = list(range(0, n_runs, chunk)) + [n_runs]
+        bar = None
         if progress:
             from tqdm import tqdm
 
-            chunk = max(nthreads * 4, -(-n_runs // 50))
-            bounds = list(range(0, n_runs, chunk)) + [n_runs]
-            with tqdm(total=n_runs, desc="simulate_batch", unit="run") as bar:
-                for lo, hi in zip(bounds[:-1], bounds[1:]):
-                    sl = slice(lo, hi)
-                    _batch_driver(mus[sl], sk[sl], Rm[sl], ctrl[sl], traj_idx[sl], qdes, qddes, qdddes,
-                                  q_init[sl], a_init[sl], lbar_init[sl], *(o[sl] for o in outs), result[sl])
-                    bar.update(hi - lo)
-        else:
-            _batch_driver(mus, sk, Rm, ctrl, traj_idx, qdes, qddes, qdddes, q_init, a_init, lbar_init,
-                          *outs, result)
+            bar = tqdm(total=n_runs, desc="simulate_batch", unit="run")
+        for lo, hi in zip(bounds[:-1], bounds[1:]):
+            if lo == 0 and hi == n_runs:
+                sub = (pks, pss, crits)
+            else:
+                sub = tuple(_sublist(x, lo, hi) for x in (pks, pss, crits))
+            batch_driver(*sub, traj_idx[lo:hi], qdes, qddes, qdddes, q_init[lo:hi], a_init[lo:hi],
+                         lbar_init[lo:hi], Outputs(*(o[lo:hi] for o in out)), result[lo:hi])
+            if bar is not None:
+                bar.update(hi - lo)
+        if bar is not None:
+            bar.close()
     finally:
         numba.set_num_threads(old_threads)
         if set_chunk is not None:
@@ -304,7 +286,7 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=10, workers=None, pr
     wall = _time.perf_counter() - t_start
 
     # ---- NaN-pad stopped runs, build the Dataset
-    rec = dict(zip(_OUT_NAMES, outs))
+    rec = out._asdict()
     run_status, stop_time = [], np.full(n_runs, np.nan)
     for i in range(n_runs):
         n_saved, flags, tick = (int(v) for v in result[i])
@@ -323,12 +305,18 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=10, workers=None, pr
     data_vars = {}
     for name, (dims, units, long_name) in VARIABLE_META.items():
         data_vars[name] = (("run",) + dims, rec[name][:, :n_grid], {"units": units, "long_name": long_name})
-    if all(np.array_equal(m.moment_arms, m0.moment_arms) for m in models):
-        data_vars["moment_arm"] = (("joint", "muscle"), np.array(m0.moment_arms),
-                                   {"units": "m", "long_name": "moment-arm matrix R (14), constant"})
+    R_all = rec["moment_arm"][:, :n_grid]
+    if all(m.constant_paths for m in models):
+        R_runs = np.stack([m.moment_arms() for m in models])
+        if all(np.array_equal(R, R_runs[0]) for R in R_runs):
+            data_vars["moment_arm"] = (("joint", "muscle"), R_runs[0],
+                                       {"units": "m", "long_name": "moment-arm matrix R (14), constant"})
+        else:
+            data_vars["moment_arm"] = (("run", "joint", "muscle"), R_runs,
+                                       {"units": "m", "long_name": "moment-arm matrix R (14) of each run"})
     else:
-        data_vars["moment_arm"] = (("run", "joint", "muscle"), np.stack([m.moment_arms for m in models]),
-                                   {"units": "m", "long_name": "moment-arm matrix R (14) of each run"})
+        data_vars["moment_arm"] = (("run", "time", "joint", "muscle"), R_all,
+                                   {"units": "m", "long_name": "moment arms R(q) = -d lmt/dq at each tick"})
     data_vars["run_settings"] = (("run",), np.array([s.to_json() for s in settings]),
                                  {"long_name": "settings of each run (JSON, as attrs['settings'] of simulate)"})
     qp_all = rec["qp_status"][:, :n_grid]
@@ -337,8 +325,8 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=10, workers=None, pr
         "time": ("time", grid_time, {"units": "s"}),
         "joint": ("joint", list(m0.joint_names)),
         "muscle": ("muscle", list(m0.muscle_names)),
-        "criterion": ("run", np.array([s.criterion.code for s in settings]),
-                      {"long_name": "force-sharing criterion (equation number)"}),
+        "criterion": ("run", np.array([s.criterion.equation or s.criterion.name for s in settings]),
+                      {"long_name": "force-sharing criterion (the paper's equation number, or its name)"}),
         "alpha": ("run", np.array([s.criterion.alpha for s in settings], dtype=float),
                   {"long_name": "shift alpha of criterion (21); NaN for the others"}),
         "tm": ("run", np.array([_tm_of(s) for s in settings]), {"units": "s",
@@ -376,5 +364,14 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=10, workers=None, pr
         "wall_time_s": float(wall),
         "workers": int(nthreads),
         "padding": "after a run's stop tick: NaN; qp_status and step_flags -1",
+        "model_warnings": json.dumps(sorted({str(w) for m in models for w in getattr(m, "warnings", ())})),
     })
-    return ds
+    return annotate(ds, m0)
+
+
+def _sublist(lst, lo, hi):
+    """Items ``lo:hi`` of a numba typed List, as a new typed List."""
+    sub = List.empty_list(lst._dtype)
+    for i in range(lo, hi):
+        sub.append(lst[i])
+    return sub

@@ -1,13 +1,20 @@
-"""Compiled path: the whole closed-loop step as one numba kernel.
+"""The closed loop of Section 4, compiled: it composes the laws and owns no physics.
 
-The algorithm is exactly that of :mod:`nmsim.simulation.reference` (see its
-docstring); the tests compare the two. Parameters are packed once into flat
-float64 arrays (:func:`pack_model`, :func:`pack_settings`), all work arrays are
-allocated before the time loop, and the loop itself allocates nothing. Faults
-are status codes (:mod:`nmsim.simulation.status`), never exceptions.
+One control step of ``dt_control`` seconds (:func:`control_tick`):
 
-Scalar muscle functions mirror :mod:`nmsim.muscle.curves` (4), (5), (8) and
-:mod:`nmsim.muscle.contraction` (2), (9)-(11); the constants come from there.
+1. measure: ``lmt(q)``, ``R(q)`` (paths), ``dlmt/dt = -R^T qd``, tendon forces
+   (11), fiber velocities (10), envelope (12); check the state
+   (:mod:`nmsim.simulation.status`);
+2. outer loop (17)-(18) -> ``Gamma_d``; the criterion's compiled terms and
+   the exact QP -> ``F_d``;
+3. inner loop -> excitation ``u``, held for the step (sample and hold);
+
+then ``substeps`` steps of the integrator
+(:func:`nmsim.simulation.integrators.split.split_step`). Faults are status
+codes, never exceptions. Inputs: one :class:`~nmsim.simulation.data.PackedModel`,
+one :class:`~nmsim.simulation.data.PackedSettings`, the criterion as a numba
+first-class function, the sampled trajectory, the initial state and the
+:class:`~nmsim.simulation.data.Outputs` (run ``r`` of them).
 """
 
 from __future__ import annotations
@@ -15,403 +22,220 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
-from nmsim.control.force_sharing.criteria import WIDTH_FLOOR
-from nmsim.control.force_sharing.qp import qp_solve, qp_work_size
-from nmsim.control.inner_loop import ACTIVE_FLOOR, INNER_MODE_CODES
-from nmsim.muscle.contraction import TENDON_RUPTURE_STRAIN
-from nmsim.muscle.curves import (
-    A_MIN, FL_HIGH, FL_LOW, FL_SLOPE, FP_SCALE, FP_SHIFT, FP_SLOPE, FV_MAX, FV_MIN, FV_SLOPE, V_MAX, V_MIN,
-)
+from nmsim.control.computed_torque import computed_torque
+from nmsim.control.force_sharing import criteria as cr
+from nmsim.control.force_sharing.qp import qp_solve
+from nmsim.control.inner_loop import excitation
+from nmsim.geometry.paths import path_eval
+from nmsim.muscle.families import rengifo2010 as fam
+from nmsim.simulation import data as dt
 from nmsim.simulation import status as st
-from nmsim.simulation.reference import FIBER_MAX_ITER, FIBER_TOL, initial_state
+from nmsim.simulation.integrators.split import split_step
 from nmsim.simulation.settings import QD_LIMIT, Q_LIMIT
 
-# Column layout of the packed muscle table.
-FO, LO, LS, KT, TAU_A, TAU_D, LMT_REST = range(7)
-N_MUSCLE_PARAMS = 7
-# Layout of the packed skeleton vector.
-M1, M2, L1, C1, C2, I1, I2, GRAV, HANGING, QR0, QR1 = range(11)
-# Layout of the packed control vector.
-KP0, KP1, KD0, KD1, KF, ALPHA, CRIT, INNER, DT_CTRL, SUBSTEPS, SAVE_EVERY = range(11)
-
-_RUPTURE = 1.0 + TENDON_RUPTURE_STRAIN
-_F_NONFINITE, _F_FIBER_RANGE, _F_RUPTURE, _F_RUNAWAY = st.FLAG_NONFINITE, st.FLAG_FIBER_RANGE, st.FLAG_TENDON_RUPTURE, st.FLAG_RUNAWAY
-_F_NEWTON, _F_SLACK, _F_CLIPPED, _F_COLLAPSE = st.FLAG_FIBER_NEWTON, st.FLAG_TENDON_SLACK, st.FLAG_ACTIVATION_CLIPPED, st.FLAG_FIBER_COLLAPSE
-_STOP = st.STOP_FLAGS
-_LB_MIN, _LB_MAX = st.LBAR_VALID_MIN, st.LBAR_VALID_MAX
-_QP_NOT_RUN = st.QP_NOT_RUN
+_RUPTURE = 1.0 + fam.TENDON_RUPTURE_STRAIN
 
 
-# ---------------------------------------------------------------- muscle (scalar)
-@njit(cache=True, inline="always")
-def _sig(x):
-    return 1.0 / (1.0 + math.exp(-x))
-
-
-@njit(cache=True, inline="always")
-def fl_s(L):
-    """(4)."""
-    return _sig(FL_SLOPE * (L - FL_LOW)) + _sig(-FL_SLOPE * (L - FL_HIGH)) - 1.0
-
-
-@njit(cache=True, inline="always")
-def dfl_s(L):
-    s1 = _sig(FL_SLOPE * (L - FL_LOW))
-    s2 = _sig(-FL_SLOPE * (L - FL_HIGH))
-    return FL_SLOPE * (s1 * (1.0 - s1) - s2 * (1.0 - s2))
-
-
-@njit(cache=True, inline="always")
-def fp_s(L):
-    """Passive force / fo."""
-    return FP_SCALE * _sig(FP_SLOPE * (L - FP_SHIFT))
-
-
-@njit(cache=True, inline="always")
-def dfp_s(L):
-    s = _sig(FP_SLOPE * (L - FP_SHIFT))
-    return FP_SCALE * FP_SLOPE * s * (1.0 - s)
-
-
-@njit(cache=True, inline="always")
-def fv_s(v):
-    """(5)."""
-    if v >= V_MAX:
-        return FV_MAX
-    v = max(v, V_MIN)
-    return 2.0 / (1.0 + math.exp(-FV_SLOPE * v))
-
-
-@njit(cache=True)
-def fiber_velocity_s(L, a, lmt, fo, lo, ls, kt):
-    """(10) with (8)-(9): returns (vbar, d vbar / d L)."""
-    a = max(a, A_MIN)
-    lt = lmt - L * lo
-    if lt > ls:
-        ft = kt * (lt - ls) / ls
-        dft = -kt * lo / ls
-    else:
-        ft = 0.0
-        dft = 0.0
-    fl = fl_s(L)
-    num = ft - fp_s(L)
-    den = a * fl
-    f = (ft * fo - fp_s(L) * fo) / (a * fl * fo)
-    if f < FV_MIN:
-        return V_MIN, 0.0
-    if f > FV_MAX:
-        return V_MAX, 0.0
-    dnum = dft - dfp_s(L)
-    dden = a * dfl_s(L)
-    df = (dnum * den - num * dden) / (den * den)
-    return -math.log(2.0 / f - 1.0) / FV_SLOPE, 2.0 / (FV_SLOPE * f * (2.0 - f)) * df
-
-
-@njit(cache=True)
-def fiber_backward_euler_s(L0, a, lmt, h, fo, lo, ls, kt, v_guess):
-    """Backward Euler on (10) for one muscle, Newton started from
-    ``L0 + h v_guess``; returns (L, capped). Same iteration as the reference
-    ``fiber_backward_euler``."""
-    lo_b = L0 + h * V_MIN
-    hi_b = L0 + h * V_MAX
-    if math.isnan(v_guess):
-        v_guess, _ = fiber_velocity_s(L0, a, lmt, fo, lo, ls, kt)
-    L = min(max(L0 + h * v_guess, lo_b), hi_b)
-    for _ in range(FIBER_MAX_ITER):
-        v, dv = fiber_velocity_s(L, a, lmt, fo, lo, ls, kt)
-        g = L - L0 - h * v
-        if g < 0.0:
-            lo_b = L
-        elif g > 0.0:
-            hi_b = L
-        else:
-            return L, False
-        dg = 1.0 - h * dv
-        if dg > 0.0:
-            newton = L - g / dg
-            if newton >= lo_b and newton <= hi_b:
-                Ln = newton
-            else:
-                Ln = 0.5 * (lo_b + hi_b)
-        else:
-            Ln = 0.5 * (lo_b + hi_b)
-        done = abs(Ln - L) <= FIBER_TOL * abs(L)
-        L = Ln
-        if done:
-            return L, False
-    return L, True
-
-
-# ---------------------------------------------------------------- skeleton (13)
-@njit(cache=True)
-def skeleton_terms(sk, q0, q1, qd0, qd1, out):
-    """Fill out[0:3] = d11, d12, d22; out[3:5] = C qd; out[5:7] = G."""
-    m1, m2, l1, c1, c2, i1, i2, g = sk[M1], sk[M2], sk[L1], sk[C1], sk[C2], sk[I1], sk[I2], sk[GRAV]
-    cos2 = math.cos(q1)
-    out[0] = i1 + i2 + m1 * c1 * c1 + m2 * (l1 * l1 + c2 * c2 + 2.0 * l1 * c2 * cos2)
-    out[1] = i2 + m2 * (c2 * c2 + l1 * c2 * cos2)
-    out[2] = i2 + m2 * c2 * c2
-    h = m2 * l1 * c2 * math.sin(q1)
-    out[3] = -h * (2.0 * qd0 * qd1 + qd1 * qd1)
-    out[4] = h * qd0 * qd0
-    if sk[HANGING] > 0.5:
-        t1, t12 = math.sin(q0), math.sin(q0 + q1)
-    else:
-        t1, t12 = math.cos(q0), math.cos(q0 + q1)
-    out[6] = g * m2 * c2 * t12
-    out[5] = g * (m1 * c1 + m2 * l1) * t1 + out[6]
-
-
-# ---------------------------------------------------------------- the kernel
-@njit(cache=True)
-def closed_loop_kernel(mus, sk, R, ctrl, qdes, qddes, qdddes, q_init, a_init, lbar_init,
-                       o_time, o_q, o_qd, o_qdes, o_qddes, o_taud, o_tau, o_fd, o_f, o_fmin, o_fmax,
-                       o_a, o_u, o_lbar, o_vbar, o_lmt, o_qp, o_flags):
-    """Run the closed loop; outputs are written into the preallocated ``o_*``.
-    Returns ``(n_saved, stop_flags, stop_tick)`` (``stop_tick = -1`` when completed)."""
-    nm = mus.shape[0]
-    n_steps = qdes.shape[0] - 1
-    kp0, kp1, kd0, kd1, kf = ctrl[KP0], ctrl[KP1], ctrl[KD0], ctrl[KD1], ctrl[KF]
-    alpha, crit, inner = ctrl[ALPHA], int(ctrl[CRIT]), int(ctrl[INNER])
-    dtc = ctrl[DT_CTRL]
-    nsub = int(ctrl[SUBSTEPS])
-    save_every = int(ctrl[SAVE_EVERY])
-    h = dtc / nsub
-    # work arrays: allocated once, before the loop
-    A = np.empty((2, nm))
+@njit(cache=True, error_model="numpy", _nrt=False)
+def measure(pk, q, qd, a, L, wk):
+    """Step 1: paths, forces and state flags at ``(q, qd, a, L)``; fills
+    ``wk.lmt``, ``wk.lmt_dot``, ``wk.R``, ``wk.ft``. Returns the flags."""
+    nm = pk.mus.shape[0]
+    nj = q.shape[0]
+    path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)
+    finite = True
+    for j in range(nj):
+        finite = finite and math.isfinite(q[j]) and math.isfinite(qd[j])
     for i in range(nm):
-        A[0, i] = R[0, i] * mus[i, FO]
-        A[1, i] = R[1, i] * mus[i, FO]
-    w = np.empty(nm)
-    c = np.empty(nm)
-    lb = np.empty(nm)
-    ub = np.empty(nm)
-    x = np.empty(nm)
-    b = np.empty(2)
-    qpw = np.empty(qp_work_size(nm, 2))
-    a = a_init.copy()
-    L = lbar_init.copy()
-    u = np.empty(nm)
-    lmt = np.empty(nm)
-    lmtd = np.empty(nm)
-    ft = np.empty(nm)
-    vb = np.empty(nm)
-    fbmin = np.empty(nm)
-    fbmax = np.empty(nm)
-    fdes = np.empty(nm)
-    terms = np.empty(7)
-    vguess = np.empty(nm)
-    q0, q1 = q_init[0], q_init[1]
-    qd0, qd1 = 0.0, 0.0
-    qr0, qr1 = sk[QR0], sk[QR1]
+        s = 0.0
+        for j in range(nj):
+            s -= wk.R[j, i] * qd[j]
+        wk.lmt_dot[i] = s
+        wk.ft[i] = fam.output_force(L[i], wk.lmt[i], pk.mus[i])
+        finite = finite and math.isfinite(L[i]) and math.isfinite(a[i]) and math.isfinite(wk.ft[i])
+    if not finite:
+        return st.FLAG_NONFINITE
+    flags = 0
+    for j in range(nj):
+        if abs(q[j]) > Q_LIMIT or abs(qd[j]) > QD_LIMIT:
+            flags |= st.FLAG_RUNAWAY
+    for i in range(nm):
+        p = pk.mus[i]
+        lt = fam.tendon_length(wk.lmt[i], L[i], p)
+        if L[i] <= 0.0:
+            flags |= st.FLAG_FIBER_COLLAPSE
+        if L[i] < st.LBAR_VALID_MIN or L[i] > st.LBAR_VALID_MAX:
+            flags |= st.FLAG_FIBER_RANGE
+        if lt > _RUPTURE * p[fam.LS]:
+            flags |= st.FLAG_TENDON_RUPTURE
+        if lt < p[fam.LS]:
+            flags |= st.FLAG_TENDON_SLACK
+    return flags
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
+    """Steps 2-3 at one tick (after :func:`measure`): fills ``wk.torque_des``,
+    ``wk.vb``, ``wk.state`` (envelope), ``wk.x``, ``wk.fdes`` and ``wk.u``.
+    Returns ``(qp_status, flags)``."""
+    nm = pk.mus.shape[0]
+    nj = q.shape[0]
+    sc = ps.scalars
+    computed_torque(pk.chain, q, qd, q_des, qd_des, qdd_des, ps.kp, ps.kd, wk.eta, wk.torque_des, wk.chain_ws)
+    for i in range(nm):
+        p = pk.mus[i]
+        v, _ = fam.fiber_velocity(L[i], a[i], wk.lmt[i], p)
+        wk.vb[i] = v
+        fmin, fmax, fpas, act = fam.envelope(L[i], v)
+        row = wk.state[i]
+        row[cr.FO] = p[fam.FO]
+        row[cr.FBAR_MIN] = fmin
+        row[cr.FBAR_MAX] = fmax
+        row[cr.FBAR_PASSIVE] = fpas
+        row[cr.FBAR_ACTIVE] = act
+        row[cr.ACTIVATION] = a[i]
+        row[cr.LBAR] = L[i]
+        row[cr.VBAR] = v
+        for j in range(nj):
+            wk.A[j, i] = wk.R[j, i] * p[fam.FO]
+    crit(ps.crit_params, wk.state, wk.w, wk.c, wk.lb, wk.ub)
+    status, _ = qp_solve(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.torque_des, wk.x, wk.qp_ws)
+    flags = 0
+    mode = int(sc[dt.INNER_MODE])
+    for i in range(nm):
+        p = pk.mus[i]
+        wk.fdes[i] = wk.x[i] * p[fam.FO]
+        u, clipped = excitation(mode, wk.fdes[i], wk.ft[i], L[i], wk.lmt[i], wk.lmt_dot[i], a[i],
+                                sc[dt.KF], sc[dt.DT_CONTROL], p)
+        wk.u[i] = u
+        if clipped:
+            flags |= st.FLAG_ACTIVATION_CLIPPED
+    return status, flags
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def record(out, r, j, t, q, qd, a, L, q_des, qd_des, wk, qp_status, flags, stopped):
+    """Write tick ``j`` of run ``r`` into the outputs (NaN for the quantities
+    of a stop tick, where no control was computed)."""
+    nm = a.shape[0]
+    nj = q.shape[0]
+    out.time[r, j] = t
+    out.qp_status[r, j] = qp_status
+    out.step_flags[r, j] = flags
+    for k in range(nj):
+        out.q[r, j, k] = q[k]
+        out.qdot[r, j, k] = qd[k]
+        out.q_des[r, j, k] = q_des[k]
+        out.qdot_des[r, j, k] = qd_des[k]
+        tau = 0.0
+        for i in range(nm):
+            tau += wk.R[k, i] * wk.ft[i]
+            out.moment_arm[r, j, k, i] = wk.R[k, i]
+        out.torque[r, j, k] = np.nan if stopped else tau
+        out.torque_des[r, j, k] = np.nan if stopped else wk.torque_des[k]
+    for i in range(nm):
+        out.activation[r, j, i] = a[i]
+        out.fiber_length_norm[r, j, i] = L[i]
+        out.lmt[r, j, i] = wk.lmt[i]
+        fo = wk.state[i, cr.FO]
+        if stopped:
+            out.force_des[r, j, i] = np.nan
+            out.force[r, j, i] = np.nan
+            out.force_min[r, j, i] = np.nan
+            out.force_max[r, j, i] = np.nan
+            out.excitation[r, j, i] = np.nan
+            out.fiber_velocity_norm[r, j, i] = np.nan
+        else:
+            out.force_des[r, j, i] = wk.fdes[i]
+            out.force[r, j, i] = wk.ft[i]
+            out.force_min[r, j, i] = wk.state[i, cr.FBAR_MIN] * fo
+            out.force_max[r, j, i] = wk.state[i, cr.FBAR_MAX] * fo
+            out.excitation[r, j, i] = wk.u[i]
+            out.fiber_velocity_norm[r, j, i] = wk.vb[i]
+
+
+@njit(cache=True, error_model="numpy")
+def loop_tick(pk, ps, crits, r, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved, carry, wk):
+    """Tick ``k`` of run ``r``: measure, control (criterion ``crits[r]``) and
+    record when the tick is kept; ``carry`` holds the integrator's flags since
+    the last tick. Returns ``(n_saved, flags, stop)``."""
+    flags = measure(pk, q, qd, a, L, wk) | carry
+    stop = (flags & st.STOP_FLAGS) != 0
+    qp_status = st.QP_NOT_RUN
+    if not stop:
+        qp_status, cflags = control_tick(pk, ps, crits[r], q, qd, a, L, qdes[k], qddes[k], qdddes[k], wk)
+        flags |= cflags
+    if stop or k % int(ps.scalars[dt.SAVE_EVERY]) == 0:
+        record(out, r, n_saved, k * ps.scalars[dt.DT_CONTROL], q, qd, a, L, qdes[k], qddes[k], wk,
+               qp_status, flags, stop)
+        n_saved += 1
+    return n_saved, flags, stop
+
+
+@njit(cache=True, error_model="numpy")
+def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out):
+    """Run closed loop ``r`` (its criterion is ``crits[r]``) from rest at
+    ``(q0, a0, L0)``; writes run ``r`` of ``out``. Returns ``(n_saved,
+    stop_flags, stop_tick)`` (``stop_tick = -1`` when completed)."""
+    wk = dt.make_work(pk)
+    q = q0.copy()
+    qd = np.zeros_like(q0)
+    a = a0.copy()
+    L = L0.copy()
+    nsub = int(ps.scalars[dt.SUBSTEPS])
+    h = ps.scalars[dt.DT_CONTROL] / nsub
+    n_steps = qdes.shape[0] - 1
+    for i in range(L.shape[0]):
+        wk.state[i, cr.FO] = pk.mus[i, fam.FO]
     n_saved = 0
     carry = 0
     for k in range(n_steps + 1):
-        # ---- measure the state and check it
-        flags = carry
-        finite = math.isfinite(q0) and math.isfinite(q1) and math.isfinite(qd0) and math.isfinite(qd1)
-        for i in range(nm):
-            lmt[i] = mus[i, LMT_REST] - (R[0, i] * (q0 - qr0) + R[1, i] * (q1 - qr1))
-            lmtd[i] = -(R[0, i] * qd0 + R[1, i] * qd1)
-            if not math.isfinite(L[i]):
-                finite = False
-        if not finite:
-            flags = _F_NONFINITE
-        else:
-            if abs(q0) > Q_LIMIT or abs(q1) > Q_LIMIT or abs(qd0) > QD_LIMIT or abs(qd1) > QD_LIMIT:
-                flags |= _F_RUNAWAY
-            for i in range(nm):
-                lt = lmt[i] - L[i] * mus[i, LO]
-                if L[i] <= 0.0:
-                    flags |= _F_COLLAPSE
-                if L[i] < _LB_MIN or L[i] > _LB_MAX:
-                    flags |= _F_FIBER_RANGE
-                if lt > _RUPTURE * mus[i, LS]:
-                    flags |= _F_RUPTURE
-                if lt < mus[i, LS]:
-                    flags |= _F_SLACK
-        stop = (flags & _STOP) != 0
-        keep = stop or (k % save_every == 0)
-        qp_status = _QP_NOT_RUN
-        if not stop:
-            # ---- outer loop (17)-(18)
-            skeleton_terms(sk, q0, q1, qd0, qd1, terms)
-            eta0 = qdddes[k, 0] + kp0 * (qdes[k, 0] - q0) + kd0 * (qddes[k, 0] - qd0)
-            eta1 = qdddes[k, 1] + kp1 * (qdes[k, 1] - q1) + kd1 * (qddes[k, 1] - qd1)
-            b[0] = terms[0] * eta0 + terms[1] * eta1 + terms[3] + terms[5]
-            b[1] = terms[1] * eta0 + terms[2] * eta1 + terms[4] + terms[6]
-            # ---- forces, fiber velocities, envelope (12), criterion terms
-            for i in range(nm):
-                fo, lo, ls, kt = mus[i, FO], mus[i, LO], mus[i, LS], mus[i, KT]
-                ft[i] = kt * max(lmt[i] - L[i] * lo - ls, 0.0) / ls * fo
-                vb[i], _ = fiber_velocity_s(L[i], a[i], lmt[i], fo, lo, ls, kt)
-                act = fl_s(L[i]) * fv_s(vb[i])
-                pas = fp_s(L[i])
-                fbmin[i] = pas + A_MIN * act
-                fbmax[i] = pas + 1.0 * act
-                if crit == 20 or crit == 21:
-                    w[i] = 1.0
-                    c[i] = alpha if crit == 21 else 0.0
-                    lb[i] = 0.0
-                    ub[i] = np.inf
-                else:
-                    c[i] = 0.5 * (fbmin[i] + fbmax[i])
-                    w[i] = 1.0 if crit == 25 else 1.0 / max(fbmax[i] - fbmin[i], WIDTH_FLOOR)
-                    lb[i] = fbmin[i]
-                    ub[i] = fbmax[i]
-            qp_status, _ = qp_solve(w, c, lb, ub, A, b, x, qpw)
-            # ---- inner loop
-            for i in range(nm):
-                fo, lo, ls, kt = mus[i, FO], mus[i, LO], mus[i, LS], mus[i, KT]
-                fdes[i] = x[i] * fo
-                vw = (lmtd[i] - ls * kf * (fdes[i] - ft[i]) / (kt * fo)) / lo
-                act = max(fl_s(L[i]) * fv_s(vw), ACTIVE_FLOOR)
-                raw = (ft[i] / fo - fp_s(L[i])) / act
-                if raw > 1.0 or raw < A_MIN:
-                    flags |= _F_CLIPPED
-                aw = min(max(raw, A_MIN), 1.0)
-                if inner == 0:
-                    u[i] = aw
-                else:
-                    tau = mus[i, TAU_A] if aw >= a[i] else mus[i, TAU_D]
-                    e = math.exp(-dtc / tau)
-                    u[i] = min(max((aw - a[i] * e) / (1.0 - e), A_MIN), 1.0)
-        # ---- record
-        if keep:
-            j = n_saved
-            o_time[j] = k * dtc
-            o_q[j, 0], o_q[j, 1] = q0, q1
-            o_qd[j, 0], o_qd[j, 1] = qd0, qd1
-            o_qdes[j, 0], o_qdes[j, 1] = qdes[k, 0], qdes[k, 1]
-            o_qddes[j, 0], o_qddes[j, 1] = qddes[k, 0], qddes[k, 1]
-            o_qp[j] = qp_status
-            o_flags[j] = flags
-            for i in range(nm):
-                o_a[j, i] = a[i]
-                o_lbar[j, i] = L[i]
-                o_lmt[j, i] = lmt[i]
-            if stop:
-                for r in range(2):
-                    o_taud[j, r] = np.nan
-                    o_tau[j, r] = np.nan
-                for i in range(nm):
-                    o_fd[j, i] = np.nan
-                    o_f[j, i] = np.nan
-                    o_fmin[j, i] = np.nan
-                    o_fmax[j, i] = np.nan
-                    o_u[j, i] = np.nan
-                    o_vbar[j, i] = np.nan
-            else:
-                o_taud[j, 0], o_taud[j, 1] = b[0], b[1]
-                t0 = 0.0
-                t1 = 0.0
-                for i in range(nm):
-                    t0 += R[0, i] * ft[i]
-                    t1 += R[1, i] * ft[i]
-                    fo = mus[i, FO]
-                    o_fd[j, i] = fdes[i]
-                    o_f[j, i] = ft[i]
-                    o_fmin[j, i] = fbmin[i] * fo
-                    o_fmax[j, i] = fbmax[i] * fo
-                    o_u[j, i] = u[i]
-                    o_vbar[j, i] = vb[i]
-                o_tau[j, 0], o_tau[j, 1] = t0, t1
-            n_saved += 1
+        n_saved, flags, stop = loop_tick(pk, ps, crits, r, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved,
+                                         carry, wk)
         if stop:
-            return n_saved, flags & _STOP, k
+            return n_saved, flags & st.STOP_FLAGS, k
         if k == n_steps:
             break
-        # ---- integrate one control step with u held
         carry = 0
-        for i in range(nm):
-            vguess[i] = np.nan       # first substep: explicit-Euler predictor
         for _ in range(nsub):
-            for i in range(nm):
-                tau = mus[i, TAU_A] if u[i] >= a[i] else mus[i, TAU_D]
-                a[i] = u[i] + (a[i] - u[i]) * math.exp(-h / tau)
-            t0 = 0.0
-            t1 = 0.0
-            for i in range(nm):
-                fo, lo, ls, kt = mus[i, FO], mus[i, LO], mus[i, LS], mus[i, KT]
-                lm = mus[i, LMT_REST] - (R[0, i] * (q0 - qr0) + R[1, i] * (q1 - qr1))
-                f = kt * max(lm - L[i] * lo - ls, 0.0) / ls * fo
-                t0 += R[0, i] * f
-                t1 += R[1, i] * f
-            skeleton_terms(sk, q0, q1, qd0, qd1, terms)
-            r0 = t0 - terms[3] - terms[5]
-            r1 = t1 - terms[4] - terms[6]
-            det = terms[0] * terms[2] - terms[1] * terms[1]
-            qdd0 = (terms[2] * r0 - terms[1] * r1) / det
-            qdd1 = (terms[0] * r1 - terms[1] * r0) / det
-            qd0 += h * qdd0
-            qd1 += h * qdd1
-            q0 += h * qd0
-            q1 += h * qd1
-            for i in range(nm):
-                fo, lo, ls, kt = mus[i, FO], mus[i, LO], mus[i, LS], mus[i, KT]
-                lm = mus[i, LMT_REST] - (R[0, i] * (q0 - qr0) + R[1, i] * (q1 - qr1))
-                L0 = L[i]
-                L[i], capped = fiber_backward_euler_s(L0, a[i], lm, h, fo, lo, ls, kt, vguess[i])
-                vguess[i] = (L[i] - L0) / h   # next substep starts from this velocity
-                if capped:
-                    carry |= _F_NEWTON
+            carry |= split_step(pk, wk.u, h, q, qd, a, L, wk)
     return n_saved, 0, -1
 
 
-# ---------------------------------------------------------------- packing + driver
-def pack_model(model):
-    """Flat float64 arrays of a model: (muscle table n_m x 7, skeleton vector, R)."""
-    if model.n_joints != 2:
-        raise ValueError(f"the compiled kernel is for the two-link chain, got {model.n_joints} joints")
-    mus = np.ascontiguousarray(np.stack([model.fo, model.lo, model.ls, model.Kt, model.tau_a,
-                                         model.tau_d, model.lmt_rest], axis=1), dtype=float)
-    sk = np.array([model.mass[0], model.mass[1], model.length[0], model.com[0], model.com[1],
-                   model.inertia[0], model.inertia[1], model.gravity,
-                   1.0 if model.angle_reference == "hanging" else 0.0,
-                   model.q_rest[0], model.q_rest[1]], dtype=float)
-    return mus, sk, np.ascontiguousarray(model.moment_arms, dtype=float)
+@njit(parallel=True, cache=True)
+def batch_driver(pks, pss, crits, traj_idx, qdes, qddes, qdddes, q0, a0, L0, out, result):
+    """Run ``len(pks)`` closed loops in parallel (``numba.prange``): run ``r``
+    has model ``pks[r]``, settings ``pss[r]``, criterion ``crits[r]``,
+    trajectory ``traj_idx[r]`` of the stacked ``qdes``...; ``result[r] =
+    (n_saved, stop_flags, stop_tick)``."""
+    n = np.int64(len(pks))
+    for r in prange(n):
+        t = traj_idx[r]
+        ns, fl, tick = closed_loop_kernel(pks[r], pss[r], crits, r, qdes[t], qddes[t], qdddes[t],
+                                          q0[r], a0[r], L0[r], out)
+        result[r, 0] = ns
+        result[r, 1] = fl
+        result[r, 2] = tick
 
 
-def pack_settings(settings):
-    """Flat float64 control vector of a :class:`RunSettings`."""
-    alpha = settings.criterion.alpha
-    return np.array([settings.kp[0], settings.kp[1], settings.kd[0], settings.kd[1], settings.kf,
-                     0.0 if math.isnan(alpha) else alpha, settings.criterion.code,
-                     INNER_MODE_CODES[settings.inner_loop], settings.dt_control, settings.substeps,
-                     settings.save_every], dtype=float)
-
-
-def allocate_outputs(n_save, nm):
-    """The kernel's output arrays for ``n_save`` kept ticks, in call order."""
-    two = [np.empty((n_save, 2)) for _ in range(6)]   # q, qd, qdes, qddes, taud, tau
-    per_m = [np.empty((n_save, nm)) for _ in range(9)]  # fd, f, fmin, fmax, a, u, lbar, vbar, lmt
-    return ([np.empty(n_save)] + two + per_m
-            + [np.empty(n_save, dtype=np.int8), np.empty(n_save, dtype=np.int32)])
-
-
-_OUT_NAMES = ("time", "q", "qdot", "q_des", "qdot_des", "torque_des", "torque", "force_des", "force",
-              "force_min", "force_max", "activation", "excitation", "fiber_length_norm",
-              "fiber_velocity_norm", "lmt", "qp_status", "step_flags")
-
-
-def run_compiled(model, settings):
-    """Run one closed loop on the compiled path; returns the same record dict as
-    :func:`nmsim.simulation.reference.run_reference`."""
-    q, qd, a, lbar, init_status = initial_state(model, settings)
-    mus, sk, R = pack_model(model)
-    ctrl = pack_settings(settings)
-    n = settings.n_steps
-    times = np.arange(n + 1) * settings.dt_control
-    qdes, qddes, qdddes = (np.ascontiguousarray(v) for v in settings.trajectory.evaluate(times))
-    n_save = n // settings.save_every + 2
-    outs = allocate_outputs(n_save, model.n_muscles)
-    n_saved, stop_flags, stop_tick = closed_loop_kernel(mus, sk, R, ctrl, qdes, qddes, qdddes, q, a, lbar, *outs)
-    rec = {name: arr[:n_saved] for name, arr in zip(_OUT_NAMES, outs)}
-    if stop_tick >= 0:
-        rec["run_status"] = f"stopped at t = {times[stop_tick]:.4f} s: {st.describe_flags(int(stop_flags))}"
-    else:
-        rec["run_status"] = "completed"
-    rec["initial_qp_status"] = int(init_status)
-    return rec
+def run_python_loop(pk, ps, crits, qdes, qddes, qdddes, q0, a0, L0, out, integrator):
+    """The loop of :func:`closed_loop_kernel` driven from Python with a
+    non-compiled integrator (``integrator.advance``, e.g. Radau) between the
+    same compiled ticks (:func:`loop_tick`). For oracles only (slow)."""
+    wk = dt.make_work(pk)
+    q, qd, a, L = q0.copy(), np.zeros_like(q0), a0.copy(), L0.copy()
+    wk.state[:, cr.FO] = pk.mus[:, fam.FO]
+    dtc = ps.scalars[dt.DT_CONTROL]
+    n_steps = qdes.shape[0] - 1
+    n_saved, carry = 0, 0
+    for k in range(n_steps + 1):
+        n_saved, flags, stop = loop_tick(pk, ps, crits, 0, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved,
+                                         carry, wk)
+        if stop:
+            return n_saved, flags & st.STOP_FLAGS, k
+        if k == n_steps:
+            break
+        carry = integrator.advance(pk, wk.u.copy(), dtc, q, qd, a, L, wk)
+    return n_saved, 0, -1

@@ -14,18 +14,22 @@ import numpy as np
 
 from nmsim.control.force_sharing.criteria import Criterion, get_criterion
 from nmsim.control.inner_loop import INNER_MODES, KF_PAPER
-from nmsim.control.trajectory import PaperTrajectory, SampledTrajectory
+from nmsim.control.trajectory import PaperTrajectory, ReachingTrajectory, SampledTrajectory
+from nmsim.simulation.integrators import INTEGRATORS
 
-#: Built-in outer-loop gains (1/s^2 and 1/s), settled in docs/reproduction.md.
-KP_DEFAULT = (400.0, 400.0)
-KD_DEFAULT = (80.0, 80.0)
+#: Built-in outer-loop gains (1/s^2 and 1/s, every joint), settled in docs/reproduction.md.
+KP_DEFAULT = 400.0
+KD_DEFAULT = 80.0
 #: Inner-loop mode of the built-in runs (docs/reproduction.md).
 INNER_DEFAULT = "inverse-activation"
 #: Controller rate, Hz (sample and hold).
 CONTROL_RATE_DEFAULT = 1000.0
 #: Integration substeps per control step (h = 0.2 ms at 1 kHz; convergence table in docs/reproduction.md).
 SUBSTEPS_DEFAULT = 5
-INTEGRATOR = "lie-split: exact activation (1), semi-implicit Euler skeleton (13), backward-Euler fiber (10) by safeguarded Newton"
+#: Keep every n-th control tick, the default of simulate() and simulate_batch() alike.
+SAVE_EVERY_DEFAULT = 1
+#: Integrator of the built-in runs (:mod:`nmsim.simulation.integrators`).
+INTEGRATOR_DEFAULT = "split"
 #: Runaway limits: a run stops when |q| or |qd| exceeds these (rad, rad/s).
 Q_LIMIT = 4.0 * math.pi
 QD_LIMIT = 200.0
@@ -66,8 +70,9 @@ class RunSettings:
     inner_loop: str = INNER_DEFAULT
     control_rate: float = CONTROL_RATE_DEFAULT
     substeps: int = SUBSTEPS_DEFAULT
-    save_every: int = 1
+    save_every: int = SAVE_EVERY_DEFAULT
     trajectory: object = field(default_factory=PaperTrajectory)
+    integrator: str = INTEGRATOR_DEFAULT
 
     @property
     def dt_control(self) -> float:
@@ -94,17 +99,18 @@ class RunSettings:
             "control_rate_hz": self.control_rate,
             "substeps": self.substeps,
             "integration_step_s": self.dt,
-            "integrator": INTEGRATOR,
+            "integrator": INTEGRATORS[self.integrator].description,
             "save_every": self.save_every,
             "trajectory": self.trajectory.describe(),
-            "initial_state": "rest at q_des(0), static equilibrium (see nmsim.simulation.initial)",
+            "initial_state": "rest at q_des(0), static equilibrium (nmsim.simulation.initial)",
         }
         return json.dumps(d, sort_keys=True)
 
 
 def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, trajectory=None,
                   kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_PAPER, inner_loop=INNER_DEFAULT,
-                  control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=1) -> RunSettings:
+                  control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=SAVE_EVERY_DEFAULT,
+                  integrator=INTEGRATOR_DEFAULT) -> RunSettings:
     """Validate every run option and build :class:`RunSettings`; raises
     ``ValueError``/``TypeError`` naming the argument and the value received."""
     crit = get_criterion(criterion, alpha=alpha)
@@ -118,17 +124,20 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
     n_steps = duration * control_rate
     if abs(n_steps - round(n_steps)) > 1e-9 * max(1.0, n_steps) or round(n_steps) < 1:
         raise ValueError(f"duration ({duration} s) must be a whole number (>= 1) of control steps of 1/control_rate = {1 / control_rate} s")
+    if not isinstance(integrator, str) or integrator not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
     if inner_loop not in INNER_MODES:
         raise ValueError(f"unknown inner_loop {inner_loop!r}; choose one of {INNER_MODES}")
     if trajectory is not None and tm is not None:
         raise ValueError("give either tm (the paper's motion (16)) or trajectory, not both")
     if trajectory is None:
         trajectory = PaperTrajectory(tm=3.0 if tm is None else _positive("tm", tm))
-    elif not isinstance(trajectory, (PaperTrajectory, SampledTrajectory)):
-        raise TypeError(f"trajectory must be a PaperTrajectory or SampledTrajectory, got {type(trajectory).__name__}")
+    elif not isinstance(trajectory, (PaperTrajectory, SampledTrajectory, ReachingTrajectory)):
+        raise TypeError(f"trajectory must be a PaperTrajectory, SampledTrajectory or ReachingTrajectory, "
+                        f"got {type(trajectory).__name__}")
     if trajectory.n_joints != n_joints:
         raise ValueError(f"trajectory has {trajectory.n_joints} joints, the model has {n_joints}")
     return RunSettings(criterion=crit, duration=duration, kp=_gains("kp", kp, n_joints),
                        kd=_gains("kd", kd, n_joints), kf=kf, inner_loop=inner_loop,
                        control_rate=control_rate, substeps=int(substeps), save_every=int(save_every),
-                       trajectory=trajectory)
+                       trajectory=trajectory, integrator=integrator)

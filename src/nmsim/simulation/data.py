@@ -1,0 +1,164 @@
+"""The packed forms the compiled kernel reads (pinocchio's Model/Data split).
+
+- :class:`PackedModel`: one immutable model as a NamedTuple of arrays: the
+  skeleton (:class:`nmsim.skeleton.chain.Chain`), the paths
+  (:class:`nmsim.geometry.paths.PathTable`) and the muscle table (one row of
+  family parameters per muscle, columns in the family's parameter order).
+- :class:`PackedSettings`: the run options the kernel needs.
+- :class:`Outputs`: the preallocated result arrays, with a leading run axis
+  (a single run is a batch of one), named as the Dataset's variables.
+- :class:`Work`: the per-run workspace, allocated once before the time loop.
+
+Nothing here is laid out by hand: every index comes from a tuple of names.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from nmsim.control.force_sharing.criteria import N_STATE
+from nmsim.control.force_sharing.qp import qp_work_size
+from nmsim.control.inner_loop import INNER_MODE_CODES
+from nmsim.muscle.families import FAMILIES
+from nmsim.skeleton.chain import workspace_size
+
+
+class PackedModel(NamedTuple):
+    """``chain`` (skeleton), ``paths`` (lmt(q), R(q)), ``mus`` (n_muscles x
+    n_params float64, SI units)."""
+
+    chain: object
+    paths: object
+    mus: np.ndarray
+
+
+#: Scalar run options, in the order of :attr:`PackedSettings.scalars`.
+SCALARS = ("kf", "dt_control", "substeps", "save_every", "inner_mode")
+KF, DT_CONTROL, SUBSTEPS, SAVE_EVERY, INNER_MODE = range(len(SCALARS))
+
+
+class PackedSettings(NamedTuple):
+    """``kp`` (1/s^2) and ``kd`` (1/s) per joint, ``scalars`` (see :data:`SCALARS`)
+    and the criterion's ``crit_params``."""
+
+    kp: np.ndarray
+    kd: np.ndarray
+    scalars: np.ndarray
+    crit_params: np.ndarray
+
+
+#: Result variables and their per-tick shape: "" scalar, "j" joints, "m" muscles, "jm" both.
+OUTPUT_SHAPES = {
+    "time": "", "q": "j", "qdot": "j", "q_des": "j", "qdot_des": "j", "torque_des": "j", "torque": "j",
+    "force_des": "m", "force": "m", "force_min": "m", "force_max": "m", "activation": "m",
+    "excitation": "m", "fiber_length_norm": "m", "fiber_velocity_norm": "m", "lmt": "m",
+    "moment_arm": "jm", "qp_status": "", "step_flags": "",
+}
+OUTPUT_DTYPES = {"qp_status": np.int8, "step_flags": np.int32}
+
+
+class Outputs(NamedTuple):
+    """The kernel's result arrays, each (n_runs, n_saved, ...); see :data:`OUTPUT_SHAPES`."""
+
+    time: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    q_des: np.ndarray
+    qdot_des: np.ndarray
+    torque_des: np.ndarray
+    torque: np.ndarray
+    force_des: np.ndarray
+    force: np.ndarray
+    force_min: np.ndarray
+    force_max: np.ndarray
+    activation: np.ndarray
+    excitation: np.ndarray
+    fiber_length_norm: np.ndarray
+    fiber_velocity_norm: np.ndarray
+    lmt: np.ndarray
+    moment_arm: np.ndarray
+    qp_status: np.ndarray
+    step_flags: np.ndarray
+
+
+assert Outputs._fields == tuple(OUTPUT_SHAPES)
+
+
+def allocate_outputs(n_runs, n_save, n_joints, n_muscles) -> Outputs:
+    """Uninitialised :class:`Outputs` for ``n_runs`` runs of ``n_save`` kept ticks."""
+    dims = {"": (), "j": (n_joints,), "m": (n_muscles,), "jm": (n_joints, n_muscles)}
+    return Outputs(*(np.empty((n_runs, n_save) + dims[kind], dtype=OUTPUT_DTYPES.get(name, float))
+                     for name, kind in OUTPUT_SHAPES.items()))
+
+
+def output_bytes(n_runs, n_save, n_joints, n_muscles) -> int:
+    """Bytes :func:`allocate_outputs` would take."""
+    per = {"": 1, "j": n_joints, "m": n_muscles, "jm": n_joints * n_muscles}
+    return int(sum(n_runs * n_save * per[kind] * np.dtype(OUTPUT_DTYPES.get(name, float)).itemsize
+                   for name, kind in OUTPUT_SHAPES.items()))
+
+
+def pack_model(model) -> PackedModel:
+    """The :class:`PackedModel` of a :class:`nmsim.Model` (cached on the model)."""
+    def build():
+        families = set(model.families)
+        if families != {"rengifo2010"}:
+            raise NotImplementedError(f"the compiled kernel supports the rengifo2010 family only, "
+                                      f"got {', '.join(sorted(families))}")
+        fam = FAMILIES["rengifo2010"]
+        mus = np.ascontiguousarray([[m.params[k] for k in fam.parameters] for m in model.muscles], dtype=float)
+        return PackedModel(model.chain, model.path_table, mus)
+    return model._cached("packed", build)
+
+
+def pack_settings(settings) -> PackedSettings:
+    """The :class:`PackedSettings` of a :class:`nmsim.simulation.settings.RunSettings`."""
+    values = {"kf": settings.kf, "dt_control": settings.dt_control, "substeps": settings.substeps,
+              "save_every": settings.save_every, "inner_mode": INNER_MODE_CODES[settings.inner_loop]}
+    return PackedSettings(np.array(settings.kp, dtype=float), np.array(settings.kd, dtype=float),
+                          np.array([values[k] for k in SCALARS], dtype=float),
+                          np.ascontiguousarray(settings.criterion.params(), dtype=float))
+
+
+class Work(NamedTuple):
+    """Per-run workspace of the kernel (allocated once, before the time loop)."""
+
+    lmt: np.ndarray       # (m,) m
+    lmt_dot: np.ndarray   # (m,) m/s
+    R: np.ndarray         # (n, m) m
+    A: np.ndarray         # (n, m) R diag(fo), N m
+    ft: np.ndarray        # (m,) N
+    vb: np.ndarray        # (m,) 1/s
+    state: np.ndarray     # (m, N_STATE) criterion input
+    w: np.ndarray
+    c: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    x: np.ndarray         # (m,) QP solution, f/fo
+    fdes: np.ndarray      # (m,) N
+    u: np.ndarray         # (m,) excitation
+    torque_des: np.ndarray  # (n,) N m
+    tau: np.ndarray       # (n,) N m
+    eta: np.ndarray       # (n,) rad/s^2
+    qdd: np.ndarray       # (n,) rad/s^2
+    vguess: np.ndarray    # (m,) fiber Newton warm start, 1/s
+    chain_ws: np.ndarray
+    qp_ws: np.ndarray
+    path_ws: np.ndarray
+
+
+@njit(cache=True)
+def make_work(pk):
+    """A :class:`Work` for the packed model ``pk``."""
+    n = pk.chain.parent.shape[0]
+    m = pk.mus.shape[0]
+    deg = pk.paths.max_degree[0]
+    vguess = np.empty(m)
+    vguess[:] = np.nan
+    return Work(np.empty(m), np.empty(m), np.empty((n, m)), np.empty((n, m)), np.empty(m), np.empty(m),
+                np.empty((m, N_STATE)), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m),
+                np.empty(m), np.empty(m), np.empty(n), np.empty(n), np.empty(n), np.empty(n), vguess,
+                np.empty(workspace_size(n)), np.empty(qp_work_size(m, n)), np.empty(n * (deg + 1)))

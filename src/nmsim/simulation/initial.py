@@ -1,0 +1,50 @@
+"""The initial state of a closed-loop run: rest at ``q_des(0)`` in static equilibrium."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nmsim.control.force_sharing import criteria as cr
+from nmsim.control.force_sharing.qp import solve_qp
+from nmsim.muscle.families import rengifo2010 as fam
+from nmsim.simulation.data import pack_model
+
+
+def initial_state(model, settings):
+    """Rest at ``q_des(0)`` (``qd = 0``) in static equilibrium.
+
+    The joint torques must equal ``G(q0)``. The forces come from the run's own
+    criterion (the same compiled terms the kernel calls, with the state table
+    at ``vbar = 0`` and activation ``a_min``), its bounds intersected with the
+    envelope (12) at ``vbar = 0`` (a criterion without bounds would otherwise
+    ask for forces a resting muscle cannot hold); fiber lengths follow from the
+    tendon (2), iterated 5 times because the envelope depends on ``lbar``.
+    The activation is then chosen so each fiber is exactly at rest (``fv* =
+    1``, clipped to ``[a_min, 1]``) and ``lbar`` re-solved from (7).
+    Returns ``(q, a, lbar, qp_status)``.
+    """
+    pk = pack_model(model)
+    mus = pk.mus
+    nm = model.n_muscles
+    q_des, _, _ = settings.trajectory.evaluate(np.array([0.0]))
+    q = np.ascontiguousarray(q_des[0], dtype=float)
+    lmt = model.musculotendon_lengths(q)
+    A = model.moment_arms(q) * mus[:, fam.FO]
+    tau = model.gravity_torque(q)
+    lbar = (lmt - mus[:, fam.LS]) / mus[:, fam.LO]
+    state = np.zeros((nm, cr.N_STATE))
+    state[:, cr.FO] = mus[:, fam.FO]
+    state[:, cr.ACTIVATION] = fam.A_MIN
+    status, x = 0, np.zeros(nm)
+    for _ in range(5):
+        for i in range(nm):
+            fmin, fmax, fpas, act = fam.envelope(lbar[i], 0.0)
+            state[i, cr.FBAR_MIN:cr.VBAR + 1] = (fmin, fmax, fpas, act, fam.A_MIN, lbar[i], 0.0)
+        w, c, lb, ub = settings.criterion.qp_terms(state)
+        res = solve_qp(w, c, np.maximum(lb, state[:, cr.FBAR_MIN]), np.minimum(ub, state[:, cr.FBAR_MAX]), A, tau)
+        status, x = res.status, res.x
+        lbar = np.array([(lmt[i] - fam.tendon_length_for_force(x[i], mus[i])) / mus[i, fam.LO]
+                         for i in range(nm)])
+    a = np.array([min(max(fam.activation_for_velocity(lbar[i], 0.0, x[i]), fam.A_MIN), 1.0) for i in range(nm)])
+    lbar = np.array([fam.equilibrium_fiber_length(a[i], lmt[i], mus[i])[0] for i in range(nm)])
+    return q, a, lbar, int(status)

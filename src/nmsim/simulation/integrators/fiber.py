@@ -1,0 +1,63 @@
+"""Backward Euler on the stiff contraction dynamics (10), one muscle at a time."""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from nmsim.muscle.families import rengifo2010 as fam
+
+#: Newton iteration cap of the fiber solve (bisection alone needs ~50 from h*1.37).
+FIBER_MAX_ITER = 60
+#: Relative step size at which the fiber Newton stops (the quadratic
+#: convergence makes the next step ~1e-24: the root is at roundoff).
+FIBER_RTOL = 1e-12
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def fiber_backward_euler(L0, a, lmt, h, p, v_guess):
+    """One backward-Euler step of (10) over ``h`` s: the root of
+    ``g(L) = L - L0 - h gcd(L, a, lmt)`` (dimensionless).
+
+    ``gcd`` is bounded by ``[V_MIN, V_MAX]``, so the root lies in the bracket
+    ``L0 + h [V_MIN, V_MAX]``; Newton, started from ``L0 + h v_guess`` (NaN:
+    the explicit-Euler predictor), is safeguarded by bisection: a Newton step
+    is taken if it lands inside the current bracket, or on one of the initial
+    (never evaluated) ends, where (8) is flat and the root lies exactly; a step
+    onto an end already evaluated (where g != 0) would never shrink the
+    bracket, so it is replaced by bisection.
+    Returns ``(L, capped)``, ``capped`` True if FIBER_MAX_ITER was reached.
+    """
+    lo_b = L0 + h * fam.V_MIN
+    hi_b = L0 + h * fam.V_MAX
+    if math.isnan(v_guess):
+        v_guess = fam.fiber_velocity(L0, a, lmt, p)[0]
+    L = min(max(L0 + h * v_guess, lo_b), hi_b)
+    lo_seen = False   # was g evaluated at lo_b (so g(lo_b) < 0)?
+    hi_seen = False
+    for _ in range(FIBER_MAX_ITER):
+        v, dv = fam.fiber_velocity(L, a, lmt, p)
+        g = L - L0 - h * v
+        if g < 0.0:
+            lo_b = L
+            lo_seen = True
+        elif g > 0.0:
+            hi_b = L
+            hi_seen = True
+        else:
+            return L, False
+        dg = 1.0 - h * dv
+        Ln = 0.5 * (lo_b + hi_b)
+        if dg > 0.0:
+            step = g / dg
+            if abs(step) <= FIBER_RTOL * abs(L):
+                return L - step, False      # converged: the next step would be ~step^2
+            newton = L - step
+            if ((newton > lo_b or (newton == lo_b and not lo_seen))
+                    and (newton < hi_b or (newton == hi_b and not hi_seen))):
+                Ln = newton
+        if abs(Ln - L) <= FIBER_RTOL * abs(L) or not hi_b > lo_b:
+            return Ln, False                # the bracket has collapsed onto the root
+        L = Ln
+    return L, True

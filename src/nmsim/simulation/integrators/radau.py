@@ -1,0 +1,69 @@
+"""The stiff reference integrator: ``scipy.integrate.solve_ivp(method="Radau")``.
+
+Used by the convergence tests as an oracle that shares no integration code with
+:mod:`~nmsim.simulation.integrators.split`; slow (a Python call per right-hand
+side), never the default.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from nmsim.geometry.paths import path_eval
+from nmsim.muscle.families import rengifo2010 as fam
+from nmsim.simulation import status as st
+from nmsim.simulation.integrators.base import Integrator
+from nmsim.skeleton.chain import forward_dynamics
+
+
+@njit(cache=True, error_model="numpy")
+def plant_rhs(pk, u, x, dx, wk):
+    """Right-hand side of the plant state ``x = (q, qd, a, lbar)`` with ``u``
+    held: (13), (1) and (10), into ``dx`` (rad/s, rad/s^2, 1/s, 1/s)."""
+    nj = pk.chain.parent.shape[0]
+    nm = pk.mus.shape[0]
+    q = x[:nj].copy()
+    qd = x[nj:2 * nj].copy()
+    path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)
+    for j in range(nj):
+        wk.tau[j] = 0.0
+    for i in range(nm):
+        L = x[2 * nj + nm + i]
+        f = fam.output_force(L, wk.lmt[i], pk.mus[i])
+        for j in range(nj):
+            wk.tau[j] += wk.R[j, i] * f
+    forward_dynamics(pk.chain, q, qd, wk.tau, wk.qdd, wk.chain_ws)
+    for j in range(nj):
+        dx[j] = qd[j]
+        dx[nj + j] = wk.qdd[j]
+    for i in range(nm):
+        a = x[2 * nj + i]
+        dx[2 * nj + i] = fam.activation_rate(u[i], a, pk.mus[i])
+        dx[2 * nj + nm + i] = fam.fiber_velocity(x[2 * nj + nm + i], a, wk.lmt[i], pk.mus[i])[0]
+
+
+class RadauReference(Integrator):
+    """``solve_ivp(method="Radau", rtol=1e-10, atol=1e-12)`` over each control step."""
+
+    name = "radau"
+    description = "scipy solve_ivp Radau (rtol 1e-10, atol 1e-12) per control step: the test oracle"
+    compiled = False
+    rtol = 1e-10
+    atol = 1e-12
+
+    def advance(self, pk, u, dt, q, qd, a, L, wk):
+        from scipy.integrate import solve_ivp
+
+        nj, nm = q.shape[0], a.shape[0]
+        dx = np.empty(2 * nj + 2 * nm)
+
+        def rhs(t, x):
+            plant_rhs(pk, u, np.ascontiguousarray(x), dx, wk)
+            return dx.copy()
+
+        sol = solve_ivp(rhs, (0.0, dt), np.concatenate([q, qd, a, L]), method="Radau",
+                        rtol=self.rtol, atol=self.atol)
+        x = sol.y[:, -1]
+        q[:], qd[:], a[:], L[:] = x[:nj], x[nj:2 * nj], x[2 * nj:2 * nj + nm], x[2 * nj + nm:]
+        return 0 if sol.success else st.FLAG_FIBER_NEWTON

@@ -1,0 +1,71 @@
+"""The compiled integrator of the closed loop: a Lie splitting at step ``h``.
+
+One step of ``h`` seconds with the excitation ``u`` held:
+
+1. activation (1), solved exactly (it is linear on each branch);
+2. skeleton (13), semi-implicit Euler with the tendon forces (11) at the
+   current fiber lengths: ``qd += h qdd(q, qd, R(q) F)``, then ``q += h qd``;
+3. fibers (10), backward Euler at the new ``a`` and ``lmt(q)``, each muscle's
+   scalar equation by safeguarded Newton
+   (:func:`~nmsim.simulation.integrators.fiber.fiber_backward_euler`), warm
+   started from the previous step's fiber velocity.
+
+First order overall; the convergence against ``solve_ivp(Radau)`` is tested
+and tabulated in docs/reproduction.md.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from nmsim.geometry.paths import path_eval
+from nmsim.muscle.families import rengifo2010 as fam
+from nmsim.simulation import status as st
+from nmsim.simulation.integrators.base import Integrator
+from nmsim.simulation.integrators.fiber import fiber_backward_euler
+from nmsim.skeleton.chain import forward_dynamics
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def split_step(pk, u, h, q, qd, a, L, wk):
+    """Advance ``(q, qd, a, L)`` in place by one step of ``h`` s (see module
+    docstring). On entry ``wk.lmt`` and ``wk.R`` must hold ``lmt(q)`` and
+    ``R(q)``; on exit they hold them at the new ``q``. Returns event flags (FLAG_FIBER_NEWTON when a fiber solve hit
+    its cap, FLAG_NONFINITE when the skeleton solve failed)."""
+    nm = pk.mus.shape[0]
+    nj = q.shape[0]
+    flags = 0
+    for i in range(nm):
+        a[i] = fam.activation_step(u[i], a[i], h, pk.mus[i])
+    # wk.lmt and wk.R hold lmt(q) and R(q): from measure() at a control tick,
+    # else from the end of the previous step (path_eval below)
+    for j in range(nj):
+        wk.tau[j] = 0.0
+    for i in range(nm):
+        f = fam.output_force(L[i], wk.lmt[i], pk.mus[i])
+        for j in range(nj):
+            wk.tau[j] += wk.R[j, i] * f
+    if forward_dynamics(pk.chain, q, qd, wk.tau, wk.qdd, wk.chain_ws) != 0:
+        flags |= st.FLAG_NONFINITE
+    for j in range(nj):
+        qd[j] += h * wk.qdd[j]
+        q[j] += h * qd[j]
+    path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)
+    for i in range(nm):
+        L0 = L[i]
+        L[i], capped = fiber_backward_euler(L0, a[i], wk.lmt[i], h, pk.mus[i], wk.vguess[i])
+        wk.vguess[i] = (L[i] - L0) / h
+        if capped:
+            flags |= st.FLAG_FIBER_NEWTON
+    return flags
+
+
+class LieSplit(Integrator):
+    """Exact activation (1), semi-implicit Euler skeleton (13), backward-Euler
+    fiber (10) by safeguarded Newton: :func:`split_step`."""
+
+    name = "split"
+    description = ("lie-split: exact activation (1), semi-implicit Euler skeleton (13), "
+                   "backward-Euler fiber (10) by safeguarded Newton")
+    compiled = True
+    step = staticmethod(split_step)

@@ -1,0 +1,65 @@
+"""Python side of one run: validate, pack, start at rest, call the kernel, unpack."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba.typed import List
+
+from nmsim.control.force_sharing.criteria import CRITERION_TYPE
+from nmsim.simulation import status as st
+from nmsim.simulation.data import OUTPUT_SHAPES, allocate_outputs, pack_model, pack_settings
+from nmsim.simulation.initial import initial_state
+from nmsim.simulation.integrators import INTEGRATORS
+
+
+def criterion_list(criteria):
+    """A numba typed List of the criteria's compiled terms (first-class functions)."""
+    lst = List.empty_list(CRITERION_TYPE)
+    for c in criteria:
+        lst.append(c.terms)
+    return lst
+
+
+def trajectory_samples(settings):
+    """``(times, q_des, qd_des, qdd_des)`` at every control tick (C-contiguous)."""
+    times = np.arange(settings.n_steps + 1) * settings.dt_control
+    return (times,) + tuple(np.ascontiguousarray(v, dtype=float) for v in settings.trajectory.evaluate(times))
+
+
+def n_saved_max(settings) -> int:
+    """Rows to allocate: the kept ticks, plus one for a stop tick."""
+    return settings.n_steps // settings.save_every + 2
+
+
+def unpack(out, r, n_saved, stop_flags, stop_tick, times):
+    """The record dict of run ``r``: one array per output variable (time
+    first), ``run_status``."""
+    rec = {name: getattr(out, name)[r, :n_saved] for name in OUTPUT_SHAPES}
+    if stop_tick >= 0:
+        rec["run_status"] = f"stopped at t = {times[stop_tick]:.4f} s: {st.describe_flags(int(stop_flags))}"
+    else:
+        rec["run_status"] = "completed"
+    return rec
+
+
+def run_single(model, settings):
+    """Run one closed loop; returns the record dict (see :func:`unpack`) with
+    ``initial_qp_status``."""
+    from nmsim.simulation.kernel import closed_loop_kernel, run_python_loop
+
+    q0, a0, L0, init_status = initial_state(model, settings)
+    pk, ps = pack_model(model), pack_settings(settings)
+    times, qdes, qddes, qdddes = trajectory_samples(settings)
+    out = allocate_outputs(1, n_saved_max(settings), model.n_joints, model.n_muscles)
+    crits = criterion_list([settings.criterion])
+    integ = INTEGRATORS[settings.integrator]
+    if integ.compiled:
+        n_saved, stop_flags, stop_tick = closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q0, a0, L0, out)
+    else:
+        n_saved, stop_flags, stop_tick = run_python_loop(pk, ps, crits, qdes, qddes, qdddes, q0, a0, L0, out,
+                                                         integ())
+    rec = unpack(out, 0, n_saved, stop_flags, stop_tick, times)
+    if model.constant_paths:
+        del rec["moment_arm"]    # the Dataset stores the constant R once
+    rec["initial_qp_status"] = init_status
+    return rec
