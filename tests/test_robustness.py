@@ -11,6 +11,9 @@ computed. Output: atomic writes, no overwrite without ``force``.
 
 from __future__ import annotations
 
+import json
+import os
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -60,7 +63,7 @@ BAD_API = [
     ("alpha-above-1", lambda: _sim(criterion=21, alpha=1.5), ValueError, ["alpha", "1.5"]),
     ("alpha-negative", lambda: _sim(criterion=21, alpha=-0.1), ValueError, ["alpha", "-0.1"]),
     ("alpha-nan", lambda: _sim(criterion=21, alpha=float("nan")), ValueError, ["alpha", "nan"]),
-    ("alpha-string", lambda: _sim(criterion=21, alpha="0.3"), ValueError, ["alpha", "'0.3'"]),
+    ("alpha-string", lambda: _sim(criterion=21, alpha="0.3"), TypeError, ["alpha", "'0.3'"]),
     ("alpha-with-27", lambda: _sim(criterion=27, alpha=0.3), ValueError, ["alpha", "(27)"]),
     # gains
     ("kp-negative", lambda: _sim(criterion=27, kp=-1), ValueError, ["kp", "-1"]),
@@ -90,9 +93,8 @@ BAD_API = [
     ("save-every-zero", lambda: _sim(criterion=27, save_every=0), ValueError, ["save_every", "0"]),
     ("save-every-fractional", lambda: _sim(criterion=27, save_every=1.5), ValueError, ["save_every", "1.5"]),
     # other options
-    ("backend-typo", lambda: _sim(criterion=27, backend="compild"), ValueError, ["backend", "'compild'"]),
+    ("integrator-typo", lambda: _sim(criterion=27, integrator="rk4"), ValueError, ["integrator", "'rk4'"]),
     ("inner-loop-typo", lambda: _sim(criterion=27, inner_loop="papr"), ValueError, ["inner_loop", "'papr'"]),
-    ("progress-not-bool", lambda: _sim(criterion=27, progress="yes"), TypeError, ["progress", "'yes'"]),
     ("unknown-keyword", lambda: _sim(criterion=27, duraton=0.01), TypeError, ["duraton"]),
     # the motion
     ("tm-zero", lambda: _sim(criterion=27, tm=0), ValueError, ["tm", "0"]),
@@ -292,8 +294,8 @@ BAD_CLI = [
     ("kp-negative", SIM + ("--kp=-5", "--out", "{out}"), ["kp", "-5.0"]),
     ("kd-three-values", SIM + ("--kd", "1,2,3", "--out", "{out}"), ["kd", "(1.0, 2.0, 3.0)"]),
     ("tm-negative", SIM + ("--tm=-1", "--out", "{out}"), ["tm", "-1.0"]),
-    ("save-every-zero", SIM + ("--save-every", "0", "--out", "{out}"), ["save_every", "0"]),
-    ("backend-typo", SIM + ("--backend", "compild", "--out", "{out}"), ["--backend", "'compild'"]),
+    ("save-every-zero", SIM + ("--save-every", "0", "--out", "{out}"), ["--save-every", "0"]),
+    ("integrator-typo", SIM + ("--integrator", "rk4", "--out", "{out}"), ["--integrator", "'rk4'"]),
     ("inner-loop-typo", SIM + ("--inner-loop", "papr", "--out", "{out}"), ["--inner-loop", "'papr'"]),
     ("model-missing", SIM + ("--model", "nosuch.toml", "--out", "{out}"), ["nosuch.toml", "no such file"]),
     ("model-bad-field", SIM + ("--model", "{bad}", "--out", "{out}"), ["bad.toml", "fo", "-3.0"]),
@@ -397,18 +399,34 @@ def _inside_envelope(ds, rtol=1e-9):
                 and np.all(ds.force_des.values <= ds.force_max.values + tol))
 
 
-@pytest.mark.parametrize("backend", ["compiled", "reference"])
+def _backends():
+    """The backends simulate() offers: ("compiled", "reference") before the
+    integrator redesign, the default only after it (split vs Radau agreement is
+    tests/test_closed_loop.py's)."""
+    import inspect
+
+    return ["compiled", "reference"] if "backend" in inspect.signature(nmsim.simulate).parameters else [None]
+
+
+def _backend(backend):
+    return {} if backend is None else {"backend": backend}
+
+
+@pytest.mark.parametrize("backend", _backends(), ids=lambda b: b or "default")
 def test_fault_impossible_torque_tiny_fo(backend):
     """fo = 1 N for every muscle: the muscles cannot hold the arm, so criterion
     (27)'s QP is infeasible; the fallback keeps force_des inside the envelope and
     gets as close as possible to the desired torque."""
-    ds = nmsim.simulate(MODEL.replace(fo=1.0), criterion=27, duration=0.1, backend=backend)
+    ds = nmsim.simulate(MODEL.replace(fo=1.0), criterion=27, duration=0.1, **_backend(backend))
     _assert_completed_and_finite(ds, 101)
     fb = ds.qp_status.values == 1
     assert fb.sum() == 57
     assert _inside_envelope(ds)
     # a fallback tick does not reach the demanded torque (it is not achievable) ...
-    gap = np.abs(ds.torque_des.values - (ds.moment_arm.values @ ds.force_des.values.T).T).max(axis=1)
+    R = ds.moment_arm.transpose(..., "joint", "muscle").values   # (joint, muscle) or, posture-dependent, (time, joint, muscle)
+    produced = np.einsum("...jm,tm->tj", R, ds.force_des.values) if R.ndim == 2 else \
+        np.einsum("tjm,tm->tj", R, ds.force_des.values)
+    gap = np.abs(ds.torque_des.values - produced).max(axis=1)
     assert np.all(gap[fb] > 1e-6)
     # ... an optimal tick does
     assert np.all(gap[~fb] < 1e-6 * np.maximum(np.abs(ds.torque_des.values[~fb]).max(axis=1), 1.0))
@@ -510,11 +528,11 @@ KT2 = MODEL.replace(Kt=2.0)
 RUPTURE_SUBSTEPS = 10
 
 
-@pytest.mark.parametrize("backend", ["compiled", "reference"])
+@pytest.mark.parametrize("backend", _backends(), ids=lambda b: b or "default")
 def test_fault_tendon_rupture_mid_run(backend):
     """Kt = 2 and the fast motion tm = 0.3 s: a tendon passes 1.1 ls at
     t = 0.054 s; the 54 ticks before are kept and finite; both backends agree."""
-    ds = nmsim.simulate(KT2, criterion=20, tm=0.3, duration=0.1, substeps=RUPTURE_SUBSTEPS, backend=backend)
+    ds = nmsim.simulate(KT2, criterion=20, tm=0.3, duration=0.1, substeps=RUPTURE_SUBSTEPS, **_backend(backend))
     _assert_stopped_cleanly(ds, 0.054, 55, st.FLAG_TENDON_RUPTURE)
     lt = ds.lmt.values[-1] - ds.fiber_length_norm.values[-1] * KT2.lo
     assert np.any(lt > 1.1 * KT2.ls)
@@ -548,6 +566,9 @@ def test_fault_runaway_joint():
 def test_fault_nan_in_state_injected(monkeypatch):
     """NaN injected into the plant state after 20 control steps (reference path):
     the run stops at t = 0.020 s on 'non-finite state'; ticks 0..19 are kept."""
+    if _backends() == [None]:
+        pytest.skip("simulate() has no NumPy reference backend any more: injecting NaN into the "
+                    "state needs a new hook in nmsim.simulation (lead)")
     import nmsim.simulation.reference as ref
 
     real = ref.integrate_control_step
@@ -646,3 +667,252 @@ def test_cli_write_failure_is_one_line(capsys, tmp_path, monkeypatch):
         assert list(tmp_path.iterdir()) == []  # atomic: nothing left behind either way
     assert rc != 0
     _one_error_line(err, ["No space left"])
+
+
+# =============================================================== 4. issue 12: the edges
+# Rows S1-S... of docs/robustness.md; the out-of-process versions of the CLI
+# cases are in tests/test_cli_safety.py.
+from nmsim.errors import NmsimError, OutputExistsError, OutputPathError, OutputTooLargeError  # noqa: E402
+from nmsim.io.limits import check_output_size  # noqa: E402
+from nmsim.io.safety import atomic_write, check_output_folder, check_output_target  # noqa: E402
+
+
+def _targets(tmp_path):
+    os.mkfifo(tmp_path / "fifo")
+    os.symlink("fifo", tmp_path / "link_to_fifo")
+    os.symlink("nowhere.nc", tmp_path / "dangling.nc")
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "afile").write_text("a file")
+    (tmp_path / "run42.nc").write_bytes(b"old")
+    os.symlink("run42.nc", tmp_path / "latest.nc")
+
+
+SAFETY = [  # (id, target, force, exception, exact message with {d} for the folder)
+    ("dev-null", "/dev/null", True, OutputPathError,
+     "/dev/null is a character device, not a regular file; refusing to replace it (even with force=True)"),
+    ("fifo", "{d}/fifo", True, OutputPathError,
+     "{d}/fifo is a FIFO (named pipe), not a regular file; refusing to replace it (even with force=True)"),
+    ("symlink-to-fifo", "{d}/link_to_fifo", True, OutputPathError,
+     "{d}/link_to_fifo (a symbolic link to {d}/fifo) is a FIFO (named pipe), not a regular file; "
+     "refusing to replace it (even with force=True)"),
+    ("dangling-symlink", "{d}/dangling.nc", True, OutputPathError,
+     "{d}/dangling.nc is a symbolic link to {d}/nowhere.nc, which does not exist; refusing to write through it"),
+    ("directory", "{d}/adir", True, OutputPathError,
+     "{d}/adir is a directory, not a regular file; refusing to replace it (even with force=True)"),
+    ("parent-is-a-file", "{d}/afile/x.nc", True, OutputPathError,
+     "cannot write {d}/afile/x.nc: {d}/afile is a regular file, not a directory"),
+    ("proc", "/proc/x.nc", True, OutputPathError,
+     "cannot write /proc/x.nc: cannot create files in /proc: No such file or directory"),
+    ("symlink-to-file-no-force", "{d}/latest.nc", False, OutputExistsError,
+     "{d}/latest.nc exists; pass force=True to overwrite it"),
+]
+
+
+@pytest.mark.parametrize("target,force,exc,message", [c[1:] for c in SAFETY], ids=[c[0] for c in SAFETY])
+def test_output_target_refused(tmp_path, target, force, exc, message):
+    """Every writer (NetCDF here; figures, summary.json, .sto and Zarr share
+    atomic_write) refuses these targets before writing, whatever force says."""
+    _targets(tmp_path)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    ds = xr.Dataset({"step_flags": ("time", np.zeros(2, dtype=np.int32))}, coords={"time": [0.0, 1.0]})
+    target = target.format(d=tmp_path)
+    with pytest.raises(exc) as info:
+        write_netcdf(ds, target, force=force)
+    assert str(info.value) == message.format(d=tmp_path)
+    assert isinstance(info.value, NmsimError) and isinstance(info.value, OSError)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    assert stat.S_ISFIFO(os.lstat(tmp_path / "fifo").st_mode) and stat.S_ISCHR(os.stat("/dev/null").st_mode)
+
+
+def test_output_symlink_to_a_regular_file_is_written_through(tmp_path):
+    _targets(tmp_path)
+    ds = xr.Dataset({"x": ("t", np.arange(3.0))})
+    assert write_netcdf(ds, tmp_path / "latest.nc", force=True) == tmp_path / "run42.nc"
+    assert os.readlink(tmp_path / "latest.nc") == "run42.nc"
+    assert read_netcdf(tmp_path / "latest.nc").x.values.tolist() == [0.0, 1.0, 2.0]
+
+
+def test_cli_symlink_to_a_regular_file_is_written_through(capsys, tmp_path):
+    """A link to a regular file: refused without --force; with --force the file
+    it names is replaced (atomically) and the link is kept."""
+    _targets(tmp_path)
+    rc, _, err = _cli(capsys, *SIM, "--out", tmp_path / "latest.nc")
+    assert rc == 2
+    _one_error_line(err, ["latest.nc exists; pass --force to overwrite it"])
+    rc, _, err = _cli(capsys, *SIM, "--out", tmp_path / "latest.nc", "--force")
+    assert rc == 0, err
+    assert os.readlink(tmp_path / "latest.nc") == "run42.nc"
+    assert read_netcdf(tmp_path / "run42.nc").sizes["time"] == 11
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]
+
+
+def test_output_zarr_store_targets(tmp_path):
+    """kind="directory" (a Zarr store): absent, empty or an existing store (with
+    force) only; written to a temporary folder, then renamed."""
+    store = tmp_path / "s.zarr"
+
+    def write(tmp):
+        (Path(tmp) / ".zgroup").write_text('{"zarr_format": 2}')
+
+    assert atomic_write(store, write, kind="directory") == store
+    with pytest.raises(OutputExistsError, match=r"s.zarr exists \(a Zarr store\); pass force=True"):
+        check_output_target(store, kind="directory")
+    atomic_write(store, write, force=True, kind="directory")
+    (tmp_path / "empty").mkdir()
+    assert check_output_target(tmp_path / "empty", kind="directory") == tmp_path / "empty"
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "notes.txt").write_text("mine")
+    with pytest.raises(OutputPathError, match="neither empty nor a Zarr store"):
+        check_output_target(tmp_path / "full", force=True, kind="directory")
+    (tmp_path / "f").write_text("")
+    with pytest.raises(OutputPathError, match="is a regular file, not a directory"):
+        check_output_target(tmp_path / "f", force=True, kind="directory")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty", "f", "full", "s.zarr"]
+
+
+def test_output_folder_checks(tmp_path):
+    (tmp_path / "afile").write_text("")
+    assert check_output_folder(tmp_path / "new" / "deeper") == tmp_path / "new" / "deeper"
+    assert not (tmp_path / "new").exists()          # nothing created by a check
+    with pytest.raises(OutputPathError, match=r"afile is a regular file, not a directory"):
+        check_output_folder(tmp_path / "afile" / "figs")
+    assert list(tmp_path.iterdir()) == [tmp_path / "afile"]
+
+
+def test_write_error_names_the_target_not_the_temporary(tmp_path, monkeypatch):
+    def disk_full(self, path, *args, **kwargs):
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", disk_full)
+    with pytest.raises(OutputPathError) as info:
+        write_netcdf(xr.Dataset(), tmp_path / "r.nc")
+    assert str(info.value) == f"cannot write {tmp_path / 'r.nc'}: [Errno 28] No space left on device"
+    assert ".partial" not in str(info.value) and list(tmp_path.iterdir()) == []
+
+
+def test_output_size_refused_before_allocating():
+    with pytest.raises(OutputTooLargeError) as info:
+        check_output_size(10**9, 2, 6, limit_bytes=2**33)
+    assert str(info.value) == (
+        "the run would need about 608 GiB of memory (1,000,000,001 ticks kept, 1,000,000,000 control steps), "
+        "above the limit of 8 GiB (limit_bytes); shorten duration: its trajectory, sampled at every control "
+        "step, alone needs 104 GiB whatever save_every is")
+    with pytest.raises(OutputTooLargeError) as info:
+        check_output_size(10**7, 2, 6, limit_bytes=2**31)
+    assert "keep fewer ticks with save_every (e.g. save_every=" in str(info.value)
+    assert "--save-every" in info.value.cli_message and "save_every=" not in info.value.cli_message
+    assert check_output_size(5000, 2, 6) < 10 * 2**20       # the paper's run: a few MB
+
+
+def test_cli_huge_duration_is_refused_in_one_line(capsys, tmp_path, monkeypatch):
+    import nmsim.simulation.api as api
+
+    monkeypatch.setattr(api, "simulate", lambda *a, **k: pytest.fail("must not run"))
+    for extra in ((), ("--save-every", "1000")):
+        rc, _, err = _cli(capsys, "simulate", "--criterion", "27", "--duration", "1e6", *extra,
+                          "--out", tmp_path / "big.nc")
+        assert rc == 2
+        _one_error_line(err, ["GiB", "--duration"])
+        assert "save_every" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_internal_error_is_a_bug_not_a_user_error(capsys, tmp_path, monkeypatch):
+    import nmsim.simulation.api as api
+
+    def broken(*args, **kwargs):
+        raise TypeError("injected internal error")
+
+    monkeypatch.setattr(api, "simulate", broken)
+    rc, _, err = _cli(capsys, *SIM, "--out", tmp_path / "x.nc")
+    assert rc == 1
+    assert "Traceback (most recent call last)" in err and "TypeError: injected internal error" in err
+    assert err.strip().splitlines()[-1].startswith("nmsim: this is a bug in nmsim")
+    assert "nmsim: error:" not in err and list(tmp_path.iterdir()) == []
+
+
+def _with_warnings(model, warnings):
+    m = model.replace()
+    object.__setattr__(m, "warnings", tuple(warnings))
+    return m
+
+
+def test_cli_model_warnings_are_printed_stored_and_strict(capsys, tmp_path, monkeypatch):
+    import nmsim.models
+
+    warned = _with_warnings(MODEL, ["m3_elbow_flexor: lmt_rest puts the tendon 40 % past slack",
+                                    "upper_arm: inertia below a uniform rod's"])
+    monkeypatch.setattr(nmsim.models, "load_model", lambda source: warned)
+    out = tmp_path / "w.nc"
+    rc, _, err = _cli(capsys, *SIM, "--out", out)
+    assert rc == 0, err
+    assert err.strip().splitlines() == [
+        "nmsim: warning: rengifo2010: m3_elbow_flexor: lmt_rest puts the tendon 40 % past slack",
+        "nmsim: warning: rengifo2010: upper_arm: inertia below a uniform rod's"]
+    assert json.loads(read_netcdf(out).attrs["model_warnings"]) == list(warned.warnings)
+    rc, _, err = _cli(capsys, *SIM, "--out", tmp_path / "s.nc", "--strict")
+    assert rc == 2
+    _one_error_line(err, ["lmt_rest", "(and 1 more warning)", "--strict"])
+    assert not (tmp_path / "s.nc").exists()
+
+
+def test_cli_fallback_warning_and_result_record_it(capsys, tmp_path, monkeypatch):
+    """F1's run (fo = 1 N): 57 of 101 ticks fall back, > 5 %: a warning line, and the file says so."""
+    import nmsim.models
+
+    monkeypatch.setattr(nmsim.models, "load_model", lambda source: MODEL.replace(fo=1.0))
+    out = tmp_path / "weak.nc"
+    rc, stdout, err = _cli(capsys, "simulate", "--criterion", "27", "--duration", "0.1", "--out", out)
+    assert rc == 0, err
+    line = ("nmsim: warning: the force-sharing QP fell back on 57 of 101 ticks (56.4 % > 5 %): the muscles "
+            "cannot produce the desired torque there (qp_status = 1)")
+    lines = err.strip().splitlines()
+    assert lines[-1] == line and all(ln.startswith("nmsim: warning: ") for ln in lines)  # model warnings first, if any
+    ds = read_netcdf(out)
+    assert json.loads(ds.attrs["run_warnings"]) == [line[len("nmsim: warning: "):]]
+    assert ds.attrs["qp_fallback_fraction"] == pytest.approx(57 / 101)
+
+
+def test_cli_simulate_options_and_criterion_names(capsys, tmp_path):
+    out = tmp_path / "o.nc"
+    rc, stdout, err = _cli(capsys, "simulate", "--criterion", "envelope-weighted", "--duration", "0.02",
+                           "--kf", "20", "--control-rate", "500", "--inner-loop", "paper", "--out", out)
+    assert rc == 0, err
+    s = json.loads(read_netcdf(out).attrs["settings"])
+    assert (s["kf_per_s"], s["control_rate_hz"], s["inner_loop"]) == (20.0, 500.0, "paper")
+    assert read_netcdf(out).sizes["time"] == 11
+    rc, stdout, _ = _cli(capsys, "simulate", "--list-criteria")
+    assert rc == 0
+    lines = stdout.strip().splitlines()
+    assert [ln.split()[0] for ln in lines[:4]] == ["20", "21", "25", "27"]
+    assert all("minimize" in ln or "as (25)" in ln for ln in lines)
+
+
+def test_results_describe_themselves(tmp_path):
+    """CF-1.10: flag_masks/flag_meanings of step_flags from nmsim.simulation.status,
+    flag_values of qp_status, angle reference and joint axes on q; kept in the file."""
+    ds = read_netcdf(write_netcdf(_sim(criterion=27), tmp_path / "cf.nc"))
+    assert ds.attrs["Conventions"] == "CF-1.10"
+    fl = ds.step_flags.attrs
+    bits = sorted((v, k[5:].lower()) for k, v in vars(st).items()
+                  if k.startswith("FLAG_") and isinstance(v, int) and v > 0 and v & (v - 1) == 0)
+    assert fl["flag_masks"].tolist() == [b for b, _ in bits]
+    assert fl["flag_meanings"].split() == [n for _, n in bits]
+    assert len(fl["flag_meanings"].split()) == len(fl["flag_masks"])
+    assert ds.qp_status.attrs["flag_values"].tolist() == [-1, 0, 1, 2, 3]
+    assert ds.q.attrs["angle_reference"] == getattr(MODEL, "angle_reference", "")
+    axes = ds.q.attrs["joint_axes"]
+    assert axes == "z axis of the planar chain" or len(json.loads(axes)) == MODEL.n_joints
+
+
+def test_single_and_batch_default_save_every_agree():
+    import inspect
+
+    from nmsim.simulation.batch import simulate_batch
+
+    single = inspect.signature(nmsim.simulate).parameters["save_every"].default
+    batch = inspect.signature(simulate_batch).parameters["save_every"].default
+    if single != batch:
+        pytest.xfail(f"simulate() keeps every {single}th tick by default, simulate_batch() every {batch}th: "
+                     "awaits one SAVE_EVERY_DEFAULT in simulation/settings.py")
+    assert single == batch

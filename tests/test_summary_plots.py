@@ -128,18 +128,71 @@ def test_window_overlap():
 
 # --- figures -----------------------------------------------------------------
 
+def synthetic_batch() -> xr.Dataset:
+    """Three runs of :func:`synthetic` stacked as simulate_batch stacks them: per-run
+    coordinates, run 1 stopped after tick 6 (padding: NaN, step_flags -1)."""
+    runs = [synthetic() for _ in range(3)]
+    runs[1]["force_des"][7:] = np.nan
+    runs[1]["step_flags"][7:] = -1
+    runs[1]["qp_status"][6:] = -1
+    ds = xr.concat([r.drop_attrs() if hasattr(r, "drop_attrs") else r for r in runs], dim="run")
+    ds = ds.assign_coords(run=np.arange(3), criterion=("run", [21, 27, 25]), alpha=("run", [1 / 3, np.nan, np.nan]),
+                          run_status=("run", ["completed", "stopped at t = 0.6000 s: runaway joint", "completed"]),
+                          qp_fallback_steps=("run", [2, 2, 2]))
+    ds["run_settings"] = ("run", np.array([json.dumps({"duration_s": 1.0})] * 3))
+    ds["moment_arm"] = runs[0]["moment_arm"]
+    ds.attrs = {"model": MODEL_TOML, "model_name": "toy", "n_runs": 3, "wall_time_s": 9.0, "save_every": 1}
+    return ds
+
+
+def test_summarize_batch_is_a_table_per_run():
+    table = summarize(synthetic_batch())
+    assert list(table.index) == [0, 1, 2]
+    assert table["criterion"].tolist() == [21, 27, 25]
+    assert table.loc[0, "peak_elbow_error_deg"] == pytest.approx(math.degrees(0.2))
+    assert table.loc[0, "envelope"] == "m1 >max 0.20-0.40, <min 0.70-0.70"
+    assert table.loc[1, "n_ticks"] == 7 and table.loc[1, "run_status"].startswith("stopped")
+    assert table.loc[1, "qp_fallback_steps"] == 2 and table.loc[0, "qp_fallback_fraction"] == pytest.approx(2 / 11)
+    assert "wall_time_s" not in table.columns   # a batch's wall time is not a run's
+
+
+def test_batch_member_is_a_single_run():
+    from nmsim.analysis import batch_member
+
+    one = batch_member(synthetic_batch(), 1)
+    s = summarize(one)
+    assert s["criterion"] == 27            # not "None"
+    assert s["n_ticks"] == 7 and s["run_status"].startswith("stopped")
+    assert s["wall_time_s"] is None
+    with pytest.raises(ValueError, match=r"run must be in 0..2"):
+        batch_member(synthetic_batch(), 3)
+
+
 def test_figures_write_pngs(tmp_path):
-    from nmsim.plots.closed_loop import activation_figure, force_figure, tracking_error_figure
+    from nmsim.errors import OutputExistsError
+    from nmsim.plots.closed_loop import activation_figure, force_figure, result_figures, tracking_error_figure
 
     a, b = synthetic(), synthetic(run_status="stopped at t = 1.0000 s: runaway joint")
     paths = [force_figure(a, tmp_path / "f10.png", "criterion (27)"),
              force_figure(a, tmp_path / "f10_fo.png", None, fo=[100.0, 200.0]),
-             activation_figure(a, b, tmp_path / "f12.png"),
-             tracking_error_figure(a, b, tmp_path / "f13.png", labels=("A", "B")),
-             tracking_error_figure(a, b, tmp_path / "f13_elbow.png", shoulder=False)]
+             activation_figure([a, b], tmp_path / "f12.png"),
+             activation_figure(a, tmp_path / "f12_one.png"),                        # one run
+             activation_figure([a, b, synthetic()], tmp_path / "f12_three.png"),    # three
+             activation_figure(synthetic_batch(), tmp_path / "f12_batch.png"),     # a batch's runs
+             tracking_error_figure([a, b], tmp_path / "f13.png", labels=("A", "B")),
+             tracking_error_figure([a, b], tmp_path / "f13_elbow.png", shoulder=False),
+             *result_figures(synthetic_batch(), tmp_path / "member", run=1)]
     for p in paths:
         data = p.read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    with pytest.raises(OutputExistsError, match="f12.png exists; pass force=True"):
+        activation_figure([a, b], tmp_path / "f12.png")
+    activation_figure([a, b], tmp_path / "f12.png", force=True)
+    with pytest.raises(TypeError, match="pass the runs as one list"):
+        activation_figure(a, b, tmp_path / "x.png")
+    with pytest.raises(ValueError, match="choose one with run="):
+        result_figures(synthetic_batch(), tmp_path / "batch")
+    assert not list(tmp_path.glob("**/.*.partial"))
 
 
 # --- CLI -----------------------------------------------------------------------
@@ -158,14 +211,19 @@ def _one_error_line(result):
 
 def test_simulate_cli_writes_netcdf_and_refuses_overwrite(runner, tmp_path):
     out = tmp_path / "run.nc"
-    args = ["simulate", "--criterion", "27", "--duration", "0.05", "--backend", "reference",
-            "--out", str(out)]
+    args = ["simulate", "--criterion", "27", "--duration", "0.05", "--out", str(out)]
     result = runner.invoke(cli_main.cli, args)
     assert result.exit_code == 0, result.output + result.stderr
-    assert "run status: completed" in result.stdout and "QP fallback steps" in result.stdout
+    assert "run status: completed" in result.stdout
+    # the same per-run line as reproduce: peak error, windows out of the envelope, saturation, fallbacks
+    header, row = result.stdout.splitlines()[1:3]
+    assert header.split() == ["criterion", "elbow", "err", "(deg)", "worst", "muscle", "out", "of", "envelope",
+                              "(s)", "a>=0.99", "(s)", "QP", "fallback", "wall", "(s)", "status"]
+    assert row.startswith("(27)") and row.endswith("completed")
     ds = read_netcdf(out)
     assert RESULT_VARIABLES <= set(ds.data_vars)
-    assert {"criterion", "model", "settings", "nmsim_version"} <= set(ds.attrs)
+    assert {"criterion", "model", "settings", "nmsim_version", "Conventions", "model_warnings",
+            "run_warnings"} <= set(ds.attrs)
     assert str(ds.attrs["criterion"]) == "27" and ds.sizes["time"] == 51
     assert json.loads(ds.attrs["settings"])["duration_s"] == 0.05
 
@@ -214,3 +272,36 @@ def test_reproduce_refuses_before_running(runner, tmp_path, monkeypatch):
     _one_error_line(result)
     with pytest.raises(TypeError, match="criterion"):
         reproduce(tmp_path / "new", progress=False, criterion=20)
+
+
+def test_plot_cli_single_run_and_batch_member(runner, tmp_path):
+    write_netcdf(synthetic(), tmp_path / "r.nc")
+    write_netcdf(synthetic_batch(), tmp_path / "b.nc")
+    result = runner.invoke(cli_main.cli, ["plot", str(tmp_path / "r.nc"), "--out", str(tmp_path / "p")])
+    assert result.exit_code == 0, result.output + result.stderr
+    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["activations.png", "forces.png",
+                                                                 "tracking_error.png"]
+    again = runner.invoke(cli_main.cli, ["plot", str(tmp_path / "r.nc"), "--out", str(tmp_path / "p")])
+    assert again.exit_code == 2
+    _one_error_line(again)
+    assert "exists; pass --force" in again.stderr
+    forced = runner.invoke(cli_main.cli, ["plot", str(tmp_path / "r.nc"), "--out", str(tmp_path / "p"), "--force"])
+    assert forced.exit_code == 0, forced.stderr
+    batch = runner.invoke(cli_main.cli, ["plot", str(tmp_path / "b.nc"), "--out", str(tmp_path / "q")])
+    assert batch.exit_code == 2
+    _one_error_line(batch)
+    assert "--run 0..2" in batch.stderr and not (tmp_path / "q").exists()
+    member = runner.invoke(cli_main.cli, ["plot", str(tmp_path / "b.nc"), "--out", str(tmp_path / "q"),
+                                          "--run", "1"])
+    assert member.exit_code == 0, member.stderr
+    assert len(list((tmp_path / "q").iterdir())) == 3
+
+
+def test_figures_cli_refuses_to_overwrite(runner, tmp_path):
+    (tmp_path / "fig5_ft_min.png").write_bytes(b"an earlier figure")
+    result = runner.invoke(cli_main.cli, ["figures", "--out", str(tmp_path)])
+    assert result.exit_code == 2
+    _one_error_line(result)
+    assert "fig5_ft_min.png exists; pass --force to overwrite it" in result.stderr
+    assert (tmp_path / "fig5_ft_min.png").read_bytes() == b"an earlier figure"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fig5_ft_min.png"]

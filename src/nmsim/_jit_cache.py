@@ -1,15 +1,22 @@
 """Where numba keeps nmsim's compiled code: a folder named after the source it
-was compiled from.
+was compiled from, for nmsim's own functions only.
 
 numba's ``cache=True`` checks only the file that defines each function, so
 after an edit of, say, the QP solver the cached closed-loop kernel (which
-inlines it) would silently run the old code. Keying the whole cache folder on a
+inlines it) would silently run the old code. Keying nmsim's cache folder on a
 fingerprint of nmsim's sources makes any edit start a fresh cache.
 
-A ``NUMBA_CACHE_DIR`` set by the user wins. Otherwise the folder is
-``$XDG_CACHE_HOME/nmsim/numba/<fingerprint>`` (``~/.cache`` by default); this
-sets numba's process-wide cache folder, so other ``cache=True`` functions of
-the same process are cached there too.
+The folder is ``$XDG_CACHE_HOME/nmsim/numba/<fingerprint>`` (``~/.cache`` by
+default). It is applied through a numba *cache locator* that answers only for
+functions defined in nmsim's own source files: numba's process-wide setting
+``numba.config.CACHE_DIR`` is left alone, so the ``cache=True`` functions of
+other packages in the same process are cached where numba would cache them
+anyway. Opting out:
+
+- ``NUMBA_CACHE_DIR`` (or ``numba.config.CACHE_DIR``) set by the user wins, for
+  nmsim's functions too;
+- ``NMSIM_NUMBA_CACHE=numba`` leaves nmsim's functions to numba's own locators
+  (next to the sources, in ``__pycache__``), with the stale-code risk above.
 """
 
 from __future__ import annotations
@@ -19,6 +26,10 @@ import os
 from pathlib import Path
 
 _PACKAGE = Path(__file__).resolve().parent
+#: Environment variable: ``numba`` turns nmsim's cache locator off.
+ENV_OPT_OUT = "NMSIM_NUMBA_CACHE"
+
+_fingerprint: str | None = None
 
 
 def source_fingerprint() -> str:
@@ -31,18 +42,64 @@ def source_fingerprint() -> str:
 
 
 def cache_dir() -> Path:
-    """The folder nmsim asks numba to cache compiled code in."""
+    """The folder nmsim's compiled functions are cached in."""
+    global _fingerprint
+    if _fingerprint is None:
+        _fingerprint = source_fingerprint()
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "nmsim" / "numba" / source_fingerprint()
+    return base / "nmsim" / "numba" / _fingerprint
+
+
+def _in_package(py_file: str) -> bool:
+    try:
+        Path(py_file).resolve().relative_to(_PACKAGE)
+    except (ValueError, OSError):
+        return False
+    return True
+
+
+def _make_locator():
+    from numba.core import caching, config
+
+    base = getattr(caching, "UserProvidedCacheLocator", None) or caching._UserProvidedCacheLocator
+
+    class NmsimCacheLocator(base):
+        """numba cache locator for functions in nmsim's sources: :func:`cache_dir`."""
+
+        def __init__(self, py_func, py_file):
+            super().__init__(py_func, py_file)
+            rel = Path(py_file).resolve().parent.relative_to(_PACKAGE).as_posix()
+            self._cache_path = os.path.join(cache_dir(), rel.replace("/", "_") or "nmsim")
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if config.CACHE_DIR or os.environ.get(ENV_OPT_OUT) == "numba" or not _in_package(py_file):
+                return None   # the user's folder, or not nmsim's function: numba decides
+            self = cls(py_func, py_file)
+            try:
+                self.ensure_cache_path()
+            except OSError:
+                return None
+            return self
+
+    return NmsimCacheLocator
+
+
+def locator_installed() -> bool:
+    """True if nmsim's locator is first in numba's list of cache locators."""
+    from numba.core import caching
+
+    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl
+    return bool(impl._locator_classes) and impl._locator_classes[0].__name__ == "NmsimCacheLocator"
 
 
 def configure() -> None:
-    """Point numba's cache at :func:`cache_dir` unless the user chose a folder.
-    Must run before the first ``@njit(cache=True)`` function is defined."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return
-    import numba.core.config as config
+    """Put nmsim's cache locator first in numba's list of locators (once). Must
+    run before the first ``@njit(cache=True)`` function of nmsim is defined;
+    ``import nmsim`` does it. numba's global ``CACHE_DIR`` is not changed."""
+    from numba.core import caching
 
-    if config.CACHE_DIR:
+    if locator_installed():
         return
-    config.CACHE_DIR = str(cache_dir())
+    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl
+    impl._locator_classes.insert(0, _make_locator())

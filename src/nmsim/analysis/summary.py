@@ -6,17 +6,38 @@ joint tracking errors (degrees, Fig. 13), the time windows where a muscle's
 desired force leaves its envelope (12) (Figs. 10-11: "muscle 3 cannot track
 the desired force in [1.3, 2.1] s"), the time with saturated activations
 (Fig. 12) and the force-sharing QP statistics.
+
+It works on a single run of :func:`nmsim.simulate` (a ``dict``) and on a batch
+of :func:`nmsim.simulate_batch` (a table, one row per run); :func:`batch_member`
+turns one run of a batch into a single-run Dataset that every helper and
+figure accepts. :func:`summary_lines` formats summaries as the table that
+``nmsim simulate`` and ``nmsim reproduce`` print.
+
+>>> import nmsim
+>>> ds = nmsim.simulate(criterion=21, duration=0.05)
+>>> s = nmsim.summarize(ds)
+>>> s["criterion"], s["n_ticks"], s["run_status"], sorted(s["envelope_windows"]["m3_elbow_flexor"])
+(21, 51, 'completed', ['above_max', 'below_min'])
+>>> print(summary_lines({"21": s})[0])
+criterion  elbow err (deg)  worst muscle out of envelope (s)  a>=0.99 (s)  QP fallback  wall (s)  status
+>>> batch = nmsim.simulate_batch([{"criterion": 21}, {"criterion": 27}], duration=0.05)
+>>> table = nmsim.summarize(batch)
+>>> table[["criterion", "qp_fallback_steps", "run_status"]].values.tolist()
+[[21, 0, 'completed'], [27, 0, 'completed']]
+>>> batch_member(batch, 1).attrs["criterion"]
+'27'
 """
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 
 import numpy as np
 
-__all__ = ["muscle_fo", "out_of_envelope_windows", "summarize", "window_overlap",
-           "SATURATION_LEVEL", "SATURATION_AFTER_S"]
+__all__ = ["batch_member", "envelope_text", "is_batch", "muscle_fo", "out_of_envelope_windows",
+           "summarize", "summary_lines", "window_overlap", "SATURATION_LEVEL", "SATURATION_AFTER_S"]
 
 #: An activation at or above this level counts as saturated (a <= 1 by (1)).
 SATURATION_LEVEL = 0.99
@@ -29,7 +50,8 @@ _T_EPS = 1e-9
 def muscle_fo(ds) -> np.ndarray:
     """Maximal isometric force ``fo`` (N) of each muscle of ``ds``, in the order
     of its ``muscle`` coordinate, read from the model TOML text kept in
-    ``ds.attrs["model"]``. Raises ``ValueError`` if it cannot be found.
+    ``ds.attrs["model"]`` (or from a ``fo`` coordinate, as a batch run with
+    ``model_changes={"fo": ...}`` has). Raises ``ValueError`` if it cannot be found.
 
     >>> import xarray as xr
     >>> ds = xr.Dataset(coords={"muscle": ["a", "b"]},
@@ -39,6 +61,8 @@ def muscle_fo(ds) -> np.ndarray:
     [1.0, 2.0]
     """
     names = [str(m) for m in ds["muscle"].values]
+    if "fo" in ds.coords and set(ds["fo"].dims) <= {"muscle"}:   # a batch run's model_changes
+        return np.broadcast_to(np.asarray(ds["fo"].values, dtype=float), (len(names),)).copy()
     text = ds.attrs.get("model")
     if not isinstance(text, str) or not text.strip():
         raise ValueError("the result has no model text (attrs['model']); pass fo explicitly")
@@ -138,15 +162,68 @@ def _peak_deg(x: np.ndarray) -> float | None:
     return float(np.degrees(np.max(np.abs(x)))) if x.size else None
 
 
-def _criterion(value):
+def _criterion(ds):
+    """The criterion of a run: the ``criterion`` coordinate of a batch member, else the attribute."""
+    value = ds["criterion"].values.item() if "criterion" in ds.coords and ds["criterion"].ndim == 0 \
+        else ds.attrs.get("criterion")
+    if value is None:
+        return None
     try:
         return int(str(value))
     except ValueError:
         return str(value)
 
 
-def summarize(ds, tol_fraction=1e-6, *, fo=None) -> dict:
-    """Summary of one result, as plain JSON-serialisable types.
+def is_batch(ds) -> bool:
+    """True for a batch of :func:`nmsim.simulate_batch` (a ``run`` dimension)."""
+    return "run" in ds.dims
+
+
+def batch_member(ds, run: int):
+    """Run ``run`` (an index along ``run``) of a batch as a single-run Dataset:
+    the ticks after its stop (NaN padding) are dropped and its per-run
+    coordinates become the attributes :func:`nmsim.simulate` sets
+    (``criterion``, ``run_status``, ``settings``, ``qp_fallback_steps``...).
+    The batch's wall time is not a run's and is left out."""
+    if not is_batch(ds):
+        raise ValueError("batch_member needs a batch (a Dataset with a 'run' dimension)")
+    n = ds.sizes["run"]
+    if isinstance(run, bool) or not isinstance(run, (int, np.integer)):
+        raise TypeError(f"run must be an integer index, got {type(run).__name__} {run!r}")
+    if not -n <= run < n:
+        raise ValueError(f"run must be in 0..{n - 1} (the batch has {n} runs), got {run}")
+    one = ds.isel(run=int(run))
+    if "step_flags" in one:
+        valid = np.asarray(one["step_flags"].values) >= 0
+        if not valid.all():
+            one = one.isel(time=np.flatnonzero(valid))
+    attrs = {k: v for k, v in ds.attrs.items() if k not in ("wall_time_s", "n_runs", "runs_completed", "workers")}
+    for key in ("criterion", "run_status", "model_name", "initial_qp_status", "qp_fallback_steps"):
+        if key in one.coords:
+            value = one[key].values.item()
+            attrs[key] = str(value) if key == "criterion" else value
+    if "run_settings" in one:
+        attrs["settings"] = str(one["run_settings"].values.item())
+    attrs["batch_run"] = int(run) % n
+    one.attrs = attrs
+    return one
+
+
+def _json_list(value) -> list:
+    if value is None:
+        return []
+    if isinstance(value, str):
+        try:
+            got = json.loads(value)
+        except ValueError:
+            return [line for line in value.splitlines() if line.strip()]
+        return [str(w) for w in got] if isinstance(got, list) else [str(got)]
+    return [str(w) for w in value]
+
+
+def summarize(ds, tol_fraction=1e-6, *, fo=None):
+    """Summary of one result, as plain JSON-serialisable types; for a batch, a
+    table (:class:`pandas.DataFrame`, one row per run, see below).
 
     Keys: ``criterion``; ``peak_elbow_error_deg`` and ``peak_shoulder_error_deg``
     (max over time of ``|q_des - q|``, degrees; joints named ``"elbow"`` and
@@ -161,9 +238,20 @@ def summarize(ds, tol_fraction=1e-6, *, fo=None) -> dict:
     ``qp_nonoptimal_steps`` (qp_status != 0); ``run_status``; ``wall_time_s``
     (``None`` if not recorded); ``duration_s`` and ``n_ticks``.
 
+    ``qp_fallback_fraction`` (fallback ticks over ticks where a QP was solved);
+    ``model_warnings`` and ``run_warnings`` (lists of one-line strings).
+
     ``tol_fraction`` scales the envelope test's slack ``tol * fo``; ``fo`` (N,
     per muscle) defaults to :func:`muscle_fo`.
+
+    A batch gives one row per run, indexed by ``run``: the run's coordinates
+    (``criterion``, ``alpha``, ``tm``, gains...) then the scalar entries of the
+    dict above, with the envelope windows as text (``envelope``, e.g.
+    ``"m3 >max 1.30-2.04"``, see :func:`envelope_text`) and the time the worst
+    muscle spends out of its envelope (``worst_muscle_out_s``).
     """
+    if is_batch(ds):
+        return _summarize_batch(ds, tol_fraction=tol_fraction, fo=fo)
     time = np.asarray(ds["time"].values, dtype=float)
     dt = _tick(time)
     err = np.asarray((ds["q_des"] - ds["q"]).transpose("time", "joint").values, dtype=float)
@@ -187,8 +275,10 @@ def summarize(ds, tol_fraction=1e-6, *, fo=None) -> dict:
     late = time > SATURATION_AFTER_S + _T_EPS
     qp = np.asarray(ds["qp_status"].values)
     wall = ds.attrs.get("wall_time_s")
+    n_solved = int(np.count_nonzero(qp >= 0))
+    n_fallback = int(np.count_nonzero(qp == 1))
     return {
-        "criterion": _criterion(ds.attrs.get("criterion")),
+        "criterion": _criterion(ds),
         "peak_elbow_error_deg": None if i_el is None else _peak_deg(err[:, i_el]),
         "peak_shoulder_error_deg": None if i_sh is None else _peak_deg(err[:, i_sh]),
         "envelope_windows": windows,
@@ -198,10 +288,92 @@ def summarize(ds, tol_fraction=1e-6, *, fo=None) -> dict:
         f"saturated_time_after_{SATURATION_AFTER_S:g}s_s": _t(np.count_nonzero(any_sat & late) * dt),
         "saturated_time_per_muscle_s": {str(m): _t(np.count_nonzero(sat[:, j]) * dt)
                                         for j, m in enumerate(ds["muscle"].values)},
-        "qp_fallback_steps": int(np.count_nonzero(qp == 1)),
+        "qp_fallback_steps": n_fallback,
+        "qp_fallback_fraction": n_fallback / n_solved if n_solved else 0.0,
         "qp_nonoptimal_steps": int(np.count_nonzero(qp != 0)),
         "run_status": str(ds.attrs.get("run_status", "unknown")),
         "wall_time_s": None if wall is None or not math.isfinite(float(wall)) else float(wall),
         "duration_s": _t(time[-1] - time[0]) if time.size else 0.0,
         "n_ticks": int(time.size),
+        "model_warnings": _json_list(ds.attrs.get("model_warnings")),
+        "run_warnings": _json_list(ds.attrs.get("run_warnings")),
     }
+
+
+def _short(muscle: str) -> str:
+    head = muscle.split("_")[0]
+    return head if head[:1] == "m" and head[1:].isdigit() else muscle
+
+
+def envelope_text(summary: dict, max_windows: int = 2) -> str:
+    """The out-of-envelope windows of a summary's worst muscle as text:
+    ``"m3 >max 1.30-2.04"``, ``"none"`` if every force stayed inside.
+
+    >>> envelope_text({"worst_muscle": "m3_elbow_flexor", "envelope_windows":
+    ...     {"m3_elbow_flexor": {"above_max": [[1.3, 2.04]], "below_min": []}}})
+    'm3 >max 1.30-2.04'
+    """
+    name = summary.get("worst_muscle")
+    if name is None:
+        return "none"
+    w = summary["envelope_windows"][name]
+    spans = sorted([(a, b, ">max") for a, b in w["above_max"]] + [(a, b, "<min") for a, b in w["below_min"]])
+    cells = [f"{kind} {a:.2f}-{b:.2f}" for a, b, kind in spans[:max_windows]]
+    more = f" +{len(spans) - max_windows}" if len(spans) > max_windows else ""
+    return f"{_short(name)} {', '.join(cells)}{more}"
+
+
+def _fmt(x, spec: str) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
+def summary_lines(summaries: dict) -> list[str]:
+    """The table printed by ``nmsim simulate`` and ``nmsim reproduce``: a header
+    and one line per ``{label: summary}`` (labels are criteria; a key
+    ``"settings"`` is skipped): peak elbow error, the worst muscle's windows
+    out of its envelope, time with a saturated activation, QP fallbacks, wall
+    time and run status."""
+    header = ["criterion", "elbow err (deg)", "worst muscle out of envelope (s)",
+              "a>=0.99 (s)", "QP fallback", "wall (s)", "status"]
+    rows = []
+    for key, s in summaries.items():
+        if key == "settings":
+            continue
+        label = str(key) if str(key).startswith("(") else f"({key})"
+        rows.append([label, _fmt(s["peak_elbow_error_deg"], ".2f"), envelope_text(s),
+                     _fmt(s["saturated_time_s"], ".3f"), str(s["qp_fallback_steps"]),
+                     _fmt(s["wall_time_s"], ".2f"), s["run_status"]])
+    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)]
+    left = {0, 2, 6}
+
+    def fmt(cells):
+        return "  ".join(c.ljust(w) if i in left else c.rjust(w)
+                         for i, (c, w) in enumerate(zip(cells, widths))).rstrip()
+
+    return [fmt(header)] + [fmt(r) for r in rows]
+
+
+_ROW_SKIP = ("envelope_windows", "envelope_time_s", "saturated_time_per_muscle_s", "model_warnings",
+             "run_warnings", "wall_time_s", "criterion")
+
+
+def _summarize_batch(ds, *, tol_fraction, fo):
+    import pandas as pd
+
+    rows = []
+    run_coords = [k for k, c in ds.coords.items() if c.dims == ("run",) and k not in ("run", "run_status")]
+    for i in range(ds.sizes["run"]):
+        one = batch_member(ds, i)
+        s = summarize(one, tol_fraction=tol_fraction, fo=fo)
+        row = {"run": int(ds["run"].values[i])}
+        for k in run_coords:
+            v = ds[k].values[i]
+            row[k] = v.item() if hasattr(v, "item") else v
+        if "criterion" in row:
+            row["criterion"] = s["criterion"]   # 21, not "21"
+        row.update({k: v for k, v in s.items() if k not in _ROW_SKIP})
+        row["envelope"] = envelope_text(s)
+        row["worst_muscle_out_s"] = s["envelope_time_s"].get(s["worst_muscle"], 0.0) if s["worst_muscle"] else 0.0
+        row["warnings"] = "; ".join(s["run_warnings"])
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("run")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from nmsim.cli.main import cli
+from nmsim.cli.main import OneLineCommand, cli
 
 
 def check_values() -> list[tuple[str, float]]:
@@ -30,15 +30,21 @@ def check_values() -> list[tuple[str, float]]:
     ]
 
 
-@cli.command("figures")
+@cli.command("figures", cls=OneLineCommand,
+             short_help="Write Figs. 3, 5, 6 of the paper: muscle curves, envelope.")
 @click.option("--out", "out_dir", default="figs", show_default=True,
               type=click.Path(file_okay=False, path_type=Path),
               help="Directory for the PNGs (created if missing).")
-def figures(out_dir: Path) -> None:
-    """Write Figs. 3, 5 and 6 of the paper (fl/fv curves, ft_min/fo, ft_max/fo)."""
+@click.option("--force", is_flag=True, help="Overwrite existing PNGs in DIR (regular files only).")
+def figures(out_dir: Path, force: bool) -> None:
+    """Write Figs. 3, 5 and 6 of the paper (fl/fv curves, ft_min/fo, ft_max/fo)
+    into DIR and print check values. Existing PNGs are kept unless --force."""
+    from nmsim.io.safety import check_output_folder
+
+    check_output_folder(out_dir)   # before importing matplotlib and the curves
     from nmsim.plots.paper_figures import write_paper_figures
 
-    for path in write_paper_figures(out_dir):
+    for path in write_paper_figures(out_dir, force=force):
         click.echo(str(path))
     for name, value in check_values():
         click.echo(f"{name} = {value:.5f}")

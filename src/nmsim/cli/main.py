@@ -1,34 +1,164 @@
 """Entry point of the ``nmsim`` command.
 
-User errors (bad files, bad options) print one line ``nmsim: error: ...`` and
-exit with status 2, never a traceback. Subcommands live in sibling modules and
-register themselves on :data:`cli`.
+Exit statuses and what is printed:
+
+- **User errors** (:class:`~nmsim.errors.NmsimError` and its subclasses: a bad
+  option, a bad model file, an output path that cannot be written, a run too
+  large for memory; click's usage errors): one line ``nmsim: error: ...`` on
+  stderr, exit status 2, no traceback.
+- **Internal errors** (any other exception): its traceback, then a line saying
+  that it is a bug in nmsim, exit status 1.
+- **Ctrl-C**: one line ``nmsim: interrupted``, exit status 130, no traceback
+  (also while the command is still importing; see ``nmsim/__init__.py``).
+
+Options are validated by the library functions (``make_settings``,
+``load_model``...), which raise ``ValueError``/``TypeError`` for bad input; a
+command wraps exactly those validation calls in :func:`user_input`, which makes
+them user errors. The same exception types raised later, during the run, are
+bugs and reported as such.
+
+Subcommands live in sibling modules and register themselves on :data:`cli`;
+:func:`_register` imports the modules named in :data:`COMMAND_MODULES`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
+import traceback
 
 import click
 
 from nmsim import __version__
-from nmsim.errors import NmsimError
+from nmsim.errors import NmsimError, OptionTypeError, OptionValueError
 
+#: Exit status of a user error.
 EXIT_USAGE = 2
+#: Exit status of an internal error (a bug in nmsim).
+EXIT_BUG = 1
+#: Exit status after Ctrl-C (128 + SIGINT).
+EXIT_INTERRUPTED = 130
+#: Subcommand modules of ``nmsim.cli``, imported by :func:`_register`; one not
+#: written yet is skipped. Command ``NAME`` is looked for in ``NAME_cmd`` first
+#: (or the module :data:`COMMAND_HOMES` names), so that running one command
+#: imports only its module; ``nmsim --help`` imports them all.
+COMMAND_MODULES = ("model_cmd", "figures_cmd", "simulate_cmd", "plot_cmd", "sweep_cmd")
+#: Commands that live in a module not named after them.
+COMMAND_HOMES = {"reproduce": "simulate_cmd", "sensitivity": "sweep_cmd"}
+
+
+def error_line(message: str) -> None:
+    """Print one line ``nmsim: error: MESSAGE`` on stderr (whitespace collapsed)."""
+    click.echo(f"nmsim: error: {' '.join(str(message).split())}", err=True)
+
+
+def warning_line(message: str) -> None:
+    """Print one line ``nmsim: warning: MESSAGE`` on stderr."""
+    click.echo(f"nmsim: warning: {' '.join(str(message).split())}", err=True)
+
+
+def report_bug(exc: BaseException) -> None:
+    """Print the traceback of an internal error and say that it is a bug."""
+    traceback.print_exception(type(exc), exc, exc.__traceback__, file=sys.stderr)
+    click.echo(f"nmsim: internal error: {type(exc).__name__}: {' '.join(str(exc).split())}", err=True)
+    click.echo(f"nmsim: this is a bug in nmsim {__version__}, not a problem with your input; please "
+               "report it with the command line and the traceback above", err=True)
+
+
+def cli_spelling(message: str, options=()) -> str:
+    """Spell the Python argument names of a message as the CLI's options: a
+    leading name (``"duration must be ..."`` -> ``"--duration must be ..."``)
+    and, anywhere, names with an underscore (``control_rate`` -> ``--control-rate``).
+
+    >>> cli_spelling("duration (0.01 s) must be whole steps of 1/control_rate", ["duration", "control_rate"])
+    '--duration (0.01 s) must be whole steps of 1/--control-rate'
+    """
+    import re
+
+    for name in options:
+        if "_" in name:
+            message = re.sub(rf"(?<![\w-]){re.escape(name)}\b", "--" + name.replace("_", "-"), message)
+    for name in options:
+        for sep in (" ", ":"):
+            if message.startswith(name + sep):
+                return "--" + name.replace("_", "-") + message[len(name):]
+    return message
+
+
+@contextlib.contextmanager
+def user_input(prefix: str = "", options=()):
+    """Within this block, ``ValueError``/``TypeError`` are the user's input
+    being rejected by a validating function: re-raised as
+    :class:`~nmsim.errors.OptionValueError`/:class:`~nmsim.errors.OptionTypeError`
+    (user errors), the message prefixed by ``prefix`` and spelled with option
+    names (:func:`cli_spelling` over ``options``)."""
+    try:
+        yield
+    except NmsimError:
+        raise
+    except ValueError as exc:
+        raise OptionValueError(prefix + cli_spelling(str(exc), options)) from None
+    except TypeError as exc:
+        raise OptionTypeError(prefix + cli_spelling(str(exc), options)) from None
+
+
+def _import_command_module(name: str) -> None:
+    try:
+        __import__(f"nmsim.cli.{name}")
+    except ModuleNotFoundError as exc:  # a subcommand module not written yet
+        if exc.name != f"nmsim.cli.{name}":
+            raise
 
 
 class _Group(click.Group):
-    """A click group that turns nmsim's user errors into one line and exit 2."""
+    """A click group that prints user errors as one line (exit 2) and internal
+    errors as a bug report (exit 1), and imports a subcommand's module only when
+    that command is asked for."""
+
+    def get_command(self, ctx, cmd_name):
+        if cmd_name not in self.commands:
+            home = COMMAND_HOMES.get(cmd_name, f"{cmd_name}_cmd")
+            if home in COMMAND_MODULES:
+                _import_command_module(home)
+            if cmd_name not in self.commands:
+                _register()
+        return super().get_command(ctx, cmd_name)
+
+    def list_commands(self, ctx):
+        _register()
+        return super().list_commands(ctx)
 
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
+        except (click.exceptions.Exit, click.exceptions.Abort):
+            raise
         except click.UsageError as exc:   # unknown command, missing argument...: one line too
-            click.echo(f"nmsim: error: {' '.join(exc.format_message().split())}", err=True)
+            error_line(exc.format_message())
             ctx.exit(EXIT_USAGE)
-        except (NmsimError, ValueError, TypeError, OSError) as exc:
-            click.echo(f"nmsim: error: {exc}", err=True)
+        except click.ClickException as exc:
+            error_line(exc.format_message())
+            ctx.exit(exc.exit_code)
+        except NmsimError as exc:
+            error_line(exc.cli_message)
             ctx.exit(EXIT_USAGE)
+        except KeyboardInterrupt:
+            click.echo("nmsim: interrupted", err=True)
+            ctx.exit(EXIT_INTERRUPTED)
+        except Exception as exc:   # noqa: BLE001 - anything else is a bug: say so
+            report_bug(exc)
+            ctx.exit(EXIT_BUG)
+
+
+class OneLineCommand(click.Command):
+    """A command whose option errors (click's usage errors) become one line
+    ``nmsim: error: NAME: ...``, exit 2."""
+
+    def make_context(self, info_name, args, parent=None, **extra):
+        try:
+            return super().make_context(info_name, args, parent=parent, **extra)
+        except click.UsageError as exc:
+            raise OptionValueError(f"{info_name}: {' '.join(exc.format_message().split())}") from None
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -37,24 +167,40 @@ def cli():
     """nmsim: closed-loop neuromusculoskeletal simulation (Rengifo et al. 2010)."""
 
 
+def _restore_sigint() -> None:
+    """Ctrl-C raises ``KeyboardInterrupt`` again (handled by the commands) once
+    the command runs; during import ``nmsim`` exits on it at once."""
+    import signal
+
+    import nmsim
+
+    try:
+        if signal.getsignal(signal.SIGINT) is getattr(nmsim, "_exit_interrupted", None):
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+    except ValueError:   # not the main thread
+        pass
+
+
 def _register() -> None:
     # Import for side effects: each module adds its commands to ``cli``.
-    from nmsim.cli import model_cmd  # noqa: F401
-    for optional in ("figures_cmd", "simulate_cmd"):
-        try:
-            __import__(f"nmsim.cli.{optional}")
-        except ModuleNotFoundError as exc:  # a subcommand module not written yet
-            if exc.name != f"nmsim.cli.{optional}":
-                raise
+    for name in COMMAND_MODULES:
+        _import_command_module(name)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; returns the exit status."""
-    _register()
+    """Run the CLI; returns the exit status. Subcommand modules are imported
+    when their command is invoked (all of them for ``--help``)."""
+    _restore_sigint()
     try:
         cli.main(args=argv, prog_name="nmsim", standalone_mode=True)
     except SystemExit as exc:
-        return int(exc.code or 0)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_BUG
+    except KeyboardInterrupt:
+        click.echo("nmsim: interrupted", err=True)
+        return EXIT_INTERRUPTED
+    except Exception as exc:   # noqa: BLE001 - e.g. a subcommand module that fails to import
+        report_bug(exc)
+        return EXIT_BUG
     return 0
 
 

@@ -1,6 +1,14 @@
 """``nmsim simulate`` (one closed-loop run to NetCDF) and ``nmsim reproduce``
 (the four runs and Figs. 10-13 of Rengifo et al. 2010).
 
+Order of work, so that a mistake costs nothing: (1) the output target is
+checked (:func:`nmsim.io.safety.check_output_target`: folder writable, target
+a regular file or absent, ``--force`` to replace one); (2) every option is
+validated and the model loaded (its plausibility warnings printed, or refused
+with ``--strict``); (3) the memory the run needs is estimated and a run above
+the limit refused (:func:`nmsim.io.limits.check_output_size`); only then (4)
+the run, (5) the atomic write and (6) the summary line.
+
 Bad options print one line ``nmsim: error: ...`` and exit 2 (no usage block,
 no traceback). ``nmsim simulate`` exits 0 when the run completed and 1 when it
 stopped early (the file is still written, holding the data up to the stop).
@@ -8,38 +16,74 @@ stopped early (the file is still written, holding the data up to the stop).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import click
 
-from nmsim.cli.main import EXIT_USAGE, cli
-from nmsim.control.inner_loop import INNER_MODES
-from nmsim.simulation.api import BACKENDS
+from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, user_input, warning_line
 
 #: Exit status of a run that stopped early (the result file is still written).
 EXIT_STOPPED = 1
-#: Exit status after Ctrl-C (128 + SIGINT).
-EXIT_INTERRUPTED = 130
-_CRITERIA = ("20", "21", "25", "27")
-#: File-system refusals the group does not turn into one line itself.
-_FS_ERRORS = (FileExistsError, NotADirectoryError, IsADirectoryError)
+#: Python names of the options, for messages spelled with option names.
+_OPTION_NAMES = ("save_every", "control_rate", "inner_loop", "duration", "substeps", "alpha", "tm",
+                 "kp", "kd", "kf", "integrator", "criterion")
 
 
-class _OneLineCommand(click.Command):
-    """A command whose option errors are one line ``nmsim: error: ...``, exit 2:
-    click's usage errors become ``ValueError``, which the ``nmsim`` group reports."""
+class _LazyChoice(click.ParamType):
+    """A choice whose values come from a module imported only when needed, so
+    that ``nmsim --help`` and the early output checks do not import it."""
 
-    def make_context(self, info_name, args, parent=None, **extra):
-        try:
-            return super().make_context(info_name, args, parent=parent, **extra)
-        except click.UsageError as exc:
-            raise ValueError(f"{info_name}: {' '.join(exc.format_message().split())}") from None
+    name = "choice"
+
+    def __init__(self, load):
+        self._load = load
+
+    def get_metavar(self, param, *args, **kwargs):
+        return "[" + "|".join(self._load()) + "]"
+
+    def convert(self, value, param, ctx):
+        choices = tuple(self._load())
+        if value in choices:
+            return value
+        self.fail(f"{value!r} is not one of {', '.join(map(repr, choices))}.", param, ctx)
 
 
-def _fail(message: str) -> None:
-    click.echo(f"nmsim: error: {message}", err=True)
-    raise click.exceptions.Exit(EXIT_USAGE)
+def _inner_modes():
+    from nmsim.control.inner_loop import INNER_MODES
+
+    return INNER_MODES
+
+
+def _integrators():
+    from nmsim.simulation.integrators import INTEGRATORS
+
+    return tuple(INTEGRATORS)
+
+
+def criteria_lines() -> list[str]:
+    """One line per force-sharing criterion: key, name and what it minimizes."""
+    from nmsim.control.force_sharing import criteria as cr
+
+    listing = getattr(cr, "list_criteria", None)
+    if listing is not None:
+        pairs = listing()
+    else:   # older criteria module: the first sentence of each class docstring
+        pairs = [(k, " ".join((type(cr.get_criterion(k)).__doc__ or "").split(". ")[0].split()).replace("``", ""))
+                 for k in cr.CRITERIA]
+    rows = []
+    for key, text in pairs:
+        name = cr.get_criterion(key).name
+        rows.append((str(key) if str(key).isdigit() else "", name, text))
+    w = max(len(r[1]) for r in rows)
+    return [f"{k:<4} {n:<{w}}  {t}".rstrip() for k, n, t in rows]
+
+
+def _list_criteria(ctx, param, value):
+    if not value or ctx.resilient_parsing:
+        return
+    for line in criteria_lines():
+        click.echo(line)
+    ctx.exit(0)
 
 
 def _gains(name: str, text: str | None):
@@ -54,132 +98,151 @@ def _gains(name: str, text: str | None):
     return values[0] if len(values) == 1 else values
 
 
-def _deg(x) -> str:
-    return "n/a" if x is None else f"{x:.2f} deg"
+def load_checked_model(source, *, strict: bool):
+    """Load a model for a command: print each plausibility warning as
+    ``nmsim: warning: ...`` or, with ``strict``, refuse the model (one line,
+    exit 2). Returns the model."""
+    from nmsim.errors import ModelWarningError
+    from nmsim.models import load_model
+
+    with user_input("--model: ", ()):
+        model = load_model(source)
+    warnings = [str(w) for w in (getattr(model, "warnings", ()) or ())]
+    if strict and warnings:
+        more = f" (and {len(warnings) - 1} more warning{'s' if len(warnings) > 2 else ''})" if len(warnings) > 1 else ""
+        raise ModelWarningError(f"{source}: {warnings[0]}{more}; --strict turns model warnings into errors")
+    for w in warnings:
+        warning_line(f"{source}: {w}")
+    return model
 
 
-@cli.command("simulate", cls=_OneLineCommand)
+@cli.command("simulate", cls=OneLineCommand,
+             short_help="Run one closed-loop simulation and write it to a NetCDF file.")
+@click.option("--list-criteria", is_flag=True, is_eager=True, expose_value=False, callback=_list_criteria,
+              help="List the force-sharing criteria, one line each, and exit.")
 @click.option("--model", default="rengifo2010", show_default=True, metavar="NAME|FILE",
               help="Built-in model name or TOML model file.")
-@click.option("--criterion", required=True, type=click.Choice(_CRITERIA),
-              help="Force-sharing criterion: equation (20), (21), (25) or (27).")
+@click.option("--criterion", required=True, metavar="CRITERION",
+              help="Force-sharing criterion: 20, 21, 25, 27 or a name (see --list-criteria).")
 @click.option("--alpha", type=float, default=None, help="Shift of criterion (21), in [0, 1] (default 1/3).")
 @click.option("--tm", type=float, default=None, help="Half period of motion (16), s (default 3).")
 @click.option("--duration", type=float, default=5.0, show_default=True, help="Simulated time, s.")
 @click.option("--kp", default=None, metavar="KP", help="Outer-loop gain kp, 1/s^2: one number or one per joint (a,b).")
 @click.option("--kd", default=None, metavar="KD", help="Outer-loop gain kd, 1/s: one number or one per joint (a,b).")
-@click.option("--inner-loop", type=click.Choice(INNER_MODES), default=None,
+@click.option("--kf", type=float, default=None, help="Inner force-loop gain kf, 1/s (paper: 10).")
+@click.option("--inner-loop", type=_LazyChoice(_inner_modes), default=None,
               help="Inner force loop: the paper's u = a, or inverting the activation dynamics.")
-@click.option("--save-every", type=int, default=1, show_default=True, help="Keep every n-th control tick.")
+@click.option("--control-rate", type=float, default=None, help="Controller rate, Hz (default 1000).")
+@click.option("--save-every", type=int, default=None, help="Keep every n-th control tick (default 1: all).")
 @click.option("--substeps", type=int, default=None,
-              help="Integration steps per 1-kHz control step (default 5, i.e. h = 0.2 ms).")
-@click.option("--backend", type=click.Choice(BACKENDS), default="compiled", show_default=True)
+              help="Integration steps per control step (default 5, i.e. h = 0.2 ms at 1 kHz).")
+@click.option("--integrator", type=_LazyChoice(_integrators), default=None,
+              help="Plant integrator: split (compiled, default) or radau (slow oracle).")
+@click.option("--strict", is_flag=True, help="Refuse a model with plausibility warnings (exit 2).")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
               metavar="FILE.nc", help="Result file (NetCDF), written atomically.")
-@click.option("--force", is_flag=True, help="Overwrite FILE.nc if it exists.")
+@click.option("--force", is_flag=True, help="Overwrite FILE.nc if it exists (a regular file only).")
 @click.pass_context
-def simulate_cmd(ctx, model, criterion, alpha, tm, duration, kp, kd, inner_loop, save_every,
-                 substeps, backend, out, force):
-    """Run one closed loop of Rengifo et al. (2010) and write it to FILE.nc."""
-    from nmsim.analysis.summary import summarize
-    from nmsim.io.dataset import write_netcdf
-    from nmsim.simulation.api import simulate
+def simulate_cmd(ctx, model, criterion, alpha, tm, duration, kp, kd, kf, inner_loop, control_rate,
+                 save_every, substeps, integrator, strict, out, force):
+    """Run one closed loop of Rengifo et al. (2010) and write it to FILE.nc.
 
-    if out.exists() and not force:  # refuse before running, not after
-        _fail(f"{out} exists; pass --force to overwrite it")
-    if out.is_dir():
-        _fail(f"{out} is a directory")
-    options = {"kp": _gains("--kp", kp), "kd": _gains("--kd", kd), "inner_loop": inner_loop,
-               "substeps": substeps}
-    options = {k: v for k, v in options.items() if v is not None}
+    Prints the run's line of the ``nmsim reproduce`` table (peak elbow error,
+    the worst muscle's windows out of its envelope, time with saturated
+    activation, QP fallbacks) and warns when more than 5 % of the ticks fell
+    back. Exit 0 when the run completed, 1 when it stopped early (the file
+    still holds the data up to the stop), 2 for a user error.
+    """
+    from nmsim.io.safety import check_output_target
+
+    check_output_target(out, force=force)                 # (1) before any work
+
+    from nmsim.analysis.summary import summarize, summary_lines
+    from nmsim.control import trajectory as trajectory_module
+    from nmsim.control.force_sharing.criteria import get_criterion
+    from nmsim.io.dataset import write_netcdf
+    from nmsim.io.limits import check_output_size
+    from nmsim.simulation.settings import make_settings
+
+    m = load_checked_model(model, strict=strict)         # (2)
+    with user_input("--criterion: "):
+        get_criterion(criterion)
+    with user_input(options=_OPTION_NAMES):
+        options = {"kp": _gains("--kp", kp), "kd": _gains("--kd", kd), "kf": kf, "inner_loop": inner_loop,
+                   "control_rate": control_rate, "substeps": substeps, "save_every": save_every,
+                   "integrator": integrator}
+        options = {k: v for k, v in options.items() if v is not None}
+        motion = {"tm": tm}
+        default = getattr(trajectory_module, "default_trajectory", None)
+        if default is not None:   # the motion simulate() will use (validates tm)
+            motion = {"trajectory": default(m, tm)}
+        settings = make_settings(m.n_joints, criterion=criterion, alpha=alpha, duration=duration,
+                                 **motion, **options)
+    check_output_size(settings.n_steps, m.n_joints, m.n_muscles, save_every=settings.save_every)  # (3)
+
+    from nmsim.simulation import api
+
     try:
-        ds = simulate(model, criterion=int(criterion), alpha=alpha, tm=tm, duration=duration,
-                      save_every=save_every, backend=backend, progress=backend == "reference",
-                      **options)
-        write_netcdf(ds, out, force=force)
-    except _FS_ERRORS as exc:
-        _fail(str(exc))
+        ds = api.simulate(m, criterion=criterion, alpha=alpha, tm=tm, duration=duration, **options)  # (4)
+        write_netcdf(ds, out, force=force)                                        # (5)
     except KeyboardInterrupt:
         click.echo(f"nmsim: interrupted; nothing written to {out}", err=True)
         ctx.exit(EXIT_INTERRUPTED)
 
-    s = summarize(ds)
+    s = summarize(ds)                                                             # (6)
     status = s["run_status"]
-    click.echo(f"criterion ({s['criterion']}) {ds.attrs.get('criterion_name', '')}, model "
-               f"{ds.attrs.get('model_name', model)!r}, {duration:g} s, {backend} backend")
+    label = s["criterion"] if s["criterion"] is not None else criterion
+    click.echo(f"criterion ({label}) {ds.attrs.get('criterion_name', '')}, model "
+               f"{ds.attrs.get('model_name', model)!r}, {duration:g} s")
+    for line in summary_lines({str(label): s}):
+        click.echo(line)
     click.echo(f"run status: {status}")
-    click.echo(f"peak tracking error: elbow {_deg(s['peak_elbow_error_deg'])}, "
-               f"shoulder {_deg(s['peak_shoulder_error_deg'])}")
-    click.echo(f"QP fallback steps: {s['qp_fallback_steps']} of {s['n_ticks']} ticks "
-               f"(non-optimal: {s['qp_nonoptimal_steps']})")
-    wall = s["wall_time_s"]
-    click.echo(f"wall time: {'n/a' if wall is None else f'{wall:.2f} s'}")
     click.echo(f"wrote {out}")
+    for w in s["run_warnings"]:
+        warning_line(w)
     if status != "completed":
         click.echo(f"nmsim: run stopped early ({status}); {out} holds the data up to "
                    f"t = {s['duration_s']:g} s", err=True)
         ctx.exit(EXIT_STOPPED)
 
 
-def _short(muscle: str) -> str:
-    head = muscle.split("_")[0]
-    return head if head[:1] == "m" and head[1:].isdigit() else muscle
-
-
-def _windows_cell(s: dict, max_windows: int = 2) -> str:
-    """Out-of-envelope windows of the worst muscle: ``m3 >max 1.30-2.10``."""
-    name = s.get("worst_muscle")
-    if name is None:
-        return "none"
-    w = s["envelope_windows"][name]
-    spans = [(a, b, ">max") for a, b in w["above_max"]] + [(a, b, "<min") for a, b in w["below_min"]]
-    spans.sort()
-    cells = [f"{kind} {a:.2f}-{b:.2f}" for a, b, kind in spans[:max_windows]]
-    more = f" +{len(spans) - max_windows}" if len(spans) > max_windows else ""
-    return f"{_short(name)} {', '.join(cells)}{more}"
-
-
-def _fmt(x, spec: str) -> str:
-    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
-
-
 def summary_table(summary: dict) -> list[str]:
-    """The lines of the table printed by ``nmsim reproduce``."""
-    header = ["criterion", "elbow err (deg)", "worst muscle out of envelope (s)",
-              "a>=0.99 (s)", "QP fallback", "wall (s)", "status"]
-    rows = []
-    for key, s in summary.items():
-        if key == "settings":
-            continue
-        rows.append([f"({key})", _fmt(s["peak_elbow_error_deg"], ".2f"), _windows_cell(s),
-                     _fmt(s["saturated_time_s"], ".3f"), str(s["qp_fallback_steps"]),
-                     _fmt(s["wall_time_s"], ".2f"), s["run_status"]])
-    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)]
-    left = {0, 2, 6}
-    fmt = lambda cells: "  ".join(  # noqa: E731
-        c.ljust(w) if i in left else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths))).rstrip()
-    return [fmt(header)] + [fmt(r) for r in rows]
+    """The lines of the table printed by ``nmsim reproduce`` (see
+    :func:`nmsim.analysis.summary.summary_lines`)."""
+    from nmsim.analysis.summary import summary_lines
+
+    return summary_lines(summary)
 
 
-@cli.command("reproduce", cls=_OneLineCommand)
+@cli.command("reproduce", cls=OneLineCommand,
+             short_help="Reproduce the paper's Section 5: 4 runs, Figs. 10-13.")
 @click.option("--out", "out_dir", default="reproduction", show_default=True,
               type=click.Path(file_okay=False, path_type=Path),
               help="Directory for c20.nc ... c27.nc, Figs. 10-13 and summary.json.")
-@click.option("--force", is_flag=True, help="Overwrite existing files in DIR.")
+@click.option("--model", default="rengifo2010", show_default=True, metavar="NAME|FILE",
+              help="Built-in model name or TOML model file.")
+@click.option("--strict", is_flag=True, help="Refuse a model with plausibility warnings (exit 2).")
+@click.option("--force", is_flag=True, help="Overwrite existing files in DIR (regular files only).")
 @click.option("--no-progress", is_flag=True, help="Do not show the progress bar.")
 @click.pass_context
-def reproduce_cmd(ctx, out_dir, force, no_progress):
+def reproduce_cmd(ctx, out_dir, model, strict, force, no_progress):
     """Run the paper's Section 5 (tm = 3 s, 0-5 s; criteria 20, 21, 25, 27) and
-    write results, Figs. 10-13 and summary.json."""
-    from nmsim.reproduce import reproduce
+    write results, Figs. 10-13 and summary.json into DIR. Every target is
+    checked before the first run."""
+    from nmsim import reproduce as rp
 
+    rp.check_targets(out_dir, force=force)
+    m = load_checked_model(model, strict=strict)
     try:
-        summary = reproduce(out_dir, force=force, progress=not no_progress)
-    except _FS_ERRORS as exc:
-        _fail(str(exc))
+        summary = rp.reproduce(out_dir, force=force, progress=not no_progress, model=m)
     except KeyboardInterrupt:
         click.echo(f"nmsim: interrupted; files already finished in {out_dir} are complete", err=True)
         ctx.exit(EXIT_INTERRUPTED)
     for line in summary_table(summary):
         click.echo(line)
+    for key, s in summary.items():
+        if key != "settings":
+            for w in s.get("run_warnings", []):
+                warning_line(f"criterion ({key}): {w}")
     click.echo(f"wrote {out_dir}/ (c20.nc c21.nc c25.nc c27.nc, fig10-13 PNGs, summary.json)")
+

@@ -1,19 +1,35 @@
 """Results as :class:`xarray.Dataset` and NetCDF files.
 
 Dimensions ``time``, ``joint``, ``muscle`` (names from the model file), SI
-units (rad, N, N m, s) recorded per variable in ``attrs["units"]``.
+units (rad, N, N m, s) recorded per variable in ``attrs["units"]``. The files
+describe themselves (CF-1.10): ``step_flags`` carries ``flag_masks`` and
+``flag_meanings``, ``qp_status`` ``flag_values`` and ``flag_meanings``, and
+``q`` the angle reference and the joint axes.
+
+>>> import nmsim
+>>> ds = nmsim.simulate(criterion=27, duration=0.01)
+>>> ds.attrs["Conventions"], ds.step_flags.attrs["flag_meanings"].split()[:2]
+('CF-1.10', ['nonfinite', 'fiber_range'])
 """
 
 from __future__ import annotations
 
+import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
 from nmsim import __version__
+from nmsim.io.safety import atomic_write
+
+#: CF conventions the files follow.
+CONVENTIONS = "CF-1.10"
+#: Above this fraction of ticks where the QP fell back, a run carries a warning.
+FALLBACK_WARNING_FRACTION = 0.05
+#: Joint axes of a model that does not state them (the planar two-link chain (13)).
+PLANAR_AXES = "z axis of the planar chain"
 
 #: (dims, units, long name) of every per-tick variable of a result.
 VARIABLE_META = {
@@ -37,20 +53,146 @@ VARIABLE_META = {
 }
 
 
+# ---------------------------------------------------------------- CF attributes
+def step_flag_attrs(dtype=np.int32) -> dict:
+    """CF attributes of ``step_flags``: ``flag_masks`` (the bits of
+    :mod:`nmsim.simulation.status`), ``flag_meanings`` (one word per bit, from
+    the constant's name) and a ``comment`` with each bit's description; stop
+    causes are marked.
+
+    >>> a = step_flag_attrs()
+    >>> a["flag_masks"][:3].tolist(), a["flag_meanings"].split()[2]
+    ([1, 2, 4], 'tendon_rupture')
+    """
+    from nmsim.simulation import status as st
+
+    bits = sorted((v, k) for k, v in vars(st).items()
+                  if k.startswith("FLAG_") and isinstance(v, int) and v > 0 and v & (v - 1) == 0)
+    names = getattr(st, "FLAG_NAMES", {})
+    stop = getattr(st, "STOP_FLAGS", 0)
+    described = [f"{v}: {names.get(v, k[5:].lower())}{' (stops the run)' if v & stop else ''}" for v, k in bits]
+    return {"flag_masks": np.array([v for v, _ in bits], dtype=dtype),
+            "flag_meanings": " ".join(k[5:].lower() for _, k in bits),
+            "comment": "bits set at this tick; " + "; ".join(described)}
+
+
+def qp_status_attrs(dtype=np.int8) -> dict:
+    """CF attributes of ``qp_status``: ``flag_values`` and ``flag_meanings``.
+
+    >>> qp_status_attrs()["flag_meanings"]
+    'not_run optimal infeasible_closest_achievable_torque iteration_cap bad_input'
+    """
+    from nmsim.control.force_sharing import qp
+    from nmsim.simulation import status as st
+
+    codes = [(getattr(st, "QP_NOT_RUN", -1), "not_run"), (qp.QP_OPTIMAL, "optimal"),
+             (qp.QP_INFEASIBLE_FALLBACK, "infeasible_closest_achievable_torque"),
+             (qp.QP_MAX_ITER, "iteration_cap"), (qp.QP_BAD_INPUT, "bad_input")]
+    return {"flag_values": np.array([c for c, _ in codes], dtype=dtype),
+            "flag_meanings": " ".join(n for _, n in codes)}
+
+
+def _model_text_value(text, key):
+    import tomllib
+
+    try:
+        return tomllib.loads(text).get(key) if isinstance(text, str) and text.strip() else None
+    except tomllib.TOMLDecodeError:
+        return None
+
+
+def joint_attrs(model=None, model_text=None) -> dict:
+    """Attributes of ``q`` (and ``q_des``): ``angle_reference`` (the model's,
+    e.g. ``"hanging"``) and ``joint_axes`` (JSON list of unit axes, one per
+    joint, when the model has joints with an ``axis``; else
+    :data:`PLANAR_AXES`). ``model_text`` (TOML) is read when no model is given.
+
+    >>> joint_attrs(model_text='angle_reference = "hanging"')
+    {'angle_reference': 'hanging', 'joint_axes': 'z axis of the planar chain'}
+    """
+    if model is not None:
+        reference = getattr(model, "angle_reference", "") or ""
+        joints = getattr(model, "joints", None)
+    else:
+        reference = _model_text_value(model_text, "angle_reference") or ""
+        joints = None
+    axes = PLANAR_AXES
+    try:
+        if joints and all(hasattr(j, "axis") for j in joints):
+            axes = json.dumps([[float(x) for x in j.axis] for j in joints])
+    except TypeError:
+        pass
+    return {"angle_reference": str(reference), "joint_axes": axes}
+
+
+def annotate(ds: xr.Dataset, model=None) -> xr.Dataset:
+    """Add the CF attributes (``Conventions``, the flag attributes of
+    ``step_flags`` and ``qp_status``, the joint attributes of ``q`` and
+    ``q_des``) to ``ds`` in place, keeping any already there; returns ``ds``.
+    Works on a single run and on a batch of :func:`nmsim.simulate_batch`."""
+    ds.attrs.setdefault("Conventions", CONVENTIONS)
+    if "step_flags" in ds and "flag_masks" not in ds["step_flags"].attrs:
+        ds["step_flags"].attrs.update(step_flag_attrs(ds["step_flags"].dtype))
+    if "qp_status" in ds and "flag_values" not in ds["qp_status"].attrs:
+        ds["qp_status"].attrs.update(qp_status_attrs(ds["qp_status"].dtype))
+    joint = joint_attrs(model, ds.attrs.get("model"))
+    for name in ("q", "q_des"):
+        if name in ds:
+            for key, value in joint.items():
+                ds[name].attrs.setdefault(key, value)
+    return ds
+
+
+def _moment_arms(model):
+    arms = getattr(model, "moment_arms")
+    return np.asarray(arms() if callable(arms) else arms, dtype=float)
+
+
+def fallback_warning(n_fallback: int, n_ticks: int) -> str | None:
+    """The warning of a run where more than :data:`FALLBACK_WARNING_FRACTION`
+    of the ticks fell back, else ``None``.
+
+    >>> fallback_warning(57, 101)
+    'the force-sharing QP fell back on 57 of 101 ticks (56.4 % > 5 %): the muscles cannot produce the desired torque there (qp_status = 1)'
+    """
+    if n_ticks <= 0 or n_fallback <= FALLBACK_WARNING_FRACTION * n_ticks:
+        return None
+    return (f"the force-sharing QP fell back on {n_fallback} of {n_ticks} ticks "
+            f"({100 * n_fallback / n_ticks:.1f} % > {100 * FALLBACK_WARNING_FRACTION:g} %): the muscles "
+            "cannot produce the desired torque there (qp_status = 1)")
+
+
 def records_to_dataset(model, settings, rec, *, wall_time=None) -> xr.Dataset:
-    """Build the result Dataset of one run from the records of either path."""
+    """Build the result Dataset of one run from the records of either path.
+
+    Besides the variables, attrs record the run: ``criterion``, ``model`` (TOML
+    text), ``settings`` (JSON), ``run_status``, ``qp_fallback_steps`` and
+    ``qp_fallback_fraction``, ``model_warnings`` (JSON list of the model's
+    plausibility warnings) and ``run_warnings`` (JSON list, e.g. more than 5 %
+    of the ticks fell back)."""
     data_vars = {}
     for name, (dims, units, long_name) in VARIABLE_META.items():
         data_vars[name] = (dims, np.asarray(rec[name]), {"units": units, "long_name": long_name})
-    data_vars["moment_arm"] = (("joint", "muscle"), np.array(model.moment_arms),
-                               {"units": "m", "long_name": "moment-arm matrix R (14), constant"})
+    if "moment_arm" in rec:   # posture-dependent paths: one matrix per tick
+        data_vars["moment_arm"] = (("time", "joint", "muscle"), np.asarray(rec["moment_arm"]),
+                                   {"units": "m", "long_name": "moment-arm matrix R (14) at each tick"})
+    else:
+        data_vars["moment_arm"] = (("joint", "muscle"), _moment_arms(model),
+                                   {"units": "m", "long_name": "moment-arm matrix R (14), constant"})
     coords = {
-        "time": ("time", np.asarray(rec["time"]), {"units": "s"}),
+        "time": ("time", np.asarray(rec["time"]), {"units": "s", "long_name": "time", "axis": "T"}),
         "joint": ("joint", list(model.joint_names)),
         "muscle": ("muscle", list(model.muscle_names)),
     }
     ds = xr.Dataset(data_vars, coords=coords)
+    qp = np.asarray(rec["qp_status"])
+    n_fallback = int(np.sum(qp == 1))
+    n_ticks = int(np.sum(qp >= 0))   # a stop tick solves no QP
+    run_warnings = [w for w in (fallback_warning(n_fallback, n_ticks),) if w]
     ds.attrs.update({
+        "Conventions": CONVENTIONS,
+        "title": f"nmsim closed-loop run, criterion ({settings.criterion.equation}), model {model.name}",
+        "source": f"nmsim {__version__}",
         "criterion": settings.criterion.equation,
         "criterion_name": settings.criterion.name,
         "model": model.source,
@@ -59,51 +201,57 @@ def records_to_dataset(model, settings, rec, *, wall_time=None) -> xr.Dataset:
         "nmsim_version": __version__,
         "run_status": rec["run_status"],
         "initial_qp_status": int(rec["initial_qp_status"]),
-        "qp_fallback_steps": int(np.sum(np.asarray(rec["qp_status"]) == 1)),
+        "qp_fallback_steps": n_fallback,
+        "qp_fallback_fraction": n_fallback / n_ticks if n_ticks else 0.0,
+        "model_warnings": json.dumps([str(w) for w in getattr(model, "warnings", ())]),
+        "run_warnings": json.dumps(run_warnings),
     })
     if wall_time is not None:
         ds.attrs["wall_time_s"] = float(wall_time)
-    return ds
+    return annotate(ds, model)
 
 
 def write_netcdf(ds: xr.Dataset, path, *, force: bool = False) -> Path:
-    """Write ``ds`` to NetCDF (h5netcdf) atomically: to a temporary file in the
-    same folder, then renamed. Refuses to overwrite an existing file unless
-    ``force=True`` (raises ``FileExistsError``)."""
+    """Write ``ds`` to NetCDF (h5netcdf) atomically with
+    :func:`nmsim.io.safety.atomic_write`: to a temporary file in the same
+    folder, then renamed. Refuses to overwrite an existing file unless
+    ``force=True`` (``FileExistsError``), and any target that is not a regular
+    file whatever ``force`` says; a symbolic link is written through. The CF
+    attributes of :func:`annotate` are added to the file if missing. Returns
+    the path written.
+
+    >>> import nmsim, tempfile, pathlib
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "c27.nc"
+    >>> ds = nmsim.simulate(criterion=27, duration=0.01)
+    >>> nmsim.write_netcdf(ds, path).name, nmsim.read_netcdf(path).sizes["time"]
+    ('c27.nc', 11)
+    """
     if not isinstance(ds, xr.Dataset):
         raise TypeError(f"ds must be an xarray.Dataset (a result of nmsim.simulate), got {type(ds).__name__}")
     if not isinstance(path, (str, os.PathLike)):
         raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__} {path!r}")
     if not isinstance(force, bool):
         raise TypeError(f"force must be True or False, got {force!r}")
-    path = Path(path)
-    if path.exists() and not force:
-        raise FileExistsError(f"{path} exists; pass force=True (CLI: --force) to overwrite it")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
-    os.close(fd)
-    try:
-        ds.to_netcdf(tmp, engine="h5netcdf")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)   # mkstemp makes 0600; give the file the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    out = annotate(ds.copy(deep=False))
+    return atomic_write(path, lambda tmp: out.to_netcdf(tmp, engine="h5netcdf"), force=force)
 
 
 def read_netcdf(path) -> xr.Dataset:
     """Open a result file written by :func:`write_netcdf` (loaded into memory).
-    A missing file raises ``FileNotFoundError``, a file that is not NetCDF/HDF5
-    ``OSError``; both messages name the file."""
+    A missing file raises :class:`~nmsim.errors.InputFileNotFoundError` (a
+    ``FileNotFoundError``), a file that is not NetCDF/HDF5
+    :class:`~nmsim.errors.InputFileError` (an ``OSError``); both messages name
+    the file."""
+    from nmsim.errors import InputFileError, InputFileNotFoundError
+
     if not isinstance(path, (str, os.PathLike)):
         raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__} {path!r}")
     if not Path(path).exists():
-        raise FileNotFoundError(f"{os.fspath(path)}: no such file")
+        raise InputFileNotFoundError(f"{os.fspath(path)}: no such file")
+    if Path(path).is_dir():
+        raise InputFileError(f"{os.fspath(path)}: is a directory, not a NetCDF file")
     try:
         with xr.open_dataset(path, engine="h5netcdf") as ds:
             return ds.load()
-    except OSError as exc:
-        raise OSError(f"{os.fspath(path)}: cannot read as NetCDF: {' '.join(str(exc).split())}") from None
+    except (OSError, ValueError) as exc:
+        raise InputFileError(f"{os.fspath(path)}: cannot read as NetCDF: {' '.join(str(exc).split())}") from None

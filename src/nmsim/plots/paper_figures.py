@@ -5,7 +5,17 @@
 - Fig. 6: maximal normalized tendon force ``ft_max/fo`` of (12), ``a = 1``.
 
 Each function writes one PNG (matplotlib Agg backend, 200 dpi) and returns its
-path. The figure-object API is used throughout, so no pyplot state leaks.
+path; an existing file is replaced only with ``force=True``. The figure-object
+API is used throughout, so no pyplot state leaks.
+
+>>> import tempfile, pathlib
+>>> out = pathlib.Path(tempfile.mkdtemp())
+>>> figure3(out / "fig3.png").name
+'fig3.png'
+>>> figure3(out / "fig3.png")
+Traceback (most recent call last):
+...
+nmsim.errors.OutputExistsError: .../fig3.png exists; pass force=True to overwrite it
 """
 
 from __future__ import annotations
@@ -21,9 +31,6 @@ from matplotlib import cm  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from nmsim.plots.style import DPI, FONT_SIZE, save_figure  # noqa: E402,F401
-
-from nmsim.muscle.curves import FV_MAX, FV_MIN, V_MAX, V_MIN, fl, fv  # noqa: E402
-from nmsim.muscle.envelope import force_envelope  # noqa: E402
 
 __all__ = ["figure3", "figure5", "figure6", "write_paper_figures", "FIGURE_FILES"]
 
@@ -48,9 +55,11 @@ _RC = {
 }
 
 
-def figure3(path) -> Path:
+def figure3(path, *, force: bool = False) -> Path:
     """Fig. 3: ``fl`` (4) over ``lbar in [0.25, 1.75]`` and ``fv`` (5) over
     ``vbar in [-1, 1]`` 1/s, with v_min, v_max and fv_max marked. Returns the path."""
+    from nmsim.muscle.curves import FV_MAX, FV_MIN, V_MAX, V_MIN, fl, fv
+
     with matplotlib.rc_context(_RC):
         fig = Figure(figsize=(9.0, 3.8), layout="constrained")
         ax_l, ax_v = fig.subplots(1, 2)
@@ -85,10 +94,12 @@ def figure3(path) -> Path:
         ax_v.grid(alpha=0.3)
 
         fig.suptitle(f"{_CITE}, Fig. 3: active force-length and force-velocity relations")
-        return save_figure(fig, path)
+        return save_figure(fig, path, force=force)
 
 
-def _envelope_surface(path, which: str) -> Path:
+def _envelope_surface(path, which: str, force: bool) -> Path:
+    from nmsim.muscle.envelope import force_envelope
+
     lbar = np.linspace(*LBAR_RANGE, N_GRID)
     vbar = np.linspace(*VBAR_RANGE, N_GRID)
     L, V = np.meshgrid(lbar, vbar)
@@ -126,24 +137,29 @@ def _envelope_surface(path, which: str) -> Path:
         fig.text(0.46, 0.94, title, ha="center", va="center", fontsize=FONT_SIZE + 1)
         fig.text(0.46, 0.90, label + ", eq. (12)", ha="center", va="center",
                  fontsize=FONT_SIZE - 1, color="0.25")
-        return save_figure(fig, path)
+        return save_figure(fig, path, force=force)
 
 
-def figure5(path) -> Path:
+def figure5(path, *, force: bool = False) -> Path:
     """Fig. 5: surface of ``ft_min/fo`` (12) with ``a = A_MIN = 1e-6`` over
     ``lbar in [0.5, 1.5]``, ``vbar in [-1, 0.5]`` 1/s (61 x 61 grid). Returns the path."""
-    return _envelope_surface(path, "min")
+    return _envelope_surface(path, "min", force)
 
 
-def figure6(path) -> Path:
+def figure6(path, *, force: bool = False) -> Path:
     """Fig. 6: surface of ``ft_max/fo`` (12) with ``a = 1`` on the grid of
     :func:`figure5`. Returns the path."""
-    return _envelope_surface(path, "max")
+    return _envelope_surface(path, "max", force)
 
 
-def write_paper_figures(out_dir) -> list[Path]:
+def write_paper_figures(out_dir, *, force: bool = False) -> list[Path]:
     """Write Figs. 3, 5 and 6 into ``out_dir`` (created if missing) as
-    :data:`FIGURE_FILES`; returns the three paths in that order."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    return [f(out / name) for f, name in zip((figure3, figure5, figure6), FIGURE_FILES)]
+    :data:`FIGURE_FILES`; returns the three paths in that order. Every target
+    is checked before the first figure is drawn: an existing one raises
+    ``FileExistsError`` unless ``force=True``."""
+    from nmsim.io.safety import check_output_folder, check_output_target
+
+    out = check_output_folder(out_dir)
+    for name in FIGURE_FILES:
+        check_output_target(out / name, force=force)
+    return [f(out / name, force=force) for f, name in zip((figure3, figure5, figure6), FIGURE_FILES)]

@@ -1,11 +1,16 @@
-"""Performance benchmark of nmsim: ``python -m nmsim.bench [--quick]``.
+"""Performance benchmark of nmsim: ``python benchmarks/bench.py [--quick]``.
+
+Not part of the installed package: it lives in the repository's top-level
+``benchmarks/`` folder with its baseline, :mod:`slsqp_baseline` (the naive
+SLSQP force sharing), and ``qp_bench.py`` / ``chain_bench.py``. A smoke test
+(``tests/test_benchmarks.py``) checks that it imports and formats its table.
 
 Measures, in one process run on one machine, and prints a markdown table:
 
-(a) the naive baseline: the NumPy reference path with
+(a) the naive baseline: a Python-driven loop over the same compiled laws with
     ``scipy.optimize.minimize(method="SLSQP")`` per step (a 0.5-s segment is
     timed and extrapolated to the 5-s paper run);
-(b) the NumPy reference path with the exact QP (5-s paper run);
+(b) that Python-driven loop with the exact QP (5-s paper run);
 (c) the compiled path (:func:`nmsim.simulate`, 5-s paper run, 1 kHz, all
     ticks kept), criteria (21) and (27), after warm-up;
 (d) a batch of 1,000 paper runs with :func:`nmsim.simulation.batch.simulate_batch`
@@ -36,6 +41,8 @@ import tempfile
 import time
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))   # slsqp_baseline, next to this file
 
 PAPER_DURATION = 5.0
 CRITERIA = (21, 27)
@@ -97,8 +104,55 @@ def _fmt_t(s):
     return f"{s * 1e6:.2f} us"
 
 
+def _python_loop(model, settings, qp):
+    """The closed loop driven from Python with a pluggable ``qp`` (the baseline
+    of rows (a)/(b)): the same compiled laws as the kernel (paths, RNEA, the
+    criterion's terms, the family's envelope and inner loop, the split step),
+    with the QP called from Python. Returns the run status."""
+    from nmsim.control.computed_torque import computed_torque
+    from nmsim.control.force_sharing import criteria as cr
+    from nmsim.control.inner_loop import excitation
+    from nmsim.muscle.families import rengifo2010 as fam
+    from nmsim.simulation import data as dt
+    from nmsim.simulation import runner
+    from nmsim.simulation.initial import initial_state
+    from nmsim.simulation.integrators.split import split_step
+    from nmsim.simulation.kernel import measure
+    from nmsim.simulation import status as st
+
+    q, a, L, _ = initial_state(model, settings)
+    qd = np.zeros_like(q)
+    pk, ps = dt.pack_model(model), dt.pack_settings(settings)
+    wk = dt.make_work(pk)
+    _, qdes, qddes, qdddes = runner.trajectory_samples(settings)
+    sc = ps.scalars
+    nsub = int(sc[dt.SUBSTEPS])
+    h = sc[dt.DT_CONTROL] / nsub
+    mus = pk.mus
+    for k in range(qdes.shape[0]):
+        if measure(pk, q, qd, a, L, wk) & st.STOP_FLAGS:
+            return f"stopped at tick {k}"
+        computed_torque(pk.chain, q, qd, qdes[k], qddes[k], qdddes[k], ps.kp, ps.kd, wk.eta, wk.torque_des,
+                        wk.chain_ws)
+        state = np.zeros((model.n_muscles, cr.N_STATE))
+        for i in range(model.n_muscles):
+            v = fam.fiber_velocity(L[i], a[i], wk.lmt[i], mus[i])[0]
+            fmin, fmax, fpas, act = fam.envelope(L[i], v)
+            state[i] = (mus[i, fam.FO], fmin, fmax, fpas, act, a[i], L[i], v)
+        w, c, lb, ub = settings.criterion.qp_terms(state)
+        x = qp(w, c, lb, ub, wk.R * mus[:, fam.FO], wk.torque_des.copy()).x
+        for i in range(model.n_muscles):
+            wk.u[i] = excitation(int(sc[dt.INNER_MODE]), x[i] * mus[i, fam.FO], wk.ft[i], L[i], wk.lmt[i],
+                                 wk.lmt_dot[i], a[i], sc[dt.KF], sc[dt.DT_CONTROL], mus[i])[0]
+        if k == qdes.shape[0] - 1:
+            break
+        for _ in range(nsub):
+            split_step(pk, wk.u, h, q, qd, a, L, wk)
+    return "completed"
+
+
 class _Recorder:
-    """A qp callable for run_reference that records every QP it is given."""
+    """A qp callable that records every QP it is given."""
 
     def __init__(self, qp):
         self.qp, self.instances = qp, []
@@ -109,14 +163,12 @@ class _Recorder:
 
 
 def _time_reference(model, criterion, duration, qp, record=False):
-    from nmsim.simulation.reference import run_reference
-
     s = _settings(criterion, duration)
     fn = _Recorder(qp) if record else qp
     t0 = time.perf_counter()
-    rec = run_reference(model, s, qp=fn)
+    status = _python_loop(model, s, fn)
     wall = time.perf_counter() - t0
-    return wall, rec["run_status"], (fn.instances if record else None)
+    return wall, status, (fn.instances if record else None)
 
 
 def _time_compiled(criterion, repeats):
@@ -133,22 +185,24 @@ def _time_compiled(criterion, repeats):
 
 def _time_kernel(model, criterion, repeats):
     """The compiled kernel alone (no initial state, trajectory or Dataset)."""
-    from nmsim.simulation.kernel import allocate_outputs, closed_loop_kernel, pack_model, pack_settings
-    from nmsim.simulation.reference import initial_state
+    from nmsim.simulation import runner
+    from nmsim.simulation.data import allocate_outputs, pack_model, pack_settings
+    from nmsim.simulation.initial import initial_state
+    from nmsim.simulation.kernel import closed_loop_kernel
 
     s = _settings(criterion, PAPER_DURATION)
     t0 = time.perf_counter()
-    q, _, a, lbar, _ = initial_state(model, s)
+    q, a, lbar, _ = initial_state(model, s)
     t_init = time.perf_counter() - t0
-    mus, sk, R = pack_model(model)
-    ctrl = pack_settings(s)
-    tr = [np.ascontiguousarray(v) for v in s.trajectory.evaluate(np.arange(s.n_steps + 1) * s.dt_control)]
-    outs = allocate_outputs(s.n_steps + 2, model.n_muscles)
-    closed_loop_kernel(mus, sk, R, ctrl, *tr, q, a, lbar, *outs)
+    pk, ps = pack_model(model), pack_settings(s)
+    _, qdes, qddes, qdddes = runner.trajectory_samples(s)
+    out = allocate_outputs(1, runner.n_saved_max(s), model.n_joints, model.n_muscles)
+    crits = runner.criterion_list([s.criterion])
+    closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q, a, lbar, out)
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        closed_loop_kernel(mus, sk, R, ctrl, *tr, q, a, lbar, *outs)
+        closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q, a, lbar, out)
         walls.append(time.perf_counter() - t0)
     return statistics.median(walls), min(walls), t_init
 
@@ -182,7 +236,7 @@ def bench_qp(model, instances, reps):
     from nmsim.control.force_sharing.qp import solve_qp
 
     W, C, LB, UB, B = (np.ascontiguousarray(np.stack([inst[j] for inst in instances])) for j in range(5))
-    A = np.ascontiguousarray(model.moment_arms * model.fo)
+    A = np.ascontiguousarray(model.moment_arms() * model.fo)
     N, n = W.shape
     X = np.empty((N, n))
     loop = _qp_compiled_loop()
@@ -263,7 +317,7 @@ def _batch_child(n_runs, save_every, duration):
 
 
 def bench_batch(n_runs, save_every=10, duration=PAPER_DURATION):
-    cmd = [sys.executable, "-m", "nmsim.bench", "--child-batch", str(n_runs), str(save_every), str(duration)]
+    cmd = [sys.executable, os.path.abspath(__file__), "--child-batch", str(n_runs), str(save_every), str(duration)]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -350,7 +404,7 @@ def _row(case, wall, per, ratio, target, met):
 def run(quick=False, log=print):
     import nmsim
     from nmsim.control.force_sharing.qp import solve_qp
-    from nmsim.control.force_sharing.slsqp import solve_qp_slsqp
+    from slsqp_baseline import solve_qp_slsqp
 
     model = nmsim.load_model("rengifo2010")
     naive_seg = 0.1 if quick else 0.5
@@ -363,12 +417,12 @@ def run(quick=False, log=print):
     solve_qp([1.0, 1.0], [0.0, 0.0], [0.0, 0.0], [np.inf, np.inf], [[1.0, -1.0]], [0.1])
 
     for c in CRITERIA:
-        log(f"(a) reference + SLSQP, criterion ({c}), {naive_seg} s segment ...")
+        log(f"(a) Python loop + SLSQP, criterion ({c}), {naive_seg} s segment ...")
         wall, status, _ = _time_reference(model, c, naive_seg, solve_qp_slsqp)
         R[f"a{c}"] = {"wall_s": wall * PAPER_DURATION / naive_seg, "segment_s": naive_seg, "measured_s": wall,
                       "status": status}
     for c in CRITERIA:
-        log(f"(b) reference + exact QP, criterion ({c}), {ref_dur} s ...")
+        log(f"(b) Python loop + exact QP, criterion ({c}), {ref_dur} s ...")
         wall, status, inst = _time_reference(model, c, ref_dur, solve_qp, record=True)
         R[f"b{c}"] = {"wall_s": wall * PAPER_DURATION / ref_dur, "measured_s": wall, "segment_s": ref_dur,
                       "status": status}
@@ -397,13 +451,13 @@ def table(R, quick=False) -> str:
     P = PAPER_DURATION
     for c in CRITERIA:
         a = R[f"a{c}"]
-        rows.append(_row(f"(a{c}) naive baseline: reference + SLSQP, criterion ({c}), 5-s run "
+        rows.append(_row(f"(a{c}) naive baseline: Python loop + SLSQP, criterion ({c}), 5-s run "
                          f"(extrapolated from a {a['segment_s']} s segment: {_fmt_t(a['measured_s'])})",
                          _fmt_t(a["wall_s"]), _fmt_t(a["wall_s"] / P), "1x (baseline)", "", None))
     for c in CRITERIA:
         b, a = R[f"b{c}"], R[f"a{c}"]
         ext = "" if b["segment_s"] == P else f" (extrapolated from {b['segment_s']} s)"
-        rows.append(_row(f"(b{c}) reference + exact QP, criterion ({c}), 5-s run{ext}", _fmt_t(b["wall_s"]),
+        rows.append(_row(f"(b{c}) Python loop + exact QP, criterion ({c}), 5-s run{ext}", _fmt_t(b["wall_s"]),
                          _fmt_t(b["wall_s"] / P), f"{a['wall_s'] / b['wall_s']:.1f}x faster than (a{c})", "", None))
     for c in CRITERIA:
         cc, a = R[f"c{c}"], R[f"a{c}"]
@@ -468,7 +522,7 @@ def table(R, quick=False) -> str:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m nmsim.bench", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python benchmarks/bench.py", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter cases (smoke test; not the targets' numbers)")
     ap.add_argument("--json", metavar="FILE", help="also write the raw measurements as JSON")
     ap.add_argument("--child-batch", nargs=3, metavar=("N", "SAVE_EVERY", "DURATION"), help=argparse.SUPPRESS)

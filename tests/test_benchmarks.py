@@ -1,0 +1,77 @@
+"""Smoke test of the benchmarks (top-level ``benchmarks/``, not installed):
+they import, the SLSQP baseline agrees with the exact QP, and the report table
+is built from measurements. The timings themselves are docs/performance.md."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+def _load(name):
+    if str(BENCH) not in sys.path:
+        sys.path.insert(0, str(BENCH))
+    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_benchmarks_are_not_in_the_installed_package():
+    import nmsim
+
+    pkg = Path(nmsim.__file__).parent
+    assert not (pkg / "bench.py").exists()
+    assert (BENCH / "bench.py").is_file() and (BENCH / "qp_bench.py").is_file()
+    assert (BENCH / "slsqp_baseline.py").is_file()
+
+
+def test_bench_smoke():
+    bench = _load("bench")
+    slsqp = _load("slsqp_baseline")
+    qp_bench = _load("qp_bench")
+
+    # the naive baseline returns feasible forces on paper-like QPs (b inside the envelope)
+    W, C, LB, UB, AA, B = qp_bench.make_instances(6, seed=1)
+    for k in (1, 2, 4, 5):   # (25)/(27)-like instances
+        naive = slsqp.solve_qp_slsqp(W[k], C[k], LB[k], UB[k], AA[k], B[k])
+        assert np.all(naive.x >= LB[k] - 1e-9) and np.all(naive.x <= UB[k] + 1e-9)
+        if naive.status == 0:
+            np.testing.assert_allclose(AA[k] @ naive.x, B[k], rtol=1e-6, atol=1e-6)
+    # helpers and the report table from made-up measurements
+    assert bench._fmt_t(0.0123) == "12.3 ms" and bench._fmt_t(float("nan")) == "n/a"
+    runs = bench.paper_batch_runs(4)
+    assert [r["criterion"] for r in runs] == [21, 27, 21, 27]
+    assert {"cpu", "cores", "numba"} <= set(bench.machine_info())
+    R = {}
+    for c in bench.CRITERIA:
+        R[f"a{c}"] = {"wall_s": 10.0, "segment_s": 0.5, "measured_s": 1.0}
+        R[f"b{c}"] = {"wall_s": 2.0, "segment_s": 5.0, "measured_s": 2.0}
+        R[f"c{c}"] = {"wall_s": 0.04, "min_s": 0.03, "kernel_s": 0.03, "kernel_min_s": 0.02,
+                      "initial_state_s": 0.001}
+        R[f"e{c}"] = {"n": 10, "compiled_s": 1e-6, "compiled_iters": 2.0, "wrapper_s": 1e-5,
+                      "daqp_s": 5e-6, "quadprog_s": 8e-6}
+    R["d"] = {"n_runs": 40, "wall_s": 1.0, "workers": 2, "dataset_mib": 10.0, "maxrss_mib": 300.0,
+              "maxrss_before_mib": 200.0}
+    R["f"] = {k: {"import_s": 1.0, "simulate_s": 0.1, "batch_s": 0.2, "process_s": 1.5} for k in ("cold", "warm")}
+    R["cli"] = {"simulate": {"skipped": "test"}, "reproduce": {"skipped": "test"}}
+    table = bench.table(R, quick=True)
+    assert table.count("\n") > 15 and "(a27) naive baseline" in table
+
+
+@pytest.mark.parametrize("script", ["bench.py", "qp_bench.py", "chain_bench.py"])
+def test_bench_scripts_parse(script):
+    if not (BENCH / script).exists():
+        pytest.skip(f"benchmarks/{script} not written yet")
+    compile((BENCH / script).read_text(), script, "exec")
+    if script == "bench.py":
+        proc = subprocess.run([sys.executable, str(BENCH / script), "--help"], capture_output=True, text=True,
+                              timeout=120)
+        assert proc.returncode == 0 and "--quick" in proc.stdout, proc.stderr
