@@ -476,10 +476,13 @@ def test_fault_very_fast_motion_saturates():
     assert _inside_envelope(d27)
 
 
-def test_fault_tendon_below_slack_at_rest():
-    """lmt_rest = 0.6 (lo + ls): tendons go slack (FLAG_TENDON_SLACK, an
-    information flag); a slack tendon carries exactly zero force."""
-    m = MODEL.replace(lmt_rest=0.6 * (MODEL.lo + MODEL.ls))
+def test_fault_tendon_goes_slack():
+    """Short fibers (lo = 2 cm, so they shorten at most 2 cm/s, (5)) on a fast
+    motion: the path shortens faster than the fibers can, and tendons go slack
+    (FLAG_TENDON_SLACK, an information flag); a slack tendon carries exactly
+    zero force. (With the paper's lo the fibers keep up: since the fiber solve
+    no longer stalls, lmt_rest = 0.6 (lo + ls) keeps every tendon taut.)"""
+    m = MODEL.replace(lo=0.02, lmt_rest=0.02 + MODEL.ls)
     ds = nmsim.simulate(m, criterion=20, tm=0.6, duration=0.3)
     _assert_completed_and_finite(ds, 301)
     slack_ticks = (ds.step_flags.values & st.FLAG_TENDON_SLACK) != 0
@@ -531,9 +534,10 @@ RUPTURE_SUBSTEPS = 10
 @pytest.mark.parametrize("backend", _backends(), ids=lambda b: b or "default")
 def test_fault_tendon_rupture_mid_run(backend):
     """Kt = 2 and the fast motion tm = 0.3 s: a tendon passes 1.1 ls at
-    t = 0.054 s; the 54 ticks before are kept and finite; both backends agree."""
+    t = 0.055 s (0.054 s before the fiber-solve fix of issue 8); the 55 ticks
+    before are kept and finite; both backends agree."""
     ds = nmsim.simulate(KT2, criterion=20, tm=0.3, duration=0.1, substeps=RUPTURE_SUBSTEPS, **_backend(backend))
-    _assert_stopped_cleanly(ds, 0.054, 55, st.FLAG_TENDON_RUPTURE)
+    _assert_stopped_cleanly(ds, 0.055, 56, st.FLAG_TENDON_RUPTURE)
     lt = ds.lmt.values[-1] - ds.fiber_length_norm.values[-1] * KT2.lo
     assert np.any(lt > 1.1 * KT2.ls)
     lt_before = ds.lmt.values[:-1] - ds.fiber_length_norm.values[:-1] * KT2.lo
@@ -547,11 +551,11 @@ def test_fault_tendon_rupture_at_rest():
 
 
 def test_fault_stop_tick_kept_when_decimating():
-    """save_every = 10: the stop tick (0.054 s, off the saved grid) is kept."""
+    """save_every = 10: the stop tick (0.055 s, off the saved grid) is kept."""
     ds = nmsim.simulate(KT2, criterion=20, tm=0.3, duration=0.1, substeps=RUPTURE_SUBSTEPS, save_every=10)
     assert ds.time.values[:-1] == pytest.approx([0.0, 0.01, 0.02, 0.03, 0.04, 0.05])
-    assert float(ds.time[-1]) == pytest.approx(0.054)
-    assert ds.attrs["run_status"].startswith("stopped at t = 0.0540 s")
+    assert float(ds.time[-1]) == pytest.approx(0.055)
+    assert ds.attrs["run_status"].startswith("stopped at t = 0.0550 s")
 
 
 def test_fault_runaway_joint():
@@ -564,25 +568,26 @@ def test_fault_runaway_joint():
 
 
 def test_fault_nan_in_state_injected(monkeypatch):
-    """NaN injected into the plant state after 20 control steps (reference path):
-    the run stops at t = 0.020 s on 'non-finite state'; ticks 0..19 are kept."""
-    if _backends() == [None]:
-        pytest.skip("simulate() has no NumPy reference backend any more: injecting NaN into the "
-                    "state needs a new hook in nmsim.simulation (lead)")
-    import nmsim.simulation.reference as ref
+    """NaN injected into the plant state after 20 control steps (an integrator
+    registered for the test: the compiled split step, then the poison): the
+    run stops at t = 0.020 s on 'non-finite state'; ticks 0..19 are kept."""
+    from nmsim.simulation import integrators as integ
 
-    real = ref.integrate_control_step
-    calls = {"n": 0}
+    class Poisoned(integ.Integrator):
+        name, description, compiled = "poisoned", "split step, NaN after 20 control steps (test)", False
+        calls = 0
 
-    def poisoned(model, settings, q, qd, a, lbar, u):
-        calls["n"] += 1
-        q, qd, a, lbar, flags = real(model, settings, q, qd, a, lbar, u)
-        if calls["n"] == 20:
-            q = np.full_like(q, np.nan)
-        return q, qd, a, lbar, flags
+        def advance(self, pk, u, dt, q, qd, a, L, wk):
+            Poisoned.calls += 1
+            nsub = 5
+            for _ in range(nsub):
+                integ.split_step(pk, u, dt / nsub, q, qd, a, L, wk)
+            if Poisoned.calls == 20:
+                q[:] = np.nan
+            return 0
 
-    monkeypatch.setattr(ref, "integrate_control_step", poisoned)
-    ds = _sim(criterion=27, duration=0.05, backend="reference")
+    monkeypatch.setitem(integ.INTEGRATORS, "poisoned", Poisoned)
+    ds = _sim(criterion=27, duration=0.05, integrator="poisoned")
     _assert_stopped_cleanly(ds, 0.020, 21, st.FLAG_NONFINITE, nonfinite=True)
     assert ds.step_flags.values[-1] == st.FLAG_NONFINITE
     assert np.all(np.isnan(ds.q.values[-1]))
@@ -633,11 +638,11 @@ def test_cli_faulting_run_writes_file_and_exits_1(capsys, tmp_path):
                            "--duration", "0.1", "--substeps", str(RUPTURE_SUBSTEPS), "--out", out)
     assert rc == 1
     assert "Traceback" not in err
-    assert "run status: stopped at t = 0.0540 s: tendon past rupture" in stdout
-    assert "stopped early" in err and "t = 0.054 s" in err and str(out) in err
+    assert "run status: stopped at t = 0.0550 s: tendon past rupture" in stdout
+    assert "stopped early" in err and "t = 0.055 s" in err and str(out) in err
     ds = read_netcdf(out)
-    assert ds.sizes["time"] == 55
-    assert ds.attrs["run_status"].startswith("stopped at t = 0.0540 s")
+    assert ds.sizes["time"] == 56
+    assert ds.attrs["run_status"].startswith("stopped at t = 0.0550 s")
     assert np.all(np.isfinite(ds.q.values))
 
 
