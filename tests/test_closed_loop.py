@@ -139,3 +139,19 @@ def test_reproduced_numbers_are_pinned(paper_runs):
     assert s27["qp_fallback_steps"] == 0
     # ... but its peak elbow error is NOT a third of (21)'s (docs/reproduction.md, "what fails")
     assert s27["peak_elbow_error_deg"] == pytest.approx(8.06, abs=0.05)
+
+
+@pytest.mark.parametrize("crit", [21, 27, "activation-squared"])
+def test_arm3_reaches(crit):
+    """arm3 (3 joints, 8 muscles, polynomial paths) on its built-in reach, with
+    the force loop at kf = 40 1/s (at the paper's kf = 10 the light hand is not
+    controllable by (21)/(27): docs/models.md): every criterion completes
+    without a fallback, tracks within 30 deg, and its envelope windows are
+    reported per muscle."""
+    ds = nmsim.simulate("arm3", criterion=crit, duration=5.0, kf=40.0, save_every=10)
+    assert ds.attrs["run_status"] == "completed"
+    assert ds.attrs["qp_fallback_steps"] == 0
+    assert ds.moment_arm.dims == ("time", "joint", "muscle")
+    assert float(np.abs(ds.q_des - ds.q).max()) < np.radians(30.0)
+    s = summarize(ds)
+    assert set(s["envelope_windows"]) == set(ds.muscle.values.tolist())

@@ -201,8 +201,9 @@ class ReachingTrajectory:
 
 #: The built-in motion of each built-in model that is not the paper's arm.
 BUILTIN_MOTIONS = {
-    # arm3: shoulder 0 -> 0.6 rad, elbow 0.3 -> 1.4 rad, wrist 0 -> 0.3 rad in 1.5 s, hold 0.5 s, back.
-    "arm3": ReachingTrajectory((0.0, 0.3, 0.0), (0.6, 1.4, 0.3), move_time=1.5, hold_time=0.5),
+    # arm3: shoulder 0 -> 0.5 rad, elbow 0.3 -> 1.2 rad, wrist 0 -> 0.2 rad in 2 s, hold 0.5 s, back
+    # (a forward reach at a comfortable pace; docs/models.md: track it with kf = 40 1/s)
+    "arm3": ReachingTrajectory((0.0, 0.3, 0.0), (0.5, 1.2, 0.2), move_time=2.0, hold_time=0.5),
 }
 
 
