@@ -3,7 +3,10 @@
 References: daqp (primary, run with tight tolerances), quadprog (secondary,
 interior instances), scipy lsq_linear/BVLS (closest achievable torque) and an
 independent KKT check (an LP finds the best multipliers, then the violation is
-recomputed exactly in NumPy).
+recomputed exactly in NumPy).  For m > 2 rows the fallback is checked against
+BVLS, a projection certificate (the optimality conditions of min |A x - b| over
+the box, recomputed in NumPy) and daqp on the well-posed problem left after
+fixing the variables that cross the face of Z containing b*.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from numba import njit
 from scipy.optimize import linprog, lsq_linear
 from scipy.spatial import ConvexHull
 
@@ -24,6 +28,7 @@ from nmsim.control.force_sharing.qp import (  # noqa: E402
     QP_MAX_ITER,
     QP_OPTIMAL,
     QPResult,
+    _qp_solve_general,
     qp_solve,
     qp_solve_warm,
     qp_work_size,
@@ -32,6 +37,7 @@ from nmsim.control.force_sharing.qp import (  # noqa: E402
 
 TOL = 1e-9
 BIG = 1e30  # daqp's stand-in for an infinite bound
+INF_CAP = 1e6  # the solver's documented stand-in for an infinite bound when projecting b on Z
 
 
 # ------------------------------------------------------------------ references
@@ -99,8 +105,13 @@ def kkt_violation(w, c, lb, ub, A, b, x):
     return max(v_eq, v_box, v_st)
 
 
-def closest_residual(A, b, lb, ub):
-    """min |A x - b| over the box (BVLS), N m."""
+def closest_residual(A, b, lb, ub, cap=False):
+    """min |A x - b| over the box (BVLS), N m.  ``cap``: infinite bounds replaced as
+    the solver documents (max(lb, 0) + 1e6), so that degenerate instances compare
+    like with like."""
+    if cap:
+        lb = np.where(np.isinf(lb), np.minimum(ub, 0.0) - INF_CAP, lb)
+        ub = np.where(np.isinf(ub), np.maximum(lb, 0.0) + INF_CAP, ub)
     fixed = lb == ub  # lsq_linear needs lb < ub: substitute fixed variables
     x = lb.astype(float).copy()
     free = ~fixed
@@ -152,9 +163,66 @@ def corner_hull_distance(A, b, lb, ub, cap=1e4):
 
 
 def closest_distance(A, b, lb, ub):
-    """Best of two independent upper bounds of dist(b, Z): BVLS and the corner hull."""
+    """Best of two independent upper bounds of dist(b, Z): BVLS and the corner hull
+    (the hull only for m <= 2 and few columns; BVLS with capped bounds otherwise)."""
     d1, _ = closest_residual(A, b, lb, ub)
-    return min(d1 if np.isfinite(d1) else np.inf, corner_hull_distance(A, b, lb, ub))
+    d1 = d1 if np.isfinite(d1) else np.inf
+    if A.shape[0] > 2 or A.shape[1] > 12:
+        d2, _ = closest_residual(A, b, lb, ub, cap=True)
+        return min(d1, d2 if np.isfinite(d2) else np.inf)
+    return min(d1, corner_hull_distance(A, b, lb, ub))
+
+
+def projection_violation(A, b, lb, ub, x, scale):
+    """How far A x is from being the projection of b on Z = {A x : lb <= x <= ub}.
+
+    Optimality of min |A x - b|^2 over the box, recomputed in NumPy: with
+    d = b - A x, x must maximize d.(A x') over the box, i.e. the support gap
+    h(d) - d.(A x) = sum_k max(s_k (ub_k - x_k), s_k (lb_k - x_k)), s = A^T d,
+    must vanish (an infinite side counts the gain of a move by 1 + |x_k|).
+    Returns gap / scale^2: roundoff in d is ~1e-16 scale, so the gap's own
+    roundoff is ~1e-16 scale^2 (a misplaced b* by delta gives |d| delta)."""
+    d = b - A @ x
+    s = d @ A
+    up = np.where(np.isinf(ub), 1.0 + np.abs(x), ub - x)
+    dn = np.where(np.isinf(lb), 1.0 + np.abs(x), x - lb)
+    gap = np.where(s > 0, s * up, np.where(s < 0, -s * dn, 0.0))
+    return float(np.sum(gap) / scale**2)
+
+
+def torque_scale(A, b, lb, ub):
+    """|b|_1 + sum_k |a_k| max(|finite bound|, 2): the scale of the feasibility tolerance (N m)."""
+    bb = np.maximum(np.where(np.isinf(lb), 2.0, np.abs(lb)), np.where(np.isinf(ub), 2.0, np.abs(ub)))
+    return float(np.abs(b).sum() + np.linalg.norm(A, axis=0) @ bb) + 1e-300
+
+
+def face_oracle(w, c, lb, ub, A, bstar, d, rtol=1e-9):
+    """The criterion on {A x = b*, box} for b* on the face of Z with outward normal d,
+    as a well-posed problem for daqp.
+
+    Every feasible x maximizes d.(A x) over the box, so x_k is at ub_k where
+    d.a_k > 0 and at lb_k where d.a_k < 0 (|d.a_k| > rtol |d||a_k|).  The other
+    columns lie in the face: their rows are replaced by an orthonormal basis of
+    their span (SVD, rank tolerance 1e-10), which makes the equalities independent
+    and b* - (fixed torque) interior to their zonotope for generic data.  Returns
+    (x, daqp flag)."""
+    s = d @ A
+    cross = np.abs(s) > rtol * np.linalg.norm(d) * np.linalg.norm(A, axis=0)
+    x = np.where(s > 0, ub, lb).astype(float)
+    x[~cross] = 0.0
+    rest = ~cross
+    if not np.any(rest):
+        return x, 1
+    target = bstar - A[:, cross] @ x[cross]
+    U, S, _ = np.linalg.svd(A[:, rest], full_matrices=False)
+    rank = int(np.sum(S > 1e-10 * max(S[0], 1e-300))) if S.size else 0
+    if rank == 0:
+        x[rest] = np.clip(c[rest], lb[rest], ub[rest])
+        return x, 1
+    Q = U[:, :rank]
+    xr, flag = daqp_retry(w[rest], c[rest], lb[rest], ub[rest], Q.T @ A[:, rest], Q.T @ target)
+    x[rest] = xr
+    return x, flag
 
 
 # ------------------------------------------------------------------ instances
@@ -190,7 +258,7 @@ def random_support_point(rng, A, lb, ub, tries=100):
     """A random unit direction d and the box corner whose image A x is Z's support
     point in that direction (``(d, None)`` if every try hit an unbounded direction)."""
     for _ in range(tries):
-        d = rng.normal(size=2)
+        d = rng.normal(size=A.shape[0])
         d /= np.linalg.norm(d)
         xs = support_point(A, lb, ub, d)
         if xs is not None:
@@ -372,11 +440,307 @@ def test_general_m3_feasible_and_infeasible_flagged():
         xd, flag = daqp_solve(w, c, lb, ub, A, b)
         if flag != 1 or rel_err(res.x, xd) > TOL:
             assert kkt_violation(w, c, lb, ub, A, b, res.x) <= TOL
+    # outside the unit cube: b* = (1, .5, .5), reached by the only x with A x = b*
     res = solve_qp(np.ones(3), np.zeros(3), np.zeros(3), np.ones(3), np.eye(3), [2.0, 0.5, 0.5])
-    assert res.status == QP_MAX_ITER  # m > 2: no infeasibility machinery, but flagged
-    assert np.all(res.x >= 0) and np.all(res.x <= 1)
+    assert res.status == QP_INFEASIBLE_FALLBACK
+    np.testing.assert_allclose(res.x, [1.0, 0.5, 0.5], rtol=0, atol=1e-15)
+    # b* on an edge of the cube's image with a free direction: A = [I, e1 + e2]
+    A = np.hstack([np.eye(3), [[1.0], [1.0], [0.0]]])
+    res = solve_qp(np.ones(4), [0.0, 0.0, 0.0, 0.9], np.zeros(4), np.ones(4), A, [5.0, 5.0, 0.25])
+    assert res.status == QP_INFEASIBLE_FALLBACK
+    np.testing.assert_allclose(res.x, [1.0, 1.0, 0.25, 1.0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(res.torque_achieved, [2.0, 2.0, 0.25], rtol=0, atol=1e-14)
 
 
+# ------------------------------------------------------------------ any number of rows
+def rows_A(rng, m, n, structure):
+    """(m, n) moment-arm-like matrices: 'dense' (generic: every face of Z has a single
+    preimage) or 'pairs' (agonist/antagonist pairs a, -s a as in (14): faces of Z
+    have preimages of positive dimension, so the criterion matters on them)."""
+    scale = 10 ** rng.uniform(0, 2)
+    if structure == "dense":
+        return rng.normal(size=(m, n)) * scale
+    h = (n + 1) // 2
+    B = rng.normal(size=(m, h)) * scale
+    A = np.hstack([B, -B * rng.uniform(0.5, 2.0, h)])[:, :n]
+    return A[:, rng.permutation(n)]
+
+
+def rows_instance(rng, m, kind, structure="dense", inf_frac=0.3):
+    """A random problem with m rows, n in m..3m+6 variables and b by ``kind``:
+
+    'inside'  b = A x0, x0 uniform in the box (ub = +inf replaced by lb + 2 for x0);
+    'active'  the same with targets c outside the box (many bounds active);
+    'near'    a support point of Z pulled inside by 1e-8 of its size (x0 near a vertex);
+    'face'    b exactly on a face of Z: d is orthogonal to k < m columns (which are
+              put in a common k-dim subspace, three more than k of them, so the
+              face's preimage is not a point), x0 maximizes d.(A x) with those inside;
+    'outside' beyond a support point by 0.1, 1 or 10 times the size of Z.
+    'pairs' use n >= 2 m (full row rank); boxes are finite for 'near' (bounded Z).
+    Returns (w, c, lb, ub, A, b, d) with d the face normal for 'face'/'outside'."""
+    n = int(rng.integers(m if structure == "dense" else 2 * m, 3 * m + 7))
+    if kind == "near":
+        inf_frac = 0.0
+    A = rows_A(rng, m, n, structure)
+    lb, ub = random_box(rng, n, inf_frac)
+    w = rng.uniform(0.2, 5.0, n)
+    c = rng.uniform(-0.5, 2.5, n)
+    ubf = np.where(np.isinf(ub), lb + 2.0, ub)
+    if kind == "active":
+        c = np.where(rng.random(n) < 0.5, lb - rng.uniform(0, 1, n), ubf + rng.uniform(0, 1, n))
+    if kind in ("inside", "active"):
+        return w, c, lb, ub, A, A @ rng.uniform(lb, ubf), None
+    if kind == "face":
+        k = int(rng.integers(0, m))
+        free = rng.choice(n, size=min(k + 3, n) if k else 0, replace=False)
+        d = rng.normal(size=m)
+        if k:
+            V, _ = np.linalg.qr(rng.normal(size=(m, k)))
+            A[:, free] = V @ rng.normal(size=(k, free.size)) * np.abs(A).mean()
+            d -= V @ (V.T @ d)
+        d /= np.linalg.norm(d)
+        s = d @ A
+        s[free] = 0.0
+        if np.any((s > 0) & np.isinf(ub)):
+            return None
+        x0 = np.where(s > 0, ub, lb)
+        x0[free] = rng.uniform(lb[free], ubf[free])
+        return w, c, lb, ub, A, A @ x0, d
+    d, xs = random_support_point(rng, A, lb, ub)
+    if xs is None:
+        return None
+    p = A @ xs
+    if kind == "near":
+        return w, c, lb, ub, A, p + 1e-8 * (A @ ((lb + ubf) / 2) - p), None
+    size = np.linalg.norm(np.abs(A) @ (ubf - lb))
+    return w, c, lb, ub, A, p + d * size * rng.choice([0.1, 1.0, 10.0]), d
+
+
+def daqp_retry(w, c, lb, ub, A, b):
+    """daqp with tight tolerances, then (if it reports failure) with its defaults."""
+    x, flag = daqp_solve(w, c, lb, ub, A, b)
+    if flag == 1:
+        return x, flag
+    m, n = A.shape
+    sense = np.zeros(n + m, dtype=np.int32)
+    sense[n:] = 5
+    x, _, flag, _ = daqp.solve(np.diag(2.0 * w), -2.0 * w * c, np.ascontiguousarray(A),
+                               np.concatenate([np.where(np.isinf(ub), BIG, ub), b]),
+                               np.concatenate([lb, b]), sense)
+    return np.asarray(x), flag
+
+
+def check_against(w, c, lb, ub, A, target, x, ref, flag):
+    """x equals the daqp reference to TOL, or (reference inaccurate) passes the KKT check.
+    Returns (relative error or None, KKT violation or None)."""
+    err = rel_err(x, ref) if flag == 1 else np.inf
+    if err <= TOL:
+        return err, None
+    v = kkt_violation(w, c, lb, ub, A, target, x)
+    assert v <= TOL, (err, v)
+    return None, v
+
+
+def test_rows_1_to_12_feasible_against_daqp():
+    """m = 1..12 rows, b achievable (inside, many bounds active, within 1e-8 of a
+    vertex of Z): status QP_OPTIMAL and x = daqp's to 1e-9 (KKT check when daqp is
+    inaccurate, which must stay rare)."""
+    rng = np.random.default_rng(2024)
+    worst, n_kkt, done = 0.0, 0, 0
+    for m in range(1, 13):
+        for i in range(36):
+            inst = rows_instance(rng, m, ("inside", "active", "near")[i % 3],
+                                 ("dense", "pairs")[(i // 3) % 2], 0.3 if i % 4 else 0.0)
+            if inst is None:
+                continue
+            w, c, lb, ub, A, b, _ = inst
+            res = solve_qp(w, c, lb, ub, A, b)
+            assert res.status == QP_OPTIMAL, (m, i, res.status)
+            assert np.all(res.x >= lb) and np.all(res.x <= ub)
+            err, v = check_against(w, c, lb, ub, A, b, res.x, *daqp_retry(w, c, lb, ub, A, b))
+            worst = max(worst, err or 0.0)
+            n_kkt += v is not None
+            done += 1
+    print(f"\n[rows feasible] instances={done} max rel err vs daqp={worst:.3e} KKT instead={n_kkt}")
+    assert done > 400 and n_kkt < 0.02 * done
+
+
+def test_rows_exactly_on_a_face():
+    """b exactly on a face of Z (dimension 0..m-1) with a face preimage of positive
+    dimension: status QP_OPTIMAL, A x = b, and x = the criterion's minimizer, by daqp
+    on the well-posed problem left after fixing the columns that cross the face
+    (the construction's normal d, see ``face_oracle``)."""
+    rng = np.random.default_rng(77)
+    worst, n_kkt, done = 0.0, 0, 0
+    for m in range(1, 13):
+        for i in range(14):
+            inst = rows_instance(rng, m, "face", ("dense", "pairs")[i % 2], 0.3 if i % 4 == 0 else 0.0)
+            if inst is None:
+                continue
+            w, c, lb, ub, A, b, d = inst
+            res = solve_qp(w, c, lb, ub, A, b)
+            assert res.status == QP_OPTIMAL, (m, i, res.status)
+            assert np.all(res.x >= lb) and np.all(res.x <= ub)
+            assert np.linalg.norm(A @ res.x - b) <= 2e-12 * torque_scale(A, b, lb, ub)
+            err, v = check_against(w, c, lb, ub, A, b, res.x, *face_oracle(w, c, lb, ub, A, b, d))
+            worst = max(worst, err or 0.0)
+            n_kkt += v is not None
+            done += 1
+    print(f"\n[rows on a face] instances={done} max rel err vs face oracle={worst:.3e} KKT instead={n_kkt}")
+    assert done > 120 and n_kkt < 0.05 * done
+
+
+def test_rows_1_to_12_infeasible_fallback():
+    """b far outside Z, m = 1..12: QP_INFEASIBLE_FALLBACK; A x = A x_bvls (scipy's
+    BVLS, unique) to 1e-8 of |b|; A x is the projection of b on Z by its own
+    certificate (``projection_violation``); and x is the criterion's minimizer on
+    A x = b*, by daqp on the problem left after fixing the columns with
+    |d.a_k| > 1e-9 |d||a_k| (d = b - A x_bvls) to their bounds and projecting the
+    rows on the span of the rest (``face_oracle``), with the KKT check as backup.
+    Boxes are finite here (scipy's BVLS needs no stand-in for infinite bounds)."""
+    rng = np.random.default_rng(4242)
+    worst_t, worst_x, n_kkt, done = 0.0, 0.0, 0, 0
+    for m in range(1, 13):
+        for i in range(24):
+            inst = rows_instance(rng, m, "outside", ("pairs", "dense", "pairs")[i % 3], 0.0)
+            if inst is None:
+                continue
+            w, c, lb, ub, A, b, _ = inst
+            if i % 5 == 0:  # criterion (27)
+                w, c = 1.0 / (ub - lb), (lb + ub) / 2
+            res = solve_qp(w, c, lb, ub, A, b)
+            assert res.status == QP_INFEASIBLE_FALLBACK, (m, i, res.status)
+            assert np.all(res.x >= lb) and np.all(res.x <= ub)
+            r = lsq_linear(A, b, bounds=(lb, ub), method="bvls", tol=1e-15)
+            bstar = A @ r.x
+            et = np.linalg.norm(res.torque_achieved - bstar) / np.linalg.norm(b)
+            assert et <= 1e-8, (m, i, et)
+            worst_t = max(worst_t, et)
+            scale = torque_scale(A, b, lb, ub)
+            assert projection_violation(A, b, lb, ub, res.x, scale) <= 1e-12
+            tq = res.torque_achieved
+            err, v = check_against(w, c, lb, ub, A, tq, res.x, *face_oracle(w, c, lb, ub, A, tq, b - bstar))
+            worst_x = max(worst_x, err or 0.0)
+            n_kkt += v is not None
+            done += 1
+    print(f"\n[rows infeasible] instances={done} |A x - A x_bvls|/|b| max={worst_t:.3e} "
+          f"x vs face oracle max rel err={worst_x:.3e} KKT instead={n_kkt}")
+    assert done > 250 and n_kkt < 0.05 * done
+
+
+def test_any_m_path_agrees_with_the_two_row_machinery():
+    """For m = 1 and 2 the exact interval/polygon machinery and the any-m path
+    (BVLS, face normals from the tangent cone) are independent: same status and x
+    on degenerate instances at and near the edge of Z."""
+    rng = np.random.default_rng(99)
+    done = 0
+    for i in range(300):
+        m = 1 + i % 2
+        w, c, lb, ub, A, b = make_degenerate(m, int(rng.integers(1, 8)), int(rng.integers(2**32)),
+                                             STRUCTURES[i % 5], (0.0, 0.3)[i % 2], WHERE[(i // 2) % 5])
+        res = solve_qp(w, c, lb, ub, A, b)
+        x = np.empty(A.shape[1])
+        st_, _ = _qp_solve_general(w, c, lb, ub, np.ascontiguousarray(A), b, x,
+                                   np.zeros(qp_work_size(A.shape[1], m)))
+        assert st_ == res.status, (i, st_, res.status)
+        np.testing.assert_allclose(x, res.x, rtol=TOL, atol=TOL)
+        done += 1
+    assert done == 300
+
+
+@njit(cache=True)
+def _solve_loop(w, c, lb, ub, A, B, X, work, warm):
+    """qp_solve (or qp_solve_warm) over the rows of B inside numba: total iterations,
+    -1 if a status other than optimal / fallback occurs."""
+    total = 0
+    for i in range(B.shape[0]):
+        if warm:
+            st_, it = qp_solve_warm(w, c, lb, ub, A, B[i], X[i], work)
+        else:
+            st_, it = qp_solve(w, c, lb, ub, A, B[i], X[i], work)
+        total += it
+        if st_ != 0 and st_ != 1:
+            return -1
+    return total
+
+
+def test_rows_compiled_layouts_and_warm_start():
+    """qp_solve from numba with A C-contiguous or a strided (non-contiguous) view gives
+    the same x (feasible and fallback b, m = 5); warm starts along a smooth torque
+    path take fewer iterations and agree with cold solves."""
+    rng = np.random.default_rng(8)
+    m, n = 5, 17
+    A = rows_A(rng, m, n, "pairs")
+    lb, ub = random_box(rng, n, 0.0)
+    w, c = 1.0 / (ub - lb), (lb + ub) / 2
+    x0 = rng.uniform(lb, ub)
+    B = np.array([A @ x0 * (1 + 0.01 * t) for t in range(20)] + [A @ x0 * 3.0, -A @ x0 * 5.0])
+    big = np.zeros((m, 3 * n))
+    big[:, ::3] = A
+    outs = []
+    for Av in (A, big[:, ::3]):
+        X = np.empty((B.shape[0], n))
+        work = np.zeros(qp_work_size(n, m))
+        assert _solve_loop(w, c, lb, ub, Av, B, X, work, False) >= 0
+        outs.append(X)
+    for X in outs[1:]:
+        np.testing.assert_array_equal(X, outs[0])
+    for i, b in enumerate(B):
+        ref = solve_qp(w, c, lb, ub, A, b)
+        assert ref.status == (QP_OPTIMAL if i < 20 else QP_INFEASIBLE_FALLBACK)
+        np.testing.assert_array_equal(outs[0][i], ref.x)
+    Xw = np.empty((20, n))
+    work = np.zeros(qp_work_size(n, m))
+    it_cold = _solve_loop(w, c, lb, ub, A, B[:20], Xw, work, False)
+    it_warm = _solve_loop(w, c, lb, ub, A, B[:20], Xw, work, True)
+    assert 0 <= it_warm < it_cold
+    assert rel_err(Xw, outs[0][:20]) <= 1e-12
+
+
+def test_rows_fallback_allocates_nothing():
+    """The any-m fallback (BVLS, face steps, Newton on reduced rows) allocates
+    nothing: NRT allocation counts of a compiled loop do not grow with the number
+    of solves (numba's NRT statistics need a fresh interpreter)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent("""
+        import numpy as np
+        from numba import njit
+        from numba.core.runtime import rtsys
+        from nmsim.control.force_sharing.qp import qp_solve, qp_work_size
+
+        @njit
+        def loop(w, c, lb, ub, A, b, x, work, K):
+            s = 0
+            for _ in range(K):
+                st, it = qp_solve(w, c, lb, ub, A, b, x, work)
+                s += st
+            return s
+
+        rng = np.random.default_rng(0)
+        m, n = 6, 15
+        A = rng.normal(size=(m, 2 * n))[:, ::2]
+        lb, ub, w, c = np.zeros(n), np.ones(n), np.ones(n), np.full(n, 0.3)
+        x, work = np.empty(n), np.zeros(qp_work_size(n, m))
+        counts = []
+        for b in (A @ rng.uniform(0, 1, n), A @ rng.uniform(0, 1, n) * 5):
+            loop(w, c, lb, ub, A, b, x, work, 1)
+            for K in (1, 50):
+                s0 = rtsys.get_allocation_stats()
+                status = loop(w, c, lb, ub, A, b, x, work, K)
+                s1 = rtsys.get_allocation_stats()
+                counts.append((status // K, s1.alloc - s0.alloc))
+        print(counts)
+    """)
+    env = dict(__import__("os").environ, NUMBA_NRT_STATS="1")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    counts = eval(out.stdout.strip().splitlines()[-1])
+    assert [s for s, _ in counts] == [QP_OPTIMAL, QP_OPTIMAL, QP_INFEASIBLE_FALLBACK, QP_INFEASIBLE_FALLBACK]
+    # only the arguments' boxing allocates, the same for 1 and 50 solves
+    assert counts[0][1] == counts[1][1] and counts[2][1] == counts[3][1], counts
 def test_bad_input_status_and_errors():
     A = np.array([[1.0, -1.0]])
     good = dict(w=[1.0, 1.0], c=[0.0, 0.0], lb=[0.0, 0.0], ub=[1.0, np.inf], A=A, b=[0.5])
@@ -517,3 +881,49 @@ def test_property_paper_criteria(seed, crit):
     assert res.status in (QP_OPTIMAL, QP_INFEASIBLE_FALLBACK)
     target = b if res.status == QP_OPTIMAL else res.torque_achieved
     assert kkt_violation(w, c, lb, ub, A, target, res.x) <= TOL
+
+
+@st.composite
+def degenerate_problems_any_m(draw):
+    m = draw(st.integers(1, 12))
+    return make_degenerate(
+        m, draw(st.integers(1, 3 * m + 6)), draw(st.integers(0, 2**32 - 1)),
+        draw(st.sampled_from(STRUCTURES)), draw(st.sampled_from([0.0, 0.3, 1.0])),
+        draw(st.sampled_from(WHERE)),
+    )
+
+
+@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(degenerate_problems_any_m())
+def test_property_any_m_status_box_residual(prob):
+    """m = 1..12 with degenerate A (zero, parallel, rank-1 columns, fixed variables,
+    infinite bounds) and b inside, on, 1e-8 inside/outside the edge of Z, or far
+    outside.  Never raises and never QP_MAX_ITER; x in the box; the status agrees
+    with the distance from b to Z: QP_OPTIMAL certifies itself (A x = b, x in the
+    box) and passes the KKT check; QP_INFEASIBLE_FALLBACK has A x certified as the
+    projection of b on Z (with infinite bounds replaced by the documented 1e6 stand-in),
+    no farther from b than scipy's BVLS, b at least 1e-13 of the torque scale away,
+    and x passes the KKT check on A x = b*."""
+    w, c, lb, ub, A, b = prob
+    res = solve_qp(w, c, lb, ub, A, b)
+    assert res.status in (QP_OPTIMAL, QP_INFEASIBLE_FALLBACK), res.status
+    assert np.all(np.isfinite(res.x)) and np.all(res.x >= lb) and np.all(res.x <= ub)
+    scale = torque_scale(A, b, lb, ub)
+    ours = np.linalg.norm(res.torque_achieved - b)
+    if res.status == QP_OPTIMAL:
+        # the documented residual floor: 1e-10 of |b| + sum_k |a_k| |x_k|
+        assert ours <= 1e-10 * (scale + np.linalg.norm(A, axis=0) @ np.abs(res.x))
+        assert kkt_violation(w, c, lb, ub, A, b, res.x) <= TOL
+        return
+    # an infinite bound reached at the documented stand-in counts as a bound
+    lbc = np.where(np.isinf(lb) & (res.x <= np.minimum(ub, 0.0) - INF_CAP), res.x, lb)
+    ubc = np.where(np.isinf(ub) & (res.x >= np.maximum(lb, 0.0) + INF_CAP), res.x, ub)
+    assert projection_violation(A, b, lbc, ubc, res.x, scale) <= 1e-11
+    # scipy's BVLS, with true and with capped bounds; its own roundoff grows with
+    # |x| (up to the 1e6 stand-in, where it can exploit roundoff-thin slivers of Z)
+    refs = [closest_residual(A, b, lb, ub, cap=cap) for cap in (False, True)]
+    ref, xref = min(((d, x) for d, x in refs if np.isfinite(d)), key=lambda t: t[0])
+    slack = 1e-12 * (scale + np.linalg.norm(A, axis=0) @ np.abs(xref))
+    assert ours <= ref + TOL * ref + slack, (ours, ref)
+    assert ours > 1e-13 * scale
+    assert kkt_violation(w, c, lb, ub, A, res.torque_achieved, res.x) <= TOL

@@ -41,27 +41,47 @@ roundoff: ``|F_j| <= 1e-13 (|b_j| + sum_k |A_jk x_k|)`` for every row ``j``
 the scale that includes ``|A^T lambda|/(2w)`` of the free variables and
 ``<= 1e-10 (|b_j| + sum_k |A_jk x_k|)``).
 If ``lambda`` grows so large that ``c + A^T lambda/(2w)`` loses 8 digits, or the
-iteration does not converge, ``b`` is on the edge of ``Z`` to roundoff and (for
-m = 2) the edge solution below is used instead: status ``QP_OPTIMAL`` when ``b``
-is within the feasibility tolerance of it, else ``QP_INFEASIBLE_FALLBACK``
-(possible only within 1e-12 of a sharp vertex of ``Z``).
-Typical iteration counts are 1-4 for the paper's problem.  The Newton solve
-supports any small ``m``; the infeasibility machinery below needs ``m <= 2``.
+iteration does not converge, ``b`` is on the edge of ``Z`` to roundoff (or
+outside ``Z``) and the exact machinery below takes over: for m <= 2 the edge
+solution, for m > 2 the BVLS projection and the face steps.  Status
+``QP_OPTIMAL`` when ``b`` is within the feasibility tolerance of ``Z``, else
+``QP_INFEASIBLE_FALLBACK``.  For m > 2 a Newton solve that converged only on the
+looser floor (``lambda`` large: ``b`` within roundoff of the edge of ``Z``) is
+handed to the face steps too, whose answer is exact there (the Newton iterate is
+kept if they fail).  Typical iteration counts are 1-4 for the paper's problem.
 
-Feasibility (exact, ``m <= 2``)
--------------------------------
+Feasibility (exact)
+-------------------
 The Newton solve runs first: a converged iterate is a box-feasible ``x`` with
 ``A x = b`` to the residual tolerance above, which certifies feasibility, so the
-test below runs only when the Newton solve fails (it is then what tells an
+tests below run only when the Newton solve fails (they are then what tells an
 infeasible ``b`` from one on the edge of ``Z``).
-The achievable torques ``Z = {A x : lb <= x <= ub}`` form an interval (m = 1)
-or a zonotope, i.e. a convex polygon (m = 2).  ``b`` is feasible iff for every
-facet normal ``d`` (unit vector perpendicular to a column ``a_k``, both signs)
-``d.b <= h(d) = sum_k max(d.a_k lb_k, d.a_k ub_k)``, with tolerance
-``_FEAS_RTOL = 1e-12`` times ``|b|_1 + sum_k |a_k| max|finite bound_k|``.  ``h(d) = +inf``
-when some ``k`` has ``d.a_k > 0`` and ``ub_k = +inf`` (or ``d.a_k < 0`` and
-``lb_k = -inf``).  The directions ``+-a_k0/|a_k0|`` of the longest column are
-tested too, which makes the test exact for a rank-1 ``A`` (segment ``Z``).
+
+*m <= 2.*  The achievable torques ``Z = {A x : lb <= x <= ub}`` form an
+interval (m = 1) or a zonotope, i.e. a convex polygon (m = 2).  ``b`` is
+feasible iff for every facet normal ``d`` (unit vector perpendicular to a column
+``a_k``, both signs) ``d.b <= h(d) = sum_k max(d.a_k lb_k, d.a_k ub_k)``, with
+tolerance ``_FEAS_RTOL = 1e-12`` times ``|b|_1 + sum_k |a_k| max|finite bound_k|``.
+``h(d) = +inf`` when some ``k`` has ``d.a_k > 0`` and ``ub_k = +inf`` (or
+``d.a_k < 0`` and ``lb_k = -inf``).  The directions ``+-a_k0/|a_k0|`` of the
+longest column are tested too, which makes the test exact for a rank-1 ``A``
+(segment ``Z``).
+
+*Any m (used for m > 2).*  ``b* = A x_ls`` with ``x_ls`` minimizing
+``|A x - b|_2`` over the box, by bounded-variable least squares (the active-set
+method of Stark & Parker 1995, ``_bvls``): the free variables solve their
+least-squares problem by Gram-Schmidt QR (twice, so the residual is orthogonal
+to roundoff), the others sit at a bound with a gradient of the right sign.  A
+variable is freed only when its gradient exceeds ``_BVLS_GTOL = 1e-15`` of its
+roundoff scale ``sum_j |a_jk| (|b_j| + sum_i |A_ji x_i|)``, and one whose
+least-squares value would leave the box on its own side is put back, so
+roundoff cannot cycle it.  ``b*`` is unique even when ``x_ls`` is not.  For this
+construction only, an infinite bound is replaced by ``max(lb, 0) + _INF_CAP``
+(``min(ub, 0) - _INF_CAP``), ``_INF_CAP = 1e6`` normalized force, so a torque
+that would need more than about 1e6 fo is not reproduced.  ``x_ls`` within
+``_SNAP_RTOL (1 + |bound|)`` of a bound is put on it.  ``b`` is feasible iff
+``|b - b*|_2 <= _FEAS_RTOL * scale``, ``scale = |b|_1 + sum_k |a_k|
+max(|finite lb_k|, |finite ub_k|, |x_ls_k|)`` (N m).
 
 Infeasible fallback (never raise, never a silent wrong answer)
 --------------------------------------------------------------
@@ -71,22 +91,60 @@ cannot produce ``Gamma_d``), the solver returns status
 
 1. computes ``b*``, the achievable torque closest to ``b`` in the Euclidean
    norm (N m): the projection of ``b`` on ``Z``.  For m = 2 it is the nearest
-   point over the polygon's edges; an infinite bound is replaced by
-   ``+-_INF_CAP = 1e6`` (normalized units) *for this construction only*, so a
-   torque that would need more than 1e6 fo is not reproduced;
+   point over the polygon's edges; for m > 2 the BVLS point above.  An infinite
+   bound is replaced by a finite stand-in (``+-_INF_CAP`` for m = 2, as above
+   for m > 2) *for this construction only*;
 2. solves the criterion restricted to ``A x = b*``.  On the boundary the
-   multipliers diverge, so this is done directly: with ``d`` the outward normal
-   of the edge that contains ``b*`` (``(b - b*)/|b - b*|`` when ``b*`` is
-   inside that edge), variables with ``d.a_i > eps`` go to ``ub_i``, those with
-   ``d.a_i < -eps`` go to ``lb_i`` (``eps = 1e-13 |a_i|``), and the remaining
-   columns (parallel to the edge, including zero columns) solve the 1-row QP
-   along the edge direction with the same Newton routine (m = 1).  For m = 1
-   the interval end is taken: ``a_i > 0`` to the bound on the side of ``b``,
-   zero columns to ``clip(c_i)``.
+   multipliers diverge, so this is done directly.
+
+   *m <= 2.*  With ``d`` the outward normal of the edge that contains ``b*``
+   (``(b - b*)/|b - b*|`` when ``b*`` is inside that edge), variables with
+   ``d.a_i > eps`` go to ``ub_i``, those with ``d.a_i < -eps`` go to ``lb_i``
+   (``eps = 1e-13 |a_i|``), and the remaining columns (parallel to the edge,
+   including zero columns) solve the 1-row QP along the edge direction with the
+   same Newton routine (m = 1).  For m = 1 the interval end is taken: ``a_i > 0``
+   to the bound on the side of ``b``, zero columns to ``clip(c_i)``.
+
+   *m > 2*, face by face (``_face_solve``; the same steps give the exact
+   optimum when a feasible ``b`` lies on the edge of ``Z``, with ``b*`` = ``b``):
+
+   a. *A normal at b* (``_find_normal``).*  ``Z - b* = A(box - x_ls)``, so the
+      tangent cone of ``Z`` at ``b*`` is the image of the box's tangent cone at
+      ``x_ls``: ``T = {A y : y_k >= 0 where x_ls_k = lb_k, y_k <= 0 where
+      x_ls_k = ub_k, y_k free otherwise}``.  With ``v = b* - A x_c`` for a point
+      ``x_c`` inside the box, ``d = v - proj_T(v)`` lies in the normal cone of
+      ``Z`` at ``b*`` and vanishes iff ``b*`` is in the relative interior of ``Z``
+      (the ray from an interior point leaves ``Z`` at ``b*`` iff ``b*`` is on its
+      boundary).  ``proj_T(v)`` is a sign-constrained least-squares problem: the
+      span of the free columns is projected out, then BVLS with bounds
+      ``[0, Y]`` / ``[-Y, 0]``.  No small parameter: ``d`` is exact to roundoff.
+   b. *The face.*  Every feasible ``x`` maximizes ``d.(A x)`` over the box, so
+      the variables with ``d.a_k > _FACE_RTOL |d||a_k|`` sit at ``ub_k``, those
+      with ``d.a_k < -_FACE_RTOL |d||a_k|`` at ``lb_k`` (where ``x_ls`` has them).
+      Their torque moves to the right-hand side; the other columns lie in the
+      face: their ``d``-component is dropped and the rows are replaced by an
+      orthonormal basis of their span (Gram-Schmidt with column pivoting, rank
+      tolerance ``_RANK_RTOL``, entries at roundoff set to zero), so the number
+      of rows drops by at least one.  Exactly parallel, zero and rank-deficient
+      columns need no special case.
+   c. *The reduced QP.*  The Newton solve on the new rows.  If it diverges again
+      or converges only on the loose floor or with a huge multiplier (``b*`` on
+      the edge of the face too, to roundoff), repeat from (a) with the same
+      ``x_ls``, which stays feasible: at most m levels.  When no normal is left
+      (the target is in the relative interior) and the Newton solve still fails
+      (close to, not on, the edge), a primal active-set method started from
+      ``x_ls`` finishes (``_primal_as``): its working set keeps the free columns
+      of full row rank, so its multipliers are unique, and it ends after finitely
+      many steps.
+
+   The answer is checked on the original rows: ``QP_OPTIMAL`` needs
+   ``|b - b*| <= tol`` and ``|A x - b| <= tol_x``, ``QP_INFEASIBLE_FALLBACK``
+   needs ``|A x - b*| <= tol_x`` (``tol = _FEAS_RTOL * scale``,
+   ``tol_x = 2 (tol + _FEAS_RTOL sum_k |a_k| |x_k|)``); otherwise the
+   status is ``QP_MAX_ITER`` with ``x`` the Newton iterate (feasible ``b``) or
+   ``x_ls`` (infeasible ``b``).
 
 ``x`` is in the box and ``A x = b*`` (reported as ``torque_achieved``).
-For ``m > 2`` there is no feasibility test; an infeasible ``b`` shows as
-``QP_MAX_ITER`` (dual unbounded), never as ``QP_OPTIMAL``.
 
 Compiled interface
 ------------------
@@ -94,8 +152,8 @@ Compiled interface
 numba ``@njit(cache=True)`` function that allocates nothing: ``work`` is a
 float64 1-D array of at least ``qp_work_size(n, m)`` entries, ``A`` is any
 float64 2-D array (copied into ``work``).  On return ``work[:m]`` holds the
-multipliers ``lambda`` of a ``QP_OPTIMAL`` solve;
-``qp_solve_warm`` starts from them (useful at 1 kHz, where consecutive
+multipliers ``lambda`` of a ``QP_OPTIMAL`` Newton solve (zero after an m > 2
+fallback, whose multipliers diverge); ``qp_solve_warm`` starts from them (useful at 1 kHz, where consecutive
 problems are close).  ``solve_qp`` is the validating Python wrapper.
 """
 
@@ -124,7 +182,7 @@ QP_OPTIMAL = 0
 QP_INFEASIBLE_FALLBACK = 1
 """``b`` outside the achievable set: closest achievable torque ``b*``, then the criterion on ``A x = b*``."""
 QP_MAX_ITER = 2
-"""Iteration limit hit (or dual unbounded for m > 2): last iterate returned, inside the box, flagged."""
+"""Iteration limit hit (or a fallback step failed): last iterate returned, inside the box, flagged."""
 QP_BAD_INPUT = 3
 """NaN/inf in w, c, b or A, w <= 0, NaN or lb > ub, or inconsistent shapes: x filled with NaN."""
 
@@ -159,6 +217,16 @@ _FLAT_RTOL = 1e-14
 """In the line search a dual slope phi' below this fraction of its terms is zero."""
 _INF_CAP = 1e6
 """Finite stand-in (normalized force) for an infinite bound, only to project b on Z."""
+_RANK_RTOL = 1e-12
+"""A column whose part outside the span of others is below this fraction of the longest is dependent."""
+_SNAP_RTOL = 1e-13
+"""A BVLS variable this close (normalized force, relative to 1 + |bound|) to a bound is on it."""
+_ZERO_RTOL = 1e-14
+"""After a change of basis, entries below this fraction of their column's norm are roundoff: set to 0."""
+_FACE_RTOL = 1e-10
+"""Face step: |d.a_k| <= _FACE_RTOL |d||a_k| puts column k in the face of normal d."""
+_BVLS_GTOL = 1e-15
+"""BVLS frees a variable only if its gradient a_k.(t - A x) exceeds this fraction of sum_j |a_jk| (roundoff scale of row j)."""
 
 # core return codes (internal)
 _C_CONV = 0
@@ -169,7 +237,7 @@ _C_MAXIT = 2
 @njit(cache=True)
 def qp_work_size(n, m):
     """Length of the float64 workspace for ``n`` variables and ``m`` rows (njit and Python)."""
-    return 9 * n + m * n + 2 * m * m + 3 * m + 2
+    return 19 * n + 3 * m * n + 5 * m * m + 8 * m + 2
 
 
 # --------------------------------------------------------------------------- core
@@ -624,9 +692,916 @@ def _fallback2(w, c, lb, ub, Af, n, b, x, sublb, subub, srow, beta, lam1, ws, ma
     return _solve_1row(w, c, sublb, subub, srow, n, beta, x, lam1, ws, maxit, False)
 
 
+# --------------------------------------------------------------- any-m pieces
+@njit(cache=True, error_model="numpy", inline="always")
+def _cap_lo(lo, hi):
+    """Finite stand-in for the lower bound (normalized force), used only to project b on Z."""
+    if lo > -np.inf:
+        return lo
+    if hi < np.inf:
+        return min(hi, 0.0) - _INF_CAP
+    return -_INF_CAP
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _cap_hi(lo, hi):
+    """Finite stand-in for the upper bound (normalized force), used only to project b on Z."""
+    if hi < np.inf:
+        return hi
+    if lo > -np.inf:
+        return max(lo, 0.0) + _INF_CAP
+    return _INF_CAP
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _col_norm(G, r, n, k):
+    s = 0.0
+    for j in range(r):
+        v = G[j * n + k]
+        s += v * v
+    return np.sqrt(s)
+
+
+@njit(cache=True, error_model="numpy")
+def _qr_free(G, r, n, fidx, nf, Qf, Rf, ld):
+    """Gram-Schmidt (twice) QR of the free columns ``G[:, fidx[:nf]]``: ``Qf[i*ld:]``
+    orthonormal, ``Rf`` upper triangular (row stride ld).  Returns the position of
+    the first column whose part outside the previous ones is below _RANK_RTOL of
+    its norm (linearly dependent), else -1."""
+    for i in range(nf):
+        k = int(fidx[i])
+        qi = i * ld
+        nk2 = 0.0
+        for j in range(r):
+            v = G[j * n + k]
+            Qf[qi + j] = v
+            nk2 += v * v
+        for l2 in range(i):
+            Rf[l2 * ld + i] = 0.0
+        for _ in range(2):
+            for l2 in range(i):
+                ql = l2 * ld
+                p = 0.0
+                for j in range(r):
+                    p += Qf[ql + j] * Qf[qi + j]
+                Rf[l2 * ld + i] += p
+                for j in range(r):
+                    Qf[qi + j] -= p * Qf[ql + j]
+        nv = 0.0
+        for j in range(r):
+            nv += Qf[qi + j] * Qf[qi + j]
+        nv = np.sqrt(nv)
+        if not (nv > _RANK_RTOL * np.sqrt(nk2)):
+            return i
+        Rf[i * ld + i] = nv
+        for j in range(r):
+            Qf[qi + j] /= nv
+    return -1
+
+
+@njit(cache=True, error_model="numpy")
+def _bvls(G, r, n, t, lo, hi, x, st, rej, fidx, z, res, Qf, Rf, ld, maxit):
+    """Bounded-variable least squares: x minimizing |G x - t|_2 over lo <= x <= hi.
+
+    Active-set method of Stark & Parker (1995), exact to roundoff: the free
+    variables solve their least-squares problem by Gram-Schmidt QR, the others
+    sit at a bound with a gradient of the right sign.  ``G`` is (r, n), row
+    stride n, flat; lo, hi finite, ``lo == hi`` marks a fixed variable.  The
+    image ``G x`` is unique even when x is not.  Returns (converged, iterations).
+    """
+    for k in range(n):
+        rej[k] = 0.0
+        if lo[k] == hi[k]:
+            st[k] = 2.0
+            x[k] = lo[k]
+        elif abs(lo[k]) <= abs(hi[k]):
+            st[k] = -1.0
+            x[k] = lo[k]
+        else:
+            st[k] = 1.0
+            x[k] = hi[k]
+    nf = 0
+    it = 0
+    while it < maxit:
+        it += 1
+        for j in range(r):
+            v = t[j]
+            rs = abs(v)  # roundoff scale of res[j] (kept in Rf until the QR)
+            for k in range(n):
+                a = G[j * n + k] * x[k]
+                v -= a
+                rs += abs(a)
+            res[j] = v
+            Rf[j] = rs
+        # the bound variable whose gradient most wants it to move (per unit column)
+        kb = -1
+        best = 0.0
+        for k in range(n):
+            s = st[k]
+            if s == 0.0 or s == 2.0 or rej[k] != 0.0:
+                continue
+            gk = 0.0
+            noise = 0.0
+            for j in range(r):
+                gjk = G[j * n + k]
+                gk += gjk * res[j]
+                noise += abs(gjk) * Rf[j]
+            nk = _col_norm(G, r, n, k)
+            v = gk if s < 0.0 else -gk
+            if v > _BVLS_GTOL * noise and v > best * nk:
+                best = v / nk
+                kb = k
+        if kb < 0:
+            return True, it
+        if nf >= r:  # the free columns already span the rows: roundoff, not a descent
+            rej[kb] = 1.0
+            continue
+        prev = st[kb]
+        st[kb] = 0.0
+        fidx[nf] = kb
+        nf += 1
+        first = True
+        while nf > 0:
+            # right-hand side of the free least-squares problem
+            for j in range(r):
+                v = t[j]
+                for k in range(n):
+                    if st[k] != 0.0:
+                        v -= G[j * n + k] * x[k]
+                res[j] = v
+            dep = _qr_free(G, r, n, fidx, nf, Qf, Rf, ld)
+            if dep >= 0:  # dependent column: back to its bound, not retried this round
+                k = int(fidx[dep])
+                for i in range(dep, nf - 1):
+                    fidx[i] = fidx[i + 1]
+                nf -= 1
+                if k == kb and first:
+                    st[k] = prev
+                elif x[k] - lo[k] <= hi[k] - x[k]:
+                    st[k] = -1.0
+                    x[k] = lo[k]
+                else:
+                    st[k] = 1.0
+                    x[k] = hi[k]
+                rej[k] = 1.0
+                if first:
+                    break
+                continue
+            # z = R^-1 Q^T rhs (modified Gram-Schmidt on the right-hand side)
+            for i in range(nf):
+                qi = i * ld
+                p = 0.0
+                for j in range(r):
+                    p += Qf[qi + j] * res[j]
+                z[i] = p
+                for j in range(r):
+                    res[j] -= p * Qf[qi + j]
+            for i in range(nf - 1, -1, -1):
+                v = z[i]
+                for l2 in range(i + 1, nf):
+                    v -= Rf[i * ld + l2] * z[l2]
+                z[i] = v / Rf[i * ld + i]
+            if first:
+                first = False
+                # roundoff guard: the freed variable must leave its bound inwards
+                zk = z[nf - 1]
+                if (prev < 0.0 and not (zk > lo[kb])) or (prev > 0.0 and not (zk < hi[kb])):
+                    nf -= 1
+                    st[kb] = prev
+                    rej[kb] = 1.0
+                    break
+            alpha = 1.0
+            ia = -1
+            for i in range(nf):
+                k = int(fidx[i])
+                zi = z[i]
+                if zi < lo[k]:
+                    a = (x[k] - lo[k]) / (x[k] - zi)
+                elif zi > hi[k]:
+                    a = (hi[k] - x[k]) / (zi - x[k])
+                else:
+                    continue
+                if a < alpha or ia < 0:
+                    alpha = a
+                    ia = i
+            if ia < 0:  # interior least-squares point: accept, forget rejections
+                for i in range(nf):
+                    x[int(fidx[i])] = z[i]
+                for k in range(n):
+                    rej[k] = 0.0
+                break
+            # partial step to the first bound hit; variables on it leave the free set
+            nn = 0
+            for i in range(nf):
+                k = int(fidx[i])
+                zi = z[i]
+                xk = x[k] + alpha * (zi - x[k])
+                to = 0
+                if i == ia:
+                    to = -1 if zi < lo[k] else 1
+                elif zi < lo[k] and xk <= lo[k]:
+                    to = -1
+                elif zi > hi[k] and xk >= hi[k]:
+                    to = 1
+                if to < 0:
+                    x[k] = lo[k]
+                    st[k] = -1.0
+                elif to > 0:
+                    x[k] = hi[k]
+                    st[k] = 1.0
+                else:
+                    x[k] = min(max(xk, lo[k]), hi[k])
+                    fidx[nn] = k
+                    nn += 1
+            nf = nn
+    return False, it
+
+
+@njit(cache=True, error_model="numpy")
+def _reduce_basis(G, r, n, g, d, use_d, Gs, Qb, ld, tmp):
+    """New coordinates for the columns of ``G`` (r rows): an orthonormal basis Q
+    of their span (projected on ``d``-perp when ``use_d``), by Gram-Schmidt with
+    column pivoting and rank detection (_RANK_RTOL of the longest column).
+    Overwrites ``G <- Q^T G`` (r2 rows, row stride n) and ``g <- Q^T g``; Q is
+    kept in ``Qb`` (vector i at ``Qb[i*ld:]``).  Returns r2."""
+    dn = 0.0
+    if use_d:
+        for j in range(r):
+            dn += d[j] * d[j]
+        dn = np.sqrt(dn)
+        if not (dn > 0.0):
+            use_d = False
+    cmax = 0.0
+    for k in range(n):
+        s = 0.0
+        if use_d:
+            for j in range(r):
+                s += d[j] * G[j * n + k]
+            s /= dn * dn
+        nk2 = 0.0
+        for j in range(r):
+            v = G[j * n + k]
+            if use_d:
+                v -= s * d[j]
+            Gs[j * n + k] = v
+            nk2 += v * v
+        cmax = max(cmax, np.sqrt(nk2))
+    r2 = 0
+    for _ in range(r):
+        kb = -1
+        best = 0.0
+        for k in range(n):
+            nk = _col_norm(Gs, r, n, k)
+            if nk > best:
+                best = nk
+                kb = k
+        if kb < 0 or not (best > _RANK_RTOL * cmax):
+            break
+        qi = r2 * ld
+        for j in range(r):
+            Qb[qi + j] = Gs[j * n + kb] / best
+        nq = 1.0
+        for _ in range(2):  # re-orthogonalize against the previous vectors
+            for l2 in range(r2):
+                p = 0.0
+                for j in range(r):
+                    p += Qb[l2 * ld + j] * Qb[qi + j]
+                for j in range(r):
+                    Qb[qi + j] -= p * Qb[l2 * ld + j]
+            nq = 0.0
+            for j in range(r):
+                nq += Qb[qi + j] * Qb[qi + j]
+            nq = np.sqrt(nq)
+            if not (nq > 0.5):  # the column was already in the span (cannot happen twice)
+                break
+            for j in range(r):
+                Qb[qi + j] /= nq
+        if not (nq > 0.5):
+            break
+        for k in range(n):
+            p = 0.0
+            for j in range(r):
+                p += Qb[qi + j] * Gs[j * n + k]
+            for j in range(r):
+                Gs[j * n + k] -= p * Qb[qi + j]
+        r2 += 1
+    for i in range(r2):
+        for k in range(n):
+            p = 0.0
+            for j in range(r):
+                p += Qb[i * ld + j] * G[j * n + k]
+            Gs[i * n + k] = p
+    # entries at roundoff of their column become exact zeros: a multiplier that
+    # diverges on a row (g on the edge there) must not multiply noise
+    for k in range(n):
+        tiny = _ZERO_RTOL * _col_norm(G, r, n, k)
+        for i in range(r2):
+            v = Gs[i * n + k]
+            G[i * n + k] = v if abs(v) > tiny else 0.0
+    _apply_qt(Qb, ld, r, r2, g, tmp)
+    return r2
+
+
+@njit(cache=True, error_model="numpy")
+def _apply_qt(Qb, ld, r, r2, v, tmp):
+    """v[:r2] <- Q^T v[:r] for the basis of _reduce_basis."""
+    for i in range(r2):
+        p = 0.0
+        for j in range(r):
+            p += Qb[i * ld + j] * v[j]
+        tmp[i] = p
+    for i in range(r2):
+        v[i] = tmp[i]
+
+
+@njit(cache=True, error_model="numpy")
+def _check_normal(G, r, n, g, d, clo, chi, tolv):
+    """Sanity check of an outward normal ``d`` of Z = G(box) at g that fixes a column.
+
+    With the columns split as in the face step (|d.a_k| > _FACE_RTOL |d||a_k|
+    fixed at the bound maximizing d.a_k x_k, the rest in the face), g must lie on
+    the supporting hyperplane: |h(d) - d.g| <= tolv |d|."""
+    dn = 0.0
+    dg = 0.0
+    for j in range(r):
+        dn += d[j] * d[j]
+        dg += d[j] * g[j]
+    dn = np.sqrt(dn)
+    if not (dn > 0.0):
+        return False
+    h = 0.0
+    anyfix = False
+    for k in range(n):
+        if clo[k] == chi[k]:
+            continue
+        s = 0.0
+        for j in range(r):
+            s += d[j] * G[j * n + k]
+        if abs(s) > _FACE_RTOL * dn * _col_norm(G, r, n, k):
+            anyfix = True
+            h += max(s * clo[k], s * chi[k])
+    return anyfix and abs(h - dg) <= tolv * dn
+
+
+@njit(cache=True, error_model="numpy")
+def _newton_exact(w, c, G, r, n, g, x, lam, clo, chi):
+    """Accept a converged Newton solve of a face level only if its residual passes
+    the strict test and no |a_k.lambda|/(2 w_k) exceeds _BLOWUP (1 + |c_k| + |x_k|):
+    a loose or huge-multiplier convergence means the target is on (or within
+    roundoff of) the edge of Z there, where the face step or the primal
+    active-set method is exact."""
+    if not _res_strict(G, r, n, g, x):
+        return False
+    for k in range(n):
+        if clo[k] == chi[k]:
+            continue
+        e = 0.0
+        for j in range(r):
+            e += abs(G[j * n + k] * lam[j])
+        if e / (2.0 * w[k]) > _BLOWUP * (1.0 + abs(c[k]) + abs(x[k])):
+            return False
+    return True
+
+
+# outcomes of _find_normal
+_N_FOUND = 0
+_N_INTERIOR = 1
+_N_FAILED = 2
+
+
+@njit(cache=True, error_model="numpy")
+def _find_normal(lb, ub, clo, chi, G, r, n, g, xf, d, tolv, y, lo2, hi2, Gs, bst, rej, fidx, zb, res, Qf, Rf, ld):
+    """Outward normal ``d`` of Z = G(box) at g = G xf, or the news that g is interior.
+
+    The tangent cone of Z at g is the image of the box's tangent cone at *any*
+    feasible xf (Z - g = G(box - xf)):  T = {G y : y_k >= 0 where xf_k is at its
+    lower bound, y_k <= 0 at its upper bound, y_k free inside}.  With v = g - g_c
+    for an interior point g_c = G x_c, d = v - proj_T(v) is in the normal cone
+    at g, and it is zero iff g is in the relative interior of Z (a ray from an
+    interior point leaves Z at g iff g is on its boundary).  proj_T(v) is a
+    sign-constrained least-squares problem: the free columns' span S is
+    projected out (Gram-Schmidt), then BVLS on the rest with bounds [0, Y] or
+    [-Y, 0] (Y = _INF_CAP |v| / |a_k|).  No small parameter: d is exact to
+    roundoff relative to |v|.  Returns (outcome, BVLS iterations): _N_FOUND,
+    _N_INTERIOR (|d| <= _RANK_RTOL |v|) or _N_FAILED (BVLS did not converge)."""
+    # v = g - g_c, x_c inside the box
+    for j in range(r):
+        d[j] = g[j]
+    for k in range(n):
+        if clo[k] == chi[k]:
+            continue
+        if lb[k] > -np.inf and ub[k] < np.inf:
+            xc = 0.5 * (lb[k] + ub[k])
+        elif lb[k] > -np.inf:
+            xc = lb[k] + 1.0
+        elif ub[k] < np.inf:
+            xc = ub[k] - 1.0
+        else:
+            xc = 0.0
+        for j in range(r):
+            d[j] -= G[j * n + k] * xc
+    vn = 0.0
+    for j in range(r):
+        vn += d[j] * d[j]
+    vn = np.sqrt(vn)
+    if not (vn > 0.0):
+        return _N_INTERIOR, 0
+    # orthonormal basis (Qf) of the span S of the columns free in xf
+    ns = 0
+    for k in range(n):
+        if clo[k] == chi[k] or not (clo[k] < xf[k] and xf[k] < chi[k]):
+            continue
+        qi = ns * ld
+        if ns >= r:
+            break
+        nk = _col_norm(G, r, n, k)
+        for j in range(r):
+            Qf[qi + j] = G[j * n + k]
+        for _ in range(2):
+            for l2 in range(ns):
+                p = 0.0
+                for j in range(r):
+                    p += Qf[l2 * ld + j] * Qf[qi + j]
+                for j in range(r):
+                    Qf[qi + j] -= p * Qf[l2 * ld + j]
+        nq = 0.0
+        for j in range(r):
+            nq += Qf[qi + j] * Qf[qi + j]
+        nq = np.sqrt(nq)
+        if nq > _RANK_RTOL * nk:
+            for j in range(r):
+                Qf[qi + j] /= nq
+            ns += 1
+    # project S out of v and of the bound columns; sign-constrained bounds
+    for _ in range(2):
+        for i in range(ns):
+            p = 0.0
+            for j in range(r):
+                p += Qf[i * ld + j] * d[j]
+            for j in range(r):
+                d[j] -= p * Qf[i * ld + j]
+    for k in range(n):
+        lo2[k] = 0.0
+        hi2[k] = 0.0
+        side = 0
+        if clo[k] < chi[k]:
+            if xf[k] <= clo[k]:
+                side = -1
+            elif xf[k] >= chi[k]:
+                side = 1
+        for j in range(r):
+            Gs[j * n + k] = G[j * n + k] if side != 0 else 0.0
+        if side == 0:
+            continue
+        for _ in range(2):
+            for i in range(ns):
+                p = 0.0
+                for j in range(r):
+                    p += Qf[i * ld + j] * Gs[j * n + k]
+                for j in range(r):
+                    Gs[j * n + k] -= p * Qf[i * ld + j]
+        nk = _col_norm(Gs, r, n, k)
+        if not (nk > _RANK_RTOL * _col_norm(G, r, n, k)):
+            for j in range(r):
+                Gs[j * n + k] = 0.0
+            continue
+        if side < 0:  # at its lower bound: may only increase
+            hi2[k] = _INF_CAP * vn / nk
+        else:
+            lo2[k] = -_INF_CAP * vn / nk
+    ok, its = _bvls(Gs, r, n, d, lo2, hi2, y, bst, rej, fidx, zb, res, Qf, Rf, ld, 5 * n + 20)
+    if not ok:
+        return _N_FAILED, its
+    dn = 0.0
+    for j in range(r):
+        v = d[j]
+        for k in range(n):
+            v -= Gs[j * n + k] * y[k]
+        res[j] = v
+        dn += v * v
+    dn = np.sqrt(dn)
+    for j in range(r):
+        d[j] = res[j]
+    if not (dn > _RANK_RTOL * vn):
+        return _N_INTERIOR, its
+    if not _check_normal(G, r, n, g, d, clo, chi, tolv):
+        return _N_FAILED, its
+    return _N_FOUND, its
+
+
+@njit(cache=True, error_model="numpy")
+def _primal_as(w, c, lb, ub, G, r, n, g, x, st, Gs, Qb, ld, J, L, mu, rr, p, maxit):
+    """Primal active-set method for the criterion on {G x = g, lb <= x <= ub} from a
+    feasible ``x`` (box, ``G x = g`` to roundoff), for g inside Z but too close to
+    its boundary for the dual Newton solve.  The working set (variables held at a
+    bound, ``st = -1/+1``; ``st = 2`` fixed) keeps the free columns of full row rank
+    r, so every equality subproblem has unique multipliers ``mu``: solve it (the
+    same ``J = G_F diag(1/2w) G_F^T`` as the Newton solve, with the residual
+    ``g - G x`` corrected), step to the first bound it crosses, or, at its minimizer,
+    release the bound variable whose multiplier has the wrong sign.  Returns (ok,
+    iterations); ok False if the free columns cannot reach rank r (g on the edge
+    of Z) or a pivot is singular."""
+    for k in range(n):
+        if lb[k] == ub[k]:
+            st[k] = 2.0
+            x[k] = lb[k]
+        elif x[k] <= lb[k]:
+            st[k] = -1.0
+            x[k] = lb[k]
+        elif x[k] >= ub[k]:
+            st[k] = 1.0
+            x[k] = ub[k]
+        else:
+            st[k] = 0.0
+    # rank completion: free columns first, then release bound columns (pivoted
+    # Gram-Schmidt) until the free columns span the r rows
+    cmax = 0.0
+    for k in range(n):
+        for j in range(r):
+            Gs[j * n + k] = G[j * n + k]
+        cmax = max(cmax, _col_norm(G, r, n, k))
+    rf = 0
+    for phase in range(2):
+        while rf < r:
+            kb = -1
+            best = 0.0
+            for k in range(n):
+                if (phase == 0 and st[k] != 0.0) or (phase == 1 and not (st[k] == -1.0 or st[k] == 1.0)):
+                    continue
+                nk = _col_norm(Gs, r, n, k)
+                if nk > _RANK_RTOL * cmax and nk > best:
+                    best = nk
+                    kb = k
+            if kb < 0:
+                break
+            qi = rf * ld
+            for j in range(r):
+                Qb[qi + j] = Gs[j * n + kb] / best
+            for _ in range(2):
+                for l2 in range(rf):
+                    pq = 0.0
+                    for j in range(r):
+                        pq += Qb[l2 * ld + j] * Qb[qi + j]
+                    for j in range(r):
+                        Qb[qi + j] -= pq * Qb[l2 * ld + j]
+                nq = 0.0
+                for j in range(r):
+                    nq += Qb[qi + j] * Qb[qi + j]
+                nq = np.sqrt(nq)
+                for j in range(r):
+                    Qb[qi + j] /= nq
+            for k in range(n):
+                pq = 0.0
+                for j in range(r):
+                    pq += Qb[qi + j] * Gs[j * n + k]
+                for j in range(r):
+                    Gs[j * n + k] -= pq * Qb[qi + j]
+            rf += 1
+            if phase == 1:
+                st[kb] = 0.0
+    if rf < r:
+        return False, 0
+    it = 0
+    full = False
+    while it < maxit:
+        it += 1
+        # residual and the equality subproblem on the free set
+        for j in range(r):
+            v = g[j]
+            for k in range(n):
+                v -= G[j * n + k] * x[k]
+            rr[j] = v
+        for j in range(r * r):
+            J[j] = 0.0
+        for k in range(n):
+            if st[k] != 0.0:
+                continue
+            h = 1.0 / (2.0 * w[k])
+            ck = c[k] - x[k]
+            for j in range(r):
+                ajk = G[j * n + k]
+                rr[j] -= ajk * ck
+                ah = ajk * h
+                for l2 in range(j + 1):
+                    J[j * r + l2] += ah * G[l2 * n + k]
+        for j in range(r):
+            djj = J[j * r + j]
+            dd = djj
+            for l2 in range(j):
+                dd -= L[j * r + l2] * L[j * r + l2]
+            if not (dd > _PIVOT_RTOL * djj) or not (dd > 0.0):
+                return False, it
+            L[j * r + j] = np.sqrt(dd)
+            for i in range(j + 1, r):
+                v = J[i * r + j]
+                for l2 in range(j):
+                    v -= L[i * r + l2] * L[j * r + l2]
+                L[i * r + j] = v / L[j * r + j]
+        for j in range(r):
+            v = rr[j]
+            for l2 in range(j):
+                v -= L[j * r + l2] * mu[l2]
+            mu[j] = v / L[j * r + j]
+        for j in range(r - 1, -1, -1):
+            v = mu[j]
+            for i in range(j + 1, r):
+                v -= L[i * r + j] * mu[i]
+            mu[j] = v / L[j * r + j]
+        # step p_F = c_F - x_F + G_F^T mu / (2 w_F); first bound crossed
+        small = True
+        alpha = 1.0
+        jb = -1
+        for k in range(n):
+            if st[k] != 0.0:
+                p[k] = 0.0
+                continue
+            t = 0.0
+            ta = 0.0
+            for j in range(r):
+                v = G[j * n + k] * mu[j]
+                t += v
+                ta += abs(v)
+            pk = c[k] - x[k] + t / (2.0 * w[k])
+            p[k] = pk
+            if abs(pk) > _RES_RTOL * (abs(c[k]) + abs(x[k]) + ta / (2.0 * w[k])):
+                small = False
+        if full:  # after an unblocked step the subproblem is solved: p is roundoff
+            small = True
+        full = False
+        if not small:  # a roundoff-sized step (residual correction) blocks nothing
+            for k in range(n):
+                if st[k] != 0.0:
+                    continue
+                pk = p[k]
+                if pk < 0.0 and x[k] + pk < lb[k]:
+                    a = (lb[k] - x[k]) / pk
+                elif pk > 0.0 and x[k] + pk > ub[k]:
+                    a = (ub[k] - x[k]) / pk
+                else:
+                    continue
+                if a < alpha:
+                    alpha = a
+                    jb = k
+        for k in range(n):
+            if st[k] == 0.0:
+                x[k] = min(max(x[k] + alpha * p[k], lb[k]), ub[k])
+        if jb >= 0:
+            if p[jb] < 0.0:
+                x[jb] = lb[jb]
+                st[jb] = -1.0
+            else:
+                x[jb] = ub[jb]
+                st[jb] = 1.0
+            continue
+        if not small:
+            full = True
+            continue
+        # minimizer on the working set: release the worst wrong-signed bound
+        kd = -1
+        worst = 0.0
+        for k in range(n):
+            if not (st[k] == -1.0 or st[k] == 1.0):
+                continue
+            t = 0.0
+            ta = 0.0
+            for j in range(r):
+                v = G[j * n + k] * mu[j]
+                t += v
+                ta += abs(v)
+            nu = 2.0 * w[k] * (x[k] - c[k]) - t  # >= 0 at lb, <= 0 at ub
+            sc = 2.0 * w[k] * (abs(x[k]) + abs(c[k])) + ta
+            viol = -nu if st[k] < 0.0 else nu
+            if viol > _RES_RTOL * sc and viol > worst * sc:
+                worst = viol / sc
+                kd = k
+        if kd < 0:
+            return True, it
+        st[kd] = 0.0
+    return False, it
+
+
+@njit(cache=True, error_model="numpy")
+def _face_solve(w, c, lb, ub, clo, chi, sublb, subub, G, r, n, g, x, xf, d, tolv,
+                y, lo2, hi2, Gs, bst, rej, fidx, zb, res, Qf, Rf, ld, Qb, tmp, lam2, ws, maxit):
+    """The criterion on {lb <= x <= ub, G x = g} for g = G xf in Z, maybe on its boundary.
+
+    Face by face: find an outward normal d at g (_find_normal), fix the columns
+    that cross the face (|d.a_k| > _FACE_RTOL |d||a_k|) at the bound maximizing
+    d.a_k x_k (where every feasible x, xf included, has them), move their torque to
+    the right-hand side, drop the d-component of the rest and change to an
+    orthonormal basis of their span (the rank drops by at least one); then the
+    Newton solve on the new rows, and again while it diverges.  Once g is in the
+    relative interior (no normal), a Newton failure is left to the primal
+    active-set method from xf.  Fixed columns have clo == chi on return.
+    Returns (ok, iterations)."""
+    its = 0
+    try_newton = False
+    for _ in range(r + 2):
+        if r == 0:  # no rows left: the remaining columns are zero
+            for k in range(n):
+                if clo[k] == chi[k]:
+                    x[k] = clo[k]
+                else:
+                    x[k] = min(max(c[k], lb[k]), ub[k])
+            return True, its
+        if try_newton:
+            for j in range(r):
+                lam2[j] = 0.0
+            code, it = _core(w, c, sublb, subub, G, r, n, g, x, lam2, ws, maxit)
+            its += it
+            if code == _C_CONV and _newton_exact(w, c, G, r, n, g, x, lam2, clo, chi):
+                return True, its
+        out, itb = _find_normal(lb, ub, clo, chi, G, r, n, g, xf, d, tolv, y, lo2, hi2, Gs,
+                                bst, rej, fidx, zb, res, Qf, Rf, ld)
+        its += itb
+        if out == _N_FAILED:
+            return False, its
+        if out == _N_INTERIOR:
+            if not try_newton:
+                for j in range(r):
+                    lam2[j] = 0.0
+                code, it = _core(w, c, sublb, subub, G, r, n, g, x, lam2, ws, maxit)
+                its += it
+                if code == _C_CONV and _newton_exact(w, c, G, r, n, g, x, lam2, clo, chi):
+                    return True, its
+            for k in range(n):
+                x[k] = xf[k]
+            ok, itb = _primal_as(w, c, sublb, subub, G, r, n, g, x, bst, Gs, Qb, ld, Qf, Rf,
+                                 lam2, res, zb, 10 * n + 50)
+            return ok, its + itb
+        dn = 0.0
+        for j in range(r):
+            dn += d[j] * d[j]
+        dn = np.sqrt(dn)
+        for k in range(n):
+            if clo[k] == chi[k]:
+                continue
+            s = 0.0
+            for j in range(r):
+                s += d[j] * G[j * n + k]
+            tiny = _FACE_RTOL * dn * _col_norm(G, r, n, k)
+            if s > tiny:
+                v = chi[k]
+            elif s < -tiny:
+                v = clo[k]
+            else:
+                continue
+            clo[k] = v
+            chi[k] = v
+            sublb[k] = v
+            subub[k] = v
+            x[k] = v
+            for j in range(r):
+                g[j] -= G[j * n + k] * v
+                G[j * n + k] = 0.0
+        r = _reduce_basis(G, r, n, g, d, True, Gs, Qb, ld, tmp)
+        try_newton = True
+    return False, its
+
+
+@njit(cache=True, error_model="numpy")
+def _general(w, c, lb, ub, Af, m, n, b, x, xkeep, sublb, subub, ws, gw):
+    """Feasibility and fallback for any m, after the Newton solve failed.
+
+    b* = A x_ls by BVLS (infinite bounds capped, _cap_lo/_cap_hi); feasible iff
+    |b - b*| <= _FEAS_RTOL * scale; then the criterion on A x = b* by
+    _face_solve.  Returns (status, iterations); x in the box."""
+    o = 0
+    clo = gw[o : o + n]
+    o += n
+    chi = gw[o : o + n]
+    o += n
+    xls = gw[o : o + n]
+    o += n
+    y = gw[o : o + n]
+    o += n
+    lo2 = gw[o : o + n]
+    o += n
+    hi2 = gw[o : o + n]
+    o += n
+    bst = gw[o : o + n]
+    o += n
+    rej = gw[o : o + n]
+    o += n
+    fidx = gw[o : o + n]
+    o += n
+    zb = gw[o : o + n]
+    o += n
+    G = gw[o : o + m * n]
+    o += m * n
+    Gs = gw[o : o + m * n]
+    o += m * n
+    Qb = gw[o : o + m * m]
+    o += m * m
+    Qf = gw[o : o + m * m]
+    o += m * m
+    Rf = gw[o : o + m * m]
+    o += m * m
+    g = gw[o : o + m]
+    o += m
+    d = gw[o : o + m]
+    o += m
+    res = gw[o : o + m]
+    o += m
+    tmp = gw[o : o + m]
+    o += m
+    lam2 = gw[o : o + m]
+    for k in range(n):
+        xkeep[k] = x[k]
+        clo[k] = _cap_lo(lb[k], ub[k])
+        chi[k] = _cap_hi(lb[k], ub[k])
+    ok, its = _bvls(Af, m, n, b, clo, chi, xls, bst, rej, fidx, zb, res, Qf, Rf, m, 5 * n + 20)
+    if not ok:
+        return QP_MAX_ITER, its
+    # free x_ls within roundoff of a bound sits on it (the face step reads the
+    # tangent cone of Z at b* from which bounds x_ls touches)
+    for k in range(n):
+        if clo[k] < chi[k]:
+            if xls[k] - clo[k] <= _SNAP_RTOL * (1.0 + abs(clo[k])):
+                xls[k] = clo[k]
+            elif chi[k] - xls[k] <= _SNAP_RTOL * (1.0 + abs(chi[k])):
+                xls[k] = chi[k]
+    # b* = A x_ls and the torque scale of the tolerances
+    scale = 0.0
+    for j in range(m):
+        scale += abs(b[j])
+    for k in range(n):
+        bb = abs(xls[k])
+        if abs(lb[k]) < np.inf:
+            bb = max(bb, abs(lb[k]))
+        if abs(ub[k]) < np.inf:
+            bb = max(bb, abs(ub[k]))
+        scale += _col_norm(Af, m, n, k) * bb
+    tolv = _FEAS_RTOL * scale
+    dist = 0.0
+    for j in range(m):
+        v = 0.0
+        for k in range(n):
+            v += Af[j * n + k] * xls[k]
+        g[j] = v
+        dist += (b[j] - v) ** 2
+    feasible = np.sqrt(dist) <= tolv
+    # level 0 of the face solve: fixed variables out, rows on the span of the rest
+    for k in range(n):
+        sublb[k] = lb[k]
+        subub[k] = ub[k]
+    for j in range(m):
+        for k in range(n):
+            a = Af[j * n + k]
+            if clo[k] == chi[k]:
+                g[j] -= a * clo[k]
+                a = 0.0
+            G[j * n + k] = a
+    r = _reduce_basis(G, m, n, g, d, False, Gs, Qb, m, tmp)
+    fok, it2 = _face_solve(w, c, lb, ub, clo, chi, sublb, subub, G, r, n, g, x, xls, d, tolv,
+                           y, lo2, hi2, Gs, bst, rej, fidx, zb, res, Qf, Rf, m, Qb, tmp, lam2, ws,
+                           _MAX_ITER)
+    its += it2
+    if fok:
+        # residual on the original rows against b (feasible) or b* (fallback),
+        # tolerance 2 tol with the final x in the scale
+        rb = 0.0
+        rs = 0.0
+        for j in range(m):
+            v = 0.0
+            vs = 0.0
+            for k in range(n):
+                v += Af[j * n + k] * x[k]
+                vs += Af[j * n + k] * xls[k]
+            rb += (v - b[j]) ** 2
+            rs += (v - vs) ** 2
+        xs_sc = 0.0
+        for k in range(n):
+            xs_sc += _col_norm(Af, m, n, k) * abs(x[k])
+        tolx = 2.0 * (tolv + _FEAS_RTOL * xs_sc)
+        if feasible and np.sqrt(rb) <= tolx:
+            return QP_OPTIMAL, its
+        if np.sqrt(rs) <= tolx:
+            return QP_INFEASIBLE_FALLBACK, its
+    # face solve failed: flagged, with a box-feasible x
+    for k in range(n):
+        x[k] = xkeep[k] if feasible else xls[k]
+    return QP_MAX_ITER, its
+
+
+@njit(cache=True, error_model="numpy")
+def _res_strict(Af, m, n, b, x):
+    """|A x - b|_j <= _RES_RTOL (|b_j| + sum_k |A_jk x_k|) for every row (the strict test)."""
+    for j in range(m):
+        r = -b[j]
+        sc = abs(b[j])
+        for k in range(n):
+            v = Af[j * n + k] * x[k]
+            r += v
+            sc += abs(v)
+        if abs(r) > _RES_RTOL * sc:
+            return False
+    return True
+
+
 # ------------------------------------------------------------------- entry points
 @njit(cache=True, error_model="numpy")
-def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit):
+def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit, general):
     n = x_out.shape[0]
     m = A.shape[0]
     bad = (
@@ -672,13 +1647,15 @@ def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit):
     o += 2
     xkeep = work[o : o + n]
     o += n
-    ws = work[o:]
+    ws = work[o : o + 5 * n + 2 * m * m + 2 * m]
+    o += 5 * n + 2 * m * m + 2 * m
+    gw = work[o:]
     for j in range(m):
         for k in range(n):
             Af[j * n + k] = A[j, k]
         if not warm:
             lam[j] = 0.0
-    if m == 1:
+    if m == 1 and not general:
         beta[0] = b[0]
         st, it = _solve_1row(w, c, lb, ub, Af, n, beta, x_out, lam, ws, maxit, True)
         return st, it
@@ -686,8 +1663,19 @@ def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit):
     # feasibility, so the exact zonotope test runs only when the dual fails.
     code, it = _core(w, c, lb, ub, Af, m, n, b, x_out, lam, ws, maxit)
     if code == _C_CONV:
-        return QP_OPTIMAL, it
-    if m == 2:
+        if (m <= 2 and not general) or _res_strict(Af, m, n, b, x_out):
+            return QP_OPTIMAL, it
+        # converged only on the loose roundoff floor (lambda large: b within
+        # roundoff of the edge of Z): the face solve is exact there, else keep x
+        st, it2 = _general(w, c, lb, ub, Af, m, n, b, x_out, xkeep, sublb, subub, ws, gw)
+        if st == QP_OPTIMAL:
+            for j in range(m):
+                lam[j] = 0.0
+        else:
+            for k in range(n):
+                x_out[k] = xkeep[k]
+        return QP_OPTIMAL, it + it2
+    if m == 2 and not general:
         if not _feasible2(lb, ub, Af, n, b, srow):  # srow: scratch until the fallback
             st, it2 = _fallback2(w, c, lb, ub, Af, n, b, x_out, sublb, subub, srow, beta, lam1, ws, maxit)
             if st == QP_MAX_ITER:
@@ -712,7 +1700,11 @@ def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit):
             return QP_INFEASIBLE_FALLBACK, it
         for k in range(n):
             x_out[k] = xkeep[k]
-    return QP_MAX_ITER, it
+        return QP_MAX_ITER, it
+    st, it2 = _general(w, c, lb, ub, Af, m, n, b, x_out, xkeep, sublb, subub, ws, gw)
+    for j in range(m):  # the multipliers diverged: a later warm start begins at 0
+        lam[j] = 0.0
+    return st, it + it2
 
 
 @njit(cache=True, error_model="numpy")
@@ -728,15 +1720,23 @@ def qp_solve(w, c, lb, ub, A, b, x_out, work):
     work : (>= qp_work_size(n, m),) scratch; work[:m] = lambda on return
 
     Returns ``(status, iterations)``, status one of ``QP_OPTIMAL``,
-    ``QP_INFEASIBLE_FALLBACK`` (m <= 2), ``QP_MAX_ITER``, ``QP_BAD_INPUT``.
+    ``QP_INFEASIBLE_FALLBACK``, ``QP_MAX_ITER``, ``QP_BAD_INPUT``; iterations
+    counts the Newton iterations, plus the BVLS and active-set iterations of the
+    fallback when it runs.
     """
-    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, False, _MAX_ITER)
+    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, False, _MAX_ITER, False)
 
 
 @njit(cache=True, error_model="numpy")
 def qp_solve_warm(w, c, lb, ub, A, b, x_out, work):
     """As ``qp_solve`` but starts the Newton iteration from ``lambda = work[:m]``."""
-    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, True, _MAX_ITER)
+    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, True, _MAX_ITER, False)
+
+
+@njit(cache=True, error_model="numpy")
+def _qp_solve_general(w, c, lb, ub, A, b, x_out, work):
+    """As ``qp_solve`` but with the any-m feasibility test and fallback for every m (tests)."""
+    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, False, _MAX_ITER, True)
 
 
 # ---------------------------------------------------------------- Python wrapper
@@ -744,7 +1744,7 @@ class QPResult(NamedTuple):
     """Result of ``solve_qp``.
 
     x : normalized forces f/fo (n,);  status : QP_* code;  iterations : Newton
-    iterations;  torque_achieved : A x (m,), N m (equals b when status is
+    iterations (plus BVLS/active-set iterations of the fallback);  torque_achieved : A x (m,), N m (equals b when status is
     QP_OPTIMAL, the closest achievable torque when QP_INFEASIBLE_FALLBACK).
     """
 
