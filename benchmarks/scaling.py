@@ -27,13 +27,13 @@ from nmsim.simulation.settings import make_settings
 
 
 def chain_model(n):
-    """A hanging planar chain of ``n`` links of 0.3 m, 1.5 kg each."""
+    """A hanging planar chain of ``n`` links: 0.6 m and 3 kg in all, like the paper's arm."""
     segs, joints, muscles = [], [], []
     for k in range(n):
-        segs.append({"name": f"s{k}", "mass": 1.5, "com": [0.0, -0.15, 0.0],
-                     "inertia": [0.012, 0.002, 0.012, 0.0, 0.0, 0.0]})
+        segs.append({"name": f"s{k}", "mass": 3.0 / n, "com": [0.0, -0.3 / n, 0.0],
+                     "inertia": [0.024 / n**3, 0.004 / n**3, 0.024 / n**3, 0.0, 0.0, 0.0]})
         joints.append({"name": f"j{k}", "parent": "ground" if k == 0 else f"s{k - 1}", "child": f"s{k}",
-                       "origin": [0.0, 0.0 if k == 0 else -0.3, 0.0], "orientation": [0.0, 0.0, 0.0],
+                       "origin": [0.0, 0.0 if k == 0 else -0.6 / n, 0.0], "orientation": [0.0, 0.0, 0.0],
                        "axis": [0.0, 0.0, 1.0], "q_rest": 0.3, "range": [-1.5, 2.0]})
 
     def muscle(name, coords, sign, r):
