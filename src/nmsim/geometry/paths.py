@@ -104,27 +104,6 @@ def path_eval(paths, q, lmt_out, R_out, powers):
                 R_out[j, i] -= d
 
 
-@njit(cache=True, _nrt=False)
-def path_lengths_only(paths, q, lmt_out, powers):
-    """``lmt_out`` of :func:`path_eval` alone (m), for the integrator's substeps."""
-    nj = q.shape[0]
-    stride = paths.max_degree[0] + 1
-    for j in range(nj):
-        p = 1.0
-        for d in range(stride):
-            powers[j * stride + d] = p
-            p *= q[j]
-    for i in range(lmt_out.shape[0]):
-        lmt_out[i] = 0.0
-    for t in range(paths.coef.shape[0]):
-        val = paths.coef[t]
-        for j in range(nj):
-            e = paths.exps[t, j]
-            if e > 0:
-                val *= powers[j * stride + e]
-        lmt_out[paths.muscle[t]] += val
-
-
 def _workspace(paths, n_joints):
     return np.empty(n_joints * (int(paths.max_degree[0]) + 1))
 
@@ -133,7 +112,7 @@ def path_lengths(paths, n_muscles, q):
     """Musculotendon lengths at ``q`` (rad), m: shape (n_muscles,)."""
     q = np.ascontiguousarray(q, dtype=float)
     out = np.empty(n_muscles)
-    path_lengths_only(paths, q, out, _workspace(paths, q.shape[0]))
+    path_eval(paths, q, out, np.empty((q.shape[0], n_muscles)), _workspace(paths, q.shape[0]))
     return out
 
 
