@@ -82,18 +82,22 @@ def test_no_paper_run_hits_the_fiber_cap(model):
 
 
 # ---------------------------------------------------------------- 3. NaN as success
-@pytest.mark.parametrize("integrator", ["split", "radau"])
-def test_long_fiber_model_never_reports_nan_as_success(model, integrator):
-    """``lmt_rest = 6 lo + ls`` passes validation; fl(6) == 0 exactly. No path
-    may divide by it: the run never raises, no value is NaN, and every tick
-    says the fibers are outside the curves' valid range."""
+def test_long_fiber_model_never_reports_nan_as_success(model):
+    """``lmt_rest = 6 lo + ls`` passes validation; fl(6) == 0 exactly. No step
+    may divide by it (the initial state, which the old reference path shared,
+    included): the run never raises, no value is NaN, and every tick says the
+    fibers are outside the curves' valid range."""
     from nmsim.models.loader import model_from_dict, model_to_dict
+    from nmsim.simulation.initial import initial_state
+    from nmsim.simulation.settings import make_settings
 
     d = model_to_dict(model)
     for mus in d["muscles"]:
         mus["path"]["lmt_rest"] = 6.0 * mus["lo"] + mus["ls"]
     long = model_from_dict(d, origin="long-fibers")
-    ds = nmsim.simulate(long, criterion=27, duration=0.02, integrator=integrator)
+    q, a, lbar, _ = initial_state(long, make_settings(2, criterion=27, duration=0.02))
+    assert np.all(np.isfinite(a)) and np.all(np.isfinite(lbar))
+    ds = nmsim.simulate(long, criterion=27, duration=0.02)
     for v in ("activation", "force", "force_des", "excitation", "q", "fiber_length_norm"):
         assert not np.isnan(ds[v].values).any(), v
     assert np.all(ds.step_flags.values & st.FLAG_FIBER_RANGE)
