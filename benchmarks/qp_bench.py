@@ -5,7 +5,7 @@
     5% outside to exercise the fallback); (b) the Python wrapper solve_qp;
     (c) daqp and (d) quadprog called from Python on the same instances.
 
-Run:  python bench/qp_bench.py [N]
+Run:  python benchmarks/qp_bench.py [N]
 """
 
 from __future__ import annotations
