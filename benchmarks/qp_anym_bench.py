@@ -57,24 +57,30 @@ def dense_instances(N, m, feasible, seed=0):
     W, C, LB, UB = (np.empty((N, n)) for _ in range(4))
     AA, B = np.empty((N, m, n)), np.empty((N, m))
     for i in range(N):
-        A = rng.normal(size=(m, n)) * 20.0
-        lb = rng.uniform(0.0, 1.0, n)
-        ub = lb + rng.uniform(0.05, 0.6, n)
-        if i % 3 == 0:
-            ub[rng.random(n) < 0.3] = np.inf
-        ubf = np.where(np.isinf(ub), lb + 1.0, ub)
-        w = 1.0 / (ubf - lb)
-        c = (lb + ubf) / 2
-        if feasible:
-            b = A @ rng.uniform(lb, ubf)
-        else:
-            while True:  # a support point of Z in a direction where Z is bounded
+        while True:
+            A = rng.normal(size=(m, n)) * 20.0
+            lb = rng.uniform(0.0, 1.0, n)
+            ub = lb + rng.uniform(0.05, 0.6, n)
+            if i % 3 == 0:
+                ub[rng.random(n) < 0.3] = np.inf
+            ubf = np.where(np.isinf(ub), lb + 1.0, ub)
+            w = 1.0 / (ubf - lb)
+            c = (lb + ubf) / 2
+            if feasible:
+                b = A @ rng.uniform(lb, ubf)
+                break
+            # a support point of Z in a direction where Z is bounded (none if the
+            # unbounded columns positively span R^m: draw again)
+            for _ in range(200):
                 d = rng.normal(size=m)
                 d /= np.linalg.norm(d)
                 s = d @ A
                 if not np.any((s > 0) & np.isinf(ub)):
                     break
+            else:
+                continue
             b = A @ np.where(s > 0, ub, lb) + 0.5 * np.linalg.norm(np.abs(A) @ (ubf - lb)) * d
+            break
         W[i], C[i], LB[i], UB[i], AA[i], B[i] = w, c, lb, ub, A, b
     return W, C, LB, UB, AA, B
 

@@ -202,7 +202,7 @@ _RES_FLOOR = 1e-10
 _RES_LOOSE = 1e-10
 """If the line search stalls at roundoff, the iterate is accepted when the residual is below this."""
 _FEAS_RTOL = 1e-12
-"""Relative tolerance of the zonotope feasibility test."""
+"""Relative tolerance of the feasibility tests (polygon facets for m <= 2, |b - b*| for any m)."""
 _PAR_RTOL = 1e-13
 """Column a_k counts as parallel to an edge (normal d) when |d.a_k| <= _PAR_RTOL |a_k|."""
 _PIVOT_RTOL = 1e-14
@@ -229,9 +229,10 @@ _BVLS_GTOL = 1e-15
 """BVLS frees a variable only if its gradient a_k.(t - A x) exceeds this fraction of sum_j |a_jk| (roundoff scale of row j)."""
 
 # core return codes (internal)
-_C_CONV = 0
+_C_CONV = 0  # residual at roundoff: |F_j| <= _RES_RTOL (|b_j| + sum_k |A_jk x_k|)
 _C_UNBOUNDED = 1
 _C_MAXIT = 2
+_C_LOOSE = 3  # converged on the looser floor only (lambda large, or a stall below _RES_LOOSE)
 
 
 @njit(cache=True)
@@ -350,6 +351,7 @@ def _core(w, c, lb, ub, Af, m, n, b, x, lam, ws, maxit):
                 uk = ub[k]
             x[k] = uk
         conv = True
+        strict = True
         loose = True
         for j in range(m):
             r = -b[j]
@@ -367,12 +369,14 @@ def _core(w, c, lb, ub, Af, m, n, b, x, lam, ws, maxit):
                     scl += abs(ajk) * e / (2.0 * w[k])
             F[j] = r
             ar = abs(r)
-            if ar > _RES_RTOL * sc and (ar > _RES_RTOL * (sc + scl) or ar > _RES_FLOOR * sc):
-                conv = False
+            if ar > _RES_RTOL * sc:
+                strict = False
+                if ar > _RES_RTOL * (sc + scl) or ar > _RES_FLOOR * sc:
+                    conv = False
             if ar > _RES_LOOSE * sc:
                 loose = False
         if conv:
-            return _C_CONV, it
+            return (_C_CONV if strict else _C_LOOSE), it
         if it >= maxit:
             return _C_MAXIT, it
         # lambda so large that c + A^T lambda/(2w) cancels: b is on the edge of
@@ -449,7 +453,7 @@ def _core(w, c, lb, ub, Af, m, n, b, x, lam, ws, maxit):
             lam[j] = nl
         if not moved:  # stalled at roundoff
             if loose:
-                return _C_CONV, it
+                return _C_LOOSE, it
             return _C_MAXIT, it
 
 
@@ -502,7 +506,7 @@ def _solve_1row(w, c, lb, ub, row, n, beta, x, lam1, ws, maxit, warm):
     if not warm:
         lam1[0] = 0.0
     code, it = _core(w, c, lb, ub, row, 1, n, beta, x, lam1, ws, maxit)
-    if code == _C_CONV:
+    if code == _C_CONV or code == _C_LOOSE:
         return QP_OPTIMAL, it
     if code == _C_UNBOUNDED:  # beta within tol of an interval end
         r = -beta[0]
@@ -1044,14 +1048,11 @@ def _check_normal(G, r, n, g, d, clo, chi, tolv):
 
 
 @njit(cache=True, error_model="numpy")
-def _newton_exact(w, c, G, r, n, g, x, lam, clo, chi):
-    """Accept a converged Newton solve of a face level only if its residual passes
-    the strict test and no |a_k.lambda|/(2 w_k) exceeds _BLOWUP (1 + |c_k| + |x_k|):
-    a loose or huge-multiplier convergence means the target is on (or within
-    roundoff of) the edge of Z there, where the face step or the primal
-    active-set method is exact."""
-    if not _res_strict(G, r, n, g, x):
-        return False
+def _lam_moderate(w, c, G, r, n, x, lam, clo, chi):
+    """Accept a (strictly) converged Newton solve of a face level only if no
+    |a_k.lambda|/(2 w_k) exceeds _BLOWUP (1 + |c_k| + |x_k|): a huge multiplier
+    means the target is on the edge of Z there to roundoff (its rows carry
+    roundoff), where the face step or the primal active-set method is exact."""
     for k in range(n):
         if clo[k] == chi[k]:
             continue
@@ -1083,7 +1084,8 @@ def _find_normal(lb, ub, clo, chi, G, r, n, g, xf, d, tolv, y, lo2, hi2, Gs, bst
     projected out (Gram-Schmidt), then BVLS on the rest with bounds [0, Y] or
     [-Y, 0] (Y = _INF_CAP |v| / |a_k|).  No small parameter: d is exact to
     roundoff relative to |v|.  Returns (outcome, BVLS iterations): _N_FOUND,
-    _N_INTERIOR (|d| <= _RANK_RTOL |v|) or _N_FAILED (BVLS did not converge)."""
+    _N_INTERIOR (|d| <= _RANK_RTOL |v|) or _N_FAILED (BVLS did not converge, or
+    d fails the sanity check _check_normal)."""
     # v = g - g_c, x_c inside the box
     for j in range(r):
         d[j] = g[j]
@@ -1390,7 +1392,8 @@ def _face_solve(w, c, lb, ub, clo, chi, sublb, subub, G, r, n, g, x, xf, d, tolv
     d.a_k x_k (where every feasible x, xf included, has them), move their torque to
     the right-hand side, drop the d-component of the rest and change to an
     orthonormal basis of their span (the rank drops by at least one); then the
-    Newton solve on the new rows, and again while it diverges.  Once g is in the
+    Newton solve on the new rows, and again while it diverges (or converges only
+    loosely, or with a huge multiplier: _lam_moderate).  Once g is in the
     relative interior (no normal), a Newton failure is left to the primal
     active-set method from xf.  Fixed columns have clo == chi on return.
     Returns (ok, iterations)."""
@@ -1409,7 +1412,7 @@ def _face_solve(w, c, lb, ub, clo, chi, sublb, subub, G, r, n, g, x, xf, d, tolv
                 lam2[j] = 0.0
             code, it = _core(w, c, sublb, subub, G, r, n, g, x, lam2, ws, maxit)
             its += it
-            if code == _C_CONV and _newton_exact(w, c, G, r, n, g, x, lam2, clo, chi):
+            if code == _C_CONV and _lam_moderate(w, c, G, r, n, x, lam2, clo, chi):
                 return True, its
         out, itb = _find_normal(lb, ub, clo, chi, G, r, n, g, xf, d, tolv, y, lo2, hi2, Gs,
                                 bst, rej, fidx, zb, res, Qf, Rf, ld)
@@ -1422,7 +1425,7 @@ def _face_solve(w, c, lb, ub, clo, chi, sublb, subub, G, r, n, g, x, xf, d, tolv
                     lam2[j] = 0.0
                 code, it = _core(w, c, sublb, subub, G, r, n, g, x, lam2, ws, maxit)
                 its += it
-                if code == _C_CONV and _newton_exact(w, c, G, r, n, g, x, lam2, clo, chi):
+                if code == _C_CONV and _lam_moderate(w, c, G, r, n, x, lam2, clo, chi):
                     return True, its
             for k in range(n):
                 x[k] = xf[k]
@@ -1584,21 +1587,6 @@ def _general(w, c, lb, ub, Af, m, n, b, x, xkeep, sublb, subub, ws, gw):
     return QP_MAX_ITER, its
 
 
-@njit(cache=True, error_model="numpy")
-def _res_strict(Af, m, n, b, x):
-    """|A x - b|_j <= _RES_RTOL (|b_j| + sum_k |A_jk x_k|) for every row (the strict test)."""
-    for j in range(m):
-        r = -b[j]
-        sc = abs(b[j])
-        for k in range(n):
-            v = Af[j * n + k] * x[k]
-            r += v
-            sc += abs(v)
-        if abs(r) > _RES_RTOL * sc:
-            return False
-    return True
-
-
 # ------------------------------------------------------------------- entry points
 @njit(cache=True, error_model="numpy")
 def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit, general):
@@ -1662,9 +1650,9 @@ def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit, general):
     # A converged dual iterate is a box-feasible x with A x = b: that certifies
     # feasibility, so the exact zonotope test runs only when the dual fails.
     code, it = _core(w, c, lb, ub, Af, m, n, b, x_out, lam, ws, maxit)
-    if code == _C_CONV:
-        if (m <= 2 and not general) or _res_strict(Af, m, n, b, x_out):
-            return QP_OPTIMAL, it
+    if code == _C_CONV or (code == _C_LOOSE and m <= 2 and not general):
+        return QP_OPTIMAL, it
+    if code == _C_LOOSE:
         # converged only on the loose roundoff floor (lambda large: b within
         # roundoff of the edge of Z): the face solve is exact there, else keep x
         st, it2 = _general(w, c, lb, ub, Af, m, n, b, x_out, xkeep, sublb, subub, ws, gw)
