@@ -87,3 +87,19 @@ class InputFileError(NmsimError, OSError):
 
 class InputFileNotFoundError(InputFileError, FileNotFoundError):
     """An input file does not exist."""
+
+
+class MotionFileError(InputFileError):
+    """An OpenSim ``.mot``/``.sto`` file or a motion CSV is malformed: a bad
+    header, an unknown column, a short row or a time that does not increase.
+    The message is one line ``FILE:LINE: what is wrong``; ``path`` and
+    ``line`` (1-based, ``None`` for the whole file) are kept as attributes.
+
+    >>> str(MotionFileError("walk.mot", 7, "nRows must be an integer, got 'x'"))
+    "walk.mot:7: nRows must be an integer, got 'x'"
+    """
+
+    def __init__(self, path, line, message: str):
+        where = f"{path}:{line}" if line is not None else f"{path}"
+        super().__init__(f"{where}: {message}")
+        self.path, self.line = str(path), line

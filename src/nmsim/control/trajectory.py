@@ -220,3 +220,203 @@ def default_trajectory(model, tm=None):
         return BUILTIN_MOTIONS[model.name]
     raise ValueError(f"model {model.name!r} has {model.n_joints} joints and no built-in motion: give "
                      f"trajectory=nmsim.SampledTrajectory(time, q) or a ReachingTrajectory")
+
+
+# ------------------------------------------------------------ measured motion
+#: OpenSim's tools (AnalyzeTool, InverseDynamicsTool, StaticOptimization) filter
+#: measured coordinates at 6 Hz in their setups; the default cut-off here, Hz.
+CUTOFF_DEFAULT_HZ = 6.0
+#: ``Storage::lowpassIIR`` resamples when the mean step exceeds the smallest
+#: one by more than this (SimTK::Eps, the double epsilon), s.
+_UNIFORM_TOL = np.finfo(float).eps
+
+
+def _pad_opensim(x, n_pad):
+    """OpenSim's ``Signal::Pad``: prepend and append ``n_pad`` samples reflected
+    about the end points and negated (``2 x[0] - x[n_pad - i]``), which keeps
+    the value and the slope at each end. ``x`` is ``(n,)`` or ``(n, k)``;
+    a pad longer than the signal is applied repeatedly, as OpenSim does."""
+    x = np.asarray(x, dtype=float)
+    target = x.shape[0] + 2 * n_pad
+    pad = n_pad
+    while x.shape[0] < target:
+        size = x.shape[0]
+        p = min(pad, size - 1)
+        head = 2.0 * x[0] - x[p:0:-1]
+        tail = 2.0 * x[-1] - x[-2:-2 - p:-1]
+        x = np.concatenate([head, x, tail])
+        pad = (target - x.shape[0]) // 2
+    return x
+
+
+def _butterworth3_opensim(dt, cutoff_hz):
+    """Numerator and denominator of OpenSim's ``Signal::LowpassIIR``: a 3rd
+    order Butterworth low-pass by the bilinear transform with pre-warping,
+    ``wa = tan(pi fc T)``."""
+    wa = math.tan(2.0 * math.pi * cutoff_hz * dt / 2.0)
+    wa2, wa3 = wa * wa, wa * wa * wa
+    den = (wa + 1.0) * (wa2 + wa + 1.0)
+    b = np.array([1.0, 3.0, 3.0, 1.0]) * wa3 / den
+    a = np.array([1.0, (3 * wa3 + 2 * wa2 - 2 * wa - 3) / den, (3 * wa3 - 2 * wa2 - 2 * wa + 3) / den,
+                  (wa - 1.0) * (wa2 - wa + 1.0) / den])
+    return b, a
+
+
+def _one_pass(b, a, x):
+    """One causal pass of ``Signal::LowpassIIR``: the first three outputs are
+    the inputs, the recursion starts at the fourth sample."""
+    from scipy.signal import lfilter, lfiltic
+
+    y = np.empty_like(x)
+    y[:3] = x[:3]
+    zi = np.stack([lfiltic(b, a, y[2::-1, k], x[2::-1, k]) for k in range(x.shape[1])], -1)
+    y[3:] = lfilter(b, a, x[3:], axis=0, zi=zi)[0]
+    return y
+
+
+def lowpass_opensim(time, values, cutoff_hz=CUTOFF_DEFAULT_HZ):
+    """Filter sampled coordinates exactly as OpenSim's tools do
+    (``AnalyzeTool``, ``InverseDynamicsTool``, Static Optimization):
+    ``Storage::pad(size / 2)`` then ``Storage::lowpassIIR(cutoff_hz)``.
+
+    1. Pad: ``n // 2`` samples before and after, reflected about the end point
+       and negated (time too, so the padded times run before and after).
+    2. Resample if the steps are not uniform (mean step - smallest step >
+       machine epsilon, which printed times always trip): a natural quintic
+       interpolating spline (OpenSim's ``GCVSpline`` of degree 5 with zero
+       error variance) evaluated at ``t0, t0 + dt, ...`` (accumulated sums, as
+       OpenSim does) up to the last padded time, ``dt`` the smallest step.
+    3. A 3rd order Butterworth (bilinear, pre-warped) run forward, then
+       backward (zero phase, an effective 6th order with -6 dB at
+       ``cutoff_hz``); each pass copies its first three samples unfiltered.
+
+    Returns ``(grid, filtered)``: the padded (resampled) times (s) and the
+    filtered values on them, ``(len(grid), k)``. ``cutoff_hz`` must be below
+    half the sampling rate (OpenSim would quietly lower it to 0.49 fs).
+
+    >>> t = np.linspace(0.0, 1.0, 101)
+    >>> grid, f = lowpass_opensim(t, np.stack([np.sin(2 * np.pi * t)], -1), 6.0)
+    >>> grid.size, bool(abs(f[np.searchsorted(grid, 0.25), 0] - 1.0) < 2e-3)
+    (201, True)
+    """
+    time = np.asarray(time, dtype=float)
+    values = np.asarray(values, dtype=float)
+    squeeze = values.ndim == 1
+    values = values[:, None] if squeeze else values
+    if time.ndim != 1 or values.shape[0] != time.size or time.size < 4:
+        raise ValueError(f"lowpass_opensim needs at least 4 samples and values of shape (len(time), k), "
+                         f"got time {time.shape} and values {values.shape}")
+    n_pad = time.size // 2
+    t = _pad_opensim(time, n_pad)
+    x = _pad_opensim(values, n_pad)
+    steps = np.diff(t)
+    dt = float(steps.min())
+    if not dt > 0:
+        raise ValueError(f"time must be strictly increasing, got a step of {dt}")
+    if (t[-1] - t[0]) / (t.size - 1) - dt > _UNIFORM_TOL:
+        natural = [(3, np.zeros(x.shape[1])), (4, np.zeros(x.shape[1]))]
+        spline = make_interp_spline(t, x, k=5, bc_type=(natural, natural))
+        grid = [t[0]]
+        while grid[-1] + dt <= t[-1]:
+            grid.append(grid[-1] + dt)
+        t = np.array(grid)
+        x = spline(t)
+    fs = 1.0 / dt
+    if not (isinstance(cutoff_hz, numbers.Real) and math.isfinite(cutoff_hz) and 0 < cutoff_hz < 0.5 * fs):
+        raise ValueError(f"cutoff_hz must be a number in (0, {0.5 * fs:g}) Hz (half the sampling rate "
+                         f"{fs:g} Hz), got {cutoff_hz!r}")
+    b, a = _butterworth3_opensim(dt, float(cutoff_hz))
+    y = _one_pass(b, a, x)
+    y = _one_pass(b, a, y[::-1])[::-1]
+    return t, (y[:, 0] if squeeze else y)
+
+
+class MeasuredTrajectory(SampledTrajectory):
+    """A desired trajectory from measured coordinates (inverse kinematics):
+    low-pass filtered as OpenSim's tools filter them (:func:`lowpass_opensim`,
+    ``cutoff_hz`` default 6 Hz; ``None`` or 0 keeps the samples as they are),
+    then a quintic interpolating spline through the filtered samples
+    (including the padding, so the ends are not special) gives ``q`` and its
+    derivatives analytically. Noise of 0.002 rad on 120 Hz data makes the
+    unfiltered spline's jerk reach about 10^5 rad/s^3; filtered, it stays near
+    the motion's own (see docs/opensim_files.md).
+
+    ``time`` (s, strictly increasing) and ``q`` (rad, ``(len(time), n_joints)``)
+    are the raw samples; outside ``[time[0], time[-1]]`` the trajectory holds
+    its end values at rest, like :class:`SampledTrajectory` (a subclass).
+    ``names``: the joints the columns are (for messages and :meth:`describe`).
+
+    >>> t = np.linspace(0.0, 1.0, 121)
+    >>> rng = np.random.default_rng(0)
+    >>> q = np.stack([0 * t, 1.5 * t**2], -1) + 0.002 * rng.standard_normal((121, 2))
+    >>> tr = MeasuredTrajectory(t, q, cutoff_hz=6.0)
+    >>> qf, qd, qdd = tr.evaluate([0.5])
+    >>> bool(abs(qd[0, 1] - 1.5) < 0.05), bool(abs(tr.derivative([0.5], 3)).max() < 50)
+    (True, True)
+    """
+
+    def __init__(self, time, q, *, cutoff_hz=CUTOFF_DEFAULT_HZ, names=None):
+        super().__init__(time, q)   # validates the samples
+        if cutoff_hz is not None and (isinstance(cutoff_hz, bool) or not isinstance(cutoff_hz, numbers.Real)):
+            raise TypeError(f"cutoff_hz must be a number (Hz) or None, got {type(cutoff_hz).__name__} {cutoff_hz!r}")
+        self.cutoff_hz = None if cutoff_hz is None or cutoff_hz == 0 else float(cutoff_hz)
+        self.names = tuple(names) if names is not None else None
+        if self.names is not None and len(self.names) != self.n_joints:
+            raise ValueError(f"names must name the {self.n_joints} columns of q, got {len(self.names)}")
+        if self.cutoff_hz is None:
+            self.filtered_time, self.filtered_q = self.time, self.q
+        else:
+            self.filtered_time, self.filtered_q = lowpass_opensim(self.time, self.q, self.cutoff_hz)
+            self._spline = make_interp_spline(self.filtered_time, self.filtered_q, k=5)
+
+    @classmethod
+    def from_file(cls, path, model=None, *, cutoff_hz=CUTOFF_DEFAULT_HZ, coordinates=None, unknown="error"):
+        """The coordinates of an OpenSim ``.mot``/``.sto`` file or a motion CSV
+        (``time`` then one column per joint, rad), read by
+        :func:`nmsim.io.opensim_files.read_motion` (degrees converted).
+
+        With ``model`` (a :class:`nmsim.Model`, built-in name or file) the
+        columns are mapped onto its joints, in its order (``coordinates`` and
+        ``unknown`` as in ``read_motion``); every joint needs a column. Without,
+        every coordinate column of the file is a joint, in file order.
+        """
+        from nmsim.errors import MotionFileError
+        from nmsim.io import opensim_files as of
+
+        if model is None:
+            table = of.read_table(path)
+            labels = [lab for lab in table.labels if of.classify_label(lab)[0] in ("value", "plain")
+                      and not lab.endswith("_u")]
+            if not labels:
+                raise MotionFileError(table.path, table.label_line, "no coordinate columns")
+            scale = math.pi / 180.0 if table.in_degrees else 1.0
+            q = np.stack([table.column(lab) for lab in labels], -1) * scale
+            names = [of.classify_label(lab)[1] for lab in labels]
+            return cls(table.time, q, cutoff_hz=cutoff_hz, names=names)
+        ds = of.read_motion(path, model, coordinates=coordinates, unknown=unknown)
+        if "q" not in ds or np.isnan(ds.q.values).all(axis=0).any():
+            have = ds.q.values if "q" in ds else np.full((1, ds.sizes["joint"]), np.nan)
+            missing = [str(j) for j, gone in zip(ds.joint.values, np.isnan(have).all(axis=0)) if gone]
+            raise MotionFileError(ds.attrs["source_file"], None,
+                                  f"no angle column for joint(s) {missing} (columns: {ds.attrs['columns']})")
+        return cls(ds.time.values, ds.q.values, cutoff_hz=cutoff_hz, names=[str(j) for j in ds.joint.values])
+
+    def derivative(self, t, n):
+        """The ``n``-th time derivative of the desired angles at ``t`` (s),
+        ``(len(t), n_joints)``: the spline's own; zero outside the samples
+        (``n >= 1``). ``n = 3`` is the jerk (rad/s^3)."""
+        t = np.asarray(t, dtype=float)
+        if n == 0:
+            return self.evaluate(t)[0]
+        tc = np.clip(t, self.time[0], self.time[-1])
+        inside = ((t >= self.time[0]) & (t <= self.time[-1]))[..., None]
+        return np.where(inside, self._spline(tc, n), 0.0)
+
+    def describe(self) -> dict:
+        d = {"kind": "measured", "t0": float(self.time[0]), "t1": float(self.time[-1]),
+             "samples": int(self.time.size), "cutoff_hz": self.cutoff_hz,
+             "filter": "OpenSim pad(n/2) + lowpassIIR (3rd order Butterworth, forward-backward)"
+             if self.cutoff_hz else "none"}
+        if self.names is not None:
+            d["joints"] = list(self.names)
+        return d
