@@ -60,7 +60,7 @@ from pydantic import ValidationError
 
 from nmsim.errors import ModelFileError
 from nmsim.models.model import (GROUND, ConstantPath, Joint, Model, Muscle, PolynomialPath,
-                                   Segment)
+                                   Segment, thaw)
 from nmsim.models.plausibility import plausibility_warnings
 from nmsim.models.schema import (FORMAT, ModelSchema1, ModelSchema2, _got,
                                     format_validation_error, problem_message)
@@ -209,7 +209,7 @@ def model_to_dict(model: Model) -> dict:
                 "exponents": [[int(e) for e in row] for row in p.exponents],
                 "coefficients": floats(p.coefficients)}
 
-    return {
+    out = {
         "format": FORMAT,
         "name": model.name,
         "gravity": floats(model.gravity),
@@ -223,6 +223,12 @@ def model_to_dict(model: Model) -> dict:
                      **{k: float(v) for k, v in m.params.items()}, "path": path(m.path)}
                     for m in model.muscles],
     }
+    box = {j.name: floats(b) for j, b in zip(model.joints, model.path_box) if np.all(np.isfinite(b))}
+    if box:
+        out["path_box"] = box
+    if model.provenance is not None:
+        out["provenance"] = thaw(model.provenance)
+    return out
 
 
 def model_to_toml(model: Model) -> str:
@@ -361,6 +367,8 @@ def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format
         path=origin,
         file_format=file_format,
         angle_reference=angle_reference,
+        path_box=[s.path_box.get(j.name, [-math.inf, math.inf]) for j in s.joints],
+        provenance=None if s.provenance is None else s.provenance.model_dump(),
     )
     _check_rest_lengths(model, data, origin)
     return model
@@ -443,6 +451,16 @@ def _dict_to_toml(d: dict) -> str:
     lines = [f"# Model {d['name']!r}: a model file of format {FORMAT} (docs/models.md), "
              f"written by nmsim.", "# SI units: kg, m, kg m^2, N, s, rad.",
              *_table({k: d[k] for k in ("format", "name", "gravity")})]
+    if d.get("path_box"):
+        lines += ["", "# rad: where the paths are valid (the box they were fitted over)",
+                  "[path_box]", *_table(d["path_box"])]
+    if d.get("provenance"):
+        prov = d["provenance"]
+        lines += ["", "[provenance]", *_table({k: v for k, v in prov.items()
+                                               if k not in ("glitches", "fits")})]
+        for kind in ("glitches", "fits"):
+            for item in prov.get(kind, ()):
+                lines += ["", f"[[provenance.{kind}]]", *_table(item)]
     for kind in ("segments", "joints"):
         for item in d[kind]:
             lines += ["", f"[[{kind}]]", *_table(item)]

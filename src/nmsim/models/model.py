@@ -109,6 +109,24 @@ class Muscle:
         object.__setattr__(self, "params", MappingProxyType(dict(self.params)))
 
 
+def _freeze(x):
+    """A read-only copy of plain data: dicts -> mappings, lists -> tuples."""
+    if isinstance(x, (dict, MappingProxyType)):
+        return MappingProxyType({k: _freeze(v) for k, v in x.items()})
+    if isinstance(x, (list, tuple)):
+        return tuple(_freeze(v) for v in x)
+    return x
+
+
+def thaw(x):
+    """The plain-data (dicts, lists) copy of :func:`_freeze`'s result."""
+    if isinstance(x, (dict, MappingProxyType)):
+        return {k: thaw(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [thaw(v) for v in x]
+    return x
+
+
 @dataclass(frozen=True, eq=False)
 class Model:
     """A musculoskeletal model: a revolute tree with muscles.
@@ -121,6 +139,12 @@ class Model:
       ``angle_reference``: a format-1 file's ``"hanging"``/``"horizontal"`` (else "");
     - ``warnings``: one-line plausibility warnings found at load time
       (:func:`nmsim.models.plausibility.plausibility_warnings`), ``()`` if none.
+    - ``path_box`` (n_joints, 2) rad: per joint, the ``[lo, hi]`` where the paths
+      are valid (a file's ``[path_box]``, e.g. the box an imported model's
+      polynomials were fitted over); ``-inf, +inf`` for a joint not listed;
+    - ``provenance``: a read-only mapping, the file's ``[provenance]`` table
+      (an imported model's source, its sha256, the fit settings and residuals),
+      or None.
 
     >>> from nmsim import load_model
     >>> m = load_model("rengifo2010")
@@ -138,9 +162,17 @@ class Model:
     file_format: int = 2
     angle_reference: str = ""
     warnings: tuple = ()
+    path_box: np.ndarray = None
+    provenance: object = None
 
     def __post_init__(self):
         object.__setattr__(self, "gravity", _frozen(self.gravity))
+        n = len(tuple(self.joints))
+        box = (np.tile([-np.inf, np.inf], (n, 1)) if self.path_box is None
+               else np.array(self.path_box, dtype=float).reshape(n, 2))
+        object.__setattr__(self, "path_box", _frozen(box))
+        if self.provenance is not None:
+            object.__setattr__(self, "provenance", _freeze(self.provenance))
         object.__setattr__(self, "warnings", tuple(self.warnings))
         for k in ("segments", "joints", "muscles"):
             object.__setattr__(self, k, tuple(getattr(self, k)))

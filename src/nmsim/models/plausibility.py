@@ -14,6 +14,9 @@ Ranges (sources in ``docs/models.md``):
   (Zajac 1989; Winters & Stark 1988: activation 10-60 ms, deactivation up to
   about 200 ms);
 - optimal fiber length ``lo`` and tendon slack length ``ls``: 5 mm - 0.5 m
+  (the same ranges apply to family ``thelen2003``'s OpenSim names:
+  ``activation_time_constant``, ``deactivation_time_constant``,
+  ``optimal_fiber_length``, ``tendon_slack_length``, ``max_isometric_force``)
   (limb muscles have fibers and tendons of a few centimetres to a few tens of
   centimetres, e.g. Holzbaur et al. 2005, Delp et al. 1990; the sartorius fiber,
   about 0.58 m in Delp et al. 1990, is the known exception);
@@ -22,11 +25,13 @@ Ranges (sources in ``docs/models.md``):
 - moment arms: ``|r| <= 0.15 m`` (limb moment arms are a few centimetres; the
   largest, e.g. the hip abductors or brachioradialis, stay below 0.1 m);
   constant paths are checked as written, polynomial paths at ``q_rest`` and at
-  the corners of the joint ranges they cross;
+  the corners of the joint ranges they cross (of the ``path_box`` where the file
+  gives one: the paths are valid only there);
 - joint angles: ``|q_rest|`` and both ends of ``range`` at most 2 pi rad (a larger
   angle is usually degrees).
 
-Structural warnings: a joint that no muscle can turn in one direction at
+Structural warnings: a joint whose ``q_rest`` is outside its ``path_box``, a
+joint that no muscle can turn in one direction at
 ``q_rest`` (no positive, or no negative, moment arm), and a muscle that crosses
 no joint (all its moment arms zero at ``q_rest`` and at the range corners).
 
@@ -87,6 +92,12 @@ def _abs_le(hi):
     return lambda v: abs(v) <= hi
 
 
+#: The parameters each range applies to, by their names in the families
+#: (rengifo2010's short names, thelen2003's OpenSim property names).
+_TAU_KEYS = ("tau_a", "tau_d", "activation_time_constant", "deactivation_time_constant")
+_LENGTH_KEYS = ("lo", "ls", "optimal_fiber_length", "tendon_slack_length")
+_FO_KEYS = ("fo", "max_isometric_force")
+
 _MS = (("ms", 1e-3),)
 _CM_MM = (("cm", 1e-2), ("mm", 1e-3))
 _DEG = (("degrees", math.pi / 180.0),)
@@ -107,9 +118,9 @@ def _parameter_warnings(model, file) -> list[str]:
     for i, m in enumerate(model.muscles):
         where = _item("muscles", i, m.name)
         p = m.params
-        checks = [(k, "s", tau_rng, tau_ok, _MS) for k in ("tau_a", "tau_d")]
-        checks += [(k, "m", len_rng, len_ok, _CM_MM) for k in ("lo", "ls")]
-        checks += [("fo", "N", f"fo <= {MAX_FO:g} N", lambda v: v <= MAX_FO, ())]
+        checks = [(k, "s", tau_rng, tau_ok, _MS) for k in _TAU_KEYS]
+        checks += [(k, "m", len_rng, len_ok, _CM_MM) for k in _LENGTH_KEYS]
+        checks += [(k, "N", f"fo <= {MAX_FO:g} N", lambda v: v <= MAX_FO, ()) for k in _FO_KEYS]
         for key, unit, rng, ok, units in checks:
             if key in p:
                 w = _outside(file, f"{where}.{key}", float(p[key]), unit, rng, ok, units)
@@ -128,18 +139,25 @@ def _parameter_warnings(model, file) -> list[str]:
     return out
 
 
+def _bounds(model, c) -> np.ndarray:
+    """Joint ``c``'s ``path_box`` where the file gives one, else its range."""
+    box = model.path_box[c]
+    return box if np.all(np.isfinite(box)) else model.joints[c].range
+
+
 def _sample_postures(model, cols) -> np.ndarray:
-    """q_rest, and the corners of the ranges of joints ``cols`` (others at q_rest)."""
+    """q_rest, and the corners of the path boxes (or ranges) of joints ``cols``
+    (others at q_rest)."""
     q0 = np.array(model.q_rest, dtype=float)
     rows = [q0]
     if len(cols) <= _MAX_CORNER_COORDINATES:
-        for corner in itertools.product(*(model.joints[c].range for c in cols)):
+        for corner in itertools.product(*(_bounds(model, c) for c in cols)):
             q = q0.copy()
             q[list(cols)] = corner
             rows.append(q)
     else:
         for c in cols:
-            for bound in model.joints[c].range:
+            for bound in _bounds(model, c):
                 q = q0.copy()
                 q[c] = bound
                 rows.append(q)
@@ -171,6 +189,8 @@ def _path_warnings(model, file) -> tuple[list[str], set[int]]:
                 idle.add(i)
             continue
         cols = [jidx[c] for c in p.coordinates]
+        corners = ("path_box corners" if any(np.all(np.isfinite(model.path_box[c])) for c in cols)
+                   else "range corners")
         Q = _sample_postures(model, cols)
         with np.errstate(all="ignore"):
             R = np.asarray(model.moment_arms(Q))[:, :, i]        # (P, n_joints)
@@ -185,19 +205,24 @@ def _path_warnings(model, file) -> tuple[list[str], set[int]]:
                 hint = "" if bad.any() else _hint(float(r[k]), r_ok, _CM_MM)
                 out.append(f"{file}: {where}.path: the moment arm about {model.joints[c].name!r} "
                            f"reaches {_num(r[k])} m at q = {_posture(model, Q[k], cols)} "
-                           f"(checked at q_rest and the range corners), outside the plausible "
+                           f"(checked at q_rest and the {corners}), outside the plausible "
                            f"range {r_rng}{hint}")
         bad = ~(L > 0.0)
         if bad.any():
             k = int(np.argmax(bad))
             out.append(f"{file}: {where}.path: the musculotendon length is {_num(L[k])} m at "
                        f"q = {_posture(model, Q[k], cols)}, not a positive length (check the "
-                       f"coefficients and the joint ranges)")
+                       f"coefficients and the joint {'path boxes' if corners[0] == 'p' else 'ranges'})")
     return out, idle
 
 
 def _structure_warnings(model, file, idle) -> list[str]:
     out = []
+    for j, jt in enumerate(model.joints):
+        lo, hi = model.path_box[j]
+        if not lo <= jt.q_rest <= hi:
+            out.append(f"{file}: {_item('joints', j, jt.name)}.q_rest = {_num(jt.q_rest)} rad is "
+                       f"outside path_box [{_num(lo)}, {_num(hi)}] rad, where the paths are valid")
     with np.errstate(all="ignore"):
         R0 = np.asarray(model.moment_arms(np.array(model.q_rest, dtype=float)))
     for j, jt in enumerate(model.joints):

@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal, Optional, Union
 
 import numpy as np
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, create_model,
@@ -62,11 +62,12 @@ from pydantic import (BaseModel, ConfigDict, Field, ValidationError, create_mode
 
 from nmsim.models import schema1 as _format1
 from nmsim.models.model import GROUND
-from nmsim.models.schema1 import Finite, Name, Positive, SchemaProblem, _got, format_loc
+from nmsim.models.schema1 import (Finite, Name, NonNegative, Positive, SchemaProblem, _got,
+                                  format_loc)
 from nmsim.muscle.families import FAMILIES
 
-__all__ = ["AXIS_TOL", "FORMAT", "GROUND", "MAX_EXPONENT", "ConstantPathSchema",
-           "JointSchema2", "ModelSchema1", "ModelSchema2", "PolynomialPathSchema",
+__all__ = ["AXIS_TOL", "FORMAT", "GROUND", "MAX_EXPONENT", "ConstantPathSchema", "FitSchema",
+           "GlitchSchema", "JointSchema2", "ProvenanceSchema", "ModelSchema1", "ModelSchema2", "PolynomialPathSchema",
            "SchemaProblem", "SegmentSchema2", "format_validation_error", "muscle_schema",
            "principal_moments", "problem_message"]
 
@@ -252,6 +253,59 @@ _MUSCLES = {name: muscle_schema(name) for name in FAMILIES}
 Muscle = Annotated[Union[tuple(_MUSCLES.values())], Field(discriminator="family")]
 
 
+Range = _vector(2)
+Count = Annotated[int, Field(strict=True, ge=0)]
+Sha256 = Annotated[str, Field(strict=True, pattern=r"^[0-9a-f]{64}$")]
+
+
+class GlitchSchema(BaseModel):
+    """A jump of the source's path found by the importer: between two grid
+    neighbours along ``coordinate`` the length change missed the trapezoid
+    prediction of the source's moment arms by ``mismatch`` (m); both samples
+    were left out of the fit."""
+
+    model_config = _Strict
+
+    muscle: Name
+    coordinate: Name = Field(description="the joint along which the neighbours differ")
+    between: Range = Field(description="rad, that joint's values at the two neighbours")
+    at: dict[str, Finite] = Field(default_factory=dict, description="rad, the other crossed joints")
+    mismatch: Positive = Field(description="m, |length change - trapezoid prediction|")
+
+
+class FitSchema(BaseModel):
+    """How well one muscle's polynomial path fits the samples it was fitted to."""
+
+    model_config = _Strict
+
+    muscle: Name
+    degree: Exponent = Field(description="total degree of the polynomial")
+    samples: Count = Field(description="samples fitted (glitches excluded)")
+    dropped: Count = Field(description="glitch samples left out")
+    lmt_max: NonNegative = Field(description="m, max |lmt error|")
+    lmt_rms: NonNegative = Field(description="m, RMS lmt error")
+    r_max: dict[str, NonNegative] = Field(description="m, max |moment-arm error| per joint")
+    r_rms: dict[str, NonNegative] = Field(description="m, RMS moment-arm error per joint")
+
+
+class ProvenanceSchema(BaseModel):
+    """Where an imported model came from (``nmsim model import-osim``)."""
+
+    model_config = _Strict
+
+    source: Name = Field(description="the source file's name")
+    source_sha256: Sha256 = Field(description="sha256 of the source file (lower-case hex)")
+    opensim_version: Name = Field(description="opensim.GetVersionAndDate() of the import")
+    importer: Name = Field(description="the module that wrote the file")
+    grid_step: Positive = Field(description="rad, spacing of the path samples")
+    glitch_tol: Positive = Field(description="m, threshold of the glitch test")
+    moment_arm_weight: Positive = Field(description="rad, weight of moment-arm rows in the fit")
+    degree_rule: Literal["held-out", "fixed"] = Field(description="how the degree was chosen")
+    max_degree: Exponent = Field(description="largest degree tried (or the fixed degree)")
+    glitches: list[GlitchSchema] = Field(default_factory=list)
+    fits: list[FitSchema] = Field(default_factory=list)
+
+
 def _check_unique(items, kind: str) -> None:
     seen: dict[str, int] = {}
     for i, item in enumerate(items):
@@ -283,6 +337,9 @@ class ModelSchema2(BaseModel):
     segments: list[SegmentSchema2]
     joints: list[JointSchema2]
     muscles: list[Muscle]
+    path_box: dict[str, Range] = Field(default_factory=dict,
+                                       description="rad, {joint: [lo, hi]}: where the paths are valid")
+    provenance: Optional[ProvenanceSchema] = Field(None, description="an imported model's origin")
 
     @model_validator(mode="after")
     def _cross_checks(self):
@@ -339,13 +396,37 @@ class ModelSchema2(BaseModel):
                     if c not in joints:
                         raise SchemaProblem(("muscles", i, "path", "coordinates", k),
                                             _no_such("joint", c, joints))
+        for jn, (lo, hi) in self.path_box.items():
+            if jn not in joints:
+                raise SchemaProblem(("path_box",), _no_such("joint", jn, joints))
+            if not lo < hi:
+                raise SchemaProblem(("path_box", jn), f"must be [lo, hi] with lo < hi (rad), got "
+                                                      f"[{lo!r}, {hi!r}]")
+        if self.provenance is not None:
+            _check_provenance(self.provenance, joints, [m.name for m in self.muscles])
         return self
+
+
+def _check_provenance(p: ProvenanceSchema, joints: list[str], muscles: list[str]) -> None:
+    for kind, items in (("glitches", p.glitches), ("fits", p.fits)):
+        for k, item in enumerate(items):
+            where = ("provenance", kind, k)
+            if item.muscle not in muscles:
+                raise SchemaProblem(where + ("muscle",), _no_such("muscle", item.muscle, muscles))
+            named = ([("coordinate", item.coordinate)] + [("at", jn) for jn in item.at]
+                     if kind == "glitches" else
+                     [("r_max", jn) for jn in item.r_max] + [("r_rms", jn) for jn in item.r_rms])
+            for field, jn in named:
+                if jn not in joints:
+                    raise SchemaProblem(where + (field,), _no_such("joint", jn, joints))
 
 
 # --------------------------------------------------------------------------- errors
 
 _TOP = list(ModelSchema2.model_fields)
 _ITEMS = {"segments": SegmentSchema2, "joints": JointSchema2}
+#: Nested tables of [provenance]: location -> schema (for the did-you-mean of unknown keys).
+_PROVENANCE = {1: ProvenanceSchema, "glitches": GlitchSchema, "fits": FitSchema}
 
 
 def _strip_tags(loc: tuple) -> tuple[tuple, str | None, str | None]:
@@ -372,6 +453,10 @@ def _unknown_field(loc: tuple, family: str | None, ptype: str | None) -> tuple[t
         known = list(_MUSCLES[family].model_fields)
     elif loc[0] == "muscles" and len(loc) == 3 and ptype:
         known = list(_PATHS[ptype].model_fields)
+    elif loc[0] == "provenance" and len(loc) == 1:
+        known = list(ProvenanceSchema.model_fields)
+    elif loc[0] == "provenance" and len(loc) == 3 and loc[1] in _PROVENANCE:
+        known = list(_PROVENANCE[loc[1]].model_fields)
     else:
         known = []
     msg = f"unknown field {key!r}"
@@ -413,6 +498,8 @@ def _describe2(err: dict) -> tuple[tuple, str]:
         return loc, f"must have {want} items, got {n if n is not None else '?'}"
     if typ in ("int_type", "int_parsing", "int_from_float"):
         return loc, f"must be an integer, got {_got(inp)}"
+    if typ == "string_pattern_mismatch" and loc[-1:] == ("source_sha256",):
+        return loc, f"must be a sha256 in 64 lower-case hex digits, got {_got(inp)}"
     if typ == "literal_error" and loc == ("format",):
         return loc, f"must be {FORMAT}, got {_got(inp)}"
     return _format1._describe({**err, "loc": loc})
