@@ -1,7 +1,10 @@
-"""``nmsim model ...``: show the built-in model files and check model files.
+"""``nmsim model ...``: show the built-in model files, check model files, and
+import OpenSim models.
 
 ``nmsim model show rengifo2010 > arm.toml && nmsim model check arm.toml``
 round-trips: ``show`` prints the built-in file byte for byte.
+``nmsim model import-osim arm26.osim -o arm26.toml --box r_shoulder_elev=-0.95:0.5``
+writes a format-2 file (:mod:`nmsim.io.osim_import`; needs ``nmsim[opensim]``).
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import click
 import numpy as np
 
 from nmsim.cli.main import cli
-from nmsim.errors import ModelFileError
+from nmsim.errors import ModelFileError, OutputPathError
 from nmsim.models.loader import BUILTIN_MODELS, builtin_text, load_model, model_from_text, model_to_toml
 from nmsim.models.model import Model
 
@@ -45,6 +48,40 @@ def show_cmd(name: str, fmt: str):
         click.echo(model_to_toml(load_model(name if name in BUILTIN_MODELS else builtin_text(name))), nl=False)
     else:
         click.echo(builtin_text(name), nl=False)
+
+
+@model_group.command("import-osim")
+@click.argument("osim_file", metavar="MODEL.osim", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", "output", required=True, metavar="MODEL.toml",
+              type=click.Path(dir_okay=False), help="The format-2 model file to write.")
+@click.option("--box", "box", multiple=True, metavar="COORD=LO:HI",
+              help="Fit the paths over LO..HI rad for coordinate COORD (repeatable; default: "
+                   "the coordinate ranges). The box is written to the file's [path_box].")
+@click.option("--degree", type=click.IntRange(1, 10), default=None,
+              help="Total degree of every path polynomial (default: per muscle, by held-out error).")
+@click.option("--name", default=None, help="The model's name (default: the .osim model's name).")
+def import_osim_cmd(osim_file: str, output: str, box: tuple, degree: int | None, name: str | None):
+    """Import the OpenSim model MODEL.osim as a format-2 model file: revolute
+    joints, Thelen2003 muscles, paths fitted to OpenSim's lengths and moment arms."""
+    from nmsim.io.osim_import import import_osim, parse_box
+    from nmsim.models.loader import model_from_dict
+
+    d = import_osim(osim_file, box=parse_box(box), degree=degree, name=name, log=click.echo)
+    for g in d["provenance"]["glitches"]:
+        at = "".join(f", {k} = {v:.4g}" for k, v in g["at"].items())
+        click.echo(f"nmsim: warning: {g['muscle']}: OpenSim's path jumps by {g['mismatch'] * 1e3:.3g} mm "
+                   f"between {g['coordinate']} = {g['between'][0]:.4g} and {g['between'][1]:.4g} rad{at}; "
+                   f"both samples left out of the fit", err=True)
+    model = model_from_dict(d, origin=output)
+    for w in model.warnings:
+        click.echo(f"nmsim: warning: {w}", err=True)
+    text = model_to_toml(model)
+    try:
+        with open(output, "w", encoding="utf-8") as f:
+            f.write(text)
+    except OSError as exc:
+        raise OutputPathError(f"{output}: cannot write: {exc.strerror or exc}") from None
+    click.echo(f"wrote {output}: {model.n_joints} joints, {model.n_muscles} muscles")
 
 
 @model_group.command("check")
@@ -115,12 +152,28 @@ def summary(model: Model) -> str:
                     [[n] + [f"{1e3 * r:+.1f}" if r else "0" for r in R[j]]
                      for j, n in enumerate(model.joint_names)])
     lmt = model.musculotendon_lengths(model.q_rest)
-    lbar = (lmt - model.ls) / model.lo
+    # the family contract's shared columns: fo, lo, ls are every family's first three parameters
+    lo = np.array([list(m.params.values())[1] for m in model.muscles])
+    ls = np.array([list(m.params.values())[2] for m in model.muscles])
+    lbar = (lmt - ls) / lo
     lines += ["", "at rest (q = q_rest): lbar_rest = (lmt - ls)/lo, "
                   "the fiber length with the tendon at slack; tendon with lbar = 1:"]
     lines += _table(["name", "lmt m", "lbar_rest", "tendon at lbar = 1"],
-                    [[n, _g(lmt[i]), f"{lbar[i]:.3f}", tendon_state(lmt[i], model.lo[i], model.ls[i])]
+                    [[n, _g(lmt[i]), f"{lbar[i]:.3f}", tendon_state(lmt[i], lo[i], ls[i])]
                      for i, n in enumerate(model.muscle_names)])
+    box = [(j.name, b) for j, b in zip(model.joints, model.path_box) if np.all(np.isfinite(b))]
+    if box:
+        lines += ["", "paths valid in path_box: " + ", ".join(f"{n} [{b[0]:.4g}, {b[1]:.4g}] rad"
+                                                              for n, b in box)]
+    prov = model.provenance
+    if prov is not None:
+        lines += [f"imported from {prov['source']} (sha256 {prov['source_sha256'][:12]}...) by "
+                  f"{prov['importer']}, {prov['opensim_version']}; {len(prov['glitches'])} glitch "
+                  f"pair(s) left out", "path fit residuals (max; mm):"]
+        lines += _table(["muscle", "degree", "lmt", "moment arms"],
+                        [[f["muscle"], str(f["degree"]), f"{f['lmt_max'] * 1e3:.3f}",
+                          ", ".join(f"{k} {v * 1e3:.3f}" for k, v in f["r_max"].items())]
+                         for f in prov["fits"]])
     if model.warnings:
         lines += ["", f"{len(model.warnings)} plausibility warning(s): see above (stderr)"]
     return "\n".join(lines)

@@ -1,0 +1,591 @@
+"""Import an OpenSim model (``.osim``) as a format-2 model file (``docs/models.md``).
+
+``import_osim("arm26.osim")`` returns the format-2 dict of the model
+(``model_from_dict`` validates it, ``model_to_toml`` writes it); the command is
+``nmsim model import-osim MODEL.osim -o MODEL.toml [--box COORD=LO:HI ...] [--degree N]``.
+The ``opensim`` package is needed only here, and is imported only when an
+import runs (``pip install "nmsim[opensim]"``).
+
+What is imported, and how (OpenSim 4.x API):
+
+1. **Topology.** A tree of one-coordinate revolute joints: a ``PinJoint``
+   (rotation about z of its parent frame) or a ``CustomJoint`` whose
+   ``SpatialTransform`` has exactly one axis with a coordinate, a rotation with
+   ``LinearFunction(1, 0)``, and every other axis ``Constant(0)``. A
+   ``WeldJoint`` merges its child body into the parent (mass, centre of mass and
+   inertia by the parallel-axis theorem; into the ground it is dropped).
+   Anything else is refused with :class:`OsimImportError`, one line naming the
+   component: other joint types, translational, coupled or locked/prescribed
+   coordinates, constraints, forces that are not ``Thelen2003Muscle``, moving or
+   conditional path points, paths that are not a ``GeometryPath``.
+2. **Skeleton.** nmsim's segment frame is the joint's child frame (the two
+   coincide at q = 0, :mod:`nmsim.skeleton.chain`), so each body's centre of
+   mass and inertia are re-expressed in it; each joint frame is the parent
+   frame expressed in the parent segment's frame (origin and body-fixed X-Y-Z
+   angles); the axis is normalized. Joint names are the coordinate names,
+   ``q_rest`` the default value, ``range`` the coordinate range.
+3. **Muscles.** Every property of the ``thelen2003`` family
+   (:class:`nmsim.muscle.families.thelen2003.Thelen2003`, OpenSim's names) is
+   read from the muscle, defaults included, and written to the file.
+4. **Paths.** For each set of crossed coordinates (the joints between the bodies
+   of a muscle's path points), OpenSim's ``Muscle.getLength`` and
+   ``Muscle.computeMomentArm`` are sampled on a grid over the box (default: the
+   coordinate ranges) with the other coordinates at their defaults. OpenSim's
+   wrapping paths jump: between grid neighbours the length change is compared
+   with the trapezoid prediction of OpenSim's moment arms,
+   ``dl = -(r_a + r_b)/2 dq``; a miss above ``glitch_tol`` (1 mm) drops both
+   points from that muscle's fit and is listed in ``[[provenance.glitches]]``.
+   ``lmt(q)`` is a polynomial of total degree ``<= N`` in the crossed
+   coordinates, fitted by weighted least squares jointly to the lengths and the
+   moment arms (``R = -d lmt/dq``; moment-arm rows weighted by
+   :data:`MOMENT_ARM_WEIGHT`). ``N`` is ``degree`` or, by default, the smallest
+   degree whose held-out error (fit on one colour of the grid's checkerboard,
+   tested on the other) is within :data:`DEGREE_SLACK` of the best degree's;
+   the final fit uses every sample. Residuals (max and RMS of lmt and of each
+   moment arm, over the samples kept) go to ``[[provenance.fits]]``.
+5. **Provenance.** ``[provenance]`` records the source file and its sha256, the
+   OpenSim version and the fit settings; ``[path_box]`` the box where the paths
+   are valid.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nmsim.errors import NmsimError
+from nmsim.models.model import GROUND
+from nmsim.muscle.families.thelen2003 import Thelen2003
+
+__all__ = ["DEGREE_SLACK", "GLITCH_TOL", "GRID_STEP", "MAX_DEGREE", "MOMENT_ARM_WEIGHT",
+           "OpenSimMissingError", "OsimImportError", "import_osim", "parse_box"]
+
+#: m, a length change between grid neighbours that misses the trapezoid
+#: prediction of OpenSim's own moment arms by more is a wrapping glitch.
+GLITCH_TOL = 1e-3
+#: rad, grid spacing of the path samples (the trapezoid rule's error at this
+#: spacing is far below GLITCH_TOL for smooth paths).
+GRID_STEP = 0.025
+#: At most this many grid points per set of crossed coordinates (coarser grid beyond).
+MAX_POINTS = 20000
+#: Largest total degree tried for a path polynomial (the file allows exponents <= 10).
+MAX_DEGREE = 8
+#: rad, weight of the moment-arm rows against the length rows: a moment-arm error
+#: of 1 mm counts as a length error of MOMENT_ARM_WEIGHT mm.
+MOMENT_ARM_WEIGHT = 0.2
+#: The automatic degree is the smallest within this factor of the best held-out error.
+DEGREE_SLACK = 1.1
+#: The one muscle class imported, and its family.
+THELEN_CLASS, THELEN_FAMILY = "Thelen2003Muscle", Thelen2003.name
+
+_INSTALL_HINT = 'pip install "nmsim[opensim]"'
+
+
+class OsimImportError(NmsimError, ValueError):
+    """The .osim model holds something the importer cannot represent; the
+    one-line message names the component."""
+
+
+class OpenSimMissingError(NmsimError, ImportError):
+    """The ``opensim`` package is not installed."""
+
+
+def _opensim():
+    try:
+        import opensim
+    except ImportError as exc:
+        raise OpenSimMissingError(f"importing an .osim model needs the opensim package "
+                                  f"({exc}): {_INSTALL_HINT}") from None
+    return opensim
+
+
+# --------------------------------------------------------------------------- small helpers
+
+def _vec(v, n=3) -> np.ndarray:
+    return np.array([v.get(i) for i in range(n)], dtype=float)
+
+
+def _transform(T) -> tuple[np.ndarray, np.ndarray]:
+    """(R, p) of a SimTK Transform (R maps the frame's coordinates to its base's)."""
+    R = T.R()
+    return np.array([[R.get(i, k) for k in range(3)] for i in range(3)]), _vec(T.p())
+
+
+def _compose(a, b):
+    return a[0] @ b[0], a[0] @ b[1] + a[1]
+
+
+def _inverse(a):
+    return a[0].T, -a[0].T @ a[1]
+
+
+_IDENTITY = (np.eye(3), np.zeros(3))
+
+
+def euler_xyz(R) -> list[float]:
+    """Body-fixed X-Y-Z angles (rad) of the rotation ``R = Rx(rx) Ry(ry) Rz(rz)``
+    (:func:`nmsim.skeleton.chain.rotation_xyz`).
+
+    >>> from nmsim.skeleton.chain import rotation_xyz
+    >>> np.round(euler_xyz(rotation_xyz([0.1, -0.2, 0.3])), 12).tolist()
+    [0.1, -0.2, 0.3]
+    """
+    R = np.asarray(R, dtype=float)
+    ry = math.asin(max(-1.0, min(1.0, R[0, 2])))
+    if abs(R[0, 2]) < 1.0 - 1e-12:
+        rx = math.atan2(-R[1, 2], R[2, 2])
+        rz = math.atan2(-R[0, 1], R[0, 0])
+    else:                                   # gimbal lock: put the whole X-Z rotation in rx
+        rx, rz = math.atan2(R[2, 1], R[1, 1]), 0.0
+    return [_signless(rx), _signless(ry), _signless(rz)]
+
+
+def _signless(x: float) -> float:
+    x = float(x)
+    return x if x != 0.0 else 0.0
+
+
+def _clean(v) -> list[float]:
+    return [_signless(x) for x in v]
+
+
+def _inertia6(I3) -> list[float]:
+    return _clean([I3[0, 0], I3[1, 1], I3[2, 2], I3[0, 1], I3[0, 2], I3[1, 2]])
+
+
+def parse_box(items) -> dict[str, tuple[float, float]]:
+    """``{"coord": (lo, hi)}`` from ``["coord=lo:hi", ...]`` (rad), as the
+    command's ``--box`` options give them.
+
+    >>> parse_box(["r_elbow_flex=0:2.45"])
+    {'r_elbow_flex': (0.0, 2.45)}
+    """
+    out = {}
+    for item in items:
+        name, sep, rng = str(item).partition("=")
+        lo, sep2, hi = rng.partition(":")
+        try:
+            if not (sep and sep2 and name.strip()):
+                raise ValueError
+            lo_f, hi_f = float(lo), float(hi)
+        except ValueError:
+            raise OsimImportError(f"--box {item!r}: expected COORD=LO:HI (rad), e.g. "
+                                  f"r_elbow_flex=0:2.45") from None
+        if not (math.isfinite(lo_f) and math.isfinite(hi_f) and lo_f < hi_f):
+            raise OsimImportError(f"--box {item!r}: need finite LO < HI (rad)")
+        out[name.strip()] = (lo_f, hi_f)
+    return out
+
+
+# --------------------------------------------------------------------------- topology, skeleton
+
+def _joint_coordinate(osim, j) -> tuple[str, np.ndarray]:
+    """(coordinate name, unit axis in the joint frame) of a revolute joint, or
+    :class:`OsimImportError`."""
+    cls, name = j.getConcreteClassName(), j.getAbsolutePathString()
+    if j.numCoordinates() != 1:
+        raise OsimImportError(f"{name}: a {cls} with {j.numCoordinates()} coordinates is not "
+                              f"supported (only one-coordinate revolute joints)")
+    coord = j.get_coordinates(0)
+    if cls == "PinJoint":
+        return coord.getName(), np.array([0.0, 0.0, 1.0])
+    if cls != "CustomJoint":
+        raise OsimImportError(f"{name}: joint type {cls} is not supported (only PinJoint, "
+                              f"CustomJoint with one rotation, and WeldJoint)")
+    st = osim.CustomJoint.safeDownCast(j).getSpatialTransform()
+    moving = []
+    for k in range(6):
+        ta = st.getTransformAxis(k)
+        names = ta.getCoordinateNamesInArray()
+        coords = [names.get(i) for i in range(names.getSize())]
+        f = ta.get_function()
+        if coords:
+            moving.append((k, ta, coords, f))
+        elif f.calcValue(osim.Vector(1, 0.0)) != 0.0:
+            raise OsimImportError(f"{name}/{ta.getName()}: a constant nonzero transform "
+                                  f"({f.calcValue(osim.Vector(1, 0.0))!r}) is not supported")
+    if len(moving) != 1:
+        raise OsimImportError(f"{name}: coordinate {coord.getName()!r} drives "
+                              f"{len(moving)} transform axes (a coupled joint), not one rotation")
+    k, ta, coords, f = moving[0]
+    if k >= 3:
+        raise OsimImportError(f"{name}/{ta.getName()}: a translational joint (coordinate "
+                              f"{coords[0]!r}) is not supported (only revolute joints)")
+    lf = osim.LinearFunction.safeDownCast(f) if f.getConcreteClassName() == "LinearFunction" else None
+    if len(coords) != 1 or lf is None or lf.getSlope() != 1.0 or lf.getIntercept() != 0.0:
+        raise OsimImportError(f"{name}/{ta.getName()}: the rotation must be LinearFunction(1, 0) "
+                              f"of one coordinate (a coupled joint), got {f.getConcreteClassName()} "
+                              f"of {coords}")
+    axis = _vec(ta.getAxis())
+    return coords[0], axis / np.linalg.norm(axis)
+
+
+def _check_coordinate(osim, c, lo_hi_default):
+    name = c.getAbsolutePathString()
+    if c.getMotionType() != osim.Coordinate.Rotational:
+        raise OsimImportError(f"{name}: a translational or coupled coordinate is not supported")
+    if c.get_locked():
+        raise OsimImportError(f"{name}: a locked coordinate is not supported")
+    if c.get_prescribed():
+        raise OsimImportError(f"{name}: a prescribed coordinate is not supported")
+    lo, hi, q0 = lo_hi_default
+    if not lo < hi:
+        raise OsimImportError(f"{name}: range [{lo!r}, {hi!r}] must have lo < hi")
+    if not lo <= q0 <= hi:
+        raise OsimImportError(f"{name}: default value {q0!r} is outside its range [{lo!r}, {hi!r}]")
+
+
+def _skeleton(osim, model):
+    """Segments, joints (format-2 dicts), the body -> (segment, X_segment_body)
+    map and the joint's coordinate names."""
+    if model.getConstraintSet().getSize():
+        c = model.getConstraintSet().get(0)
+        raise OsimImportError(f"{c.getAbsolutePathString()}: constraints are not supported "
+                              f"({c.getConcreteClassName()})")
+    where = {"ground": (GROUND, _IDENTITY)}        # body name -> (segment, X_segment_body)
+    mass_parts: dict[str, list] = {}                # segment -> [(mass, com, I3)] in its frame
+    segments, joints = {}, []
+    pending = list(model.getJointSet())
+    while pending:
+        progressed = False
+        for j in list(pending):
+            pf, cf = j.getParentFrame(), j.getChildFrame()
+            pbody, cbody = pf.findBaseFrame().getName(), cf.findBaseFrame().getName()
+            if pbody not in where:
+                continue
+            pending.remove(j)
+            progressed = True
+            pseg, X_seg_pbody = where[pbody]
+            X_pseg_F = _compose(X_seg_pbody, _transform(pf.findTransformInBaseFrame()))
+            X_body_M = _transform(cf.findTransformInBaseFrame())
+            if j.getConcreteClassName() == "WeldJoint":
+                # the child body is rigidly fixed in the parent segment: X_seg_child = X_seg_F X_M_child
+                where[cbody] = (pseg, _compose(X_pseg_F, _inverse(X_body_M)))
+            else:
+                cname, axis = _joint_coordinate(osim, j)
+                c = model.getCoordinateSet().get(cname)
+                rng = (c.getRangeMin(), c.getRangeMax(), c.getDefaultValue())
+                _check_coordinate(osim, c, rng)
+                if cbody in segments:
+                    raise OsimImportError(f"{j.getAbsolutePathString()}: body {cbody!r} is the "
+                                          f"child of two joints (a closed loop)")
+                where[cbody] = (cbody, _inverse(X_body_M))
+                segments[cbody] = None
+                joints.append({"name": cname, "parent": pseg, "child": cbody,
+                               "origin": _clean(X_pseg_F[1]), "orientation": euler_xyz(X_pseg_F[0]),
+                               "axis": _clean(axis), "q_rest": float(rng[2]),
+                               "range": [float(rng[0]), float(rng[1])]})
+            seg, X = where[cbody]
+            b = model.getBodySet().get(cbody)
+            inert = b.getInertia()
+            mom, prod = _vec(inert.getMoments()), _vec(inert.getProducts())
+            I_B = np.array([[mom[0], prod[0], prod[1]], [prod[0], mom[1], prod[2]],
+                            [prod[1], prod[2], mom[2]]])
+            mass_parts.setdefault(seg, []).append(
+                (b.getMass(), X[0] @ _vec(b.getMassCenter()) + X[1], X[0] @ I_B @ X[0].T))
+        if not progressed:
+            names = ", ".join(j.getAbsolutePathString() for j in pending)
+            raise OsimImportError(f"{names}: not connected to the ground")
+    for seg in segments:
+        parts = mass_parts[seg]
+        m = sum(p[0] for p in parts)
+        if not m > 0.0:
+            raise OsimImportError(f"/bodyset/{seg}: a body moved by a joint must have a mass > 0")
+        com = sum(p[0] * p[1] for p in parts) / m
+        I3 = np.zeros((3, 3))
+        for mk, ck, Ik in parts:                    # parallel axes to the composite centre of mass
+            d = ck - com
+            I3 += Ik + mk * (d @ d * np.eye(3) - np.outer(d, d))
+        segments[seg] = {"name": seg, "mass": float(m), "com": _clean(com), "inertia": _inertia6(I3)}
+    return list(segments.values()), joints, where
+
+
+# --------------------------------------------------------------------------- muscles
+
+def _muscles(osim, model, where, joints):
+    """The Thelen parameters of each muscle and the joints it crosses."""
+    parent = {j["child"]: j for j in joints}
+    out = []
+    for f in model.getForceSet():
+        name, cls = f.getAbsolutePathString(), f.getConcreteClassName()
+        if cls != THELEN_CLASS:
+            raise OsimImportError(f"{name}: force class {cls} is not supported (only "
+                                  f"{THELEN_CLASS}, imported as family {THELEN_FAMILY!r})")
+        mus = osim.Thelen2003Muscle.safeDownCast(f)
+        for flag in ("ignore_tendon_compliance", "ignore_activation_dynamics"):
+            if mus.getPropertyByName(flag).toString() == "true":
+                raise OsimImportError(f"{name}: {flag} = true is not supported (family "
+                                      f"{THELEN_FAMILY!r} has a compliant tendon and activation dynamics)")
+        if not mus.get_appliesForce():
+            raise OsimImportError(f"{name}: appliesForce = false (a disabled muscle) is not supported")
+        path = mus.getPath()
+        if path.getConcreteClassName() != "GeometryPath":
+            raise OsimImportError(f"{name}: path class {path.getConcreteClassName()} is not "
+                                  f"supported (only GeometryPath)")
+        pps = osim.GeometryPath.safeDownCast(path).getPathPointSet()
+        segs = []
+        for k in range(pps.getSize()):
+            pp = pps.get(k)
+            if pp.getConcreteClassName() != "PathPoint":
+                raise OsimImportError(f"{pp.getAbsolutePathString()}: a {pp.getConcreteClassName()} "
+                                      f"is not supported (only fixed PathPoints)")
+            segs.append(where[pp.getParentFrame().findBaseFrame().getName()][0])
+        params = {k: float(osim.PropertyHelper.getValueDouble(mus.getPropertyByName(k)))
+                  for k in Thelen2003.parameters}
+        out.append({"name": mus.getName(), "params": params, "crosses": _crossed(segs, parent)})
+    if not out:
+        raise OsimImportError("forceset: the model has no muscles")
+    return out
+
+
+def _crossed(segs, parent) -> list[str]:
+    """Coordinates between the segments (the joints of the smallest subtree that
+    spans them, without its root), in joint order."""
+    def chain(s):
+        out = []
+        while s != GROUND:
+            out.append(parent[s]["name"])
+            s = parent[s]["parent"]
+        return out
+    chains = [chain(s) for s in segs]
+    common = set.intersection(*(set(c) for c in chains)) if chains else set()
+    crossed = set().union(*(set(c) for c in chains)) - common
+    order = [j["name"] for j in parent.values()]
+    return [n for n in order if n in crossed]
+
+
+# --------------------------------------------------------------------------- sampling
+
+def _grid(box, coords):
+    n_max = max(3, int(MAX_POINTS ** (1.0 / max(len(coords), 1))))
+    axes = []
+    for c in coords:
+        lo, hi = box[c]
+        n = min(n_max, max(3, int(math.ceil((hi - lo) / GRID_STEP - 1e-9)) + 1))
+        axes.append(np.linspace(lo, hi, n))
+    return axes
+
+
+def _sample(osim, model, state, group, coords, axes):
+    """L (shape grid, n_muscles) and R (grid, n_coords, n_muscles) over the grid."""
+    cs = model.getCoordinateSet()
+    for k in range(cs.getSize()):
+        cs.get(k).setValue(state, cs.get(k).getDefaultValue(), False)
+    cobj = [cs.get(c) for c in coords]
+    mobj = [model.getMuscles().get(m) for m in group]
+    shape = tuple(len(a) for a in axes)
+    L = np.empty(shape + (len(group),))
+    R = np.empty(shape + (len(coords), len(group)))
+    for idx in itertools.product(*(range(n) for n in shape)):
+        for c, a, i in zip(cobj, axes, idx):
+            c.setValue(state, float(a[i]), False)
+        model.realizePosition(state)
+        for k, mu in enumerate(mobj):
+            L[idx + (k,)] = mu.getLength(state)
+            for j, c in enumerate(cobj):
+                R[idx + (j, k)] = mu.computeMomentArm(state, c)
+    return L, R
+
+
+def _glitches(L, R, axes, coords, muscle, tol):
+    """Points to drop (grid-shaped bool) and the list of jumps of one muscle."""
+    bad = np.zeros(L.shape, dtype=bool)
+    found = []
+    for j, a in enumerate(axes):
+        dq = np.diff(a)
+        shp = [1] * L.ndim
+        shp[j] = -1
+        miss = np.diff(L, axis=j) + 0.5 * (np.take(R[..., j], range(1, len(a)), axis=j)
+                                           + np.take(R[..., j], range(len(a) - 1), axis=j)) * dq.reshape(shp)
+        hit = np.abs(miss) > tol
+        if not hit.any():
+            continue
+        lo_sl = [slice(None)] * L.ndim
+        hi_sl = [slice(None)] * L.ndim
+        lo_sl[j], hi_sl[j] = slice(0, -1), slice(1, None)
+        bad[tuple(lo_sl)] |= hit
+        bad[tuple(hi_sl)] |= hit
+        for idx in zip(*np.nonzero(hit)):
+            found.append({"muscle": muscle, "coordinate": coords[j],
+                          "between": [float(a[idx[j]]), float(a[idx[j] + 1])],
+                          "at": {coords[k]: float(axes[k][i]) for k, i in enumerate(idx) if k != j},
+                          "mismatch": float(abs(miss[idx]))})
+    return bad, found
+
+
+# --------------------------------------------------------------------------- fitting
+
+def _exponents(n: int, degree: int) -> np.ndarray:
+    rows = [e for e in itertools.product(range(degree + 1), repeat=n) if sum(e) <= degree]
+    rows.sort(key=lambda e: (sum(e), [-x for x in e]))
+    return np.array(rows, dtype=np.int64).reshape(len(rows), n)
+
+
+def _design(q, E):
+    """A (P, T): the monomials at q (P, n); D[j] (P, T): -d/dq_j of them."""
+    A = np.prod(q[:, None, :] ** E[None], axis=-1)
+    D = []
+    for j in range(E.shape[1]):
+        e = E.copy()
+        c = e[:, j].astype(float)
+        e[:, j] = np.maximum(e[:, j] - 1, 0)
+        D.append(-c * np.prod(q[:, None, :] ** e[None], axis=-1))
+    return A, D
+
+
+def _lstsq(q, lmt, r, E, w):
+    A, D = _design(q, E)
+    M = np.vstack([A] + [w * d for d in D])
+    y = np.concatenate([lmt] + [w * r[:, j] for j in range(r.shape[1])])
+    scale = np.max(np.abs(M), axis=0)
+    scale[scale == 0.0] = 1.0
+    c = np.linalg.lstsq(M / scale, y, rcond=None)[0] / scale
+    return c
+
+
+def _errors(q, lmt, r, E, c):
+    A, D = _design(q, E)
+    el = A @ c - lmt
+    er = np.stack([D[j] @ c - r[:, j] for j in range(r.shape[1])], axis=1)
+    return el, er
+
+
+def _fit(q, lmt, r, checker, degree, w, max_degree):
+    """(exponents, coefficients, chosen degree) of one muscle's path."""
+    if degree is None:
+        scores = {}
+        for d in range(1, max_degree + 1):
+            E = _exponents(q.shape[1], d)
+            if len(E) * (1 + q.shape[1]) > 0.5 * (~checker).sum() * (1 + q.shape[1]):
+                break
+            c = _lstsq(q[~checker], lmt[~checker], r[~checker], E, w)
+            el, er = _errors(q[checker], lmt[checker], r[checker], E, c)
+            scores[d] = math.sqrt(np.mean(el ** 2) + w ** 2 * np.mean(er ** 2))
+        best = min(scores.values())
+        degree = min(d for d, s in scores.items() if s <= DEGREE_SLACK * best)
+    E = _exponents(q.shape[1], degree)
+    return E, _lstsq(q, lmt, r, E, w), degree
+
+
+# --------------------------------------------------------------------------- the import
+
+def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=None,
+                moment_arm_weight=MOMENT_ARM_WEIGHT, max_degree=MAX_DEGREE, log=None) -> dict:
+    """The format-2 dict of the OpenSim model file ``source`` (module docstring).
+
+    ``box``: ``{coordinate: (lo, hi)}`` (rad) where the paths are sampled and
+    fitted (default: each coordinate's range); ``degree``: the total degree of
+    every path polynomial (default: chosen per muscle by held-out error, up to
+    ``max_degree``); ``glitch_tol`` (m): the glitch threshold;
+    ``moment_arm_weight`` (rad): the weight of moment-arm rows; ``name``: the
+    model's name (default: OpenSim's); ``log``: a callable taking one line of
+    progress. Raises :class:`OsimImportError` (one line, naming the
+    component) or :class:`OpenSimMissingError`.
+    """
+    osim = _opensim()
+    src = Path(source)
+    try:
+        raw = src.read_bytes()
+    except OSError as exc:
+        raise OsimImportError(f"{os.fspath(source)}: cannot read: {exc.strerror or exc}") from None
+    if degree is not None and not (isinstance(degree, int) and 1 <= degree <= 10):
+        raise OsimImportError(f"degree must be an integer 1-10, got {degree!r}")
+    if not 1 <= max_degree <= 10:
+        raise OsimImportError(f"max_degree must be 1-10, got {max_degree!r}")
+    log = log or (lambda line: None)
+    t0 = time.perf_counter()
+    level = osim.Logger.getLevelString()
+    osim.Logger.setLevelString("error")
+    try:
+        try:
+            model = osim.Model(os.fspath(src))
+            state = model.initSystem()
+        except RuntimeError as exc:
+            raise OsimImportError(f"{os.fspath(source)}: OpenSim cannot load it: "
+                                  f"{' '.join(str(exc).split())[:300]}") from None
+        segments, joints, where = _skeleton(osim, model)
+        muscles = _muscles(osim, model, where, joints)
+        jnames = [j["name"] for j in joints]
+        fit_box = {j["name"]: tuple(j["range"]) for j in joints}
+        for c, rng in (box or {}).items():
+            if c not in fit_box:
+                raise OsimImportError(f"box: no coordinate named {c!r} (coordinates: "
+                                      f"{', '.join(jnames)})")
+            fit_box[c] = (float(rng[0]), float(rng[1]))
+        g = _vec(model.getGravity())
+        out_muscles, glitches, fits, used = [], [], [], set()
+        groups: dict[tuple, list[int]] = {}
+        for i, m in enumerate(muscles):
+            if not m["crosses"]:
+                raise OsimImportError(f"/forceset/{m['name']}: its path crosses no joint")
+            groups.setdefault(tuple(m["crosses"]), []).append(i)
+        paths = {}
+        for coords, idx in groups.items():
+            axes = _grid(fit_box, coords)
+            t1 = time.perf_counter()
+            L, R = _sample(osim, model, state, [muscles[i]["name"] for i in idx], list(coords), axes)
+            log(f"sampled {', '.join(muscles[i]['name'] for i in idx)} over "
+                f"{' x '.join(f'{c} [{fit_box[c][0]:g}, {fit_box[c][1]:g}] ({len(a)})' for c, a in zip(coords, axes))}"
+                f" in {time.perf_counter() - t1:.1f} s")
+            used.update(coords)
+            grids = np.meshgrid(*axes, indexing="ij")
+            Q = np.stack([gq.ravel() for gq in grids], axis=1)
+            checker = (sum(np.meshgrid(*(np.arange(len(a)) for a in axes), indexing="ij")).ravel() % 2) == 1
+            for k, i in enumerate(idx):
+                mname = muscles[i]["name"]
+                bad, found = _glitches(L[..., k], R[..., k], axes, list(coords), mname, glitch_tol)
+                glitches += found
+                keep = ~bad.ravel()
+                q, lmt = Q[keep], L[..., k].ravel()[keep]
+                r = R[..., k].reshape(-1, len(coords))[keep]
+                E, c, d = _fit(q, lmt, r, checker[keep], degree, moment_arm_weight, max_degree)
+                el, er = _errors(q, lmt, r, E, c)
+                paths[i] = {"type": "polynomial", "coordinates": list(coords),
+                            "exponents": E.tolist(), "coefficients": [float(x) for x in c]}
+                fits.append({"muscle": mname, "degree": int(d), "samples": int(keep.sum()),
+                             "dropped": int((~keep).sum()),
+                             "lmt_max": float(np.max(np.abs(el))),
+                             "lmt_rms": float(np.sqrt(np.mean(el ** 2))),
+                             "r_max": {cn: float(np.max(np.abs(er[:, j]))) for j, cn in enumerate(coords)},
+                             "r_rms": {cn: float(np.sqrt(np.mean(er[:, j] ** 2)))
+                                       for j, cn in enumerate(coords)}})
+                log(f"  {mname}: degree {d}, lmt max {fits[-1]['lmt_max'] * 1e3:.3f} mm, r max "
+                    + ", ".join(f"{cn} {v * 1e3:.3f} mm" for cn, v in fits[-1]["r_max"].items())
+                    + (f", {(~keep).sum()} glitch samples dropped" if (~keep).any() else ""))
+        for i, m in enumerate(muscles):
+            out_muscles.append({"name": m["name"], "family": THELEN_FAMILY, **m["params"],
+                                "path": paths[i]})
+        order = {m["name"]: k for k, m in enumerate(muscles)}
+        fits.sort(key=lambda f: order[f["muscle"]])
+        provenance = {
+            "source": src.name,
+            "source_sha256": hashlib.sha256(raw).hexdigest(),
+            "opensim_version": str(osim.GetVersionAndDate()),
+            "importer": "nmsim.io.osim_import",
+            "grid_step": GRID_STEP,
+            "glitch_tol": float(glitch_tol),
+            "moment_arm_weight": float(moment_arm_weight),
+            "degree_rule": "fixed" if degree is not None else "held-out",
+            "max_degree": int(degree if degree is not None else max_degree),
+            "glitches": glitches,
+            "fits": fits,
+        }
+        log(f"import took {time.perf_counter() - t0:.1f} s")
+        return {
+            "format": 2,
+            "name": name or model.getName(),
+            "gravity": _clean(g),
+            "path_box": {c: [float(fit_box[c][0]), float(fit_box[c][1])] for c in jnames if c in used},
+            "provenance": provenance,
+            "segments": segments,
+            "joints": joints,
+            "muscles": out_muscles,
+        }
+    finally:
+        osim.Logger.setLevelString(level)
