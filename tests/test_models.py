@@ -75,11 +75,11 @@ def assert_same_numbers(a: Model, b: Model) -> None:
 # --------------------------------------------------------------------------- built-ins
 
 def test_builtin_names():
-    assert BUILTIN_MODELS == ("arm3", "rengifo2010")
+    assert BUILTIN_MODELS == ("arm26", "arm3", "rengifo2010")
 
 
 def test_builtin_text_unknown_lists_available():
-    with pytest.raises(ModelFileError, match=r"'nope': no such built-in model \(available: arm3, "
+    with pytest.raises(ModelFileError, match=r"'nope': no such built-in model \(available: arm26, arm3, "
                                              r"rengifo2010\)"):
         builtin_text("nope")
 
@@ -290,7 +290,7 @@ def test_load_model_missing_file(tmp_path):
     with pytest.raises(ModelFileError, match=r"missing\.toml: no such file$"):
         load_model(tmp_path / "missing.toml")
     with pytest.raises(ModelFileError, match=r"no such file and not a built-in model "
-                                             r"\(available: arm3, rengifo2010\)"):
+                                             r"\(available: arm26, arm3, rengifo2010\)"):
         load_model("arm4")
 
 
