@@ -126,6 +126,12 @@ def load_checked_model(source, *, strict: bool):
               help="Force-sharing criterion: 20, 21, 25, 27 or a name (see --list-criteria).")
 @click.option("--alpha", type=float, default=None, help="Shift of criterion (21), in [0, 1] (default 1/3).")
 @click.option("--tm", type=float, default=None, help="Half period of motion (16), s (default 3).")
+@click.option("--trajectory", "trajectory_file", default=None, metavar="FILE",
+              type=click.Path(dir_okay=False, path_type=Path),
+              help="Desired motion: .mot/.sto (OpenSim) or CSV (time, then one column per joint, rad).")
+@click.option("--cutoff", default=None, metavar="HZ",
+              help="Low-pass cut-off for --trajectory, Hz, as OpenSim filters coordinates "
+                   "(default 6; 0 or none: no filtering).")
 @click.option("--duration", type=float, default=5.0, show_default=True, help="Simulated time, s.")
 @click.option("--kp", default=None, metavar="KP", help="Outer-loop gain kp, 1/s^2: one number or one per joint (a,b).")
 @click.option("--kd", default=None, metavar="KD", help="Outer-loop gain kd, 1/s: one number or one per joint (a,b).")
@@ -143,7 +149,7 @@ def load_checked_model(source, *, strict: bool):
               metavar="FILE.nc", help="Result file (NetCDF), written atomically.")
 @click.option("--force", is_flag=True, help="Overwrite FILE.nc if it exists (a regular file only).")
 @click.pass_context
-def simulate_cmd(ctx, model, criterion, alpha, tm, duration, kp, kd, kf, inner_loop, control_rate,
+def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, duration, kp, kd, kf, inner_loop, control_rate,
                  save_every, substeps, integrator, strict, out, force):
     """Run one closed loop of Rengifo et al. (2010) and write it to FILE.nc.
 
@@ -174,7 +180,11 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, duration, kp, kd, kf, inner_l
         options = {k: v for k, v in options.items() if v is not None}
         motion = {"tm": tm}
         default = getattr(trajectory_module, "default_trajectory", None)
-        if default is not None:   # the motion simulate() will use (validates tm)
+        if trajectory_file is not None:
+            motion = {"trajectory": _measured(trajectory_module, trajectory_file, m, cutoff, tm)}
+        elif cutoff is not None:
+            raise ValueError("--cutoff filters --trajectory FILE; give --trajectory too")
+        elif default is not None:   # the motion simulate() will use (validates tm)
             motion = {"trajectory": default(m, tm)}
         settings = make_settings(m.n_joints, criterion=criterion, alpha=alpha, duration=duration,
                                  **motion, **options)
@@ -183,7 +193,8 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, duration, kp, kd, kf, inner_l
     from nmsim.simulation import api
 
     try:
-        ds = api.simulate(m, criterion=criterion, alpha=alpha, tm=tm, duration=duration, **options)  # (4)
+        ds = api.simulate(m, criterion=criterion, alpha=alpha, duration=duration, **options,  # (4)
+                          **(motion if trajectory_file is not None else {"tm": tm}))
         write_netcdf(ds, out, force=force)                                        # (5)
     except KeyboardInterrupt:
         click.echo(f"nmsim: interrupted; nothing written to {out}", err=True)
@@ -204,6 +215,24 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, duration, kp, kd, kf, inner_l
         click.echo(f"nmsim: run stopped early ({status}); {out} holds the data up to "
                    f"t = {s['duration_s']:g} s", err=True)
         ctx.exit(EXIT_STOPPED)
+
+
+def _measured(trajectory_module, path, model, cutoff, tm):
+    """The :class:`~nmsim.control.trajectory.MeasuredTrajectory` of
+    ``--trajectory FILE --cutoff HZ`` (``none`` or 0: unfiltered)."""
+    if tm is not None:
+        raise ValueError("--tm sets the paper's motion (16); it cannot go with --trajectory")
+    text = "6" if cutoff is None else str(cutoff).strip().lower()
+    if text in ("none", "0", "0.0"):
+        hz = None
+    else:
+        try:
+            hz = float(text)
+        except ValueError:
+            raise ValueError(f"--cutoff must be a frequency in Hz, 0 or 'none', got {cutoff!r}") from None
+        if not hz > 0:
+            raise ValueError(f"--cutoff must be > 0 Hz (or 0/'none' for no filtering), got {cutoff!r}")
+    return trajectory_module.MeasuredTrajectory.from_file(path, model, cutoff_hz=hz)
 
 
 def summary_table(summary: dict) -> list[str]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time as _time
 
 from nmsim.control.inner_loop import KF_PAPER
@@ -39,8 +40,12 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
     alpha : shift of criterion (21), in [0, 1] (default 1/3).
     tm : half period of the paper's motion (16), s (default 3.0; two-joint
         models); or ``trajectory``: a :class:`nmsim.SampledTrajectory` or
-        :class:`~nmsim.control.trajectory.ReachingTrajectory`. Default: (16)
-        for two joints, else the model's built-in motion.
+        :class:`~nmsim.control.trajectory.ReachingTrajectory`, or the path of
+        a ``.mot``/``.sto``/``.csv`` motion (columns mapped onto the model's
+        joints, filtered at 6 Hz as OpenSim does:
+        :meth:`~nmsim.control.trajectory.MeasuredTrajectory.from_file`; build
+        one yourself for another cut-off). Default: (16) for two joints, else
+        the model's built-in motion.
     kp, kd : outer-loop gains (18) per joint, 1/s^2 and 1/s.
     kf : inner force-loop gain, 1/s (paper: 10).
     inner_loop : ``"paper"`` (u = a) or ``"inverse-activation"``.
@@ -58,6 +63,10 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
     (6, 'completed')
     """
     m = load_model(model)
+    if isinstance(trajectory, (str, os.PathLike)):   # a measured motion file, filtered at 6 Hz
+        from nmsim.control.trajectory import MeasuredTrajectory
+
+        trajectory = MeasuredTrajectory.from_file(trajectory, m)
     if trajectory is None:
         trajectory = default_trajectory(m, tm)
         tm = None
