@@ -67,7 +67,8 @@ def test_fiber_solve_matches_brentq(model, i, L0, a, dlmt, h):
     lo_b, hi_b = L0 + h * -1.0, L0 + h * 0.3662040962227033
     # widened by 1e-9: on a flat branch of (8) the root is a bracket end itself
     ref = brentq(g, lo_b - 1e-9, hi_b + 1e-9, xtol=1e-15, rtol=1e-15, maxiter=500)
-    L, capped = _fiber_solve()(L0, a, lmt, h, _params(model, i), math.nan)
+    from nmsim.muscle.families.dispatch import RENGIFO2010
+    L, capped = _fiber_solve()(RENGIFO2010, L0, a, lmt, h, _params(model, i), math.nan)
     assert not capped
     assert abs(L - ref) <= 1e-12 * abs(ref)
 

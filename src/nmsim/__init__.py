@@ -6,7 +6,7 @@ cascade controller with a per-step force-sharing quadratic program, on any
 revolute tree with constant or polynomial muscle paths (the paper's two-joint
 six-muscle arm and a three-joint arm are built in).
 
-The public names (``simulate``, ``simulate_batch``, ``load_model``, ``Model``,
+The public names (``simulate``, ``simulate_batch``, ``forward``, ``load_model``, ``Model``,
 ``summarize``, ``write_netcdf``, ``read_netcdf``, the errors) and the
 subpackages are imported on first use, so ``import nmsim`` (and the ``nmsim``
 command's checks of its options and output paths) stays cheap.
@@ -27,6 +27,7 @@ _LAZY = {
     "NmsimError": "nmsim.errors",
     "simulate": "nmsim.simulation.api",
     "simulate_batch": "nmsim.simulation.batch",
+    "forward": "nmsim.simulation.forward",
     "summarize": "nmsim.analysis.summary",
     "write_netcdf": "nmsim.io.dataset",
     "read_netcdf": "nmsim.io.dataset",

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from nmsim.muscle.families import rengifo2010 as fam
+from nmsim.muscle.families import dispatch as fam
 
 #: Force-loop gain of the paper, 1/s (Section 4: kf = 10).
 KF_PAPER = 10.0
@@ -40,18 +40,18 @@ _PAPER = INNER_MODE_CODES["paper"]
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def excitation(mode, force_des, force, lbar, lmt, lmt_dot, a, kf, dt, p):
+def excitation(mode, family, force_des, force, lbar, lmt, lmt_dot, a, kf, dt, p):
     """Excitation ``u`` of one muscle for the inner-loop ``mode`` (an index of
-    :data:`INNER_MODES`): forces in N, ``lmt`` m, ``lmt_dot`` m/s, ``kf`` 1/s,
+    :data:`INNER_MODES`) and ``family`` (a code of
+    :data:`nmsim.muscle.families.dispatch.FAMILY_CODES`): forces in N, ``lmt`` m, ``lmt_dot`` m/s, ``kf`` 1/s,
     ``dt`` the control period (s), ``p`` the muscle's parameter row. Returns
     ``(u, clipped)`` with ``clipped`` True when the wanted activation was
     outside ``[a_min, 1]``."""
-    fo, lo = p[fam.FO], p[fam.LO]
-    k_t = fam.tendon_stiffness(fam.tendon_length(lmt, lbar, p), p)
-    v_w = (lmt_dot - kf * (force_des - force) / k_t) / lo
-    raw = fam.activation_for_velocity(lbar, v_w, force / fo)
-    clipped = raw > 1.0 or raw < fam.A_MIN or raw != raw
-    a_w = min(max(raw, fam.A_MIN), 1.0)
+    v_w = fam.wanted_velocity(family, lbar, lmt, lmt_dot, kf * (force_des - force), p)
+    raw = fam.activation_for_velocity(family, lbar, v_w, force / p[fam.FO], p)
+    a_lo = fam.a_min(family, p)
+    clipped = raw > 1.0 or raw < a_lo or raw != raw
+    a_w = min(max(raw, a_lo), 1.0)
     if mode == _PAPER:
         return a_w, clipped
-    return fam.excitation_for_activation(a_w, a, dt, p), clipped
+    return fam.excitation_for_activation(family, a_w, a, dt, p), clipped

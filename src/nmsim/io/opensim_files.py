@@ -491,6 +491,8 @@ def write_states(ds, path, model=None, *, coordinates=None, force=False):
     joints, muscles = [str(j) for j in ds.joint.values], [str(x) for x in ds.muscle.values]
     if list(m.muscle_names) != muscles:
         raise ValueError(f"the model's muscles {list(m.muscle_names)} are not the result's {muscles}")
+    if coordinates is None:   # an imported model knows its OpenSim coordinate paths
+        coordinates = dict((getattr(m, "provenance", None) or {}).get("coordinate_paths", {}))
     lo = np.asarray(m.lo, dtype=float)
     q, qd = np.asarray(ds.q.values, float), np.asarray(ds.qdot.values, float)
     a, lm = np.asarray(ds.activation.values, float), np.asarray(ds.fiber_length_norm.values, float) * lo

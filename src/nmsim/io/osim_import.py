@@ -251,6 +251,7 @@ def _skeleton(osim, model):
     where = {"ground": (GROUND, _IDENTITY)}        # body name -> (segment, X_segment_body)
     mass_parts: dict[str, list] = {}                # segment -> [(mass, com, I3)] in its frame
     segments, joints = {}, []
+    coordinate_paths = {}                           # coordinate -> its OpenSim path, for .sto labels
     pending = list(model.getJointSet())
     while pending:
         progressed = False
@@ -276,6 +277,7 @@ def _skeleton(osim, model):
                     raise OsimImportError(f"{j.getAbsolutePathString()}: body {cbody!r} is the "
                                           f"child of two joints (a closed loop)")
                 where[cbody] = (cbody, _inverse(X_body_M))
+                coordinate_paths[cname] = f"{j.getAbsolutePathString()}/{cname}"
                 segments[cbody] = None
                 joints.append({"name": cname, "parent": pseg, "child": cbody,
                                "origin": _clean(X_pseg_F[1]), "orientation": euler_xyz(X_pseg_F[0]),
@@ -303,7 +305,7 @@ def _skeleton(osim, model):
             d = ck - com
             I3 += Ik + mk * (d @ d * np.eye(3) - np.outer(d, d))
         segments[seg] = {"name": seg, "mass": float(m), "com": _clean(com), "inertia": _inertia6(I3)}
-    return list(segments.values()), joints, where
+    return list(segments.values()), joints, where, coordinate_paths
 
 
 # --------------------------------------------------------------------------- muscles
@@ -509,7 +511,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         except RuntimeError as exc:
             raise OsimImportError(f"{os.fspath(source)}: OpenSim cannot load it: "
                                   f"{' '.join(str(exc).split())[:300]}") from None
-        segments, joints, where = _skeleton(osim, model)
+        segments, joints, where, coordinate_paths = _skeleton(osim, model)
         muscles = _muscles(osim, model, where, joints)
         jnames = [j["name"] for j in joints]
         fit_box = {j["name"]: tuple(j["range"]) for j in joints}
@@ -573,6 +575,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
             "moment_arm_weight": float(moment_arm_weight),
             "degree_rule": "fixed" if degree is not None else "held-out",
             "max_degree": int(degree if degree is not None else max_degree),
+            "coordinate_paths": coordinate_paths,
             "glitches": glitches,
             "fits": fits,
         }

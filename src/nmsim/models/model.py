@@ -223,9 +223,18 @@ class Model:
             return _frozen([m.params[key] for m in self.muscles])
         return self._cached(("param", key), build)
 
-    fo = property(lambda self: self.muscle_param("fo"), doc="Maximal isometric force (N).")
-    lo = property(lambda self: self.muscle_param("lo"), doc="Optimal fiber length (m).")
-    ls = property(lambda self: self.muscle_param("ls"), doc="Tendon slack length (m).")
+    def shared_param(self, column: int) -> np.ndarray:
+        """Column ``column`` (0 fo, 1 lo, 2 ls) of every muscle's parameter row,
+        whatever its family: every family's row starts with these three
+        (:mod:`nmsim.muscle.families.dispatch`)."""
+        from nmsim.muscle.families import FAMILIES
+
+        return self._cached(("shared", column), lambda: _frozen(
+            [m.params[FAMILIES[m.family].parameter_names()[column]] for m in self.muscles]))
+
+    fo = property(lambda self: self.shared_param(0), doc="Maximal isometric force (N), any family.")
+    lo = property(lambda self: self.shared_param(1), doc="Optimal fiber length (m), any family.")
+    ls = property(lambda self: self.shared_param(2), doc="Tendon slack length (m), any family.")
     Kt = property(lambda self: self.muscle_param("Kt"), doc="Tendon stiffness of (2) (-).")
     tau_a = property(lambda self: self.muscle_param("tau_a"), doc="Activation time constant (s).")
     tau_d = property(lambda self: self.muscle_param("tau_d"), doc="Deactivation time constant (s).")

@@ -302,6 +302,9 @@ class ProvenanceSchema(BaseModel):
     moment_arm_weight: Positive = Field(description="rad, weight of moment-arm rows in the fit")
     degree_rule: Literal["held-out", "fixed"] = Field(description="how the degree was chosen")
     max_degree: Exponent = Field(description="largest degree tried (or the fixed degree)")
+    coordinate_paths: dict[Name, Name] = Field(
+        default_factory=dict, description="joint -> its OpenSim coordinate path (/jointset/<joint>/<coordinate>), "
+                                          "the labels of the .sto files nmsim writes")
     glitches: list[GlitchSchema] = Field(default_factory=list)
     fits: list[FitSchema] = Field(default_factory=list)
 

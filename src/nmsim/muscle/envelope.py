@@ -10,12 +10,12 @@ from nmsim.muscle.families import rengifo2010 as _r
 
 @vectorize(["float64(float64, float64)"], cache=True)
 def _passive(lbar, vbar):
-    return _r.envelope(lbar, vbar)[2]
+    return _r.envelope_curves(lbar, vbar)[2]
 
 
 @vectorize(["float64(float64, float64)"], cache=True)
 def _active(lbar, vbar):
-    return _r.envelope(lbar, vbar)[3]
+    return _r.envelope_curves(lbar, vbar)[3]
 
 
 def force_envelope(lbar, vbar, fo=1.0, a_min=_r.A_MIN, a_max=1.0):
@@ -25,7 +25,7 @@ def force_envelope(lbar, vbar, fo=1.0, a_min=_r.A_MIN, a_max=1.0):
     ``ft_max = fp(lbar) + a_max fl(lbar) fv(vbar) fo``, in N (or normalized by
     fo when ``fo = 1``, the default). ``lbar`` dimensionless, ``vbar`` in 1/s;
     arrays broadcast. The terms come from the compiled
-    :func:`nmsim.muscle.families.rengifo2010.envelope`.
+    :func:`nmsim.muscle.families.rengifo2010.envelope_curves`.
 
     >>> lo_, hi = force_envelope(1.5, 0.5)
     >>> round(float(lo_), 2), round(float(hi), 2)

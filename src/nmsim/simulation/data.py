@@ -2,8 +2,11 @@
 
 - :class:`PackedModel`: one immutable model as a NamedTuple of arrays: the
   skeleton (:class:`nmsim.skeleton.chain.Chain`), the paths
-  (:class:`nmsim.geometry.paths.PathTable`) and the muscle table (one row of
-  family parameters per muscle, columns in the family's parameter order).
+  (:class:`nmsim.geometry.paths.PathTable`), the muscle table (one row of
+  family parameters per muscle, columns in the family's parameter order,
+  padded with zeros to the longest family's row), the family code of each
+  muscle (:data:`nmsim.muscle.families.dispatch.FAMILY_CODES`) and the box of
+  joint angles where the paths are valid.
 - :class:`PackedSettings`: the run options the kernel needs.
 - :class:`Outputs`: the preallocated result arrays, with a leading run axis
   (a single run is a batch of one), named as the Dataset's variables.
@@ -23,16 +26,20 @@ from nmsim.control.force_sharing.criteria import N_STATE
 from nmsim.control.force_sharing.qp import qp_work_size
 from nmsim.control.inner_loop import INNER_MODE_CODES
 from nmsim.muscle.families import FAMILIES
+from nmsim.muscle.families.dispatch import FAMILY_CODES, N_PARAMS_MAX
 from nmsim.skeleton.chain import workspace_size
 
 
 class PackedModel(NamedTuple):
     """``chain`` (skeleton), ``paths`` (lmt(q), R(q)), ``mus`` (n_muscles x
-    n_params float64, SI units)."""
+    N_PARAMS_MAX float64, SI units), ``family`` (n_muscles int64 family codes),
+    ``path_box`` (n_joints x 2, rad: the paths' validity box, +-inf if none)."""
 
     chain: object
     paths: object
     mus: np.ndarray
+    family: np.ndarray
+    path_box: np.ndarray
 
 
 #: Scalar run options, in the order of :attr:`PackedSettings.scalars`.
@@ -104,13 +111,20 @@ def output_bytes(n_runs, n_save, n_joints, n_muscles) -> int:
 def pack_model(model) -> PackedModel:
     """The :class:`PackedModel` of a :class:`nmsim.Model` (cached on the model)."""
     def build():
-        families = set(model.families)
-        if families != {"rengifo2010"}:
-            raise NotImplementedError(f"the compiled kernel supports the rengifo2010 family only, "
-                                      f"got {', '.join(sorted(families))}")
-        fam = FAMILIES["rengifo2010"]
-        mus = np.ascontiguousarray([[m.params[k] for k in fam.parameters] for m in model.muscles], dtype=float)
-        return PackedModel(model.chain, model.path_table, mus)
+        unknown = sorted(set(model.families) - set(FAMILY_CODES))
+        if unknown:
+            raise NotImplementedError(f"the compiled kernel has no laws for the muscle family "
+                                      f"{', '.join(map(repr, unknown))} (it knows {', '.join(FAMILY_CODES)})")
+        mus = np.zeros((model.n_muscles, N_PARAMS_MAX))
+        for i, m in enumerate(model.muscles):
+            row = [m.params[k] for k in FAMILIES[m.family].parameters]
+            mus[i, :len(row)] = row
+        family = np.array([FAMILY_CODES.index(m.family) for m in model.muscles], dtype=np.int64)
+        box = getattr(model, "path_box", None)
+        if box is None:
+            box = np.tile([-np.inf, np.inf], (model.n_joints, 1))
+        box = np.ascontiguousarray(box, dtype=float).reshape(model.n_joints, 2)
+        return PackedModel(model.chain, model.path_table, mus, family, box)
     return model._cached("packed", build)
 
 

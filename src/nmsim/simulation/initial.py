@@ -6,7 +6,7 @@ import numpy as np
 
 from nmsim.control.force_sharing import criteria as cr
 from nmsim.control.force_sharing.qp import solve_qp
-from nmsim.muscle.families import rengifo2010 as fam
+from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation.data import pack_model
 
 
@@ -24,27 +24,29 @@ def initial_state(model, settings):
     Returns ``(q, a, lbar, qp_status)``.
     """
     pk = pack_model(model)
-    mus = pk.mus
+    mus, fid = pk.mus, pk.family
     nm = model.n_muscles
     q_des, _, _ = settings.trajectory.evaluate(np.array([0.0]))
     q = np.ascontiguousarray(q_des[0], dtype=float)
     lmt = model.musculotendon_lengths(q)
     A = model.moment_arms(q) * mus[:, fam.FO]
     tau = model.gravity_torque(q)
-    lbar = (lmt - mus[:, fam.LS]) / mus[:, fam.LO]
+    lbar = np.array([fam.fiber_length_for_tendon(fid[i], lmt[i], mus[i, fam.LS], mus[i]) for i in range(nm)])
     state = np.zeros((nm, cr.N_STATE))
     state[:, cr.FO] = mus[:, fam.FO]
-    state[:, cr.ACTIVATION] = fam.A_MIN
+    a_min = np.array([fam.a_min(fid[i], mus[i]) for i in range(nm)])
+    state[:, cr.ACTIVATION] = a_min
     status, x = 0, np.zeros(nm)
     for _ in range(5):
         for i in range(nm):
-            fmin, fmax, fpas, act = fam.envelope(lbar[i], 0.0)
-            state[i, cr.FBAR_MIN:cr.VBAR + 1] = (fmin, fmax, fpas, act, fam.A_MIN, lbar[i], 0.0)
+            fmin, fmax, fpas, act = fam.envelope(fid[i], lbar[i], 0.0, mus[i])
+            state[i, cr.FBAR_MIN:cr.VBAR + 1] = (fmin, fmax, fpas, act, a_min[i], lbar[i], 0.0)
         w, c, lb, ub = settings.criterion.qp_terms(state)
         res = solve_qp(w, c, np.maximum(lb, state[:, cr.FBAR_MIN]), np.minimum(ub, state[:, cr.FBAR_MAX]), A, tau)
         status, x = res.status, res.x
-        lbar = np.array([(lmt[i] - fam.tendon_length_for_force(x[i], mus[i])) / mus[i, fam.LO]
-                         for i in range(nm)])
-    a = np.array([min(max(fam.activation_for_velocity(lbar[i], 0.0, x[i]), fam.A_MIN), 1.0) for i in range(nm)])
-    lbar = np.array([fam.equilibrium_fiber_length(a[i], lmt[i], mus[i])[0] for i in range(nm)])
+        lbar = np.array([fam.fiber_length_for_tendon(fid[i], lmt[i], fam.tendon_length_for_force(fid[i], x[i], mus[i]),
+                                                     mus[i]) for i in range(nm)])
+    a = np.array([min(max(fam.activation_for_velocity(fid[i], lbar[i], 0.0, x[i], mus[i]), a_min[i]), 1.0)
+                  for i in range(nm)])
+    lbar = np.array([fam.equilibrium_fiber_length(fid[i], a[i], lmt[i], mus[i])[0] for i in range(nm)])
     return q, a, lbar, int(status)

@@ -29,13 +29,14 @@ from nmsim.control.force_sharing import criteria as cr
 from nmsim.control.force_sharing.qp import qp_solve
 from nmsim.control.inner_loop import excitation
 from nmsim.geometry.paths import path_eval
-from nmsim.muscle.families import rengifo2010 as fam
+from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import data as dt
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.split import split_step
 from nmsim.simulation.settings import QD_LIMIT, Q_LIMIT
+from nmsim.simulation.status import TENDON_RUPTURE_STRAIN
 
-_RUPTURE = 1.0 + fam.TENDON_RUPTURE_STRAIN
+_RUPTURE = 1.0 + TENDON_RUPTURE_STRAIN
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -53,7 +54,7 @@ def measure(pk, q, qd, a, L, wk):
         for j in range(nj):
             s -= wk.R[j, i] * qd[j]
         wk.lmt_dot[i] = s
-        wk.ft[i] = fam.output_force(L[i], wk.lmt[i], pk.mus[i])
+        wk.ft[i] = fam.output_force(pk.family[i], L[i], wk.lmt[i], pk.mus[i])
         finite = finite and math.isfinite(L[i]) and math.isfinite(a[i]) and math.isfinite(wk.ft[i])
     if not finite:
         return st.FLAG_NONFINITE
@@ -61,9 +62,11 @@ def measure(pk, q, qd, a, L, wk):
     for j in range(nj):
         if abs(q[j]) > Q_LIMIT or abs(qd[j]) > QD_LIMIT:
             flags |= st.FLAG_RUNAWAY
+        if q[j] < pk.path_box[j, 0] or q[j] > pk.path_box[j, 1]:
+            flags |= st.FLAG_PATH_EXTRAPOLATED
     for i in range(nm):
         p = pk.mus[i]
-        lt = fam.tendon_length(wk.lmt[i], L[i], p)
+        lt = fam.tendon_length(pk.family[i], wk.lmt[i], L[i], p)
         if L[i] <= 0.0:
             flags |= st.FLAG_FIBER_COLLAPSE
         if L[i] < st.LBAR_VALID_MIN or L[i] > st.LBAR_VALID_MAX:
@@ -86,9 +89,9 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     computed_torque(pk.chain, q, qd, q_des, qd_des, qdd_des, ps.kp, ps.kd, wk.eta, wk.torque_des, wk.chain_ws)
     for i in range(nm):
         p = pk.mus[i]
-        v, _ = fam.fiber_velocity(L[i], a[i], wk.lmt[i], p)
+        v, _ = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], p)
         wk.vb[i] = v
-        fmin, fmax, fpas, act = fam.envelope(L[i], v)
+        fmin, fmax, fpas, act = fam.envelope(pk.family[i], L[i], v, p)
         row = wk.state[i]
         row[cr.FO] = p[fam.FO]
         row[cr.FBAR_MIN] = fmin
@@ -107,7 +110,7 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     for i in range(nm):
         p = pk.mus[i]
         wk.fdes[i] = wk.x[i] * p[fam.FO]
-        u, clipped = excitation(mode, wk.fdes[i], wk.ft[i], L[i], wk.lmt[i], wk.lmt_dot[i], a[i],
+        u, clipped = excitation(mode, pk.family[i], wk.fdes[i], wk.ft[i], L[i], wk.lmt[i], wk.lmt_dot[i], a[i],
                                 sc[dt.KF], sc[dt.DT_CONTROL], p)
         wk.u[i] = u
         if clipped:

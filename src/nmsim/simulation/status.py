@@ -13,6 +13,7 @@ FLAG_FIBER_NEWTON = 16      # the backward-Euler fiber solve hit its iteration c
 FLAG_TENDON_SLACK = 32      # some tendon is below slack (carries no force): information
 FLAG_ACTIVATION_CLIPPED = 64  # the inner loop asked for a > 1 or a < a_min and was clipped: information
 FLAG_FIBER_COLLAPSE = 128   # stop: lbar <= 0 (fiber length non-positive)
+FLAG_PATH_EXTRAPOLATED = 256  # some q is outside the model's path box (Model.path_box): the paths extrapolate
 
 STOP_FLAGS = FLAG_NONFINITE | FLAG_TENDON_RUPTURE | FLAG_RUNAWAY | FLAG_FIBER_COLLAPSE
 
@@ -25,9 +26,13 @@ FLAG_NAMES = {
     FLAG_TENDON_SLACK: "tendon slack",
     FLAG_ACTIVATION_CLIPPED: "activation command clipped to [a_min, 1]",
     FLAG_FIBER_COLLAPSE: "fiber length <= 0",
+    FLAG_PATH_EXTRAPOLATED: "path_extrapolated (q outside the path box)",
 }
 
 LBAR_VALID_MIN = 0.25
+#: Tendon strain past which the tendon is taken as ruptured (a stop), every family
+#: (Rengifo et al. 2010, Section 2.2, from Zajac 1989: lt = 1.1 ls).
+from nmsim.muscle.families.rengifo2010 import TENDON_RUPTURE_STRAIN  # noqa: E402
 LBAR_VALID_MAX = 1.75
 
 

@@ -170,6 +170,12 @@ def tendon_length(lmt, L, p):
 
 
 @njit(inline="always", **_KW)
+def fiber_length_for_tendon(lmt, lt, p):
+    """Inverse of :func:`tendon_length` in L: ``(lmt - lt)/lo`` (zero pennation)."""
+    return (lmt - lt) / p[LO]
+
+
+@njit(inline="always", **_KW)
 def output_force(L, lmt, p):
     """Output force (11) in N: ``fo Kt (lmt - L lo - ls)/ls``, 0 when slack."""
     return p[FO] * tendon_force(lmt - L * p[LO], p)[0]
@@ -201,7 +207,7 @@ def fiber_velocity(L, a, lmt, p):
 
 
 @njit(inline="always", **_KW)
-def envelope(L, v):
+def envelope_curves(L, v):
     """Normalized force envelope (12) at ``(L, v)``: ``(fbar_min, fbar_max,
     fp, fl fv)`` = ``(fp + a_min fl fv, fp + fl fv, fp, fl fv)``."""
     fl_, fp_, _, _ = curves(L)
@@ -210,7 +216,14 @@ def envelope(L, v):
 
 
 @njit(inline="always", **_KW)
-def activation_for_velocity(L, v, ft):
+def envelope(L, v, p):
+    """The family contract's envelope: (12) at ``(L, v)`` (:func:`envelope_curves`;
+    the curves of (12) carry no per-muscle parameter)."""
+    return envelope_curves(L, v)
+
+
+@njit(inline="always", **_KW)
+def activation_for_velocity(L, v, ft, p):
     """The activation that makes (9) give ``v`` at tendon force ``ft`` (/fo):
     ``a = (ft - fp) / (fl fv(v))`` (the middle branch of (8) inverted);
     unclipped, the divisor floored at 1e-300."""
@@ -219,6 +232,29 @@ def activation_for_velocity(L, v, ft):
     if act < _DEN_FLOOR:
         act = _DEN_FLOOR
     return (ft - fp_) / act
+
+
+@njit(inline="always", **_KW)
+def wanted_velocity(L, lmt, lmt_dot, ft_rate, p):
+    """The fiber velocity (1/s) that makes the tendon force (11) change at
+    ``ft_rate`` N/s while ``lmt`` changes at ``lmt_dot`` m/s: differentiating
+    (11), ``dft/dt = k_t (dlmt/dt - lo v)`` with ``k_t = Kt fo/ls`` (N/m,
+    :func:`tendon_stiffness`, also used when slack), so
+    ``v = (lmt_dot - ft_rate/k_t)/lo``."""
+    return (lmt_dot - ft_rate / tendon_stiffness(lmt - L * p[LO], p)) / p[LO]
+
+
+@njit(inline="always", **_KW)
+def velocity_bounds(a, p):
+    """Bracket of (10) for a backward-Euler solve: ``gcd`` (8) is saturated to
+    ``[V_MIN, V_MAX]`` (1/s) whatever the state."""
+    return V_MIN, V_MAX
+
+
+@njit(inline="always", **_KW)
+def a_min(p):
+    """Minimal activation of (9), A_MIN (the same for every muscle)."""
+    return A_MIN
 
 
 # ---------------------------------------------------------------- activation (1)
@@ -273,3 +309,16 @@ def equilibrium_fiber_length(a, lmt, p):
         else:
             hi = mid
     return 0.5 * (lo_ + hi), True
+
+
+# ---------------------------------------------------------------- rigid tendon (static optimization)
+@njit(inline="always", **_KW)
+def rigid_tendon_state(lmt, lmt_dot, p):
+    """The fiber with an inextensible tendon (``lt = ls`` in (2), zero
+    pennation): ``(L, v, fbar_passive, fbar_active)`` = ``((lmt - ls)/lo,
+    lmt_dot/lo, fp(L), fl(L) fv(v))``, forces / fo ((4), (5)); the
+    static-optimization force ``f = fo (fp + a fl fv)`` is linear in a (12)."""
+    L = (lmt - p[LS]) / p[LO]
+    v = lmt_dot / p[LO]
+    fl_, fp_, _, _ = curves(L)
+    return L, v, fp_, fl_ * fv(v)

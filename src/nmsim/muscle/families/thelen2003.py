@@ -695,3 +695,40 @@ def fiber_length_for_tendon(lmt, lt, p):
     h = p[LO] * math.sin(p[PENNATION])
     x = lmt - lt
     return max(math.sqrt(x * x + h * h) / p[LO], min_fiber_length(p))
+
+
+# ---------------------------------------------------------------- rigid tendon (static optimization)
+@njit(inline="always", **_KW)
+def rigid_tendon_state(lmt, lmt_dot, p):
+    """The fiber with an inextensible tendon (``lt = ls``), as OpenSim 4.6's
+    Static Optimization sees a Thelen2003Muscle
+    (Thelen2003Muscle::calcInextensibleTendonActiveFiberForce): ``(L, v,
+    fbar_passive, fbar_active)``, forces / fo along the tendon.
+
+    - fiber length (fixed width, MuscleFixedWidthPennationModel::calcFiberLength):
+      ``L = sqrt(sin(phi_o)^2 + ((lmt - ls)/lo)^2)`` when the fiber along the
+      tendon ``(lmt - ls)/lo`` is at least ``Lmin cos(maximum_pennation_angle)``,
+      else ``Lmin`` (:func:`min_fiber_length`);
+    - fiber velocity (calcFiberVelocity with a tendon velocity of 0):
+      ``v = cos(phi) lmt_dot/lo`` (1/s);
+    - active force at full activation (calcActiveFiberForceAlongTendon with
+      a = 1): ``fal(L) fv(v) cos(phi)``, eqs (3) and (6)-(7) inverted for fv at
+      a = 1 (``v/vmax = g(fv)``, the closed-form inverse of OpenSim's
+      calcfvInv, floored at 0 as calcfvInv is); 0 when ``L <= Lmin``;
+    - passive ``fpe(L) cos(phi)`` (eq 2). OpenSim's SO leaves it out (it
+      overrides the whole actuation with ``a fo fbar_active``).
+
+    The static-optimization force is linear in the activation:
+    ``f = fo (fbar_passive + a fbar_active)``."""
+    lmin = min_fiber_length(p)
+    h = math.sin(p[PENNATION])
+    x_at = (lmt - p[LS]) / p[LO]
+    L = math.sqrt(h * h + x_at * x_at) if x_at >= lmin * math.cos(p[MAX_PENNATION]) else lmin
+    Lc, _, c, _, _ = _geometry(L, p)
+    v = c * lmt_dot / p[LO]
+    fpe, _ = passive_force_length(Lc, p)
+    if not L > lmin:
+        return L, v, fpe * c, 0.0
+    fal, _ = active_force_length(Lc, p)
+    fv = max(_fv_core_inverse(v / p[VMAX], p), 0.0)
+    return L, v, fpe * c, fal * fv * c

@@ -6,38 +6,47 @@ import math
 
 from numba import njit
 
-from nmsim.muscle.families import rengifo2010 as fam
+from nmsim.muscle.families import dispatch as fam
 
 #: Newton iteration cap of the fiber solve (bisection alone needs ~50 from h*1.37).
 FIBER_MAX_ITER = 60
 #: Relative step size at which the fiber Newton stops (the quadratic
 #: convergence makes the next step ~1e-24: the root is at roundoff).
 FIBER_RTOL = 1e-12
+#: |g| above which a solve that ended on a bracket end is reported (it is not a root there).
+_END_TOL = 1e-10
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def fiber_backward_euler(L0, a, lmt, h, p, v_guess):
+def fiber_backward_euler(family, L0, a, lmt, h, p, v_guess):
     """One backward-Euler step of (10) over ``h`` s: the root of
-    ``g(L) = L - L0 - h gcd(L, a, lmt)`` (dimensionless).
+    ``g(L) = L - L0 - h v(L, a, lmt)`` (dimensionless), ``v`` the contraction
+    dynamics of the muscle's ``family`` (a code of
+    :data:`nmsim.muscle.families.dispatch.FAMILY_CODES`).
 
-    ``gcd`` is bounded by ``[V_MIN, V_MAX]``, so the root lies in the bracket
-    ``L0 + h [V_MIN, V_MAX]``; Newton, started from ``L0 + h v_guess`` (NaN:
+    ``v`` is bounded by the family's ``velocity_bounds(a) = [v_lo, v_hi]``
+    (rengifo2010: ``gcd`` (8) saturates there), so the root lies in the bracket
+    ``L0 + h [v_lo, v_hi]``; Newton, started from ``L0 + h v_guess`` (NaN:
     the explicit-Euler predictor), is safeguarded by bisection: a Newton step
     is taken if it lands inside the current bracket, or on one of the initial
     (never evaluated) ends, where (8) is flat and the root lies exactly; a step
     onto an end already evaluated (where g != 0) would never shrink the
     bracket, so it is replaced by bisection.
-    Returns ``(L, capped)``, ``capped`` True if FIBER_MAX_ITER was reached.
+    Returns ``(L, capped)``, ``capped`` True if FIBER_MAX_ITER was reached, or
+    if the solve ended on a bracket end where ``g != 0`` (the velocity law
+    left the family's bounds: the result is the bound, not a root).
     """
-    lo_b = L0 + h * fam.V_MIN
-    hi_b = L0 + h * fam.V_MAX
+    v_lo, v_hi = fam.velocity_bounds(family, a, p)
+    lo_b = L0 + h * v_lo
+    hi_b = L0 + h * v_hi
+    lo_end, hi_end = lo_b, hi_b
     if math.isnan(v_guess):
-        v_guess = fam.fiber_velocity(L0, a, lmt, p)[0]
+        v_guess = fam.fiber_velocity(family, L0, a, lmt, p)[0]
     L = min(max(L0 + h * v_guess, lo_b), hi_b)
     lo_seen = False   # was g evaluated at lo_b (so g(lo_b) < 0)?
     hi_seen = False
     for _ in range(FIBER_MAX_ITER):
-        v, dv = fam.fiber_velocity(L, a, lmt, p)
+        v, dv = fam.fiber_velocity(family, L, a, lmt, p)
         g = L - L0 - h * v
         if g < 0.0:
             lo_b = L
@@ -58,6 +67,9 @@ def fiber_backward_euler(L0, a, lmt, h, p, v_guess):
                     and (newton < hi_b or (newton == hi_b and not hi_seen))):
                 Ln = newton
         if abs(Ln - L) <= FIBER_RTOL * abs(L) or not hi_b > lo_b:
-            return Ln, False                # the bracket has collapsed onto the root
+            # the bracket has collapsed onto the root, or onto an end the root lies beyond
+            if Ln == lo_end or Ln == hi_end:
+                return Ln, abs(Ln - L0 - h * fam.fiber_velocity(family, Ln, a, lmt, p)[0]) > _END_TOL
+            return Ln, False
         L = Ln
     return L, True

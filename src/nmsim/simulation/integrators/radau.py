@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit
 
 from nmsim.geometry.paths import path_eval
-from nmsim.muscle.families import rengifo2010 as fam
+from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.base import Integrator
 from nmsim.skeleton.chain import forward_dynamics
@@ -30,7 +30,7 @@ def plant_rhs(pk, u, x, dx, wk):
         wk.tau[j] = 0.0
     for i in range(nm):
         L = x[2 * nj + nm + i]
-        f = fam.output_force(L, wk.lmt[i], pk.mus[i])
+        f = fam.output_force(pk.family[i], L, wk.lmt[i], pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
     forward_dynamics(pk.chain, q, qd, wk.tau, wk.qdd, wk.chain_ws)
@@ -39,8 +39,8 @@ def plant_rhs(pk, u, x, dx, wk):
         dx[nj + j] = wk.qdd[j]
     for i in range(nm):
         a = x[2 * nj + i]
-        dx[2 * nj + i] = fam.activation_rate(u[i], a, pk.mus[i])
-        dx[2 * nj + nm + i] = fam.fiber_velocity(x[2 * nj + nm + i], a, wk.lmt[i], pk.mus[i])[0]
+        dx[2 * nj + i] = fam.activation_rate(pk.family[i], u[i], a, pk.mus[i])
+        dx[2 * nj + nm + i] = fam.fiber_velocity(pk.family[i], x[2 * nj + nm + i], a, wk.lmt[i], pk.mus[i])[0]
 
 
 class RadauReference(Integrator):

@@ -19,7 +19,7 @@ from __future__ import annotations
 from numba import njit
 
 from nmsim.geometry.paths import path_eval
-from nmsim.muscle.families import rengifo2010 as fam
+from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.base import Integrator
 from nmsim.simulation.integrators.fiber import fiber_backward_euler
@@ -36,13 +36,13 @@ def split_step(pk, u, h, q, qd, a, L, wk):
     nj = q.shape[0]
     flags = 0
     for i in range(nm):
-        a[i] = fam.activation_step(u[i], a[i], h, pk.mus[i])
+        a[i] = fam.activation_step(pk.family[i], u[i], a[i], h, pk.mus[i])
     # wk.lmt and wk.R hold lmt(q) and R(q): from measure() at a control tick,
     # else from the end of the previous step (path_eval below)
     for j in range(nj):
         wk.tau[j] = 0.0
     for i in range(nm):
-        f = fam.output_force(L[i], wk.lmt[i], pk.mus[i])
+        f = fam.output_force(pk.family[i], L[i], wk.lmt[i], pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
     if forward_dynamics(pk.chain, q, qd, wk.tau, wk.qdd, wk.chain_ws) != 0:
@@ -53,7 +53,7 @@ def split_step(pk, u, h, q, qd, a, L, wk):
     path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)
     for i in range(nm):
         L0 = L[i]
-        L[i], capped = fiber_backward_euler(L0, a[i], wk.lmt[i], h, pk.mus[i], wk.vguess[i])
+        L[i], capped = fiber_backward_euler(pk.family[i], L0, a[i], wk.lmt[i], h, pk.mus[i], wk.vguess[i])
         wk.vguess[i] = (L[i] - L0) / h
         if capped:
             flags |= st.FLAG_FIBER_NEWTON

@@ -1,0 +1,121 @@
+"""``nmsim forward``: open-loop forward dynamics under prescribed excitations
+(OpenSim's ForwardTool), to NetCDF and optionally OpenSim ``.sto`` files.
+
+Same order of work as ``nmsim simulate``: the output targets are checked
+first, then the options and the model, then the run. Exit 0 when the run
+completed, 1 when it stopped early (the file still holds the data up to the
+stop), 2 for a user error.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, user_input, warning_line
+
+EXIT_STOPPED = 1
+
+
+def _excitation(spec, file, muscle_names):
+    """``--excitation`` (one number, or ``NAME=VALUE,...`` naming every muscle)
+    or ``--excitation-file`` (.sto/.mot/CSV: time, one column per muscle,
+    named as the muscle or ``/forceset/<muscle>``) -> (excitation, times)."""
+    if (spec is None) == (file is None):
+        raise ValueError("give exactly one of --excitation and --excitation-file")
+    if file is not None:
+        import numpy as np
+
+        from nmsim.io.opensim_files import read_table
+
+        table = read_table(file)
+        names = [lab.split("/")[-1] if lab.startswith("/forceset/") else lab for lab in table.labels]
+        unknown = sorted(set(names) - set(muscle_names))
+        missing = [m for m in muscle_names if m not in names]
+        if unknown or missing:
+            raise ValueError(f"{file}: columns must name the model's muscles: unknown {unknown}, missing {missing}")
+        cols = [names.index(m) for m in muscle_names]
+        return np.ascontiguousarray(table.data[:, cols], dtype=float), table.time
+    if "=" not in spec:
+        return float(spec), None
+    values = {}
+    for item in spec.split(","):
+        name, _, value = item.partition("=")
+        values[name.strip()] = float(value)
+    return values, None
+
+
+@cli.command("forward", cls=OneLineCommand,
+             short_help="Open-loop run under given excitations (ForwardTool).")
+@click.option("--model", default="arm26", show_default=True, metavar="NAME|FILE",
+              help="Built-in model name or TOML model file.")
+@click.option("--excitation", default=None, metavar="U|NAME=U,...",
+              help="Constant excitation in [0, 1]: one number for every muscle, or NAME=U for each muscle.")
+@click.option("--excitation-file", default=None, type=click.Path(dir_okay=False, path_type=Path), metavar="FILE",
+              help="Excitations over time: .sto/.mot (e.g. OpenSim controls) or CSV, one column per muscle.")
+@click.option("--duration", type=float, required=True, help="Simulated time, s.")
+@click.option("--q0", default=None, metavar="Q", help="Initial joint angles, rad: one number or one per joint (a,b).")
+@click.option("--dt", type=float, default=None, help="Integration step, s (default 1e-4).")
+@click.option("--save-rate", type=float, default=None, help="Output rate, Hz (default 200).")
+@click.option("--integrator", type=click.Choice(["split", "radau"]), default="split", show_default=True,
+              help="split (compiled) or radau (scipy, slow: the oracle).")
+@click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              metavar="FILE.nc", help="Result file (NetCDF), written atomically.")
+@click.option("--sto", "sto", default=None, metavar="PREFIX",
+              help="Also write PREFIX_states.sto, PREFIX_controls.sto and PREFIX_forces.sto (OpenSim 4.x).")
+@click.option("--force", is_flag=True, help="Overwrite existing output files (regular files only).")
+@click.pass_context
+def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_rate, integrator, out, sto, force):
+    """Integrate MODEL from rest (fibers in static equilibrium) under the
+    given excitations and write the motion, activations, fiber states and
+    forces to FILE.nc (the variables of ``nmsim simulate``). Prints the final
+    posture, the largest force relative to the maximal one, and any step
+    flag (e.g. path_extrapolated when the motion leaves the model's path box)."""
+    from nmsim.io.safety import check_output_target
+
+    targets = [out] + ([Path(f"{sto}_{k}.sto") for k in ("states", "controls", "forces")] if sto else [])
+    for target in targets:
+        check_output_target(target, force=force)
+
+    import json
+
+    import numpy as np
+
+    from nmsim.cli.simulate_cmd import load_checked_model
+    from nmsim.io.dataset import write_netcdf
+    from nmsim.simulation.forward import DT_FORWARD, SAVE_RATE_DEFAULT, forward
+
+    m = load_checked_model(model, strict=False)
+    with user_input():
+        exc, exc_time = _excitation(excitation, excitation_file, m.muscle_names)
+        q_init = None if q0 is None else [float(x) for x in q0.split(",")]
+    try:
+        with user_input():
+            ds = forward(m, excitation=exc, excitation_time=exc_time, duration=duration, q0=q_init,
+                         dt=DT_FORWARD if dt is None else dt,
+                         save_rate=SAVE_RATE_DEFAULT if save_rate is None else save_rate, integrator=integrator)
+        write_netcdf(ds, out, force=force)
+        if sto:
+            from nmsim.io.opensim_files import write_controls, write_forces, write_states
+
+            write_states(ds, f"{sto}_states.sto", m, force=force)
+            write_controls(ds, f"{sto}_controls.sto", force=force)
+            write_forces(ds, f"{sto}_forces.sto", force=force)
+    except KeyboardInterrupt:
+        click.echo(f"nmsim: interrupted; nothing written to {out}", err=True)
+        ctx.exit(EXIT_INTERRUPTED)
+
+    fo = np.array([mu.params.get("max_isometric_force", mu.params.get("fo", np.nan)) for mu in m.muscles])
+    frac = np.nanmax(ds.force.values, axis=0) / fo
+    worst = int(np.nanargmax(frac))
+    qf = np.degrees(ds.q.values[-1])
+    click.echo(f"forward run, model {m.name!r}, {ds.time.values[-1]:g} s ({ds.attrs['wall_time_s']:.3f} s wall)")
+    click.echo("final q (deg): " + ", ".join(f"{j} {v:.2f}" for j, v in zip(m.joint_names, qf)))
+    click.echo(f"largest force: {m.muscle_names[worst]} {100 * frac[worst]:.1f} % of its maximal isometric force")
+    click.echo(f"run status: {ds.attrs['run_status']}")
+    click.echo(f"wrote {', '.join(map(str, targets))}")
+    for w in json.loads(ds.attrs["run_warnings"]):
+        warning_line(w)
+    if ds.attrs["run_status"] != "completed":
+        ctx.exit(EXIT_STOPPED)

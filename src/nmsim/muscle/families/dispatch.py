@@ -1,0 +1,154 @@
+"""One entry point per law of the family contract, for muscles of any family.
+
+The compiled kernel holds one family code per muscle (``PackedModel.family``,
+an index of :data:`FAMILY_CODES`) next to its parameter row ``p`` (padded to
+the longest family's row). Each function here takes that code first and calls
+the law of the muscle's family, so the kernel is written once for every family
+and a model may mix families. The laws themselves are in the family modules
+(:mod:`~nmsim.muscle.families.rengifo2010`, :mod:`~nmsim.muscle.families.thelen2003`);
+nothing here computes anything. Units and equations: see each family's function
+of the same name.
+
+Every family shares the first three columns of its row (``fo``, ``lo``, ``ls``:
+maximal isometric force N, optimal fiber length m, tendon slack length m), so
+the kernel reads them without dispatch (checked at import below).
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from nmsim.muscle.families import rengifo2010 as _rg
+from nmsim.muscle.families import thelen2003 as _th
+
+#: Family names in code order: ``PackedModel.family[i]`` indexes this tuple.
+FAMILY_CODES = (_rg.Rengifo2010.name, _th.Thelen2003.name)
+RENGIFO2010, THELEN2003 = (FAMILY_CODES.index(m.name) for m in (_rg.Rengifo2010, _th.Thelen2003))
+#: The shared columns of every family's parameter row.
+FO, LO, LS = _rg.FO, _rg.LO, _rg.LS
+assert (FO, LO, LS) == (_th.FO, _th.LO, _th.LS), "families must share the fo, lo, ls columns"
+#: Width of the packed muscle table (the longest family's row).
+N_PARAMS_MAX = max(_rg.N_PARAMS, _th.N_PARAMS)
+
+_KW = dict(inline="always", cache=True, error_model="numpy")
+
+
+@njit(**_KW)
+def tendon_length(fam, lmt, L, p):
+    """Tendon length (m) at fiber length ``L`` (lo) and ``lmt`` (m)."""
+    if fam == THELEN2003:
+        return _th.tendon_length(lmt, L, p)
+    return _rg.tendon_length(lmt, L, p)
+
+
+@njit(**_KW)
+def tendon_length_for_force(fam, ft, p):
+    """Tendon length (m) carrying ``ft`` (/fo)."""
+    if fam == THELEN2003:
+        return _th.tendon_length_for_force(ft, p)
+    return _rg.tendon_length_for_force(ft, p)
+
+
+@njit(**_KW)
+def fiber_length_for_tendon(fam, lmt, lt, p):
+    """Normalized fiber length L (lo) that leaves ``lt`` (m) of ``lmt`` (m) to the tendon."""
+    if fam == THELEN2003:
+        return _th.fiber_length_for_tendon(lmt, lt, p)
+    return _rg.fiber_length_for_tendon(lmt, lt, p)
+
+
+@njit(**_KW)
+def output_force(fam, L, lmt, p):
+    """Tendon (output) force in N."""
+    if fam == THELEN2003:
+        return _th.output_force(L, lmt, p)
+    return _rg.output_force(L, lmt, p)
+
+
+@njit(**_KW)
+def fiber_velocity(fam, L, a, lmt, p):
+    """``(dL/dt, d(dL/dt)/dL)`` in 1/s: the contraction dynamics."""
+    if fam == THELEN2003:
+        return _th.fiber_velocity(L, a, lmt, p)
+    return _rg.fiber_velocity(L, a, lmt, p)
+
+
+@njit(**_KW)
+def velocity_bounds(fam, a, p):
+    """``(v_lo, v_hi)`` in 1/s: the bracket of a backward-Euler fiber solve."""
+    if fam == THELEN2003:
+        return _th.velocity_bounds(a, p)
+    return _rg.velocity_bounds(a, p)
+
+
+@njit(**_KW)
+def envelope(fam, L, v, p):
+    """``(fbar_min, fbar_max, fbar_passive, fbar_active)`` (/fo) at ``(L, v)``."""
+    if fam == THELEN2003:
+        return _th.envelope(L, v, p)
+    return _rg.envelope(L, v, p)
+
+
+@njit(**_KW)
+def activation_for_velocity(fam, L, v, ft, p):
+    """The (unclipped) activation that gives fiber velocity ``v`` (1/s) at tendon force ``ft`` (/fo)."""
+    if fam == THELEN2003:
+        return _th.activation_for_velocity(L, v, ft, p)
+    return _rg.activation_for_velocity(L, v, ft, p)
+
+
+@njit(**_KW)
+def wanted_velocity(fam, L, lmt, lmt_dot, ft_rate, p):
+    """The fiber velocity (1/s) that changes the tendon force at ``ft_rate`` N/s."""
+    if fam == THELEN2003:
+        return _th.wanted_velocity(L, lmt, lmt_dot, ft_rate, p)
+    return _rg.wanted_velocity(L, lmt, lmt_dot, ft_rate, p)
+
+
+@njit(**_KW)
+def activation_rate(fam, u, a, p):
+    """``da/dt`` (1/s) under excitation ``u``."""
+    if fam == THELEN2003:
+        return _th.activation_rate(u, a, p)
+    return _rg.activation_rate(u, a, p)
+
+
+@njit(**_KW)
+def activation_step(fam, u, a, h, p):
+    """The activation after ``h`` s with ``u`` held."""
+    if fam == THELEN2003:
+        return _th.activation_step(u, a, h, p)
+    return _rg.activation_step(u, a, h, p)
+
+
+@njit(**_KW)
+def excitation_for_activation(fam, a_target, a, dt, p):
+    """The constant excitation that takes the activation from ``a`` to ``a_target`` in ``dt`` s."""
+    if fam == THELEN2003:
+        return _th.excitation_for_activation(a_target, a, dt, p)
+    return _rg.excitation_for_activation(a_target, a, dt, p)
+
+
+@njit(cache=True, error_model="numpy")
+def equilibrium_fiber_length(fam, a, lmt, p):
+    """``(L, has_root)``: the fiber length at rest (v = 0) at activation ``a``."""
+    if fam == THELEN2003:
+        return _th.equilibrium_fiber_length(a, lmt, p)
+    return _rg.equilibrium_fiber_length(a, lmt, p)
+
+
+@njit(**_KW)
+def a_min(fam, p):
+    """The muscle's minimal activation."""
+    if fam == THELEN2003:
+        return _th.a_min(p)
+    return _rg.a_min(p)
+
+
+@njit(**_KW)
+def rigid_tendon_state(fam, lmt, lmt_dot, p):
+    """``(L, v, fbar_passive, fbar_active)``: the fiber (lo, 1/s) and its forces
+    along the tendon (/fo; active at a = 1) with the tendon held at its slack length."""
+    if fam == THELEN2003:
+        return _th.rigid_tendon_state(lmt, lmt_dot, p)
+    return _rg.rigid_tendon_state(lmt, lmt_dot, p)
