@@ -28,6 +28,7 @@ _LAZY = {
     "simulate": "nmsim.simulation.api",
     "simulate_batch": "nmsim.simulation.batch",
     "forward": "nmsim.simulation.forward",
+    "static_optimization": "nmsim.analysis.static_optimization",
     "summarize": "nmsim.analysis.summary",
     "write_netcdf": "nmsim.io.dataset",
     "read_netcdf": "nmsim.io.dataset",
