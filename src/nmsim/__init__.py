@@ -29,6 +29,7 @@ _LAZY = {
     "simulate_batch": "nmsim.simulation.batch",
     "forward": "nmsim.simulation.forward",
     "static_optimization": "nmsim.analysis.static_optimization",
+    "track": "nmsim.analysis.track",
     "summarize": "nmsim.analysis.summary",
     "write_netcdf": "nmsim.io.dataset",
     "read_netcdf": "nmsim.io.dataset",

@@ -1,0 +1,218 @@
+"""Tracking a measured motion with the closed loop: nmsim's counterpart of OpenSim's CMC.
+
+:func:`track` runs :func:`nmsim.simulate` on a measured motion (inverse
+kinematics, ``.mot``/``.sto``/CSV) over the motion's own time span:
+
+1. the coordinates are filtered as OpenSim's tools filter them
+   (:class:`~nmsim.control.trajectory.MeasuredTrajectory`: pad, 3rd order
+   Butterworth forward and backward at ``cutoff_hz``), and the quintic spline
+   through the filtered samples is the desired trajectory ``q_des``;
+2. the simulation starts at ``t_start`` (default: the motion's first sample)
+   at ``q_des(t_start)``, moving with ``qdot_des(t_start)`` (``start="trajectory"``:
+   a measured motion rarely starts at rest), and runs the whole control steps
+   that fit in ``[t_start, t_end]``. The result's ``time`` starts at 0;
+   ``attrs["time_offset_s"]`` (= ``t_start``) turns it into the motion's time;
+3. the loop is the usual one: computed torque (kp, kd), the criterion's QP, the
+   inner force loop (kf), with the gains of :data:`TRACK_GAINS`, chosen for
+   measured motion on arm26 (docs/opensim.md: the paper's kf = 10 1/s lags a
+   measured motion by degrees).
+
+The result is :func:`nmsim.simulate`'s Dataset, force envelope included
+(``force_min``/``force_max``), plus attrs ``analysis = "track"``,
+``motion_file``, ``cutoff_hz``, ``time_offset_s``, ``t_start``/``t_end`` (s,
+the motion's time) and the tracking error against the filtered motion per
+joint (``tracking_error_max_rad``, ``tracking_error_rms_rad``, JSON).
+
+>>> import nmsim
+>>> from nmsim.analysis.track import ARM26_IK
+>>> ds = nmsim.track("arm26", ARM26_IK, t_end=0.1)
+>>> ds.sizes["time"], ds.attrs["run_status"], ds.attrs["qp_fallback_steps"]
+(101, 'completed', 0)
+>>> bool(abs(ds.q - ds.q_des).max() < 0.01)
+True
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import os
+from pathlib import Path
+
+import numpy as np
+
+from nmsim.control.trajectory import CUTOFF_DEFAULT_HZ, MeasuredTrajectory, SampledTrajectory
+
+__all__ = ["track", "write_sto", "sto_paths", "TRACK_GAINS", "ARM26_IK"]
+
+#: The IK motion of OpenSim's arm26 CMC example (shared folder of this project).
+ARM26_IK = os.environ.get("NMSIM_ARM26_IK", "/work/shared/opensim/arm26/arm26_InverseKinematics.mot")
+#: Gains for measured motion (kp 1/s^2, kd 1/s, kf 1/s), from the arm26 sweep in docs/opensim.md.
+#: kd = 2 sqrt(kp): the outer loop critically damped at 50 rad/s (8 Hz, above the motion's 6 Hz
+#: cut-off); the force loop 4 times faster (kf dt = 0.2 at 1 kHz).
+TRACK_GAINS = {"kp": 2500.0, "kd": 100.0, "kf": 200.0}
+#: Inner loop and initial state for measured motion (docs/opensim.md).
+TRACK_INNER_LOOP = "inverse-activation"
+TRACK_START = "trajectory"
+#: Control ticks closer than this (in steps) to the end of the span still count as inside it:
+#: printed motion times carry 8 decimals.
+STEP_TOL = 1e-6
+#: The options of nmsim.simulate that track passes on; the others it sets itself.
+SIMULATE_OPTIONS = ("alpha", "inner_loop", "start", "control_rate", "substeps", "save_every", "integrator")
+_SET_BY_TRACK = ("duration", "trajectory", "tm")
+
+
+class ShiftedTrajectory(SampledTrajectory):
+    """``base`` read from ``offset`` on: ``q(t) = base.q(t + offset)`` (s), the
+    same spline, so a window of a motion is tracked from simulation time 0
+    without refiltering. Satisfies the trajectory contract
+    (``evaluate``, ``n_joints``, ``describe``)."""
+
+    def __init__(self, base, offset):   # noqa: D107 - no samples of its own: the base's, shifted
+        self.base, self.offset = base, float(offset)
+        self.time, self.q, self.n_joints = base.time - self.offset, base.q, base.n_joints
+
+    def evaluate(self, t):
+        """Desired (q, qd, qdd) at simulation times ``t`` (s)."""
+        return self.base.evaluate(np.asarray(t, dtype=float) + self.offset)
+
+    def derivative(self, t, n):
+        """The ``n``-th derivative of the desired angles at simulation times ``t``."""
+        return self.base.derivative(np.asarray(t, dtype=float) + self.offset, n)
+
+    def describe(self) -> dict:
+        return dict(self.base.describe(), time_offset_s=self.offset)
+
+
+def _time_arg(name, value):
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise TypeError(f"{name} must be a finite number of seconds or None, got {type(value).__name__} {value!r}")
+    return float(value)
+
+
+def _motion(motion, model, cutoff_hz):
+    """``(trajectory, motion_file)`` from a motion file or a trajectory object."""
+    if isinstance(motion, SampledTrajectory):
+        if cutoff_hz != CUTOFF_DEFAULT_HZ:
+            raise ValueError("cutoff_hz filters a motion file; a trajectory object is used as it is "
+                             "(build a MeasuredTrajectory with the cut-off you want)")
+        if motion.n_joints != model.n_joints:
+            raise ValueError(f"motion has {motion.n_joints} joints, model {model.name!r} has {model.n_joints}")
+        return motion, ""
+    if not isinstance(motion, (str, os.PathLike)):
+        raise TypeError(f"motion must be a motion file (.mot, .sto, .csv) or a SampledTrajectory, "
+                        f"got {type(motion).__name__} {motion!r}")
+    if not Path(motion).is_file():
+        raise FileNotFoundError(f"motion file {str(motion)!r} does not exist or is not a file")
+    if cutoff_hz is not None and (isinstance(cutoff_hz, bool) or not isinstance(cutoff_hz, numbers.Real)):
+        raise TypeError(f"cutoff_hz must be a number (Hz), 0 or None, got {type(cutoff_hz).__name__} {cutoff_hz!r}")
+    if cutoff_hz is not None and cutoff_hz != 0 and not (math.isfinite(cutoff_hz) and cutoff_hz > 0):
+        raise ValueError(f"cutoff_hz must be > 0 Hz (or 0/None: no filtering), got {cutoff_hz!r}")
+    tr = MeasuredTrajectory.from_file(motion, model, cutoff_hz=cutoff_hz, unknown="ignore")
+    return tr, str(motion)
+
+
+def _span(times, t_start, t_end, control_rate):
+    """``(t_start, t_end, n_steps)``: the span tracked (the motion's time, s) and
+    the whole control steps in it."""
+    t0, t1 = float(times[0]), float(times[-1])
+    lo = t0 if t_start is None else t_start
+    hi = t1 if t_end is None else t_end
+    for name, v in (("t_start", lo), ("t_end", hi)):
+        if not t0 - 1e-9 <= v <= t1 + 1e-9:
+            raise ValueError(f"{name} ({v:g} s) must lie within the motion, {t0:g}-{t1:g} s")
+    n = math.floor((hi - lo) * control_rate + STEP_TOL)
+    if n < 1:
+        raise ValueError(f"the span t_start-t_end = {lo:g}-{hi:g} s holds no whole control step "
+                         f"of 1/control_rate = {1 / control_rate:g} s")
+    return lo, hi, n
+
+
+def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEFAULT_HZ, t_start=None,
+          t_end=None, kp=TRACK_GAINS["kp"], kd=TRACK_GAINS["kd"], kf=TRACK_GAINS["kf"], **simulate_options):
+    """Track the measured ``motion`` on ``model`` with the closed loop (see the
+    module docstring) and return :func:`nmsim.simulate`'s Dataset.
+
+    Parameters
+    ----------
+    model : :class:`nmsim.Model`, built-in name (``"arm26"``) or model file.
+    motion : motion file (``.mot``/``.sto`` of OpenSim, or CSV: time then one
+        column per joint, rad), its columns mapped onto the model's joints
+        (other columns are ignored); or a
+        :class:`~nmsim.control.trajectory.SampledTrajectory` (used as is).
+    criterion : any criterion of nmsim (default ``"activation-squared"``,
+        OpenSim's ``sum a^2``).
+    cutoff_hz : low-pass cut-off of the coordinates, Hz (OpenSim's 6 Hz); 0 or None: unfiltered.
+    t_start, t_end : the span tracked, s in the motion's time (default: all of it);
+        the run is the whole control steps within it.
+    kp, kd : outer-loop gains, 1/s^2 and 1/s (one number or one per joint);
+        kf : inner force-loop gain, 1/s. Defaults: :data:`TRACK_GAINS`.
+    simulate_options : passed to :func:`nmsim.simulate`: ``alpha``,
+        ``inner_loop`` (default ``"inverse-activation"``), ``start`` (default
+        ``"trajectory"``), ``control_rate``, ``substeps``, ``save_every``,
+        ``integrator``.
+
+    >>> import nmsim
+    >>> ds = nmsim.track("arm26", ARM26_IK, t_start=0.5, t_end=0.55)
+    >>> ds.attrs["time_offset_s"], ds.sizes["time"], "force_max" in ds
+    (0.5, 51, True)
+    """
+    from nmsim.models import Model, load_model
+    from nmsim.simulation import api
+    from nmsim.simulation.settings import CONTROL_RATE_DEFAULT
+
+    for name in simulate_options:
+        if name in _SET_BY_TRACK:
+            raise TypeError(f"track() sets {name} from the motion; give t_start/t_end instead")
+        if name not in SIMULATE_OPTIONS:
+            raise TypeError(f"track() got an unexpected keyword argument {name!r}; "
+                            f"it passes on {', '.join(SIMULATE_OPTIONS)}")
+    m = model if isinstance(model, Model) else load_model(model)
+    t_start, t_end = _time_arg("t_start", t_start), _time_arg("t_end", t_end)
+    options = {"inner_loop": TRACK_INNER_LOOP, "start": TRACK_START, **simulate_options}
+    rate = options.get("control_rate", CONTROL_RATE_DEFAULT)
+    if isinstance(rate, bool) or not isinstance(rate, numbers.Real) or not (math.isfinite(rate) and rate > 0):
+        raise ValueError(f"control_rate must be a finite number > 0 (Hz), got {rate!r}")
+    tr, motion_file = _motion(motion, m, cutoff_hz)
+    lo, hi, n_steps = _span(np.asarray(tr.time, dtype=float), t_start, t_end, float(rate))
+    desired = ShiftedTrajectory(tr, lo) if lo != 0.0 else tr
+    ds = api.simulate(m, criterion=criterion, trajectory=desired, duration=n_steps / float(rate),
+                      kp=kp, kd=kd, kf=kf, **options)
+    err = np.asarray(ds.q.values - ds.q_des.values, dtype=float)
+    joints = [str(j) for j in ds.joint.values]
+    ds.attrs.update({
+        "analysis": "track",
+        "motion_file": motion_file,
+        "cutoff_hz": float(getattr(tr, "cutoff_hz", None) or 0.0),
+        "time_offset_s": lo,
+        "t_start": lo,
+        "t_end": lo + n_steps / float(rate),
+        "tracking_error_max_rad": json.dumps(dict(zip(joints, np.abs(err).max(axis=0).tolist()))),
+        "tracking_error_rms_rad": json.dumps(dict(zip(joints, np.sqrt(np.mean(err ** 2, axis=0)).tolist()))),
+    })
+    return ds
+
+
+def sto_paths(prefix) -> dict:
+    """The files :func:`write_sto` writes for ``prefix``:
+    ``{"states": PREFIX_states.sto, "controls": PREFIX_controls.sto, "forces": PREFIX_forces.sto}``."""
+    p = str(prefix)
+    return {k: Path(f"{p}_{k}.sto") for k in ("states", "controls", "forces")}
+
+
+def write_sto(ds, prefix, *, force=False):
+    """Write a :func:`track` result as OpenSim 4.x storage files, as CMC names
+    them: ``PREFIX_states.sto`` (coordinates, speeds, activations, fiber
+    lengths), ``PREFIX_controls.sto`` (excitations) and ``PREFIX_forces.sto``
+    (tendon forces, N), timed in the motion's time (``time + time_offset_s``).
+    Returns the three paths."""
+    from nmsim.io import opensim_files as of
+
+    shifted = ds.assign_coords(time=ds.time.values + float(ds.attrs.get("time_offset_s", 0.0)))
+    paths = sto_paths(prefix)
+    return (of.write_states(shifted, paths["states"], force=force),
+            of.write_controls(shifted, paths["controls"], force=force),
+            of.write_forces(shifted, paths["forces"], force=force))
