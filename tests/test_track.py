@@ -194,3 +194,28 @@ def test_cli_bad_input_is_one_line(capsys, tmp_path, args, words):
     assert rc == 2
     _one_error_line(err, words)
     assert not (tmp_path / "x.nc").exists()
+
+
+# ---------------------------------------------------------------- the benchmark
+def test_benchmark_table_from_made_up_numbers():
+    """benchmarks/opensim.py (not installed) imports, and builds its one table from
+    measurements; the real numbers are docs/opensim.md's."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "opensim.py"
+    spec = importlib.util.spec_from_file_location("benchmarks_opensim", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    r = {"so_ms_per_frame": [5.0, 6.0], "nso_ms_per_frame": [0.05, 0.05], "nso_kernel_ms_per_frame": 0.004,
+         "cmc_s_per_s": [25.0], "track_ms_per_s": [20.0, 30.0], "track_kernel_ms_per_s": 18.0,
+         "cmc_span": (0.03, 0.99), "cmc_err_max": np.array([7e-4, 3e-3]), "cmc_err_rms": np.array([4e-4, 1.7e-3]),
+         "track_err_max": np.array([5e-4, 2.8e-3]), "track_err_rms": np.array([3e-4, 2e-3]),
+         "so_da_rms": np.full(6, 0.001), "so_da_max": np.full(6, 0.004),
+         "track_da_rms": np.full(6, 0.01), "track_da_max": np.full(6, 0.03)}
+    lines = bench.table_lines(r)
+    text = "\n".join(lines)
+    assert len(lines) == 2 + 2 + 1 + 2 + 12
+    assert "110x faster (median)" in text and ">= 100x: met" in text
+    assert "1000x faster (median)" in text and ">= 1000x: met" in text
+    assert "RMS <= CMC's: met" in text and "RMS <= CMC's: not met" in text   # shoulder met, elbow not
+    assert text.count("RMS <= 0.02: met") == 6
