@@ -454,7 +454,7 @@ def sweep_lines(inner_loops=("inverse-activation", "feedforward")) -> list[str]:
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--reps", type=int, default=10, help="timed repeats of each nmsim run after one warm-up")
+    p.add_argument("--reps", type=int, default=30, help="timed repeats of each nmsim run after one warm-up")
     p.add_argument("--so-reps", type=int, default=5, help="runs of OpenSim's Static Optimization")
     p.add_argument("--cmc-reps", type=int, default=2, help="runs of OpenSim's CMC (about 25 s each)")
     p.add_argument("--figures", default=None, metavar="DIR", help="draw the overlays into DIR/opensim_*.png")
