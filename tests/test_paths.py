@@ -105,11 +105,21 @@ def test_vectorized_forms_match_single_postures():
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.floats(-2.0, 2.0), min_size=3, max_size=3))
 def test_torque_is_the_transpose_of_the_length_change(qlist):
-    """tau = R(q) F: the power R F . qd equals -F . d lmt/dt for any forces."""
+    """tau = R(q) F: the power R F . qd equals -F . d lmt/dt for any forces.
+
+    d lmt/dt comes from lengths only: along ``q + s qd`` each lmt is a
+    polynomial in s of degree at most the paths' total degree, so a fit of that
+    degree through Chebyshev samples gives its slope at s = 0 to roundoff (a
+    central difference could not: its rounding error, ~eps lmt/h, is ~1e-6 of
+    the power at h = 1e-6)."""
     m = nmsim.load_model("arm3")
     q = np.array(qlist)
     qd = np.array([0.3, -0.7, 1.1])
     F = np.linspace(10.0, 80.0, m.n_muscles)
-    h = 1e-6
-    dlmt = (m.musculotendon_lengths(q + h * qd) - m.musculotendon_lengths(q - h * qd)) / (2 * h)
-    assert float(m.moment_arms(q) @ F @ qd) == pytest.approx(float(-F @ dlmt), rel=1e-7, abs=1e-9)
+    deg = max(int(np.asarray(mu.path.exponents).sum(axis=1).max()) for mu in m.muscles)   # total degree
+    x = np.cos(np.pi * (np.arange(2 * deg + 1) + 0.5) / (2 * deg + 1))      # Chebyshev nodes in [-1, 1]
+    scale = 0.1                                                            # s = scale x
+    L = np.array([m.musculotendon_lengths(q + scale * xi * qd) for xi in x])
+    dlmt = np.array([np.polynomial.chebyshev.Chebyshev.fit(x, L[:, i], deg, domain=[-1, 1]).deriv()(0.0)
+                     for i in range(m.n_muscles)]) / scale
+    assert float(m.moment_arms(q) @ F @ qd) == pytest.approx(float(-F @ dlmt), rel=1e-9, abs=1e-11)

@@ -47,6 +47,15 @@ SATURATION_AFTER_S = 0.2
 _T_EPS = 1e-9
 
 
+def _fo(muscle: dict) -> float:
+    """The maximal isometric force (N) of a model file's muscle table, any
+    family (the first column of every family's row; format 1 has ``fo``)."""
+    from nmsim.muscle.families import FAMILIES
+
+    family = muscle.get("family")
+    return float(muscle[FAMILIES[family].parameter_names()[0] if family in FAMILIES else "fo"])
+
+
 def muscle_fo(ds) -> np.ndarray:
     """Maximal isometric force ``fo`` (N) of each muscle of ``ds``, in the order
     of its ``muscle`` coordinate, read from the model TOML text kept in
@@ -68,13 +77,13 @@ def muscle_fo(ds) -> np.ndarray:
         raise ValueError("the result has no model text (attrs['model']); pass fo explicitly")
     try:
         muscles = tomllib.loads(text).get("muscles", [])
-        by_name = {str(m["name"]): float(m["fo"]) for m in muscles}
+        by_name = {str(m["name"]): _fo(m) for m in muscles}
     except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"cannot read the muscles' fo from attrs['model']: {exc}") from None
     if all(n in by_name for n in names):
         return np.array([by_name[n] for n in names], dtype=float)
     if len(muscles) == len(names):  # names changed but the order is the model's
-        return np.array([float(m["fo"]) for m in muscles], dtype=float)
+        return np.array([_fo(m) for m in muscles], dtype=float)
     raise ValueError(f"attrs['model'] has muscles {sorted(by_name)}, the result has {names}")
 
 

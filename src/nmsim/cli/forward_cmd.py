@@ -106,7 +106,7 @@ def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_
         click.echo(f"nmsim: interrupted; nothing written to {out}", err=True)
         ctx.exit(EXIT_INTERRUPTED)
 
-    fo = np.array([mu.params.get("max_isometric_force", mu.params.get("fo", np.nan)) for mu in m.muscles])
+    fo = m.fo
     frac = np.nanmax(ds.force.values, axis=0) / fo
     worst = int(np.nanargmax(frac))
     qf = np.degrees(ds.q.values[-1])

@@ -109,10 +109,12 @@ def _g(x: float, digits: int = 4) -> str:
     return f"{x:.{digits}g}"
 
 
-def tendon_state(lmt: float, lo: float, ls: float) -> str:
+def tendon_state(lmt: float, lo: float, ls: float, lt: float | None = None) -> str:
     """The tendon at ``lmt`` with the fiber at its optimal length (lbar = 1):
-    lt = lmt - lo against the slack length ls and the rupture length 1.1 ls."""
-    strain = (lmt - lo - ls) / ls
+    its length ``lt`` (default ``lmt - lo``, zero pennation; the family's
+    ``tendon_length`` otherwise) against the slack length ls and the rupture
+    length 1.1 ls (the kernel's stop rule for every family)."""
+    strain = ((lmt - lo if lt is None else lt) - ls) / ls
     if math.isclose(strain, 0.0, abs_tol=1e-9):
         return "at slack"
     if strain < 0:
@@ -152,14 +154,19 @@ def summary(model: Model) -> str:
                     [[n] + [f"{1e3 * r:+.1f}" if r else "0" for r in R[j]]
                      for j, n in enumerate(model.joint_names)])
     lmt = model.musculotendon_lengths(model.q_rest)
-    # the family contract's shared columns: fo, lo, ls are every family's first three parameters
-    lo = np.array([list(m.params.values())[1] for m in model.muscles])
-    ls = np.array([list(m.params.values())[2] for m in model.muscles])
-    lbar = (lmt - ls) / lo
-    lines += ["", "at rest (q = q_rest): lbar_rest = (lmt - ls)/lo, "
-                  "the fiber length with the tendon at slack; tendon with lbar = 1:"]
+    # the family contract: fo, lo, ls are every family's first three parameters, and the
+    # pennation geometry is the family's (nmsim.muscle.families.dispatch)
+    from nmsim.muscle.families import dispatch
+    from nmsim.simulation.data import pack_model
+
+    pk = pack_model(model)
+    lo, ls = model.lo, model.ls
+    lbar = [dispatch.fiber_length_for_tendon(pk.family[i], lmt[i], ls[i], pk.mus[i]) for i in range(model.n_muscles)]
+    lt1 = [dispatch.tendon_length(pk.family[i], lmt[i], 1.0, pk.mus[i]) for i in range(model.n_muscles)]
+    lines += ["", "at rest (q = q_rest): lbar_rest, the fiber length (/lo) with the tendon at slack; "
+                  "the tendon with lbar = 1 (pennation included):"]
     lines += _table(["name", "lmt m", "lbar_rest", "tendon at lbar = 1"],
-                    [[n, _g(lmt[i]), f"{lbar[i]:.3f}", tendon_state(lmt[i], lo[i], ls[i])]
+                    [[n, _g(lmt[i]), f"{lbar[i]:.3f}", tendon_state(lmt[i], lo[i], ls[i], lt1[i])]
                      for i, n in enumerate(model.muscle_names)])
     box = [(j.name, b) for j, b in zip(model.joints, model.path_box) if np.all(np.isfinite(b))]
     if box:

@@ -26,7 +26,7 @@ from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, user_input, wa
 EXIT_STOPPED = 1
 #: Python names of the options, for messages spelled with option names.
 _OPTION_NAMES = ("save_every", "control_rate", "inner_loop", "duration", "substeps", "alpha", "tm",
-                 "kp", "kd", "kf", "integrator", "criterion")
+                 "kp", "kd", "kf", "integrator", "criterion", "start")
 
 
 class _LazyChoice(click.ParamType):
@@ -144,13 +144,15 @@ def load_checked_model(source, *, strict: bool):
               help="Integration steps per control step (default 5, i.e. h = 0.2 ms at 1 kHz).")
 @click.option("--integrator", type=_LazyChoice(_integrators), default=None,
               help="Plant integrator: split (compiled, default) or radau (slow oracle).")
+@click.option("--start", type=click.Choice(["rest", "trajectory"]), default=None,
+              help="Initial state: at rest at q_des(0) (default), or moving with qdot_des(0) (measured motion).")
 @click.option("--strict", is_flag=True, help="Refuse a model with plausibility warnings (exit 2).")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
               metavar="FILE.nc", help="Result file (NetCDF), written atomically.")
 @click.option("--force", is_flag=True, help="Overwrite FILE.nc if it exists (a regular file only).")
 @click.pass_context
 def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, duration, kp, kd, kf, inner_loop, control_rate,
-                 save_every, substeps, integrator, strict, out, force):
+                 save_every, substeps, integrator, start, strict, out, force):
     """Run one closed loop of Rengifo et al. (2010) and write it to FILE.nc.
 
     Prints the run's line of the ``nmsim reproduce`` table (peak elbow error,
@@ -176,7 +178,7 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
     with user_input(options=_OPTION_NAMES):
         options = {"kp": _gains("--kp", kp), "kd": _gains("--kd", kd), "kf": kf, "inner_loop": inner_loop,
                    "control_rate": control_rate, "substeps": substeps, "save_every": save_every,
-                   "integrator": integrator}
+                   "integrator": integrator, "start": start}
         options = {k: v for k, v in options.items() if v is not None}
         motion = {"tm": tm}
         default = getattr(trajectory_module, "default_trajectory", None)
@@ -202,7 +204,7 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
 
     s = summarize(ds)                                                             # (6)
     status = s["run_status"]
-    label = s["criterion"] if s["criterion"] is not None else criterion
+    label = s["criterion"] or criterion   # a named criterion has no equation number
     click.echo(f"criterion ({label}) {ds.attrs.get('criterion_name', '')}, model "
                f"{ds.attrs.get('model_name', model)!r}, {duration:g} s")
     for line in summary_lines({str(label): s}):

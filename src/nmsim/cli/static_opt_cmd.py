@@ -39,7 +39,7 @@ def _cutoff(text):
 
 
 @cli.command("static-opt", cls=OneLineCommand,
-             short_help="Static optimization of a measured motion (OpenSim's SO) to a NetCDF file.")
+             short_help="Static optimization of a measured motion (OpenSim's SO).")
 @click.option("--model", default="arm26", show_default=True, metavar="NAME|FILE",
               help="Built-in model name or TOML model file.")
 @click.option("--motion", required=True, type=click.Path(dir_okay=False, path_type=Path), metavar="FILE",

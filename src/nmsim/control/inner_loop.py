@@ -18,6 +18,16 @@ clipped to ``[a_min, 1]``. The excitation ``u`` then comes from one of the modes
   activation exactly to ``a_w`` by the end of the control step, inverting the
   exact solution of (1) over one step (clipped to ``[a_min, 1]``).
 
+(A third mode that added the backward-differenced rate of the QP's desired
+force was tried on arm26's measured motion and tracked 5-15 times worse: the
+desired forces carry the outer loop's feedback, and their one-step difference
+closes a delayed derivative loop. It is not offered.)
+
+The law is family-generic: ``k_t``, the pennation geometry and the inverse of
+the velocity law come from the muscle's family
+(:mod:`nmsim.muscle.families.dispatch`: ``wanted_velocity``,
+``activation_for_velocity``, ``excitation_for_activation``).
+
 Why ``"paper"`` fails with (1) in the plant: the stiff fiber keeps
 ``ft ~ fp + a fl fo`` and the command differs from the current activation only by
 ``a_w - a ~ 3 a |vbar_w| = 3 a ls kf (ft_d - ft) / (Kt fo lo)``; (1) turns that into

@@ -188,7 +188,9 @@ def records_to_dataset(model, settings, rec, *, wall_time=None) -> xr.Dataset:
     qp = np.asarray(rec["qp_status"])
     n_fallback = int(np.sum(qp == 1))
     n_ticks = int(np.sum(qp >= 0))   # a stop tick solves no QP
-    run_warnings = [w for w in (fallback_warning(n_fallback, n_ticks),) if w]
+    from nmsim.simulation.status import flag_warnings
+
+    run_warnings = [w for w in (fallback_warning(n_fallback, n_ticks),) if w] + flag_warnings(rec["step_flags"])
     ds.attrs.update({
         "Conventions": CONVENTIONS,
         "title": f"nmsim closed-loop run, criterion ({settings.criterion.equation}), model {model.name}",

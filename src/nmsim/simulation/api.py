@@ -17,6 +17,7 @@ from nmsim.simulation.settings import (
     KD_DEFAULT,
     KP_DEFAULT,
     SAVE_EVERY_DEFAULT,
+    START_DEFAULT,
     SUBSTEPS_DEFAULT,
     make_settings,
 )
@@ -25,7 +26,7 @@ from nmsim.simulation.settings import (
 def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=None, trajectory=None,
              kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_PAPER, inner_loop=INNER_DEFAULT,
              control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=SAVE_EVERY_DEFAULT,
-             integrator=INTEGRATOR_DEFAULT):
+             integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT):
     """Simulate the closed loop of Rengifo et al. (2010) on any model and return
     an :class:`xarray.Dataset` (dims ``time``, ``joint``, ``muscle``; SI units).
 
@@ -54,6 +55,8 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
     save_every : keep every n-th control tick.
     integrator : ``"split"`` (compiled, the default) or ``"radau"`` (scipy's
         Radau between the same compiled control ticks: the slow oracle).
+    start : ``"rest"`` (the paper: at ``q_des(0)``, ``qdot = 0``) or
+        ``"trajectory"`` (moving with ``qdot_des(0)``, for measured motion).
 
     Example
     -------
@@ -73,7 +76,7 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
     settings = make_settings(m.n_joints, criterion=criterion, alpha=alpha, duration=duration, tm=tm,
                              trajectory=trajectory, kp=kp, kd=kd, kf=kf, inner_loop=inner_loop,
                              control_rate=control_rate, substeps=substeps, save_every=save_every,
-                             integrator=integrator)
+                             integrator=integrator, start=start)
     check_output_size(settings.n_steps, m.n_joints, m.n_muscles, save_every=settings.save_every)
     from nmsim.simulation.runner import run_single
 

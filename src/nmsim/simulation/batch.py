@@ -41,7 +41,7 @@ from nmsim.simulation.settings import SAVE_EVERY_DEFAULT, make_settings
 
 #: Options that may differ from run to run (keys of each dict of ``runs``).
 RUN_KEYS = ("criterion", "alpha", "tm", "trajectory", "kp", "kd", "kf", "inner_loop", "substeps",
-            "model", "model_changes")
+            "start", "model", "model_changes")
 #: Options that must be the same for all runs (keywords of :func:`simulate_batch` only).
 SHARED_KEYS = ("duration", "control_rate")
 #: Options accepted as ``**common`` (apply to every run; a run's own value wins).
@@ -233,7 +233,8 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
     init_qp = np.empty(n_runs, dtype=np.int64)
     init_cache = {}
     for i, (m, s) in enumerate(zip(models, settings)):
-        key = (id(m), json.dumps(s.criterion.describe(), sort_keys=True), qdes[traj_idx[i], 0].tobytes())
+        motion = qdes[traj_idx[i], 0].tobytes() if s.start == "rest" else traj_idx[i]   # moving: q, qd, qdd at 0
+        key = (id(m), json.dumps(s.criterion.describe(), sort_keys=True), s.start, motion)
         if key not in init_cache:
             init_cache[key] = initial_state(m, s)
         q_init[i], a_init[i], lbar_init[i], init_qp[i] = init_cache[key]

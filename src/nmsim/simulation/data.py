@@ -43,8 +43,8 @@ class PackedModel(NamedTuple):
 
 
 #: Scalar run options, in the order of :attr:`PackedSettings.scalars`.
-SCALARS = ("kf", "dt_control", "substeps", "save_every", "inner_mode")
-KF, DT_CONTROL, SUBSTEPS, SAVE_EVERY, INNER_MODE = range(len(SCALARS))
+SCALARS = ("kf", "dt_control", "substeps", "save_every", "inner_mode", "start_moving")
+KF, DT_CONTROL, SUBSTEPS, SAVE_EVERY, INNER_MODE, START_MOVING = (SCALARS.index(k) for k in SCALARS)
 
 
 class PackedSettings(NamedTuple):
@@ -131,7 +131,8 @@ def pack_model(model) -> PackedModel:
 def pack_settings(settings) -> PackedSettings:
     """The :class:`PackedSettings` of a :class:`nmsim.simulation.settings.RunSettings`."""
     values = {"kf": settings.kf, "dt_control": settings.dt_control, "substeps": settings.substeps,
-              "save_every": settings.save_every, "inner_mode": INNER_MODE_CODES[settings.inner_loop]}
+              "save_every": settings.save_every, "inner_mode": INNER_MODE_CODES[settings.inner_loop],
+              "start_moving": float(getattr(settings, "start", "rest") == "trajectory")}
     return PackedSettings(np.array(settings.kp, dtype=float), np.array(settings.kd, dtype=float),
                           np.array([values[k] for k in SCALARS], dtype=float),
                           np.ascontiguousarray(settings.criterion.params(), dtype=float))

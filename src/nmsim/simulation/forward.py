@@ -91,7 +91,7 @@ def forward_kernel(pk, U, h, save_every, q0, qd0, a0, L0, out_t, out_j, out_m, o
     n_saved = 0
     carry = 0
     for k in range(n + 1):
-        flags = measure(pk, q, qd, a, L, wk) | carry
+        flags = measure(pk, q, qd, a, L, wk, k > 0) | carry   # split_step leaves the paths current
         stop = (flags & st.STOP_FLAGS) != 0
         if stop or k % save_every == 0:
             _record(n_saved, k * h, q, qd, a, L, U[min(k, n - 1)], wk, pk, flags, out_t, out_j, out_m, out_flags)
@@ -287,7 +287,7 @@ def forward(model="arm26", *, excitation, duration, q0=None, qdot0=None, excitat
     ds = xr.Dataset(data_vars, coords=coords)
     status = ("completed" if stop_step < 0 else
               f"stopped at t = {stop_step * dt:.4f} s: {st.describe_flags(int(stop_flags))}")
-    warnings = run_warnings(ds["step_flags"].values)
+    warnings = st.flag_warnings(ds["step_flags"].values)
     if no_root:
         warnings.append(f"no static equilibrium at t = 0 for {', '.join(no_root)}: fibers start with the tendon "
                         "at slack length")
@@ -297,18 +297,3 @@ def forward(model="arm26", *, excitation, duration, q0=None, qdot0=None, excitat
                      "integrator": integrator, "dt_s": float(dt), "wall_time_s": wall,
                      "model_warnings": json.dumps([str(w) for w in getattr(m, "warnings", ())])})
     return annotate(ds, m)
-
-
-def run_warnings(step_flags) -> list:
-    """Warnings that a run's step flags call for: ticks outside the path box
-    (``path_extrapolated``) and fiber solves that left their bounds."""
-    flags = np.asarray(step_flags)
-    out = []
-    n = int(np.count_nonzero(flags & st.FLAG_PATH_EXTRAPOLATED))
-    if n:
-        out.append(f"path_extrapolated: q left the model's path box (Model.path_box) on {n} of {flags.size} "
-                   "saved steps; lengths and moment arms there are extrapolated polynomials")
-    n = int(np.count_nonzero(flags & st.FLAG_FIBER_NEWTON))
-    if n:
-        out.append(f"fiber_newton: the fiber solve hit its cap or a velocity bound on {n} saved steps")
-    return out

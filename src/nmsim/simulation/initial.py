@@ -11,9 +11,12 @@ from nmsim.simulation.data import pack_model
 
 
 def initial_state(model, settings):
-    """Rest at ``q_des(0)`` (``qd = 0``) in static equilibrium.
+    """The state at ``q_des(0)``, fibers in static equilibrium.
 
-    The joint torques must equal ``G(q0)``. The forces come from the run's own
+    The joint torques must equal ``G(q0)`` (``settings.start == "rest"``:
+    ``qd = 0``), or the inverse dynamics of the desired motion at t = 0
+    (``"trajectory"``: the kernel starts with ``qd = qd_des(0)``; the fibers
+    are still taken at rest, ``vbar = 0``, a first-tick approximation). The forces come from the run's own
     criterion (the same compiled terms the kernel calls, with the state table
     at ``vbar = 0`` and activation ``a_min``), its bounds intersected with the
     envelope (12) at ``vbar = 0`` (a criterion without bounds would otherwise
@@ -26,11 +29,14 @@ def initial_state(model, settings):
     pk = pack_model(model)
     mus, fid = pk.mus, pk.family
     nm = model.n_muscles
-    q_des, _, _ = settings.trajectory.evaluate(np.array([0.0]))
+    q_des, qd_des, qdd_des = settings.trajectory.evaluate(np.array([0.0]))
     q = np.ascontiguousarray(q_des[0], dtype=float)
     lmt = model.musculotendon_lengths(q)
     A = model.moment_arms(q) * mus[:, fam.FO]
-    tau = model.gravity_torque(q)
+    if getattr(settings, "start", "rest") == "trajectory":   # moving: the torque of the desired motion
+        tau = model.inverse_dynamics(q, qd_des[0], qdd_des[0])
+    else:
+        tau = model.gravity_torque(q)
     lbar = np.array([fam.fiber_length_for_tendon(fid[i], lmt[i], mus[i, fam.LS], mus[i]) for i in range(nm)])
     state = np.zeros((nm, cr.N_STATE))
     state[:, cr.FO] = mus[:, fam.FO]

@@ -40,12 +40,16 @@ _RUPTURE = 1.0 + TENDON_RUPTURE_STRAIN
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def measure(pk, q, qd, a, L, wk):
+def measure(pk, q, qd, a, L, wk, paths_current=False):
     """Step 1: paths, forces and state flags at ``(q, qd, a, L)``; fills
-    ``wk.lmt``, ``wk.lmt_dot``, ``wk.R``, ``wk.ft``. Returns the flags."""
+    ``wk.lmt``, ``wk.lmt_dot``, ``wk.R``, ``wk.ft``. ``paths_current``: the
+    caller guarantees ``wk.lmt`` and ``wk.R`` already hold ``lmt(q)``,
+    ``R(q)`` (the split step leaves them so), and they are not re-evaluated.
+    Returns the flags."""
     nm = pk.mus.shape[0]
     nj = q.shape[0]
-    path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)
+    if not paths_current:
+        path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)
     finite = True
     for j in range(nj):
         finite = finite and math.isfinite(q[j]) and math.isfinite(qd[j])
@@ -160,11 +164,11 @@ def record(out, r, j, t, q, qd, a, L, q_des, qd_des, wk, qp_status, flags, stopp
 
 
 @njit(cache=True, error_model="numpy")
-def loop_tick(pk, ps, crits, r, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved, carry, wk):
+def loop_tick(pk, ps, crits, r, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved, carry, wk, paths_current):
     """Tick ``k`` of run ``r``: measure, control (criterion ``crits[r]``) and
     record when the tick is kept; ``carry`` holds the integrator's flags since
-    the last tick. Returns ``(n_saved, flags, stop)``."""
-    flags = measure(pk, q, qd, a, L, wk) | carry
+    the last tick; ``paths_current`` as in :func:`measure`. Returns ``(n_saved, flags, stop)``."""
+    flags = measure(pk, q, qd, a, L, wk, paths_current) | carry
     stop = (flags & st.STOP_FLAGS) != 0
     qp_status = st.QP_NOT_RUN
     if not stop:
@@ -184,7 +188,7 @@ def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out):
     stop_flags, stop_tick)`` (``stop_tick = -1`` when completed)."""
     wk = dt.make_work(pk)
     q = q0.copy()
-    qd = np.zeros_like(q0)
+    qd = qddes[0].copy() if ps.scalars[dt.START_MOVING] != 0.0 else np.zeros_like(q0)
     a = a0.copy()
     L = L0.copy()
     nsub = int(ps.scalars[dt.SUBSTEPS])
@@ -196,7 +200,7 @@ def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out):
     carry = 0
     for k in range(n_steps + 1):
         n_saved, flags, stop = loop_tick(pk, ps, crits, r, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved,
-                                         carry, wk)
+                                         carry, wk, k > 0)   # after a split step the paths are current
         if stop:
             return n_saved, flags & st.STOP_FLAGS, k
         if k == n_steps:
@@ -228,14 +232,15 @@ def run_python_loop(pk, ps, crits, qdes, qddes, qdddes, q0, a0, L0, out, integra
     non-compiled integrator (``integrator.advance``, e.g. Radau) between the
     same compiled ticks (:func:`loop_tick`). For oracles only (slow)."""
     wk = dt.make_work(pk)
-    q, qd, a, L = q0.copy(), np.zeros_like(q0), a0.copy(), L0.copy()
+    q, a, L = q0.copy(), a0.copy(), L0.copy()
+    qd = qddes[0].copy() if ps.scalars[dt.START_MOVING] != 0.0 else np.zeros_like(q0)
     wk.state[:, cr.FO] = pk.mus[:, fam.FO]
     dtc = ps.scalars[dt.DT_CONTROL]
     n_steps = qdes.shape[0] - 1
     n_saved, carry = 0, 0
     for k in range(n_steps + 1):
         n_saved, flags, stop = loop_tick(pk, ps, crits, 0, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved,
-                                         carry, wk)
+                                         carry, wk, False)
         if stop:
             return n_saved, flags & st.STOP_FLAGS, k
         if k == n_steps:

@@ -22,6 +22,12 @@ KP_DEFAULT = 400.0
 KD_DEFAULT = 80.0
 #: Inner-loop mode of the built-in runs (docs/reproduction.md).
 INNER_DEFAULT = "inverse-activation"
+#: Initial states: at rest at q_des(0) (the paper), or moving with the desired
+#: velocity qd_des(0) (measured motion, which rarely starts at rest).
+START_MODES = ("rest", "trajectory")
+START_DEFAULT = "rest"
+START_DESCRIPTIONS = {"rest": "at q_des(0) with qdot = 0",
+                      "trajectory": "at q_des(0) with qdot = qdot_des(0)"}
 #: Controller rate, Hz (sample and hold).
 CONTROL_RATE_DEFAULT = 1000.0
 #: Integration substeps per control step (h = 0.2 ms at 1 kHz; convergence table in docs/reproduction.md).
@@ -73,6 +79,7 @@ class RunSettings:
     save_every: int = SAVE_EVERY_DEFAULT
     trajectory: object = field(default_factory=PaperTrajectory)
     integrator: str = INTEGRATOR_DEFAULT
+    start: str = START_DEFAULT
 
     @property
     def dt_control(self) -> float:
@@ -102,7 +109,8 @@ class RunSettings:
             "integrator": INTEGRATORS[self.integrator].description,
             "save_every": self.save_every,
             "trajectory": self.trajectory.describe(),
-            "initial_state": "rest at q_des(0), static equilibrium (nmsim.simulation.initial)",
+            "initial_state": (START_DESCRIPTIONS[self.start]
+                              + ", fibers in static equilibrium (nmsim.simulation.initial)"),
         }
         return json.dumps(d, sort_keys=True)
 
@@ -110,7 +118,7 @@ class RunSettings:
 def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, trajectory=None,
                   kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_PAPER, inner_loop=INNER_DEFAULT,
                   control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=SAVE_EVERY_DEFAULT,
-                  integrator=INTEGRATOR_DEFAULT) -> RunSettings:
+                  integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT) -> RunSettings:
     """Validate every run option and build :class:`RunSettings`; raises
     ``ValueError``/``TypeError`` naming the argument and the value received."""
     crit = get_criterion(criterion, alpha=alpha)
@@ -128,6 +136,8 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
         raise ValueError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
     if inner_loop not in INNER_MODES:
         raise ValueError(f"unknown inner_loop {inner_loop!r}; choose one of {INNER_MODES}")
+    if start not in START_MODES:
+        raise ValueError(f"unknown start {start!r}; choose one of {START_MODES}")
     if trajectory is not None and tm is not None:
         raise ValueError("give either tm (the paper's motion (16)) or trajectory, not both")
     if trajectory is None:
@@ -140,4 +150,4 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
     return RunSettings(criterion=crit, duration=duration, kp=_gains("kp", kp, n_joints),
                        kd=_gains("kd", kd, n_joints), kf=kf, inner_loop=inner_loop,
                        control_rate=control_rate, substeps=int(substeps), save_every=int(save_every),
-                       trajectory=trajectory, integrator=integrator)
+                       trajectory=trajectory, integrator=integrator, start=start)

@@ -42,3 +42,27 @@ def describe_flags(flags: int) -> str:
 
 #: qp_status of a tick where no QP was solved (the run stopped at that tick).
 QP_NOT_RUN = -1
+
+
+def flag_warnings(step_flags) -> list:
+    """The warnings a run's ``step_flags`` call for (one string each): steps
+    outside the model's path box (``path_extrapolated``) and fiber solves that
+    hit their cap or a velocity bound. Empty when there is nothing to say.
+
+    >>> w = flag_warnings([0, FLAG_PATH_EXTRAPOLATED])
+    >>> len(w), w[0].split(":")[0]
+    (1, 'path_extrapolated')
+    """
+    import numpy as np
+
+    flags = np.asarray(step_flags)
+    out = []
+    n = int(np.count_nonzero(flags & FLAG_PATH_EXTRAPOLATED))
+    if n:
+        out.append(f"path_extrapolated: q left the model's path box (Model.path_box) on {n} of {flags.size} "
+                   "saved steps; lengths and moment arms there are extrapolated polynomials")
+    n = int(np.count_nonzero(flags & FLAG_FIBER_NEWTON))
+    if n:
+        out.append(f"fiber_newton: the fiber solve hit its cap or a velocity bound on {n} of {flags.size} "
+                   "saved steps")
+    return out
