@@ -393,13 +393,13 @@ class MeasuredTrajectory(SampledTrajectory):
             q = np.stack([table.column(lab) for lab in labels], -1) * scale
             names = [of.classify_label(lab)[1] for lab in labels]
             return cls(table.time, q, cutoff_hz=cutoff_hz, names=names)
-        ds = of.read_motion(path, model, coordinates=coordinates, unknown=unknown)
-        if "q" not in ds or np.isnan(ds.q.values).all(axis=0).any():
-            have = ds.q.values if "q" in ds else np.full((1, ds.sizes["joint"]), np.nan)
-            missing = [str(j) for j, gone in zip(ds.joint.values, np.isnan(have).all(axis=0)) if gone]
-            raise MotionFileError(ds.attrs["source_file"], None,
-                                  f"no angle column for joint(s) {missing} (columns: {ds.attrs['columns']})")
-        return cls(ds.time.values, ds.q.values, cutoff_hz=cutoff_hz, names=[str(j) for j in ds.joint.values])
+        table, m, arrays, _, mapping = of.motion_arrays(path, model, coordinates=coordinates, unknown=unknown)
+        q = arrays.get("value", np.full((table.time.size, m.n_joints), np.nan))
+        if np.isnan(q).all(axis=0).any():
+            missing = [j for j, gone in zip(m.joint_names, np.isnan(q).all(axis=0)) if gone]
+            raise MotionFileError(table.path, None, f"no angle column for joint(s) {missing} "
+                                                    f"(columns: {[f'{k}={v[0]}' for k, v in mapping.items()]})")
+        return cls(table.time, q, cutoff_hz=cutoff_hz, names=list(m.joint_names))
 
     def derivative(self, t, n):
         """The ``n``-th time derivative of the desired angles at ``t`` (s),

@@ -100,6 +100,13 @@ def _float(path, lineno, token, what):
 def _parse_rows(path, lines, start, labels):
     """The numeric rows ``lines[start:]`` (blank lines skipped) as (line numbers, array)."""
     width = len(labels) + 1
+    numbers = [i + 1 for i in range(start, len(lines)) if lines[i].strip()]
+    try:        # the common case in one go; a bad row is then found and named below
+        data = np.array([lines[n - 1].split() for n in numbers], dtype=float)
+        if data.shape == (len(numbers), width) or (not numbers and width):
+            return numbers, data.reshape(len(numbers), width)
+    except ValueError:
+        pass
     rows, numbers = [], []
     for i in range(start, len(lines)):
         tokens = lines[i].split()
@@ -380,6 +387,29 @@ def read_motion(path, model, *, coordinates=None, unknown="error"):
     """
     import xarray as xr
 
+    table, m, arrays, unmatched, mapping = motion_arrays(path, model, coordinates=coordinates, unknown=unknown)
+    spec = {"value": ("q", "joint", "rad", "joint angle"),
+            "speed": ("qdot", "joint", "rad/s", "joint angular velocity"),
+            "activation": ("activation", "muscle", "1", "muscle activation"),
+            "fiber_length": ("fiber_length", "muscle", "m", "fiber length"),
+            "muscle_value": ("muscle_value", "muscle", "", "per-muscle column (control, activation or force)")}
+    data_vars = {}
+    for kind, arr in arrays.items():
+        var, dim, units, long_name = spec[kind]
+        data_vars[var] = xr.DataArray(arr, dims=("time", dim), attrs={"units": units, "long_name": long_name})
+    ds = xr.Dataset(data_vars, coords={"time": table.time, "joint": list(m.joint_names),
+                                       "muscle": list(m.muscle_names)})
+    ds.attrs.update(source_file=table.path, in_degrees=int(table.in_degrees),
+                    ignored_columns=list(unmatched), columns=[f"{k}={v[0]}" for k, v in mapping.items()])
+    return ds
+
+
+def motion_arrays(path, model, *, coordinates=None, unknown="error"):
+    """:func:`read_motion` without the Dataset (what the analyses need, without
+    xarray's cost): ``(table, model, arrays, unmatched, mapping)``, ``arrays``
+    keyed ``"value"`` (rad), ``"speed"`` (rad/s), ``"activation"``,
+    ``"fiber_length"`` (m), ``"muscle_value"``, each (time x joint or muscle),
+    NaN where the file has no column."""
     if unknown not in UNKNOWN_CHOICES:
         raise ValueError(f"unknown must be one of {UNKNOWN_CHOICES}, got {unknown!r}")
     m = _resolve_model(model)
@@ -403,20 +433,7 @@ def read_motion(path, model, *, coordinates=None, unknown="error"):
         arr = arrays.setdefault(kind, np.full((n, shapes[kind]), np.nan))
         col = table.column(lab)
         arr[:, idx] = col * scale if kind in ("value", "speed") else col
-    spec = {"value": ("q", "joint", "rad", "joint angle"),
-            "speed": ("qdot", "joint", "rad/s", "joint angular velocity"),
-            "activation": ("activation", "muscle", "1", "muscle activation"),
-            "fiber_length": ("fiber_length", "muscle", "m", "fiber length"),
-            "muscle_value": ("muscle_value", "muscle", "", "per-muscle column (control, activation or force)")}
-    data_vars = {}
-    for kind, arr in arrays.items():
-        var, dim, units, long_name = spec[kind]
-        data_vars[var] = xr.DataArray(arr, dims=("time", dim), attrs={"units": units, "long_name": long_name})
-    ds = xr.Dataset(data_vars, coords={"time": table.time, "joint": list(m.joint_names),
-                                       "muscle": list(m.muscle_names)})
-    ds.attrs.update(source_file=table.path, in_degrees=int(table.in_degrees),
-                    ignored_columns=list(unmatched), columns=[f"{k}={v[0]}" for k, v in mapping.items()])
-    return ds
+    return table, m, arrays, unmatched, mapping
 
 
 # ------------------------------------------------------------------ writing

@@ -97,6 +97,10 @@ def builtin_text(name: str) -> str:
     return _BUILTIN_DIR.joinpath(f"{name}.toml").read_text(encoding="utf-8")
 
 
+#: The built-in models loaded so far, by name (see :func:`load_model`).
+_BUILTIN_MODELS_LOADED: dict = {}
+
+
 def load_model(source) -> Model:
     """A :class:`Model` from ``source``: a ``Model`` (returned as is), the name of
     a built-in model (see :data:`BUILTIN_MODELS`), or the path of a TOML file
@@ -114,7 +118,11 @@ def load_model(source) -> Model:
                         f"or a path (str or pathlib.Path), got {type(source).__name__}")
     path = Path(source)
     if isinstance(source, str) and source in BUILTIN_MODELS and not path.exists():
-        return model_from_text(builtin_text(source), origin=f"builtin:{source}")
+        # a Model is immutable, so one per built-in serves every call (and keeps its packed
+        # form and caches: arm26's TOML alone takes ~5 ms to parse)
+        if source not in _BUILTIN_MODELS_LOADED:
+            _BUILTIN_MODELS_LOADED[source] = model_from_text(builtin_text(source), origin=f"builtin:{source}")
+        return _BUILTIN_MODELS_LOADED[source]
     origin = os.fspath(source)
     try:
         raw = path.read_bytes()
