@@ -137,13 +137,13 @@ def _python_loop(model, settings, qp):
         state = np.zeros((model.n_muscles, cr.N_STATE))
         for i in range(model.n_muscles):
             v = fam.fiber_velocity(L[i], a[i], wk.lmt[i], mus[i])[0]
-            fmin, fmax, fpas, act = fam.envelope(L[i], v)
+            fmin, fmax, fpas, act = fam.envelope(L[i], v, mus[i])
             state[i] = (mus[i, fam.FO], fmin, fmax, fpas, act, a[i], L[i], v)
         w, c, lb, ub = settings.criterion.qp_terms(state)
         x = qp(w, c, lb, ub, wk.R * mus[:, fam.FO], wk.torque_des.copy()).x
         for i in range(model.n_muscles):
-            wk.u[i] = excitation(int(sc[dt.INNER_MODE]), x[i] * mus[i, fam.FO], wk.ft[i], L[i], wk.lmt[i],
-                                 wk.lmt_dot[i], a[i], sc[dt.KF], sc[dt.DT_CONTROL], mus[i])[0]
+            wk.u[i] = excitation(int(sc[dt.INNER_MODE]), pk.family[i], x[i] * mus[i, fam.FO], wk.ft[i], L[i],
+                                 wk.lmt[i], wk.lmt_dot[i], a[i], sc[dt.KF], sc[dt.DT_CONTROL], mus[i])[0]
         if k == qdes.shape[0] - 1:
             break
         for _ in range(nsub):

@@ -219,3 +219,20 @@ def test_benchmark_table_from_made_up_numbers():
     assert "1000x faster (median)" in text and ">= 1000x: met" in text
     assert "RMS <= CMC's: met" in text and "RMS <= CMC's: not met" in text   # shoulder met, elbow not
     assert text.count("RMS <= 0.02: met") == 6
+
+
+def test_track_default_step_is_converged():
+    """track integrates at h = 0.5 ms (TRACK_SUBSTEPS = 2): its joint angles are
+    within 0.2 mrad of a run at h = 0.1 ms (10 substeps), a fifth of the
+    tracking error's RMS, and its activations within 0.01."""
+    from nmsim.analysis.track import ARM26_IK, TRACK_SUBSTEPS
+
+    assert TRACK_SUBSTEPS == 2
+    m = nmsim.load_model("arm26")
+    coarse = nmsim.track(m, ARM26_IK)
+    fine = nmsim.track(m, ARM26_IK, substeps=10)
+    assert json.loads(coarse.attrs["settings"])["substeps"] == 2
+    dq = np.max(np.abs(coarse.q.values - fine.q.values))
+    rms = max(json.loads(fine.attrs["tracking_error_rms_rad"]).values())
+    assert dq <= 2e-4 and dq <= 0.2 * rms, (dq, rms)
+    assert np.max(np.abs(coarse.activation.values - fine.activation.values)) <= 0.01

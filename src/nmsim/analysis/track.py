@@ -55,6 +55,11 @@ TRACK_GAINS = {"kp": 2500.0, "kd": 100.0, "kf": 200.0}
 #: Inner loop and initial state for measured motion (docs/opensim.md).
 TRACK_INNER_LOOP = "inverse-activation"
 TRACK_START = "trajectory"
+#: Integration substeps per 1-ms control step for measured motion (h = 0.5 ms; simulate's default is
+#: 5, h = 0.2 ms). On arm26's IK motion the joint angles at 2 substeps are within 0.1 mrad of those at
+#: 20 (ten times less than the tracking error, 1.1 mrad RMS) and the activations within 0.006;
+#: tests/test_track.py keeps it so, and docs/opensim.md tabulates 1-20 substeps.
+TRACK_SUBSTEPS = 2
 #: Control ticks closer than this (in steps) to the end of the span still count as inside it:
 #: printed motion times carry 8 decimals.
 STEP_TOL = 1e-6
@@ -152,7 +157,8 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
         kf : inner force-loop gain, 1/s. Defaults: :data:`TRACK_GAINS`.
     simulate_options : passed to :func:`nmsim.simulate`: ``alpha``,
         ``inner_loop`` (default ``"inverse-activation"``), ``start`` (default
-        ``"trajectory"``), ``control_rate``, ``substeps``, ``save_every``,
+        ``"trajectory"``), ``control_rate``, ``substeps`` (default 2: h = 0.5 ms,
+        :data:`TRACK_SUBSTEPS`), ``save_every``,
         ``integrator``.
 
     >>> import nmsim
@@ -172,7 +178,8 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
                             f"it passes on {', '.join(SIMULATE_OPTIONS)}")
     m = model if isinstance(model, Model) else load_model(model)
     t_start, t_end = _time_arg("t_start", t_start), _time_arg("t_end", t_end)
-    options = {"inner_loop": TRACK_INNER_LOOP, "start": TRACK_START, **simulate_options}
+    options = {"inner_loop": TRACK_INNER_LOOP, "start": TRACK_START, "substeps": TRACK_SUBSTEPS,
+               **simulate_options}
     rate = options.get("control_rate", CONTROL_RATE_DEFAULT)
     if isinstance(rate, bool) or not isinstance(rate, numbers.Real) or not (math.isfinite(rate) and rate > 0):
         raise ValueError(f"control_rate must be a finite number > 0 (Hz), got {rate!r}")
