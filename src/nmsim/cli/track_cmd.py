@@ -22,6 +22,7 @@ import click
 
 from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, user_input, warning_line
 from nmsim.cli.simulate_cmd import _LazyChoice
+from nmsim.cli.static_opt_cmd import _cutoff
 
 #: Exit status of a run that stopped early (the result files are still written).
 EXIT_STOPPED = 1
@@ -35,22 +36,8 @@ def _inner_modes():
     return INNER_MODES
 
 
-def _cutoff(text):
-    """``--cutoff`` text -> Hz, or None for ``0``/``none`` (no filtering)."""
-    value = "6" if text is None else str(text).strip().lower()
-    if value in ("none", "0", "0.0"):
-        return None
-    try:
-        hz = float(value)
-    except ValueError:
-        raise ValueError(f"--cutoff must be a frequency in Hz, 0 or 'none', got {text!r}") from None
-    if not hz > 0:
-        raise ValueError(f"--cutoff must be > 0 Hz (or 0/'none' for no filtering), got {text!r}")
-    return hz
-
-
 @cli.command("track", cls=OneLineCommand,
-             short_help="Track a measured motion with the closed loop (OpenSim's CMC) to a NetCDF file.")
+             short_help="Track a measured motion with the closed loop (OpenSim's CMC).")
 @click.option("--model", default="arm26", show_default=True, metavar="NAME|FILE",
               help="Built-in model name or TOML model file.")
 @click.option("--motion", required=True, type=click.Path(dir_okay=False, path_type=Path), metavar="FILE",

@@ -77,6 +77,22 @@ def _record(j, t, q, qd, a, L, u, wk, pk, flags, out_t, out_j, out_m, out_flags)
 
 
 @njit(cache=True, error_model="numpy")
+def _observe(pk, U, h, save_every, k, q, qd, a, L, wk, paths_current, carry, n_saved, out_t, out_j, out_m,
+             out_flags):
+    """Step ``k``'s state check (:func:`~nmsim.simulation.kernel.measure`) and,
+    on a saved step or a stop, its record. ``carry``: the events since the last
+    saved step. Returns ``(n_saved, carry, stop)``; on a stop ``carry`` holds
+    the step's flags."""
+    flags = measure(pk, q, qd, a, L, wk, paths_current) | carry
+    stop = (flags & st.STOP_FLAGS) != 0
+    if stop or k % save_every == 0:
+        _record(n_saved, k * h, q, qd, a, L, U[min(k, U.shape[0] - 1)], wk, pk, flags, out_t, out_j, out_m,
+                out_flags)
+        return n_saved + 1, flags if stop else 0, stop
+    return n_saved, flags, stop   # events between saved steps reach the next saved one
+
+
+@njit(cache=True, error_model="numpy")
 def forward_kernel(pk, U, h, save_every, q0, qd0, a0, L0, out_t, out_j, out_m, out_flags):
     """Integrate ``U.shape[0]`` steps of ``h`` s, excitation ``U[k]`` held over
     step ``k`` (zero-order hold); keep every ``save_every``-th state (the first
@@ -91,16 +107,11 @@ def forward_kernel(pk, U, h, save_every, q0, qd0, a0, L0, out_t, out_j, out_m, o
     n_saved = 0
     carry = 0
     for k in range(n + 1):
-        flags = measure(pk, q, qd, a, L, wk, k > 0) | carry   # split_step leaves the paths current
-        stop = (flags & st.STOP_FLAGS) != 0
-        if stop or k % save_every == 0:
-            _record(n_saved, k * h, q, qd, a, L, U[min(k, n - 1)], wk, pk, flags, out_t, out_j, out_m, out_flags)
-            n_saved += 1
-            carry = 0
-        else:
-            carry = flags   # events between saved steps reach the next saved one
+        # split_step leaves the paths current after the first step
+        n_saved, carry, stop = _observe(pk, U, h, save_every, k, q, qd, a, L, wk, k > 0, carry, n_saved,
+                                        out_t, out_j, out_m, out_flags)
         if stop:
-            return n_saved, flags & st.STOP_FLAGS, k
+            return n_saved, carry & st.STOP_FLAGS, k
         if k == n:
             break
         for i in range(a.shape[0]):
@@ -123,16 +134,10 @@ def _radau_run(pk, U, h, save_every, q0, qd0, a0, L0, out_t, out_j, out_m, out_f
     n_saved, carry = 0, 0
     for k in range(n + 1):
         q, qd, a, L = x[:nj].copy(), x[nj:2 * nj].copy(), x[2 * nj:2 * nj + nm].copy(), x[2 * nj + nm:].copy()
-        flags = measure(pk, q, qd, a, L, wk) | carry
-        stop = (flags & st.STOP_FLAGS) != 0
-        if stop or k % save_every == 0:
-            _record(n_saved, k * h, q, qd, a, L, U[min(k, n - 1)], wk, pk, flags, out_t, out_j, out_m, out_flags)
-            n_saved += 1
-            carry = 0
-        else:
-            carry = flags
+        n_saved, carry, stop = _observe(pk, U, h, save_every, k, q, qd, a, L, wk, False, carry, n_saved,
+                                        out_t, out_j, out_m, out_flags)
         if stop:
-            return n_saved, flags & st.STOP_FLAGS, k
+            return n_saved, carry & st.STOP_FLAGS, k
         if k == n:
             break
         u = np.ascontiguousarray(U[k])
