@@ -186,9 +186,14 @@ def test_cli_ctrl_c_during_import_prints_no_traceback(tmp_path, module):
 
 
 def test_cli_real_sigint_prints_no_traceback(tmp_path):
-    """A real SIGINT a second in (while importing or running): exit 130, no traceback, nothing written."""
+    """A real SIGINT a second in (while importing or running): exit 130, no traceback, nothing written.
+
+    The child starts with SIGINT at its default disposition, as under a terminal: a test
+    run started in the background of a non-interactive shell inherits SIGINT *ignored*,
+    and then (rightly) so does nmsim, which would finish the run with exit 0."""
     p = subprocess.Popen([*NMSIM, "simulate", "--criterion", "27", "--duration", "5", "--out", "x.nc"],
-                         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(1.0)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=TIMEOUT)
