@@ -155,3 +155,15 @@ def test_check_command_accepts_it():
     res = CliRunner().invoke(cli, ["model", "check", "--strict", "arm26"])
     assert res.exit_code == 0, res.output
     assert "model 'arm26'" in res.output and "path_box" in res.output and "thelen2003" in res.output
+
+
+def test_replace_sets_and_removes_the_path_box():
+    """Model.replace(path_box=...) merges joints into the box (validated like a file's), None removes it."""
+    arm26 = load_model("arm26")
+    wider = arm26.replace(path_box={"r_elbow_flex": (-0.1, 2.6)})
+    np.testing.assert_array_equal(wider.path_box, [[-0.95, 0.5], [-0.1, 2.6]])
+    assert np.all(np.isinf(arm26.replace(path_box=None).path_box))
+    with pytest.raises(ModelFileError, match="path_box"):
+        arm26.replace(path_box={"elbow": (0.0, 1.0)})      # no such joint
+    with pytest.raises(ModelFileError, match="path_box"):
+        arm26.replace(path_box={"r_elbow_flex": (1.0, 0.0)})   # lo >= hi

@@ -225,3 +225,28 @@ def test_arm26_import_lists_glitches_outside_the_builtin_box():
 def test_missing_file_is_one_line(tmp_path):
     with pytest.raises(OsimImportError, match=r"nope.osim: cannot read"):
         import_osim(tmp_path / "nope.osim")
+
+
+def test_locked_coordinate_is_refused(tmp_path):
+    """A locked coordinate cannot move: refused in one line naming it."""
+    path = _tiny(tmp_path / "locked.osim")
+    text = path.read_text()
+    assert text.count("<range>-1 1</range>") == 1
+    path.write_text(text.replace("<range>-1 1</range>", "<range>-1 1</range><locked>true</locked>"))
+    with pytest.raises(OsimImportError, match=r"hinge_q: a locked coordinate is not supported$"):
+        import_osim(path)
+
+
+def test_conditional_path_point_is_refused(tmp_path):
+    """A path point that exists only over part of a coordinate's range changes the
+    path's topology with q: refused, naming the point."""
+    path = _tiny(tmp_path / "via.osim")
+    text = path.read_text()
+    via = ('<ConditionalPathPoint name="via"><socket_parent_frame>/bodyset/link</socket_parent_frame>'
+           '<location>0.02 -0.05 0</location><socket_coordinate>/jointset/hinge/hinge_q</socket_coordinate>'
+           '<range>-0.5 0.5</range></ConditionalPathPoint>')
+    i = text.index('<PathPoint name="insertion">')
+    path.write_text(text[:i] + via + text[i:])
+    with pytest.raises(OsimImportError, match=r"/via: a ConditionalPathPoint is not supported \(only fixed "
+                                              r"PathPoints\)$"):
+        import_osim(path)

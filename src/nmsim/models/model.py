@@ -347,7 +347,8 @@ class Model:
         ``q_rest`` one value or one per joint; ``mass`` one value or one per
         segment; ``inertia`` 6 values (or one isotropic moment), for all or per
         segment; ``name`` and ``gravity``
-        (3 numbers) replace the top-level keys. ``source`` is regenerated, so
+        (3 numbers) replace the top-level keys; ``path_box`` (``{joint: (lo,
+        hi)}`` in rad, merged into the model's box; ``None`` removes it). ``source`` is regenerated, so
         the copy still round-trips to TOML (format 2).
 
         >>> from nmsim import load_model
@@ -389,7 +390,17 @@ class Model:
                 vals = np.broadcast_to(np.asarray(value, dtype=float), (self.n_joints,))
                 for jnt, v in zip(d["joints"], vals):
                     jnt["q_rest"] = float(v)
+            elif key == "path_box":   # {joint: (lo, hi)} (rad); None removes the box
+                if value is None:
+                    d.pop("path_box", None)
+                elif not isinstance(value, dict):
+                    raise TypeError(f"Model.replace(path_box=...): expected a dict {{joint: (lo, hi)}} in rad "
+                                    f"or None, got {type(value).__name__}")
+                else:
+                    box = dict(d.get("path_box") or {})
+                    box.update({str(j): [float(x) for x in lim] for j, lim in value.items()})
+                    d["path_box"] = box
             else:
                 raise TypeError(f"Model.replace() got an unexpected field {key!r} (allowed: name, gravity, "
-                                f"mass, inertia, q_rest, lmt_rest, {', '.join(sorted(params))})")
+                                f"mass, inertia, q_rest, lmt_rest, path_box, {', '.join(sorted(params))})")
         return model_from_dict(d, origin=f"{self.path} (modified)")
