@@ -21,33 +21,15 @@ from numba import njit
 
 from nmsim.control.force_sharing.qp import QP_STATUS_REASON, qp_solve, qp_work_size
 
+try:                      # python benchmarks/qp_anym_bench.py (its folder is sys.path[0])
+    from qp_bench import make_instances
+except ImportError:       # python -m benchmarks.qp_anym_bench
+    from benchmarks.qp_bench import make_instances
+
 
 def paper_instances(N, seed=0):
-    """Paper-like (21)/(25)/(27) instances, n = 6, m = 2 (as bench/qp_bench.py)."""
-    rng = np.random.default_rng(seed)
-    n, m = 6, 2
-    W, C, LB, UB = (np.empty((N, n)) for _ in range(4))
-    AA, B = np.empty((N, m, n)), np.empty((N, m))
-    for i in range(N):
-        ra, rb, rc = rng.uniform(0.01, 0.05, 3)
-        fo = rng.uniform(300.0, 3000.0, n)
-        A = np.array([[ra, -ra, 0, 0, rb, -rb], [0, 0, ra, -ra, rc, -rc]]) * fo
-        crit = i % 3
-        if crit == 0:  # (21)
-            lb, ub = np.zeros(n), np.full(n, np.inf)
-            w, c = np.ones(n), np.full(n, 1 / 3)
-            x0 = rng.uniform(0, 1.5, n)
-        else:  # (25) / (27)
-            lb = rng.uniform(0.0, 2.0, n)
-            ub = lb + rng.uniform(0.05, 0.6, n)
-            c = (lb + ub) / 2
-            w = np.ones(n) if crit == 1 else 1 / (ub - lb)
-            x0 = rng.uniform(lb, ub)
-        b = A @ x0
-        if crit != 0 and rng.random() < 0.05:
-            b = b * 3.0  # mostly outside the envelope: fallback
-        W[i], C[i], LB[i], UB[i], AA[i], B[i] = w, c, lb, ub, A, b
-    return W, C, LB, UB, AA, B
+    """Paper-like (21)/(25)/(27) instances, n = 6, m = 2: those of qp_bench.py."""
+    return make_instances(N, seed)
 
 
 def dense_instances(N, m, feasible, seed=0):

@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import json
 import math
-import numbers
 import os
 import time as _time
 from pathlib import Path
@@ -57,6 +56,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 from numba.typed import List
+
+from nmsim.analysis.motion import load_motion, time_arg
 
 from nmsim.control.force_sharing import criteria as cr
 from nmsim.control.force_sharing.qp import QP_BAD_INPUT, QP_INFEASIBLE_FALLBACK, qp_solve, qp_work_size
@@ -278,39 +279,6 @@ def _criterion_list(criterion):
     return lst
 
 
-def _check_time(name, value):
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise TypeError(f"{name} must be a finite number of seconds or None, got {type(value).__name__} {value!r}")
-    return float(value)
-
-
-def _trajectory(motion, model, cutoff_hz):
-    """``(trajectory, motion_file)`` from a file path or a trajectory object."""
-    from nmsim.control.trajectory import CUTOFF_DEFAULT_HZ, MeasuredTrajectory, SampledTrajectory
-
-    if isinstance(motion, SampledTrajectory):
-        if cutoff_hz != CUTOFF_DEFAULT_HZ and not isinstance(motion, MeasuredTrajectory):
-            raise ValueError("cutoff_hz filters a motion file; a trajectory object is used as it is "
-                             "(build a MeasuredTrajectory with the cut-off you want)")
-        if motion.n_joints != model.n_joints:
-            raise ValueError(f"motion has {motion.n_joints} joints, model {model.name!r} has {model.n_joints}")
-        return motion, ""
-    if not isinstance(motion, (str, os.PathLike)):
-        raise TypeError(f"motion must be a motion file (.mot, .sto, .csv) or a SampledTrajectory, "
-                        f"got {type(motion).__name__} {motion!r}")
-    path = Path(motion)
-    if not path.is_file():
-        raise FileNotFoundError(f"motion file {str(motion)!r} does not exist or is not a file")
-    if cutoff_hz is not None and (isinstance(cutoff_hz, bool) or not isinstance(cutoff_hz, numbers.Real)):
-        raise TypeError(f"cutoff_hz must be a number (Hz), 0 or None, got {type(cutoff_hz).__name__} {cutoff_hz!r}")
-    if cutoff_hz is not None and cutoff_hz != 0 and not (math.isfinite(cutoff_hz) and cutoff_hz > 0):
-        raise ValueError(f"cutoff_hz must be > 0 Hz (or 0/None: no filtering), got {cutoff_hz!r}")
-    tr = MeasuredTrajectory.from_file(path, model, cutoff_hz=cutoff_hz, unknown="ignore")
-    return tr, str(path)
-
-
 def _frames(times, t_start, t_end):
     lo = times[0] if t_start is None else t_start
     hi = times[-1] if t_end is None else t_end
@@ -367,11 +335,11 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
     t0 = _time.perf_counter()
     m = model if isinstance(model, Model) else load_model(model)
     crit = cr.get_criterion(criterion, alpha=alpha)
-    t_start = _check_time("t_start", t_start)
-    t_end = _check_time("t_end", t_end)
+    t_start = time_arg("t_start", t_start)
+    t_end = time_arg("t_end", t_end)
     if not isinstance(passive_force, bool):
         raise TypeError(f"passive_force must be True or False, got {type(passive_force).__name__} {passive_force!r}")
-    tr, motion_file = _trajectory(motion, m, cutoff_hz)
+    tr, motion_file = load_motion(motion, m, cutoff_hz, keep_measured=True)
     times = _frames(np.asarray(tr.time, dtype=float), t_start, t_end)
     q, qd, qdd = (np.ascontiguousarray(v, dtype=float) for v in tr.evaluate(times))
     pk = pack_model(m)

@@ -42,7 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from nmsim.control.trajectory import CUTOFF_DEFAULT_HZ, MeasuredTrajectory, SampledTrajectory
+from nmsim.analysis.motion import load_motion, time_arg
+from nmsim.control.trajectory import CUTOFF_DEFAULT_HZ, SampledTrajectory
 
 __all__ = ["track", "write_sto", "sto_paths", "TRACK_GAINS", "ARM26_IK"]
 
@@ -88,36 +89,6 @@ class ShiftedTrajectory(SampledTrajectory):
 
     def describe(self) -> dict:
         return dict(self.base.describe(), time_offset_s=self.offset)
-
-
-def _time_arg(name, value):
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise TypeError(f"{name} must be a finite number of seconds or None, got {type(value).__name__} {value!r}")
-    return float(value)
-
-
-def _motion(motion, model, cutoff_hz):
-    """``(trajectory, motion_file)`` from a motion file or a trajectory object."""
-    if isinstance(motion, SampledTrajectory):
-        if cutoff_hz != CUTOFF_DEFAULT_HZ:
-            raise ValueError("cutoff_hz filters a motion file; a trajectory object is used as it is "
-                             "(build a MeasuredTrajectory with the cut-off you want)")
-        if motion.n_joints != model.n_joints:
-            raise ValueError(f"motion has {motion.n_joints} joints, model {model.name!r} has {model.n_joints}")
-        return motion, ""
-    if not isinstance(motion, (str, os.PathLike)):
-        raise TypeError(f"motion must be a motion file (.mot, .sto, .csv) or a SampledTrajectory, "
-                        f"got {type(motion).__name__} {motion!r}")
-    if not Path(motion).is_file():
-        raise FileNotFoundError(f"motion file {str(motion)!r} does not exist or is not a file")
-    if cutoff_hz is not None and (isinstance(cutoff_hz, bool) or not isinstance(cutoff_hz, numbers.Real)):
-        raise TypeError(f"cutoff_hz must be a number (Hz), 0 or None, got {type(cutoff_hz).__name__} {cutoff_hz!r}")
-    if cutoff_hz is not None and cutoff_hz != 0 and not (math.isfinite(cutoff_hz) and cutoff_hz > 0):
-        raise ValueError(f"cutoff_hz must be > 0 Hz (or 0/None: no filtering), got {cutoff_hz!r}")
-    tr = MeasuredTrajectory.from_file(motion, model, cutoff_hz=cutoff_hz, unknown="ignore")
-    return tr, str(motion)
 
 
 def _span(times, t_start, t_end, control_rate):
@@ -177,13 +148,13 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
             raise TypeError(f"track() got an unexpected keyword argument {name!r}; "
                             f"it passes on {', '.join(SIMULATE_OPTIONS)}")
     m = model if isinstance(model, Model) else load_model(model)
-    t_start, t_end = _time_arg("t_start", t_start), _time_arg("t_end", t_end)
+    t_start, t_end = time_arg("t_start", t_start), time_arg("t_end", t_end)
     options = {"inner_loop": TRACK_INNER_LOOP, "start": TRACK_START, "substeps": TRACK_SUBSTEPS,
                **simulate_options}
     rate = options.get("control_rate", CONTROL_RATE_DEFAULT)
     if isinstance(rate, bool) or not isinstance(rate, numbers.Real) or not (math.isfinite(rate) and rate > 0):
         raise ValueError(f"control_rate must be a finite number > 0 (Hz), got {rate!r}")
-    tr, motion_file = _motion(motion, m, cutoff_hz)
+    tr, motion_file = load_motion(motion, m, cutoff_hz)
     lo, hi, n_steps = _span(np.asarray(tr.time, dtype=float), t_start, t_end, float(rate))
     desired = ShiftedTrajectory(tr, lo) if lo != 0.0 else tr
     ds = api.simulate(m, criterion=criterion, trajectory=desired, duration=n_steps / float(rate),

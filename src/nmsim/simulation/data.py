@@ -120,10 +120,7 @@ def pack_model(model) -> PackedModel:
             row = [m.params[k] for k in FAMILIES[m.family].parameters]
             mus[i, :len(row)] = row
         family = np.array([FAMILY_CODES.index(m.family) for m in model.muscles], dtype=np.int64)
-        box = getattr(model, "path_box", None)
-        if box is None:
-            box = np.tile([-np.inf, np.inf], (model.n_joints, 1))
-        box = np.ascontiguousarray(box, dtype=float).reshape(model.n_joints, 2)
+        box = np.ascontiguousarray(model.path_box, dtype=float)    # +-inf where the model gives none
         return PackedModel(model.chain, model.path_table, mus, family, box)
     return model._cached("packed", build)
 
@@ -132,7 +129,7 @@ def pack_settings(settings) -> PackedSettings:
     """The :class:`PackedSettings` of a :class:`nmsim.simulation.settings.RunSettings`."""
     values = {"kf": settings.kf, "dt_control": settings.dt_control, "substeps": settings.substeps,
               "save_every": settings.save_every, "inner_mode": INNER_MODE_CODES[settings.inner_loop],
-              "start_moving": float(getattr(settings, "start", "rest") == "trajectory")}
+              "start_moving": float(settings.start == "trajectory")}
     return PackedSettings(np.array(settings.kp, dtype=float), np.array(settings.kd, dtype=float),
                           np.array([values[k] for k in SCALARS], dtype=float),
                           np.ascontiguousarray(settings.criterion.params(), dtype=float))

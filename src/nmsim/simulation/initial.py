@@ -33,7 +33,7 @@ def initial_state(model, settings):
     q = np.ascontiguousarray(q_des[0], dtype=float)
     lmt = model.musculotendon_lengths(q)
     A = model.moment_arms(q) * mus[:, fam.FO]
-    if getattr(settings, "start", "rest") == "trajectory":   # moving: the torque of the desired motion
+    if settings.start == "trajectory":   # moving: the torque of the desired motion
         tau = model.inverse_dynamics(q, qd_des[0], qdd_des[0])
     else:
         tau = model.gravity_torque(q)

@@ -721,9 +721,8 @@ def rigid_tendon_state(lmt, lmt_dot, p):
     The static-optimization force is linear in the activation:
     ``f = fo (fbar_passive + a fbar_active)``."""
     lmin = min_fiber_length(p)
-    h = math.sin(p[PENNATION])
     x_at = (lmt - p[LS]) / p[LO]
-    L = math.sqrt(h * h + x_at * x_at) if x_at >= lmin * math.cos(p[MAX_PENNATION]) else lmin
+    L = fiber_length_for_tendon(lmt, p[LS], p) if x_at >= lmin * math.cos(p[MAX_PENNATION]) else lmin
     Lc, _, c, _, _ = _geometry(L, p)
     v = c * lmt_dot / p[LO]
     fpe, _ = passive_force_length(Lc, p)
