@@ -24,6 +24,7 @@ Subcommands live in sibling modules and register themselves on :data:`cli`;
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 import traceback
 
@@ -176,9 +177,23 @@ def _restore_sigint() -> None:
 
     try:
         if signal.getsignal(signal.SIGINT) is getattr(nmsim, "_exit_interrupted", None):
-            signal.signal(signal.SIGINT, signal.default_int_handler)
+            signal.signal(signal.SIGINT, _interrupt)
     except ValueError:   # not the main thread
         pass
+
+
+def _interrupt(signum, frame):
+    """Python's Ctrl-C (``KeyboardInterrupt``), except inside llvmlite's ctypes
+    callbacks (numba finishing a compilation), where ctypes would swallow the
+    exception and the run would go on: there the signal is sent again 50 ms
+    later, once the callback has returned."""
+    if frame is not None and "llvmlite" in frame.f_code.co_filename:
+        import signal
+        import threading
+
+        threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()
+        return
+    raise KeyboardInterrupt
 
 
 def _register() -> None:
@@ -194,14 +209,29 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cli.main(args=argv, prog_name="nmsim", standalone_mode=True)
     except SystemExit as exc:
-        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_BUG
+        return _leave(int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_BUG)
     except KeyboardInterrupt:
         click.echo("nmsim: interrupted", err=True)
-        return EXIT_INTERRUPTED
+        return _leave(EXIT_INTERRUPTED)
     except Exception as exc:   # noqa: BLE001 - e.g. a subcommand module that fails to import
         report_bug(exc)
         return EXIT_BUG
     return 0
+
+
+def _leave(status: int) -> int:
+    """``status``; after Ctrl-C in the ``nmsim`` process itself, exit at once
+    (``os._exit``, streams flushed): an interrupt in the middle of numba's
+    LLVM work leaves objects whose finalizers would print tracebacks during
+    interpreter shutdown. Cleanup (partial output files) has already run while
+    the interrupt unwound. In-process callers (tests) just get the status."""
+    import nmsim
+
+    if status == EXIT_INTERRUPTED and nmsim._running_as_command():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    return status
 
 
 if __name__ == "__main__":
