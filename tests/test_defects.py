@@ -73,6 +73,27 @@ def test_fiber_solve_matches_brentq(model, i, L0, a, dlmt, h):
     assert abs(L - ref) <= 1e-12 * abs(ref)
 
 
+@pytest.mark.parametrize("i,L0,a,dlmt,h", CASES)
+@pytest.mark.parametrize("offset", [-1e-9, -1e-10, 1e-10, 1e-9])
+def test_fiber_solve_from_a_close_guess_lands_on_the_root(model, i, L0, a, dlmt, h, offset):
+    """A warm start close to the root (the kernel's linear velocity predictor
+    gives ~1e-11 on the paper runs) may end after one Newton step, on the
+    quadratic-convergence estimate of its landing point's error
+    (FIBER_CURVATURE_S, FIBER_LANDING_RTOL); the landing point is then at
+    brentq's root to 1e-14 relative, where the guess was 1e-9 off. In the stiff
+    cases (tiny a, near a kink of (8)) the estimate sends the solve on."""
+    from nmsim.muscle.families.dispatch import RENGIFO2010
+
+    lo, ls = model.lo[i], model.ls[i]
+    lmt = L0 * lo + ls + dlmt
+    g = _residual(model, i, L0, a, lmt, h)
+    ref = brentq(g, L0 - h - 1e-9, L0 + 0.3662040962227033 * h + 1e-9, xtol=1e-15, rtol=1e-15, maxiter=500)
+    guess = (ref * (1.0 + offset) - L0) / h
+    L, capped = _fiber_solve()(RENGIFO2010, L0, a, lmt, h, _params(model, i), guess)
+    assert not capped
+    assert abs(L - ref) <= 1e-14 * abs(ref)
+
+
 def test_no_paper_run_hits_the_fiber_cap(model):
     """No tick of the paper's runs (every criterion, tm = 3 s, 5 s) sets the
     fiber-cap flag; before the fix criterion (20) set it on ~1,650 ticks."""

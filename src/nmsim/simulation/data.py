@@ -156,7 +156,8 @@ class Work(NamedTuple):
     tau: np.ndarray       # (n,) N m
     eta: np.ndarray       # (n,) rad/s^2
     qdd: np.ndarray       # (n,) rad/s^2
-    vguess: np.ndarray    # (m,) fiber Newton warm start, 1/s
+    vguess: np.ndarray    # (m,) fiber velocity of the last substep, 1/s (NaN before the first)
+    vprev: np.ndarray     # (m,) fiber velocity of the substep before it, 1/s (NaN before the second)
     chain_ws: np.ndarray
     qp_ws: np.ndarray
     path_ws: np.ndarray
@@ -168,9 +169,9 @@ def make_work(pk):
     n = pk.chain.parent.shape[0]
     m = pk.mus.shape[0]
     deg = pk.paths.max_degree[0]
-    vguess = np.empty(m)
-    vguess[:] = np.nan
+    vguess = np.full(m, np.nan)
+    vprev = np.full(m, np.nan)
     return Work(np.empty(m), np.empty(m), np.empty((n, m)), np.empty((n, m)), np.empty(m), np.empty(m),
                 np.empty((m, N_STATE)), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m),
-                np.empty(m), np.empty(m), np.empty(n), np.empty(n), np.empty(n), np.empty(n), vguess,
+                np.empty(m), np.empty(m), np.empty(n), np.empty(n), np.empty(n), np.empty(n), vguess, vprev,
                 np.empty(workspace_size(n)), np.empty(qp_work_size(m, n)), np.empty(n * (deg + 1)))

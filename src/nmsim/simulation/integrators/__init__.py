@@ -9,11 +9,11 @@ the convergence tests.
 """
 
 from nmsim.simulation.integrators.base import Integrator
-from nmsim.simulation.integrators.fiber import FIBER_MAX_ITER, FIBER_RTOL, fiber_backward_euler
+from nmsim.simulation.integrators.fiber import FIBER_MAX_ITER, FIBER_LANDING_RTOL, FIBER_RTOL, fiber_backward_euler
 from nmsim.simulation.integrators.radau import RadauReference, plant_rhs
 from nmsim.simulation.integrators.split import LieSplit, split_step
 
 INTEGRATORS = {LieSplit.name: LieSplit, RadauReference.name: RadauReference}
 
-__all__ = ["FIBER_MAX_ITER", "FIBER_RTOL", "INTEGRATORS", "Integrator", "LieSplit", "RadauReference",
-           "fiber_backward_euler", "plant_rhs", "split_step"]
+__all__ = ["FIBER_MAX_ITER", "FIBER_LANDING_RTOL", "FIBER_RTOL", "INTEGRATORS", "Integrator", "LieSplit",
+           "RadauReference", "fiber_backward_euler", "plant_rhs", "split_step"]

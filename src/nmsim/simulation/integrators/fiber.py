@@ -13,6 +13,16 @@ FIBER_MAX_ITER = 60
 #: Relative step size at which the fiber Newton stops (the quadratic
 #: convergence makes the next step ~1e-24: the root is at roundoff).
 FIBER_RTOL = 1e-12
+#: The fiber Newton also stops after a step ``s`` whose landing point is
+#: already at the root to FIBER_LANDING_RTOL (relative), by quadratic
+#: convergence: its error is ``K s^2`` with ``K = |g''| / (2 |g'|)``, and for
+#: ``v = gcd(f(L))`` the curvature of (8) gives ``K <~ (FV_SLOPE / 2) |dv/dL|``
+#: = 3 s ``|dv/dL|`` (``gcd'' = 6 s (f - 1) gcd'^2``), measured at most
+#: 1.7 s ``|dv/dL|`` over the 300,000 solves of the (21) and (27) paper runs.
+#: FIBER_CURVATURE_S is that factor with a margin; at a kink of (8), or where
+#: ``a`` is tiny, ``|dv/dL|`` is huge and the estimate sends the solve on.
+FIBER_CURVATURE_S = 10.0
+FIBER_LANDING_RTOL = 1e-14
 #: |g| above which a solve that ended on a bracket end is reported (it is not a root there).
 _END_TOL = 1e-10
 
@@ -31,7 +41,11 @@ def fiber_backward_euler(family, L0, a, lmt, h, p, v_guess):
     is taken if it lands inside the current bracket, or on one of the initial
     (never evaluated) ends, where (8) is flat and the root lies exactly; a step
     onto an end already evaluated (where g != 0) would never shrink the
-    bracket, so it is replaced by bisection.
+    bracket, so it is replaced by bisection. It stops after a Newton step of
+    at most FIBER_RTOL (relative), or one whose landing point's estimated
+    error ``FIBER_CURVATURE_S max(|dv/dL|, 1/s) step^2`` is at most
+    FIBER_LANDING_RTOL (relative), and returns that landing point: with the
+    kernel's velocity predictor most solves take one evaluation of (10).
     Returns ``(L, capped)``, ``capped`` True if FIBER_MAX_ITER was reached, or
     if the solve ended on a bracket end where ``g != 0`` (the velocity law
     left the family's bounds: the result is the bound, not a root).
@@ -60,8 +74,9 @@ def fiber_backward_euler(family, L0, a, lmt, h, p, v_guess):
         Ln = 0.5 * (lo_b + hi_b)
         if dg > 0.0:
             step = g / dg
-            if abs(step) <= FIBER_RTOL * abs(L):
-                return L - step, False      # converged: the next step would be ~step^2
+            if (abs(step) <= FIBER_RTOL * abs(L)
+                    or FIBER_CURVATURE_S * max(abs(dv), 1.0) * step * step <= FIBER_LANDING_RTOL * abs(L)):
+                return L - step, False      # converged: the landing point is off by ~K step^2
             newton = L - step
             if ((newton > lo_b or (newton == lo_b and not lo_seen))
                     and (newton < hi_b or (newton == hi_b and not hi_seen))):

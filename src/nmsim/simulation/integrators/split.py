@@ -8,13 +8,16 @@ One step of ``h`` seconds with the excitation ``u`` held:
 3. fibers (10), backward Euler at the new ``a`` and ``lmt(q)``, each muscle's
    scalar equation by safeguarded Newton
    (:func:`~nmsim.simulation.integrators.fiber.fiber_backward_euler`), warm
-   started from the previous step's fiber velocity.
+   started from the fiber velocity extrapolated linearly from the two
+   previous steps (:func:`velocity_predictor`).
 
 First order overall; the convergence against ``solve_ivp(Radau)`` is tested
 and tabulated in docs/reproduction.md.
 """
 
 from __future__ import annotations
+
+import math
 
 from numba import njit
 
@@ -24,6 +27,20 @@ from nmsim.simulation import status as st
 from nmsim.simulation.integrators.base import Integrator
 from nmsim.simulation.integrators.fiber import fiber_backward_euler
 from nmsim.skeleton.chain import forward_dynamics
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def velocity_predictor(v1, v2):
+    """Warm start of a fiber solve, 1/s: the linear extrapolation ``2 v1 - v2``
+    of the fiber velocities of the last two steps (``v1`` the latest; equal
+    steps ``h``), ``v1`` alone after the first step (``v2`` NaN), NaN before
+    it (the solver's explicit-Euler predictor then). The root's error is
+    O(h^3) instead of O(h^2) for ``v1`` alone: on the paper runs the first
+    Newton step drops from ~2e-9 to ~1e-11 relative (median), so that one
+    evaluation of (10) per solve suffices (docs/performance.md)."""
+    if math.isnan(v2):
+        return v1
+    return 2.0 * v1 - v2
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -53,7 +70,9 @@ def split_step(pk, u, h, q, qd, a, L, wk):
     path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)
     for i in range(nm):
         L0 = L[i]
-        L[i], capped = fiber_backward_euler(pk.family[i], L0, a[i], wk.lmt[i], h, pk.mus[i], wk.vguess[i])
+        L[i], capped = fiber_backward_euler(pk.family[i], L0, a[i], wk.lmt[i], h, pk.mus[i],
+                                            velocity_predictor(wk.vguess[i], wk.vprev[i]))
+        wk.vprev[i] = wk.vguess[i]
         wk.vguess[i] = (L[i] - L0) / h
         if capped:
             flags |= st.FLAG_FIBER_NEWTON
