@@ -51,10 +51,12 @@ FV_SLOPE = 6.0
 #: Tendon strain at rupture: lt = 1.1 ls (paper, Section 2.2, from Zajac 1989).
 TENDON_RUPTURE_STRAIN = 0.1
 
-# fl's upper sigmoid and fp share their slope, so exp(-12 (L - 1.425)) =
-# exp(12 (FP_SHIFT - FL_HIGH)) / exp(12 (L - 1.4)): one exp serves both.
+# fl's two sigmoids and fp share their slope, so with e2 = exp(12 (L - 1.4)):
+# exp(-12 (L - 0.6)) = exp(-12 (1.4 - 0.6)) / e2 and exp(-12 (L - 1.425)) =
+# exp(12 (FP_SHIFT - FL_HIGH)) / e2: one exp serves all three.
 assert FL_SLOPE == FP_SLOPE
 _FP_FACTOR = math.exp(FP_SLOPE * (FP_SHIFT - FL_HIGH))
+_FL_FACTOR = math.exp(-FL_SLOPE * (FL_HIGH - FL_LOW))
 #: Smallest a fl used as a divisor in (9); fl underflows to exactly 0 for L >~ 4.5.
 _DEN_FLOOR = 1e-300
 
@@ -92,10 +94,11 @@ N_PARAMS = len(Rengifo2010.parameters)
 @njit(inline="always", **_KW)
 def curves(L):
     """fl (4), fp and their slopes at ``L``: ``(fl, fp, dfl/dL, dfp/dL)``,
-    normalized by fo (dimensionless). Two exps for the four values."""
-    e1 = math.exp(-FL_SLOPE * (L - FL_LOW))
+    normalized by fo (dimensionless). One exp for the four values; the
+    ``1/(1 + c/e2)`` form keeps the limits exact where ``e2`` under- or
+    overflows (|L| >~ 60)."""
     e2 = math.exp(FL_SLOPE * (L - FL_HIGH))
-    s1 = 1.0 / (1.0 + e1)
+    s1 = 1.0 / (1.0 + _FL_FACTOR / e2)
     s2 = 1.0 / (1.0 + e2)
     s3 = 1.0 / (1.0 + _FP_FACTOR / e2)
     fl = s1 + s2 - 1.0
