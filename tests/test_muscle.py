@@ -86,6 +86,15 @@ def test_fl_formula():
     np.testing.assert_allclose(fl(lbar), expected, rtol=0, atol=1e-15)
 
 
+@pytest.mark.filterwarnings("ignore:divide by zero:RuntimeWarning", "ignore:overflow:RuntimeWarning")
+@pytest.mark.parametrize("lbar", [-1e300, -1e3, -61.0, 61.0, 1e3, 1e300, math.inf, -math.inf])
+def test_curves_keep_their_limits_where_the_exp_overflows(lbar):
+    """fl, fp and their slopes share one exp, exp(12 (L - 1.4)), which is 0 or
+    inf for |L| >~ 60: the curves are still their limits there, never NaN."""
+    vals = [float(f(lbar)) for f in (fl, fp, dfl_dlbar, dfp_dlbar)]
+    assert vals == [0.0, 2.5 if lbar > 0 else 0.0, 0.0, 0.0]
+
+
 def test_fp_reference_values():
     assert float(fp(1.425)) == pytest.approx(1.25, abs=1e-15)
     assert float(fp(1.0)) == pytest.approx(2.5 / (1.0 + math.exp(12.0 * 0.425)), rel=1e-14)
