@@ -28,6 +28,7 @@ import xarray as xr
 from numba.typed import List
 
 from nmsim import __version__
+from nmsim.control.force_sharing.criteria import CRITERION_TYPE
 from nmsim.control.trajectory import PaperTrajectory, default_trajectory
 from nmsim.io.dataset import VARIABLE_META, annotate
 from nmsim.io.limits import check_output_size
@@ -36,7 +37,7 @@ from nmsim.models.model import Model
 from nmsim.simulation import status as st
 from nmsim.simulation.data import Outputs, allocate_outputs, pack_model, pack_settings
 from nmsim.simulation.initial import initial_state
-from nmsim.simulation.runner import criterion_list
+from nmsim.simulation.runner import criterion_list, typed_list
 from nmsim.simulation.settings import SAVE_EVERY_DEFAULT, make_settings
 
 #: Options that may differ from run to run (keys of each dict of ``runs``).
@@ -240,10 +241,8 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
         q_init[i], a_init[i], lbar_init[i], init_qp[i] = init_cache[key]
 
     # ---- packed models, settings and criteria, one per run
-    pks, pss = List(), List()
-    for m, s in zip(models, settings):
-        pks.append(pack_model(m))
-        pss.append(pack_settings(s))
+    pks = typed_list(pack_model(m) for m in models)
+    pss = typed_list(pack_settings(s) for s in settings)
     crits = criterion_list([s.criterion for s in settings])
 
     # ---- stacked outputs: the kept grid plus one row for an off-grid stop tick
@@ -372,7 +371,9 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
 
 def _sublist(lst, lo, hi):
     """Items ``lo:hi`` of a numba typed List, as a new typed List."""
-    sub = List.empty_list(lst._dtype)
-    for i in range(lo, hi):
-        sub.append(lst[i])
-    return sub
+    if lst._dtype == CRITERION_TYPE:
+        sub = List.empty_list(lst._dtype)
+        for i in range(lo, hi):
+            sub.append(lst[i])
+        return sub
+    return typed_list(lst[i] for i in range(lo, hi))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from numba.typed import List
 
 from nmsim.control.force_sharing.criteria import CRITERION_TYPE
@@ -17,6 +18,33 @@ def criterion_list(criteria):
     lst = List.empty_list(CRITERION_TYPE)
     for c in criteria:
         lst.append(c.terms)
+    return lst
+
+
+@njit(cache=True)
+def _one_item_list(item):
+    lst = List()
+    lst.append(item)
+    return lst
+
+
+@njit(cache=True)
+def _append(lst, item):
+    lst.append(item)
+
+
+def typed_list(items):
+    """A numba typed List of ``items`` (one type, at least one item), built by
+    cached compiled helpers: ``List()`` and ``append`` from Python compile their
+    implementation for each item type in every fresh process (about 0.2-0.6 s
+    per type, measured), which a batch or a Dask worker would pay at its start."""
+    it = iter(items)
+    try:
+        lst = _one_item_list(next(it))
+    except StopIteration:
+        raise ValueError("typed_list needs at least one item") from None
+    for x in it:
+        _append(lst, x)
     return lst
 
 
