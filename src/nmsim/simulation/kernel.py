@@ -218,7 +218,8 @@ def batch_driver(pks, pss, crits, traj_idx, qdes, qddes, qdddes, q0, a0, L0, out
     trajectory ``traj_idx[r]`` of the stacked ``qdes``...; ``result[r] =
     (n_saved, stop_flags, stop_tick)``."""
     n = np.int64(len(pks))
-    for r in prange(n):
+    for k in prange(n):
+        r = np.int64(k)   # the prange index is unsigned; typed Lists take int64
         t = traj_idx[r]
         ns, fl, tick = closed_loop_kernel(pks[r], pss[r], crits, r, qdes[t], qddes[t], qdddes[t],
                                           q0[r], a0[r], L0[r], out)
