@@ -8,9 +8,14 @@ alternately, tm spread over [2.5, 3.5] s, 5 s at 1 kHz):
 
 (s10k)   a sweep of 10,000 runs, summaries only, default settings (summaries
          at the 1-kHz control rate, chunks of 50, one worker process per core);
-(s2k')   a sweep of 2,000 runs with summaries at 100 Hz, like for like with (b2k);
-(b2k)    the same 2,000 runs as one ``simulate_batch`` call (both cores,
-         ``save_every=10``: 100 Hz), the time Dask's overhead is measured against;
+(sN')    sweeps of N runs with summaries at 100 Hz (N = 2,000 and 10,000 by
+         default), like for like with (bN);
+(bN)     the same N runs as one ``simulate_batch`` call (both cores,
+         ``save_every=10``: 100 Hz), the time Dask's overhead is measured against
+         (after a warm-up call: its process's imports and JIT-cache loads are not
+         timed, while a sweep's workers pay theirs inside the sweep's wall time,
+         so the overhead has a fixed part and a part per chunk; two sizes
+         separate them);
 (s1k)    a sweep of 1,000 runs (default settings): peak memory per worker
          against (s10k).
 
@@ -19,7 +24,7 @@ writing the Zarr store. "worker CPU" is the sum over chunks of each task's CPU
 time (``chunk_cpu_time`` in the store), which the load of other processes on a
 shared machine does not inflate as it does wall time.
 
-Run:  python benchmarks/sweep_bench.py [--runs 10000] [--overhead-runs 2000] [--small 1000]
+Run:  python benchmarks/sweep_bench.py [--runs 10000] [--overhead-runs 2000,10000] [--small 1000]
                                       [--json raw.json] [--quick]
 """
 
@@ -104,7 +109,8 @@ def _machine():
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10000)
-    ap.add_argument("--overhead-runs", type=int, default=2000)
+    ap.add_argument("--overhead-runs", default="2000,10000",
+                    help="sizes of the like-for-like overhead comparison, comma-separated")
     ap.add_argument("--small", type=int, default=1000)
     ap.add_argument("--json", default=None, help="also write the raw numbers here")
     ap.add_argument("--quick", action="store_true", help="a smoke test: 200 and 40 runs")
@@ -117,40 +123,52 @@ def main(argv=None):
         else:
             print(json.dumps(_child_batch(args["n_runs"], args["save_every"])))
         return 0
-    big, over, small = (200, 100, 40) if a.quick else (a.runs, a.overhead_runs, a.small)
+    big, small = (200, 40) if a.quick else (a.runs, a.small)
+    overs = [100] if a.quick else [int(x) for x in str(a.overhead_runs).split(",") if x.strip()]
     workdir = tempfile.mkdtemp(prefix="nmsim-sweep-bench-")
-    results = {"machine_before": _machine()}
+    results = {"machine_before": _machine(), "s_over_100hz": {}, "b_over": {}}
     try:
         import nmsim
 
         nmsim.simulate_batch([{"criterion": 21}], duration=0.01, save_every=1)   # warm the on-disk JIT cache
         results["s_big"] = _run_child({"case": "sweep", "n_runs": big, "workdir": workdir})
-        results["s_over_100hz"] = _run_child({"case": "sweep", "n_runs": over, "summary_rate": 100,
-                                              "workdir": workdir})
-        results["b_over"] = _run_child({"case": "batch", "n_runs": over, "save_every": 10})
+        for n in overs:
+            results["s_over_100hz"][n] = _run_child({"case": "sweep", "n_runs": n, "summary_rate": 100,
+                                                     "workdir": workdir})
+            results["b_over"][n] = _run_child({"case": "batch", "n_runs": n, "save_every": 10})
         results["s_small"] = _run_child({"case": "sweep", "n_runs": small, "workdir": workdir})
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
     results["machine_after"] = _machine()
-    sb, sh, ss, bb = results["s_big"], results["s_over_100hz"], results["s_small"], results["b_over"]
-    rows = [
-        (f"(s{big}) sweep, {big} runs, summaries at 1 kHz", sb),
-        (f"(s{over}') sweep, {over} runs, summaries at 100 Hz", sh),
-        (f"(s{small}) sweep, {small} runs, summaries at 1 kHz", ss),
-    ]
+    sb, ss = results["s_big"], results["s_small"]
+    rows = [(f"(s{big}) sweep, {big} runs, summaries at 1 kHz", sb)]
+    rows += [(f"(s{n}') sweep, {n} runs, summaries at 100 Hz", results["s_over_100hz"][n]) for n in overs]
+    rows += [(f"(s{small}) sweep, {small} runs, summaries at 1 kHz", ss)]
     print("| case | wall | per run | worker CPU | client CPU | chunks | peak RSS per worker (max) | client peak RSS |")
     print("|---|---|---|---|---|---|---|---|")
     for label, r in rows:
         print(f"| {label} | {r['wall_s']:.1f} s | {1e3 * r['wall_s'] / r['n_runs']:.1f} ms | {r['worker_cpu_s']:.1f} s | "
               f"{r['client_cpu_s']:.1f} s | {r['chunks']} | {r['worker_peak_rss_mib_max']:.0f} MiB | "
               f"{r['client_peak_rss_mib']:.0f} MiB |")
-    print(f"| (b{over}) one simulate_batch, {bb['n_runs']} runs, 100 Hz, 2 threads | {bb['wall_s']:.1f} s | "
-          f"{1e3 * bb['wall_s'] / bb['n_runs']:.1f} ms | {bb['cpu_s']:.1f} s (process) | - | - | "
-          f"{bb['peak_rss_mib']:.0f} MiB (process) | - |")
+    for n in overs:
+        bb = results["b_over"][n]
+        print(f"| (b{n}) one simulate_batch, {bb['n_runs']} runs, 100 Hz, 2 threads | {bb['wall_s']:.1f} s | "
+              f"{1e3 * bb['wall_s'] / bb['n_runs']:.1f} ms | {bb['cpu_s']:.1f} s (process) | - | - | "
+              f"{bb['peak_rss_mib']:.0f} MiB (process) | - |")
     print()
-    print(f"Dask overhead, like for like (s{over}') against (b{over}): wall {sh['wall_s'] / bb['wall_s'] - 1:+.1%}; "
-          f"CPU {sh['worker_cpu_s'] / bb['cpu_s'] - 1:+.1%} (workers), "
-          f"{(sh['worker_cpu_s'] + sh['client_cpu_s']) / bb['cpu_s'] - 1:+.1%} (workers and client)")
+    for n in overs:
+        sh, bb = results["s_over_100hz"][n], results["b_over"][n]
+        print(f"Dask overhead, like for like (s{n}') against (b{n}): wall {sh['wall_s'] / bb['wall_s'] - 1:+.1%} "
+              f"({sh['wall_s'] - bb['wall_s']:+.1f} s); CPU {sh['worker_cpu_s'] / bb['cpu_s'] - 1:+.1%} (workers), "
+              f"{(sh['worker_cpu_s'] + sh['client_cpu_s']) / bb['cpu_s'] - 1:+.1%} (workers and client)")
+    if len(overs) >= 2:
+        n1, n2 = overs[0], overs[-1]
+        d1 = results["s_over_100hz"][n1]["wall_s"] - results["b_over"][n1]["wall_s"]
+        d2 = results["s_over_100hz"][n2]["wall_s"] - results["b_over"][n2]["wall_s"]
+        per_run = (d2 - d1) / (n2 - n1)
+        print(f"overhead split (two sizes): fixed {d1 - per_run * n1:.1f} s, per run {1e3 * per_run:.2f} ms "
+              f"({per_run / (results['b_over'][n2]['wall_s'] / n2):+.1%} of the batch's time per run)")
+    sh = results["s_over_100hz"][overs[0]]
     print(f"1-kHz summaries cost per run: {1e3 * sb['worker_cpu_s'] / sb['n_runs']:.1f} ms worker CPU, against "
           f"{1e3 * sh['worker_cpu_s'] / sh['n_runs']:.1f} ms at 100 Hz")
     print(f"peak RSS per worker: {small} runs {ss['worker_peak_rss_mib_max']:.0f} MiB, "
