@@ -110,3 +110,39 @@ def test_common_options_apply_and_run_wins():
     assert ds.tm.values.tolist() == [2.0, 2.5]
     assert ds.criterion.values.tolist() == ["27", "27"]
     assert ds.sizes["time"] == 5
+
+
+def test_variables_keeps_only_those_and_the_same_values(batch):
+    """``variables`` records only the named per-tick variables (a sweep's
+    summaries read 8 of 17): the kept ones equal the full batch's bit for bit,
+    stops are still padded, and the status variables are always there."""
+    runs = RUNS + [{"criterion": 21, "model_changes": {"Kt": 3.0}}]   # the last one stops at t = 0
+    full = simulate_batch(runs, duration=DUR, save_every=10)
+    sub = simulate_batch(runs, duration=DUR, save_every=10, variables=["q", "force_max"])
+    per_tick = {n for n in sub.data_vars if "time" in sub[n].dims}
+    assert per_tick == {"q", "force_max", "qp_status", "step_flags"}
+    assert "moment_arm" not in sub
+    for name in ("q", "force_max", "qp_status", "step_flags"):
+        np.testing.assert_array_equal(sub[name].values, full[name].values, err_msg=name)
+    assert np.all(np.isnan(sub.q.isel(run=-1).values[1:]))
+    np.testing.assert_array_equal(sub.run_status.values, full.run_status.values)
+
+
+def test_variables_on_posture_dependent_paths():
+    """arm26 (polynomial paths): R is recorded per tick only when asked for."""
+    full = simulate_batch([{"criterion": 27}], model="arm26", duration=0.02)
+    sub = simulate_batch([{"criterion": 27}], model="arm26", duration=0.02, variables=["moment_arm", "q"])
+    assert full.moment_arm.dims == ("run", "time", "joint", "muscle")
+    np.testing.assert_array_equal(sub.moment_arm.values, full.moment_arm.values)
+    assert "moment_arm" not in simulate_batch([{"criterion": 27}], model="arm26", duration=0.02, variables=["q"])
+
+
+@pytest.mark.parametrize("variables, exc, word", [
+    (["q", "bogus"], ValueError, "'bogus'"),
+    (["time"], ValueError, "'time'"),
+    ("q", TypeError, "list"),
+])
+def test_bad_variables_rejected(variables, exc, word):
+    with pytest.raises(exc) as info:
+        simulate_batch([{"criterion": 21}], duration=0.01, variables=variables)
+    assert word in str(info.value)

@@ -35,7 +35,7 @@ from nmsim.io.limits import check_output_size
 from nmsim.models.loader import load_model
 from nmsim.models.model import Model
 from nmsim.simulation import status as st
-from nmsim.simulation.data import Outputs, allocate_outputs, pack_model, pack_settings
+from nmsim.simulation.data import OUTPUT_SHAPES, Outputs, allocate_outputs, pack_model, pack_settings
 from nmsim.simulation.initial import initial_state
 from nmsim.simulation.runner import criterion_list, typed_list
 from nmsim.simulation.settings import SAVE_EVERY_DEFAULT, make_settings
@@ -151,7 +151,8 @@ def _tm_of(s):
 
 
 # ---------------------------------------------------------------- entry point
-def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, workers=None, progress=False, **common):
+def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, workers=None, progress=False,
+                   variables=None, **common):
     """Run many closed loops of Rengifo et al. (2010) in parallel and return one
     :class:`xarray.Dataset` with dims ``(run, time, joint, muscle)``.
 
@@ -170,6 +171,10 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
         refused up front (:func:`nmsim.io.limits.check_output_size`).
     workers : threads (default: all cores numba sees).
     progress : show a progress bar (the batch is then run in chunks).
+    variables : names of the per-tick variables to keep (default: all of
+        :func:`nmsim.simulate`'s); the others are not recorded, which saves the
+        kernel's memory traffic and the memory (a sweep keeps only what its
+        summaries read). ``qp_status`` and ``step_flags`` are always kept.
     **common : options applied to every run (a run's own value wins), among
         them ``duration`` and ``control_rate``, which must be common.
 
@@ -198,6 +203,7 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer))
                                 or workers < 1):
         raise ValueError(f"workers must be an integer >= 1 or None, got {workers!r}")
+    keep = _variables(variables)
     t_start = _time.perf_counter()
     models, settings, changes = _prepare(runs, model, save_every, common)
     n_runs = len(settings)
@@ -248,7 +254,10 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
     # ---- stacked outputs: the kept grid plus one row for an off-grid stop tick
     n_grid = n // int(save_every) + 1
     n_rows = n_grid + 1
-    out = allocate_outputs(n_runs, n_rows, nj, nm)
+    recorded = keep
+    if all(m.constant_paths for m in models):   # R is constant: the Dataset stores it once, not per tick
+        recorded = (set(OUTPUT_SHAPES) if keep is None else set(keep)) - {"moment_arm"}
+    out = allocate_outputs(n_runs, n_rows, nj, nm, keep=recorded)
     result = np.zeros((n_runs, 3), dtype=np.int64)
 
     # ---- run
@@ -297,26 +306,17 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
         run_status.append(f"stopped at t = {times[tick]:.4f} s: {st.describe_flags(flags)}")
         valid = n_saved if tick % int(save_every) == 0 else n_saved - 1
         for name, arr in rec.items():
-            if name == "time":
+            if name == "time" or arr.shape[1] == 0:
                 continue
             arr[i, valid:] = INT_PAD if arr.dtype.kind == "i" else np.nan
 
     grid_time = np.arange(n_grid) * int(save_every) * dtc
     data_vars = {}
     for name, (dims, units, long_name) in VARIABLE_META.items():
-        data_vars[name] = (("run",) + dims, rec[name][:, :n_grid], {"units": units, "long_name": long_name})
-    R_all = rec["moment_arm"][:, :n_grid]
-    if all(m.constant_paths for m in models):
-        R_runs = np.stack([m.moment_arms() for m in models])
-        if all(np.array_equal(R, R_runs[0]) for R in R_runs):
-            data_vars["moment_arm"] = (("joint", "muscle"), R_runs[0],
-                                       {"units": "m", "long_name": "moment-arm matrix R (14), constant"})
-        else:
-            data_vars["moment_arm"] = (("run", "joint", "muscle"), R_runs,
-                                       {"units": "m", "long_name": "moment-arm matrix R (14) of each run"})
-    else:
-        data_vars["moment_arm"] = (("run", "time", "joint", "muscle"), R_all,
-                                   {"units": "m", "long_name": "moment arms R(q) = -d lmt/dq at each tick"})
+        if rec[name].shape[1] > 0:
+            data_vars[name] = (("run",) + dims, rec[name][:, :n_grid], {"units": units, "long_name": long_name})
+    if keep is None or "moment_arm" in keep:
+        data_vars["moment_arm"] = _moment_arm_var(models, rec["moment_arm"][:, :n_grid])
     data_vars["run_settings"] = (("run",), np.array([s.to_json() for s in settings]),
                                  {"long_name": "settings of each run (JSON, as attrs['settings'] of simulate)"})
     qp_all = rec["qp_status"][:, :n_grid]
@@ -367,6 +367,34 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
         "model_warnings": json.dumps(sorted({str(w) for m in models for w in getattr(m, "warnings", ())})),
     })
     return annotate(ds, m0)
+
+
+def _moment_arm_var(models, R_all):
+    """The Dataset variable of R: constant (once, or per run) for constant paths, else per tick."""
+    if all(m.constant_paths for m in models):
+        R_runs = np.stack([m.moment_arms() for m in models])
+        if all(np.array_equal(R, R_runs[0]) for R in R_runs):
+            return (("joint", "muscle"), R_runs[0],
+                    {"units": "m", "long_name": "moment-arm matrix R (14), constant"})
+        return (("run", "joint", "muscle"), R_runs,
+                {"units": "m", "long_name": "moment-arm matrix R (14) of each run"})
+    return (("run", "time", "joint", "muscle"), R_all,
+            {"units": "m", "long_name": "moment arms R(q) = -d lmt/dq at each tick"})
+
+
+def _variables(variables):
+    """The set of output names to keep (None: all), checked against :data:`OUTPUT_SHAPES`."""
+    if variables is None:
+        return None
+    if isinstance(variables, (str, bytes)) or not hasattr(variables, "__iter__"):
+        raise TypeError(f"variables must be a list of variable names or None, got {variables!r}")
+    names = [str(v) for v in variables]
+    known = [n for n in OUTPUT_SHAPES if n != "time"]
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ValueError(f"variables: unknown {', '.join(map(repr, unknown))}; the per-tick variables are "
+                         f"{', '.join(known)}")
+    return frozenset(names)
 
 
 def _sublist(lst, lo, hi):

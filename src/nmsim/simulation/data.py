@@ -94,10 +94,19 @@ class Outputs(NamedTuple):
 assert Outputs._fields == tuple(OUTPUT_SHAPES)
 
 
-def allocate_outputs(n_runs, n_save, n_joints, n_muscles) -> Outputs:
-    """Uninitialised :class:`Outputs` for ``n_runs`` runs of ``n_save`` kept ticks."""
+#: Outputs the kernel always records (the time grid, and what marks a stop and its padding).
+ALWAYS_RECORDED = ("time", "qp_status", "step_flags")
+
+
+def allocate_outputs(n_runs, n_save, n_joints, n_muscles, keep=None) -> Outputs:
+    """Uninitialised :class:`Outputs` for ``n_runs`` runs of ``n_save`` kept
+    ticks; with ``keep`` (names of :data:`OUTPUT_SHAPES`), the other variables
+    get no rows and the kernel does not record them (:data:`ALWAYS_RECORDED`
+    always are)."""
     dims = {"": (), "j": (n_joints,), "m": (n_muscles,), "jm": (n_joints, n_muscles)}
-    return Outputs(*(np.empty((n_runs, n_save) + dims[kind], dtype=OUTPUT_DTYPES.get(name, float))
+    rows = {name: n_save if keep is None or name in keep or name in ALWAYS_RECORDED else 0
+            for name in OUTPUT_SHAPES}
+    return Outputs(*(np.empty((n_runs, rows[name]) + dims[kind], dtype=OUTPUT_DTYPES.get(name, float))
                      for name, kind in OUTPUT_SHAPES.items()))
 
 

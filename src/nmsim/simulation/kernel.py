@@ -125,42 +125,58 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
 @njit(cache=True, error_model="numpy", _nrt=False)
 def record(out, r, j, t, q, qd, a, L, q_des, qd_des, wk, qp_status, flags, stopped):
     """Write tick ``j`` of run ``r`` into the outputs (NaN for the quantities
-    of a stop tick, where no control was computed)."""
+    of a stop tick, where no control was computed). An output allocated with
+    no rows (``shape[1] == 0``, a variable not kept) is skipped."""
     nm = a.shape[0]
     nj = q.shape[0]
     out.time[r, j] = t
     out.qp_status[r, j] = qp_status
     out.step_flags[r, j] = flags
-    for k in range(nj):
-        out.q[r, j, k] = q[k]
-        out.qdot[r, j, k] = qd[k]
-        out.q_des[r, j, k] = q_des[k]
-        out.qdot_des[r, j, k] = qd_des[k]
-        tau = 0.0
-        for i in range(nm):
-            tau += wk.R[k, i] * wk.ft[i]
-            out.moment_arm[r, j, k, i] = wk.R[k, i]
-        out.torque[r, j, k] = np.nan if stopped else tau
-        out.torque_des[r, j, k] = np.nan if stopped else wk.torque_des[k]
+    if out.q.shape[1] > 0:
+        for k in range(nj):
+            out.q[r, j, k] = q[k]
+    if out.qdot.shape[1] > 0:
+        for k in range(nj):
+            out.qdot[r, j, k] = qd[k]
+    if out.q_des.shape[1] > 0:
+        for k in range(nj):
+            out.q_des[r, j, k] = q_des[k]
+    if out.qdot_des.shape[1] > 0:
+        for k in range(nj):
+            out.qdot_des[r, j, k] = qd_des[k]
+    if out.torque.shape[1] > 0:
+        for k in range(nj):
+            tau = 0.0
+            for i in range(nm):
+                tau += wk.R[k, i] * wk.ft[i]
+            out.torque[r, j, k] = np.nan if stopped else tau
+    if out.torque_des.shape[1] > 0:
+        for k in range(nj):
+            out.torque_des[r, j, k] = np.nan if stopped else wk.torque_des[k]
+    if out.moment_arm.shape[1] > 0:
+        for k in range(nj):
+            for i in range(nm):
+                out.moment_arm[r, j, k, i] = wk.R[k, i]
     for i in range(nm):
-        out.activation[r, j, i] = a[i]
-        out.fiber_length_norm[r, j, i] = L[i]
-        out.lmt[r, j, i] = wk.lmt[i]
         fo = wk.state[i, cr.FO]
-        if stopped:
-            out.force_des[r, j, i] = np.nan
-            out.force[r, j, i] = np.nan
-            out.force_min[r, j, i] = np.nan
-            out.force_max[r, j, i] = np.nan
-            out.excitation[r, j, i] = np.nan
-            out.fiber_velocity_norm[r, j, i] = np.nan
-        else:
-            out.force_des[r, j, i] = wk.fdes[i]
-            out.force[r, j, i] = wk.ft[i]
-            out.force_min[r, j, i] = wk.state[i, cr.FBAR_MIN] * fo
-            out.force_max[r, j, i] = wk.state[i, cr.FBAR_MAX] * fo
-            out.excitation[r, j, i] = wk.u[i]
-            out.fiber_velocity_norm[r, j, i] = wk.vb[i]
+        if out.activation.shape[1] > 0:
+            out.activation[r, j, i] = a[i]
+        if out.fiber_length_norm.shape[1] > 0:
+            out.fiber_length_norm[r, j, i] = L[i]
+        if out.lmt.shape[1] > 0:
+            out.lmt[r, j, i] = wk.lmt[i]
+        if out.force_des.shape[1] > 0:
+            out.force_des[r, j, i] = np.nan if stopped else wk.fdes[i]
+        if out.force.shape[1] > 0:
+            out.force[r, j, i] = np.nan if stopped else wk.ft[i]
+        if out.force_min.shape[1] > 0:
+            out.force_min[r, j, i] = np.nan if stopped else wk.state[i, cr.FBAR_MIN] * fo
+        if out.force_max.shape[1] > 0:
+            out.force_max[r, j, i] = np.nan if stopped else wk.state[i, cr.FBAR_MAX] * fo
+        if out.excitation.shape[1] > 0:
+            out.excitation[r, j, i] = np.nan if stopped else wk.u[i]
+        if out.fiber_velocity_norm.shape[1] > 0:
+            out.fiber_velocity_norm[r, j, i] = np.nan if stopped else wk.vb[i]
 
 
 @njit(cache=True, error_model="numpy")

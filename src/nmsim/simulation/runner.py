@@ -78,7 +78,9 @@ def run_single(model, settings):
     q0, a0, L0, init_status = initial_state(model, settings)
     pk, ps = pack_model(model), pack_settings(settings)
     times, qdes, qddes, qdddes = trajectory_samples(settings)
-    out = allocate_outputs(1, n_saved_max(settings), model.n_joints, model.n_muscles)
+    # constant paths: R is stored once in the Dataset, not recorded per tick
+    keep = set(OUTPUT_SHAPES) - {"moment_arm"} if model.constant_paths else None
+    out = allocate_outputs(1, n_saved_max(settings), model.n_joints, model.n_muscles, keep=keep)
     crits = criterion_list([settings.criterion])
     integ = INTEGRATORS[settings.integrator]
     if integ.compiled:

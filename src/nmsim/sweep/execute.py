@@ -119,7 +119,7 @@ def run_chunk(payload: dict) -> dict:
     from nmsim import __version__
     from nmsim.models.loader import model_from_dict, model_from_text
     from nmsim.simulation.batch import simulate_batch
-    from nmsim.sweep.metrics import failed_metrics, run_metrics
+    from nmsim.sweep.metrics import METRIC_INPUTS, failed_metrics, run_metrics
     from nmsim.sweep.paths import apply_model_changes
 
     t0, c0 = time.perf_counter(), time.process_time()
@@ -157,9 +157,11 @@ def run_chunk(payload: dict) -> dict:
     every = payload["trace_every"] // payload["summary_every"]
     common = dict(payload["common"])
 
+    keep = sorted(set(METRIC_INPUTS) | set(payload["variables"] or ()))   # what the metrics and traces read
+
     def batch(items):
         return simulate_batch([r for _, r in items], model=base, save_every=payload["summary_every"], workers=1,
-                              **common)
+                              variables=keep, **common)
 
     def store(items, ds):
         pos = np.array([k for k, _ in items])

@@ -29,7 +29,7 @@ import numpy as np
 
 from nmsim.analysis.summary import SATURATION_AFTER_S, SATURATION_LEVEL
 
-__all__ = ["ENVELOPE_TOL_FRACTION", "METRIC_DIMS", "failed_metrics", "run_metrics"]
+__all__ = ["ENVELOPE_TOL_FRACTION", "METRIC_DIMS", "METRIC_INPUTS", "failed_metrics", "run_metrics"]
 
 #: Slack of the envelope test, as a fraction of fo (summarize's default ``tol_fraction``).
 ENVELOPE_TOL_FRACTION = 1e-6
@@ -58,6 +58,8 @@ METRIC_DIMS = {
     "stop_time": ((), "s"),
     "run_status": ((), ""),
 }
+#: The per-tick variables of a batch that :func:`run_metrics` reads.
+METRIC_INPUTS = ("q", "q_des", "force_des", "force_min", "force_max", "activation", "qp_status", "step_flags")
 _INT_METRICS = ("above_max_count", "below_min_count", "qp_fallback_steps", "qp_nonoptimal_steps",
                 "initial_qp_status")
 
