@@ -1,0 +1,168 @@
+"""How many evaluations of (10) a backward-Euler fiber solve takes, and how far
+its result is from a fully converged root, under the stop rules and warm starts
+of :mod:`nmsim.simulation.integrators.fiber` (docs/performance.md).
+
+1. A child process runs the (21) and (27) paper runs (5 s, 5 substeps per
+   control step: 150,000 solves each) with numba's JIT disabled and records the
+   inputs ``(L0, a, lmt, h, p, v_guess)`` and result of every fiber solve.
+2. The parent replays each solve, compiled, with an instrumented copy of the
+   solver that counts the evaluations of the fiber velocity, for three
+   variants: the warm start of nmsim <= 0.2 (the last step's velocity) with the
+   1e-12 step rule alone; the linear predictor with that rule; and the linear
+   predictor with the landing-point rule as well (nmsim's default). It compares
+   every result against the same solve converged with the 1e-12 rule and, for
+   the steps above 1e-9, measures the ratio ``error / (|dv/dL| s^2)`` that
+   FIBER_CURVATURE_S bounds.
+
+Run:  python benchmarks/fiber_stats.py          (about 30 s)
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pickle
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+CRITERIA = (21, 27)
+_CHILD = r"""
+import pickle, sys
+import nmsim
+from nmsim.simulation.integrators import fiber, split
+rec = []
+orig = fiber.fiber_backward_euler
+def recording(family, L0, a, lmt, h, p, v_guess):
+    out = orig(family, L0, a, lmt, h, p, v_guess)
+    rec.append((family, L0, a, lmt, h, v_guess, out[0], tuple(p)))   # [5] unused: the guess given
+    return out
+split.fiber_backward_euler = recording
+nmsim.simulate("rengifo2010", criterion=int(sys.argv[1]), duration=5.0)
+with open(sys.argv[2], "wb") as fh:
+    pickle.dump(rec, fh)
+"""
+
+
+def record(criterion: int, path: str) -> None:
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    subprocess.run([sys.executable, "-c", _CHILD, str(criterion), path], check=True, env=env)
+
+
+def _solver():
+    from numba import njit
+
+    from nmsim.muscle.families import dispatch as fam
+    from nmsim.simulation.integrators.fiber import FIBER_CURVATURE_S, FIBER_MAX_ITER, FIBER_RTOL
+
+    @njit(error_model="numpy")
+    def solve(family, L0, a, lmt, h, p, v_guess, landing_rtol):
+        """fiber_backward_euler's iteration, counting evaluations; landing_rtol 0: the step rule alone."""
+        n = 0
+        v_lo, v_hi = fam.velocity_bounds(family, a, p)
+        lo_b, hi_b = L0 + h * v_lo, L0 + h * v_hi
+        if math.isnan(v_guess):
+            v_guess = fam.fiber_velocity(family, L0, a, lmt, p)[0]
+            n += 1
+        L = min(max(L0 + h * v_guess, lo_b), hi_b)
+        lo_seen = hi_seen = False
+        first, dv1 = 0.0, 0.0
+        for it in range(FIBER_MAX_ITER):
+            v, dv = fam.fiber_velocity(family, L, a, lmt, p)
+            n += 1
+            g = L - L0 - h * v
+            if g < 0.0:
+                lo_b, lo_seen = L, True
+            elif g > 0.0:
+                hi_b, hi_seen = L, True
+            else:
+                return L, n, first, dv1
+            dg = 1.0 - h * dv
+            Ln = 0.5 * (lo_b + hi_b)
+            if dg > 0.0:
+                step = g / dg
+                if it == 0:
+                    first, dv1 = abs(step), dv
+                if (abs(step) <= FIBER_RTOL * abs(L)
+                        or FIBER_CURVATURE_S * max(abs(dv), 1.0) * step * step <= landing_rtol * abs(L)):
+                    return L - step, n, first, dv1
+                newton = L - step
+                if ((newton > lo_b or (newton == lo_b and not lo_seen))
+                        and (newton < hi_b or (newton == hi_b and not hi_seen))):
+                    Ln = newton
+            if abs(Ln - L) <= FIBER_RTOL * abs(L) or not hi_b > lo_b:
+                return Ln, n, first, dv1
+            L = Ln
+        return L, n, first, dv1
+
+    @njit
+    def replay(fams, L0s, As, lmts, hs, v1, P, landing_rtol, predictor, nm):
+        """Solve every recorded step again; ``v1[k]``: the fiber velocity of the
+        same muscle's previous step (NaN for the first)."""
+        N = L0s.shape[0]
+        out, ns = np.empty(N), np.empty(N, np.int64)
+        firsts, dvs = np.empty(N), np.empty(N)
+        for k in range(N):
+            vg = v1[k]
+            if predictor and k >= nm and not math.isnan(vg) and not math.isnan(v1[k - nm]):
+                vg = 2.0 * vg - v1[k - nm]      # the linear predictor of split.velocity_predictor
+            out[k], ns[k], firsts[k], dvs[k] = solve(fams[k], L0s[k], As[k], lmts[k], hs[k], P[k], vg,
+                                                     landing_rtol)
+        return out, ns, firsts, dvs
+
+    return replay
+
+
+def main() -> int:
+    from nmsim.simulation.integrators.fiber import FIBER_LANDING_RTOL
+
+    import nmsim
+
+    replay = _solver()
+    nm = nmsim.load_model("rengifo2010").n_muscles
+    print("| criterion | warm start | stop rule | evaluations of (10) per solve | 1 / 2 / 3+ evaluations | "
+          "median first step (relative) | max relative difference vs converged |")
+    print("|---|---|---|---|---|---|---|")
+    ratios = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for crit in CRITERIA:
+            path = os.path.join(tmp, f"rec{crit}.pkl")
+            record(crit, path)
+            with open(path, "rb") as fh:
+                rec = pickle.load(fh)
+            cols = list(zip(*rec))
+            fams = np.array(cols[0], dtype=np.int64)
+            L0s, As, lmts, hs = (np.array(c, dtype=float) for c in cols[1:5])
+            res = np.array(cols[6], dtype=float)
+            P = np.array(cols[7], dtype=float)
+            v1 = np.full(res.size, np.nan)         # each solve's previous step of the same muscle, 1/s
+            v1[nm:] = (res[:-nm] - L0s[:-nm]) / hs[:-nm]
+            # the reference: the warm start of nmsim <= 0.2 (the last velocity), the 1e-12 step rule
+            ref, *_ = replay(fams, L0s, As, lmts, hs, v1, P, 0.0, False, nm)
+            for label, pred, rule, tol in (("last velocity", False, "step 1e-12", 0.0),
+                                           ("linear predictor", True, "step 1e-12", 0.0),
+                                           ("linear predictor", True, "step 1e-12 or landing 1e-14",
+                                            FIBER_LANDING_RTOL)):
+                out, ns, first, _ = replay(fams, L0s, As, lmts, hs, v1, P, tol, pred, nm)
+                hist = np.bincount(np.minimum(ns, 3), minlength=4)[1:]
+                diff = float(np.max(np.abs(out - ref) / np.abs(ref)))
+                rel = first[first > 0] / np.abs(ref[first > 0])
+                print(f"| ({crit}) | {label} | {rule} | {ns.mean():.3f} | {' / '.join(str(int(x)) for x in hist)} | "
+                      f"{np.median(rel):.1e} | {diff:.1e} |")
+            # the curvature factor: stop after the first step whatever its size, against the converged root
+            out, ns, first, dv1 = replay(fams, L0s, As, lmts, hs, v1, P, math.inf, False, nm)
+            big = first > 1e-9 * np.abs(ref)
+            err = np.abs(out - ref)[big]
+            ratios[crit] = err / (np.maximum(np.abs(dv1[big]), 1.0) * first[big] ** 2)
+    print()
+    for crit, r in ratios.items():
+        print(f"({crit}): error of the first Newton landing point / (|dv/dL| s^2), over {r.size} solves whose "
+              f"first step exceeds 1e-9: median {np.median(r):.2f} s, max {r.max():.2f} s "
+              f"(FIBER_CURVATURE_S = 10 s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
