@@ -18,7 +18,8 @@ FIBER_RTOL = 1e-12
 #: convergence: its error is ``K s^2`` with ``K = |g''| / (2 |g'|)``, and for
 #: ``v = gcd(f(L))`` the curvature of (8) gives ``K <~ (FV_SLOPE / 2) |dv/dL|``
 #: = 3 s ``|dv/dL|`` (``gcd'' = 6 s (f - 1) gcd'^2``), measured at most
-#: 1.7 s ``|dv/dL|`` over the 300,000 solves of the (21) and (27) paper runs.
+#: 1.8 s ``|dv/dL|`` over the 300,000 solves of the (21) and (27) paper runs
+#: (``benchmarks/fiber_stats.py``).
 #: FIBER_CURVATURE_S is that factor with a margin; at a kink of (8), or where
 #: ``a`` is tiny, ``|dv/dL|`` is huge and the estimate sends the solve on.
 FIBER_CURVATURE_S = 10.0
