@@ -160,6 +160,45 @@ def test_cli_internal_error_is_reported_as_a_bug(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+_INJECT_INTO = """
+import importlib, sys
+sys.argv[0] = "nmsim"
+module, name = sys.argv.pop(1), sys.argv.pop(1)
+def broken(*args, **kwargs):
+    raise ValueError("injected internal error")
+setattr(importlib.import_module(module), name, broken)
+from nmsim.cli.main import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def _ik_motion():
+    from nmsim.analysis.track import ARM26_IK
+
+    if not Path(ARM26_IK).is_file():
+        pytest.skip(f"{ARM26_IK} is not on this machine")
+    return str(ARM26_IK)
+
+
+@pytest.mark.parametrize("module, name, command", [
+    ("nmsim.simulation.api", "simulate", ["track", "--t-start", "0.5", "--t-end", "0.52"]),
+    ("nmsim.analysis.static_optimization", "so_kernel", ["static-opt", "--t-start", "0.5", "--t-end", "0.52"]),
+    ("nmsim.simulation.forward", "forward_kernel", ["forward", "--excitation", "0.1", "--duration", "0.01"]),
+])
+def test_cli_internal_error_in_a_workflow_is_reported_as_a_bug(tmp_path, module, name, command):
+    """track, static-opt and forward validate their input before the run; a
+    ValueError from inside the run is a bug (exit 1, traceback), never shown
+    as the user's error."""
+    args = command + (["--motion", _ik_motion()] if command[0] != "forward" else []) + ["--out", "x.nc"]
+    proc = subprocess.run([PY, "-c", _INJECT_INTO, module, name, *args], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=TIMEOUT)
+    assert proc.returncode == 1, proc.stderr
+    assert "ValueError: injected internal error" in proc.stderr
+    assert "this is a bug in nmsim" in proc.stderr
+    assert "nmsim: error:" not in proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 _CTRL_C_AT_IMPORT = """
 import sys
 sys.argv[0] = "nmsim"

@@ -8,13 +8,15 @@ import numbers
 import os
 from pathlib import Path
 
+from nmsim.errors import InputFileNotFoundError, OptionTypeError, OptionValueError
+
 
 def time_arg(name, value):
     """``value`` (s) as a float, or None; a ``TypeError`` naming ``name`` otherwise."""
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise TypeError(f"{name} must be a finite number of seconds or None, got {type(value).__name__} {value!r}")
+        raise OptionTypeError(f"{name} must be a finite number of seconds or None, got {type(value).__name__} {value!r}")
     return float(value)
 
 
@@ -29,19 +31,19 @@ def load_motion(motion, model, cutoff_hz, *, keep_measured=False):
 
     if isinstance(motion, SampledTrajectory):
         if cutoff_hz != CUTOFF_DEFAULT_HZ and not (keep_measured and isinstance(motion, MeasuredTrajectory)):
-            raise ValueError("cutoff_hz filters a motion file; a trajectory object is used as it is "
+            raise OptionValueError("cutoff_hz filters a motion file; a trajectory object is used as it is "
                              "(build a MeasuredTrajectory with the cut-off you want)")
         if motion.n_joints != model.n_joints:
-            raise ValueError(f"motion has {motion.n_joints} joints, model {model.name!r} has {model.n_joints}")
+            raise OptionValueError(f"motion has {motion.n_joints} joints, model {model.name!r} has {model.n_joints}")
         return motion, ""
     if not isinstance(motion, (str, os.PathLike)):
-        raise TypeError(f"motion must be a motion file (.mot, .sto, .csv) or a SampledTrajectory, "
+        raise OptionTypeError(f"motion must be a motion file (.mot, .sto, .csv) or a SampledTrajectory, "
                         f"got {type(motion).__name__} {motion!r}")
     path = Path(motion)
     if not path.is_file():
-        raise FileNotFoundError(f"motion file {str(motion)!r} does not exist or is not a file")
+        raise InputFileNotFoundError(f"motion file {str(motion)!r} does not exist or is not a file")
     if cutoff_hz is not None and (isinstance(cutoff_hz, bool) or not isinstance(cutoff_hz, numbers.Real)):
-        raise TypeError(f"cutoff_hz must be a number (Hz), 0 or None, got {type(cutoff_hz).__name__} {cutoff_hz!r}")
+        raise OptionTypeError(f"cutoff_hz must be a number (Hz), 0 or None, got {type(cutoff_hz).__name__} {cutoff_hz!r}")
     if cutoff_hz is not None and cutoff_hz != 0 and not (math.isfinite(cutoff_hz) and cutoff_hz > 0):
-        raise ValueError(f"cutoff_hz must be > 0 Hz (or 0/None: no filtering), got {cutoff_hz!r}")
+        raise OptionValueError(f"cutoff_hz must be > 0 Hz (or 0/None: no filtering), got {cutoff_hz!r}")
     return MeasuredTrajectory.from_file(path, model, cutoff_hz=cutoff_hz, unknown="ignore"), str(path)

@@ -61,6 +61,7 @@ from nmsim.analysis.motion import load_motion, time_arg
 
 from nmsim.control.force_sharing import criteria as cr
 from nmsim.control.force_sharing.qp import QP_BAD_INPUT, QP_INFEASIBLE_FALLBACK, qp_solve, qp_work_size
+from nmsim.errors import OptionTypeError, OptionValueError
 from nmsim.geometry.paths import path_eval
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
@@ -283,10 +284,10 @@ def _frames(times, t_start, t_end):
     lo = times[0] if t_start is None else t_start
     hi = times[-1] if t_end is None else t_end
     if not lo <= hi:
-        raise ValueError(f"t_start ({lo:g} s) must not be after t_end ({hi:g} s)")
+        raise OptionValueError(f"t_start ({lo:g} s) must not be after t_end ({hi:g} s)")
     keep = (times >= lo - TIME_TOL) & (times <= hi + TIME_TOL)
     if not keep.any():
-        raise ValueError(f"no frame of the motion lies in [t_start, t_end] = [{lo:g}, {hi:g}] s "
+        raise OptionValueError(f"no frame of the motion lies in [t_start, t_end] = [{lo:g}, {hi:g}] s "
                          f"(the motion runs from {times[0]:g} to {times[-1]:g} s)")
     return times[keep]
 
@@ -338,7 +339,7 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
     t_start = time_arg("t_start", t_start)
     t_end = time_arg("t_end", t_end)
     if not isinstance(passive_force, bool):
-        raise TypeError(f"passive_force must be True or False, got {type(passive_force).__name__} {passive_force!r}")
+        raise OptionTypeError(f"passive_force must be True or False, got {type(passive_force).__name__} {passive_force!r}")
     tr, motion_file = load_motion(motion, m, cutoff_hz, keep_measured=True)
     times = _frames(np.asarray(tr.time, dtype=float), t_start, t_end)
     q, qd, qdd = (np.ascontiguousarray(v, dtype=float) for v in tr.evaluate(times))

@@ -44,6 +44,7 @@ import numpy as np
 
 from nmsim.analysis.motion import load_motion, time_arg
 from nmsim.control.trajectory import CUTOFF_DEFAULT_HZ, SampledTrajectory
+from nmsim.errors import OptionTypeError, OptionValueError
 
 __all__ = ["track", "write_sto", "sto_paths", "TRACK_GAINS", "ARM26_IK"]
 
@@ -99,10 +100,10 @@ def _span(times, t_start, t_end, control_rate):
     hi = t1 if t_end is None else t_end
     for name, v in (("t_start", lo), ("t_end", hi)):
         if not t0 - 1e-9 <= v <= t1 + 1e-9:
-            raise ValueError(f"{name} ({v:g} s) must lie within the motion, {t0:g}-{t1:g} s")
+            raise OptionValueError(f"{name} ({v:g} s) must lie within the motion, {t0:g}-{t1:g} s")
     n = math.floor((hi - lo) * control_rate + STEP_TOL)
     if n < 1:
-        raise ValueError(f"the span t_start-t_end = {lo:g}-{hi:g} s holds no whole control step "
+        raise OptionValueError(f"the span t_start-t_end = {lo:g}-{hi:g} s holds no whole control step "
                          f"of 1/control_rate = {1 / control_rate:g} s")
     return lo, hi, n
 
@@ -143,9 +144,9 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
 
     for name in simulate_options:
         if name in _SET_BY_TRACK:
-            raise TypeError(f"track() sets {name} from the motion; give t_start/t_end instead")
+            raise OptionTypeError(f"track() sets {name} from the motion; give t_start/t_end instead")
         if name not in SIMULATE_OPTIONS:
-            raise TypeError(f"track() got an unexpected keyword argument {name!r}; "
+            raise OptionTypeError(f"track() got an unexpected keyword argument {name!r}; "
                             f"it passes on {', '.join(SIMULATE_OPTIONS)}")
     m = model if isinstance(model, Model) else load_model(model)
     t_start, t_end = time_arg("t_start", t_start), time_arg("t_end", t_end)
@@ -153,7 +154,7 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
                **simulate_options}
     rate = options.get("control_rate", CONTROL_RATE_DEFAULT)
     if isinstance(rate, bool) or not isinstance(rate, numbers.Real) or not (math.isfinite(rate) and rate > 0):
-        raise ValueError(f"control_rate must be a finite number > 0 (Hz), got {rate!r}")
+        raise OptionValueError(f"control_rate must be a finite number > 0 (Hz), got {rate!r}")
     tr, motion_file = load_motion(motion, m, cutoff_hz)
     lo, hi, n_steps = _span(np.asarray(tr.time, dtype=float), t_start, t_end, float(rate))
     desired = ShiftedTrajectory(tr, lo) if lo != 0.0 else tr

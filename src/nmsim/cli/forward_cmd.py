@@ -13,7 +13,7 @@ from pathlib import Path
 
 import click
 
-from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, user_input, warning_line
+from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, option_errors, user_input, warning_line
 
 EXIT_STOPPED = 1
 
@@ -91,7 +91,7 @@ def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_
         exc, exc_time = _excitation(excitation, excitation_file, m.muscle_names)
         q_init = None if q0 is None else [float(x) for x in q0.split(",")]
     try:
-        with user_input():
+        with option_errors():   # forward's checks raise OptionValueError; anything else is a bug
             ds = forward(m, excitation=exc, excitation_time=exc_time, duration=duration, q0=q_init,
                          dt=DT_FORWARD if dt is None else dt,
                          save_rate=SAVE_RATE_DEFAULT if save_rate is None else save_rate, integrator=integrator)

@@ -95,12 +95,33 @@ def user_input(prefix: str = "", options=()):
     names (:func:`cli_spelling` over ``options``)."""
     try:
         yield
+    except (OptionValueError, OptionTypeError) as exc:   # nmsim's own option checks: spelled as options too
+        raise _spelled(exc, prefix, options) from None
     except NmsimError:
         raise
     except ValueError as exc:
         raise OptionValueError(prefix + cli_spelling(str(exc), options)) from None
     except TypeError as exc:
         raise OptionTypeError(prefix + cli_spelling(str(exc), options)) from None
+
+
+@contextlib.contextmanager
+def option_errors(prefix: str = "", options=()):
+    """Around a run whose own checks raise :class:`~nmsim.errors.OptionValueError`
+    / :class:`~nmsim.errors.OptionTypeError` before it computes anything: those
+    (user errors) get ``prefix`` and option spellings (:func:`cli_spelling`);
+    every other exception, a plain ``ValueError`` included, goes through as
+    what it is, a bug (unlike :func:`user_input`, which is for validation calls
+    alone)."""
+    try:
+        yield
+    except (OptionValueError, OptionTypeError) as exc:
+        raise _spelled(exc, prefix, options) from None
+
+
+def _spelled(exc, prefix, options):
+    """``exc`` (an option error) again, its message prefixed and spelled with option names."""
+    return type(exc)(prefix + cli_spelling(exc.cli_message, options))
 
 
 def _import_command_module(name: str) -> None:

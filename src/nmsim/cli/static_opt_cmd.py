@@ -17,7 +17,7 @@ from pathlib import Path
 
 import click
 
-from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, user_input, warning_line
+from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, option_errors, user_input, warning_line
 
 #: Exit status of a run with infeasible frames (the result files are still written).
 EXIT_INFEASIBLE = 1
@@ -88,7 +88,7 @@ def static_opt_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end,
         if not motion.is_file():
             raise ValueError(f"{motion} does not exist or is not a file")
     try:
-        with user_input(options=_OPTION_NAMES):
+        with option_errors(options=_OPTION_NAMES):   # its checks raise Option*Error; anything else is a bug
             ds = so.static_optimization(m, motion, criterion=criterion, alpha=alpha, cutoff_hz=hz,   # (3)
                                         t_start=t_start, t_end=t_end, passive_force=passive_force)
         write_netcdf(ds, out, force=force)                                   # (4)

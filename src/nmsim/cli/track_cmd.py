@@ -20,7 +20,7 @@ from pathlib import Path
 
 import click
 
-from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, user_input, warning_line
+from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, option_errors, user_input, warning_line
 from nmsim.cli.simulate_cmd import _LazyChoice
 from nmsim.cli.static_opt_cmd import _cutoff
 
@@ -102,7 +102,7 @@ def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, 
                    "alpha": alpha}
         options = {k: v for k, v in options.items() if v is not None}
     try:   # (3) nmsim.simulate refuses a run too large for memory before it allocates
-        with user_input(options=_OPTION_NAMES):
+        with option_errors(options=_OPTION_NAMES):   # its checks raise Option*Error; anything else is a bug
             ds = tk.track(m, motion, criterion=criterion, cutoff_hz=hz, t_start=t_start, t_end=t_end,   # (4)
                           **options)
         write_netcdf(ds, out, force=force)                                   # (5)

@@ -15,6 +15,7 @@ import numpy as np
 from nmsim.control.force_sharing.criteria import Criterion, get_criterion
 from nmsim.control.inner_loop import INNER_MODES, KF_PAPER
 from nmsim.control.trajectory import PaperTrajectory, ReachingTrajectory, SampledTrajectory
+from nmsim.errors import OptionTypeError, OptionValueError
 from nmsim.simulation.integrators import INTEGRATORS
 
 #: Built-in outer-loop gains (1/s^2 and 1/s, every joint), settled in docs/reproduction.md.
@@ -43,24 +44,24 @@ QD_LIMIT = 200.0
 
 def _positive(name, value):
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+        raise OptionTypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
     if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        raise OptionValueError(f"{name} must be a finite number > 0, got {value!r}")
     return float(value)
 
 
 def _gains(name, value, n):
     if isinstance(value, (str, bytes, bool)) or value is None:
-        raise TypeError(f"{name} must be a number or {n} numbers (one per joint), got {type(value).__name__} {value!r}")
+        raise OptionTypeError(f"{name} must be a number or {n} numbers (one per joint), got {type(value).__name__} {value!r}")
     try:
         np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a number or {n} numbers (one per joint), got {type(value).__name__} {value!r}") from None
+        raise OptionTypeError(f"{name} must be a number or {n} numbers (one per joint), got {type(value).__name__} {value!r}") from None
     arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)) if np.ndim(value) == 0 else np.asarray(value, dtype=float)
     if arr.shape != (n,):
-        raise ValueError(f"{name} must be a number or {n} numbers (one per joint), got {value!r}")
+        raise OptionValueError(f"{name} must be a number or {n} numbers (one per joint), got {value!r}")
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        raise OptionValueError(f"{name} must be finite and >= 0, got {value!r}")
     return tuple(float(x) for x in arr)
 
 
@@ -126,27 +127,27 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
     control_rate = _positive("control_rate", control_rate)
     kf = _positive("kf", kf)
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-        raise ValueError(f"substeps must be an integer >= 1 (integration steps per control step), got {substeps!r}")
+        raise OptionValueError(f"substeps must be an integer >= 1 (integration steps per control step), got {substeps!r}")
     if isinstance(save_every, bool) or not isinstance(save_every, (int, np.integer)) or save_every < 1:
-        raise ValueError(f"save_every must be an integer >= 1 (keep every n-th control tick), got {save_every!r}")
+        raise OptionValueError(f"save_every must be an integer >= 1 (keep every n-th control tick), got {save_every!r}")
     n_steps = duration * control_rate
     if abs(n_steps - round(n_steps)) > 1e-9 * max(1.0, n_steps) or round(n_steps) < 1:
-        raise ValueError(f"duration ({duration} s) must be a whole number (>= 1) of control steps of 1/control_rate = {1 / control_rate} s")
+        raise OptionValueError(f"duration ({duration} s) must be a whole number (>= 1) of control steps of 1/control_rate = {1 / control_rate} s")
     if not isinstance(integrator, str) or integrator not in INTEGRATORS:
-        raise ValueError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
+        raise OptionValueError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
     if inner_loop not in INNER_MODES:
-        raise ValueError(f"unknown inner_loop {inner_loop!r}; choose one of {INNER_MODES}")
+        raise OptionValueError(f"unknown inner_loop {inner_loop!r}; choose one of {INNER_MODES}")
     if start not in START_MODES:
-        raise ValueError(f"unknown start {start!r}; choose one of {START_MODES}")
+        raise OptionValueError(f"unknown start {start!r}; choose one of {START_MODES}")
     if trajectory is not None and tm is not None:
-        raise ValueError("give either tm (the paper's motion (16)) or trajectory, not both")
+        raise OptionValueError("give either tm (the paper's motion (16)) or trajectory, not both")
     if trajectory is None:
         trajectory = PaperTrajectory(tm=3.0 if tm is None else _positive("tm", tm))
     elif not isinstance(trajectory, (PaperTrajectory, SampledTrajectory, ReachingTrajectory)):
-        raise TypeError(f"trajectory must be a PaperTrajectory, SampledTrajectory or ReachingTrajectory, "
+        raise OptionTypeError(f"trajectory must be a PaperTrajectory, SampledTrajectory or ReachingTrajectory, "
                         f"got {type(trajectory).__name__}")
     if trajectory.n_joints != n_joints:
-        raise ValueError(f"trajectory has {trajectory.n_joints} joints, the model has {n_joints}")
+        raise OptionValueError(f"trajectory has {trajectory.n_joints} joints, the model has {n_joints}")
     return RunSettings(criterion=crit, duration=duration, kp=_gains("kp", kp, n_joints),
                        kd=_gains("kd", kd, n_joints), kf=kf, inner_loop=inner_loop,
                        control_rate=control_rate, substeps=int(substeps), save_every=int(save_every),

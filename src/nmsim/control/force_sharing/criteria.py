@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit, types
 
-from nmsim.errors import NmsimError
+from nmsim.errors import NmsimError, OptionTypeError, OptionValueError
 
 #: Columns of the per-muscle state table given to a criterion (in this order).
 STATE_COLUMNS = ("fo", "fbar_min", "fbar_max", "fbar_passive", "fbar_active", "activation", "lbar", "vbar")
@@ -199,9 +199,9 @@ class ShiftedSquaredForces(Criterion):
     def __post_init__(self):
         a = self.shift
         if isinstance(a, bool) or not isinstance(a, (int, float, np.floating, np.integer)):
-            raise TypeError(f"alpha must be a number in [0, 1], got {type(a).__name__} {a!r}")
+            raise OptionTypeError(f"alpha must be a number in [0, 1], got {type(a).__name__} {a!r}")
         if not math.isfinite(a) or not 0.0 <= a <= 1.0:
-            raise ValueError(f"alpha must be a number in [0, 1], got {a!r}")
+            raise OptionValueError(f"alpha must be a number in [0, 1], got {a!r}")
 
     def params(self):
         return np.array([float(self.shift)])
@@ -322,18 +322,18 @@ def get_criterion(criterion, *, alpha=None) -> Criterion:
     """
     if isinstance(criterion, Criterion):
         if alpha is not None and not isinstance(criterion, ShiftedSquaredForces):
-            raise ValueError(f"alpha applies to criterion (21) only, not {criterion.label}")
+            raise OptionValueError(f"alpha applies to criterion (21) only, not {criterion.label}")
         return criterion
     if isinstance(criterion, bool) or not isinstance(criterion, (int, str)):
-        raise TypeError(f"criterion must be one of {', '.join(CRITERIA)}, a name or a Criterion, "
+        raise OptionTypeError(f"criterion must be one of {', '.join(CRITERIA)}, a name or a Criterion, "
                         f"got {type(criterion).__name__} {criterion!r}")
     key = str(criterion).strip().lower().strip("()")
     if key not in _BY_KEY:
-        raise ValueError(f"unknown criterion {criterion!r}; choose one of {', '.join(CRITERIA)} "
+        raise OptionValueError(f"unknown criterion {criterion!r}; choose one of {', '.join(CRITERIA)} "
                          f"or a name: {', '.join(k for k in _BY_KEY if not k.isdigit())}")
     cls = _BY_KEY[key]
     if cls is ShiftedSquaredForces:
         return cls() if alpha is None else cls(alpha)
     if alpha is not None:
-        raise ValueError(f"alpha applies to criterion (21) only, not {cls().label}")
+        raise OptionValueError(f"alpha applies to criterion (21) only, not {cls().label}")
     return cls()
