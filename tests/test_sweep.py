@@ -364,26 +364,34 @@ def test_real_scheduler_and_a_worker_killed_mid_sweep(tmp_path, client):
         watcher = distributed.Client(address, set_as_default=False, timeout=30)
         watcher.wait_for_workers(2, timeout=60)
         pids = watcher.run(os.getpid)                       # worker address -> pid (no nanny: the CLI process)
-        victim_addr = next(a for a, p in pids.items() if p == procs[1].pid)
+        worker_procs = {a: next(p for p in procs[1:] if p.pid == pid) for a, pid in pids.items()}
         killed = {}
 
         def kill_when_busy(done, total):
             if killed or done < 2:
                 return
-            held = watcher.processing(workers=[victim_addr]).get(victim_addr, [])
-            if held:
-                os.killpg(procs[1].pid, signal.SIGKILL)
-                killed["held"], killed["done"] = len(held), done
+            # chunks take milliseconds: at the moment a chunk is stored a worker may be between two of
+            # its own, so watch both for up to 2 s (the other chunks go on meanwhile) and kill the first
+            # one seen holding a chunk
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:
+                held = watcher.processing(workers=list(worker_procs))
+                busy = [a for a in worker_procs if held.get(a)]
+                if busy:
+                    os.killpg(worker_procs[busy[0]].pid, signal.SIGKILL)
+                    killed.update(addr=busy[0], held=len(held[busy[0]]), done=done)
+                    return
+                time.sleep(0.005)
 
         spec = spec_from_text(BASE + '[parameters]\ntm = [2.0, 2.25, 2.5, 2.75, 3.0, 3.25]\n'
                                      'alpha = [0.2, 0.3, 0.4, 0.5]\n')
         out = tmp_path / "killed.zarr"
         ds = nmsim.sweep(spec, out, scheduler=address, chunk_size=2, progress=False, callback=kill_when_busy)
-        assert killed and killed["held"] >= 1, "the victim held no chunk when the sweep ended"
-        assert procs[1].wait(timeout=10) == -signal.SIGKILL
+        assert killed and killed["held"] >= 1, "no worker was seen holding a chunk while the sweep ran"
+        assert worker_procs[killed["addr"]].wait(timeout=10) == -signal.SIGKILL
         assert int(ds["chunk_done"].sum()) == 12 and all(str(s) == "completed" for s in ds["run_status"].values)
         workers = [str(w) for w in ds["chunk_worker"].values]
-        assert workers.count(victim_addr) <= killed["done"]  # what the victim held went elsewhere
+        assert workers.count(killed["addr"]) <= killed["done"]  # what the victim held went elsewhere
         runs = [{"criterion": 21, "tm": t, "alpha": a} for t in (2.0, 2.25, 2.5, 2.75, 3.0, 3.25)
                 for a in (0.2, 0.3, 0.4, 0.5)]
         ref = nmsim.simulate_batch(runs, save_every=1, duration=DURATION)
