@@ -16,7 +16,8 @@ def time_arg(name, value):
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise OptionTypeError(f"{name} must be a finite number of seconds or None, got {type(value).__name__} {value!r}")
+        raise OptionTypeError(f"{name} must be a finite number of seconds or None, "
+                              f"got {type(value).__name__} {value!r}")
     return float(value)
 
 
@@ -32,18 +33,19 @@ def load_motion(motion, model, cutoff_hz, *, keep_measured=False):
     if isinstance(motion, SampledTrajectory):
         if cutoff_hz != CUTOFF_DEFAULT_HZ and not (keep_measured and isinstance(motion, MeasuredTrajectory)):
             raise OptionValueError("cutoff_hz filters a motion file; a trajectory object is used as it is "
-                             "(build a MeasuredTrajectory with the cut-off you want)")
+                                   "(build a MeasuredTrajectory with the cut-off you want)")
         if motion.n_joints != model.n_joints:
             raise OptionValueError(f"motion has {motion.n_joints} joints, model {model.name!r} has {model.n_joints}")
         return motion, ""
     if not isinstance(motion, (str, os.PathLike)):
         raise OptionTypeError(f"motion must be a motion file (.mot, .sto, .csv) or a SampledTrajectory, "
-                        f"got {type(motion).__name__} {motion!r}")
+                              f"got {type(motion).__name__} {motion!r}")
     path = Path(motion)
     if not path.is_file():
         raise InputFileNotFoundError(f"motion file {str(motion)!r} does not exist or is not a file")
     if cutoff_hz is not None and (isinstance(cutoff_hz, bool) or not isinstance(cutoff_hz, numbers.Real)):
-        raise OptionTypeError(f"cutoff_hz must be a number (Hz), 0 or None, got {type(cutoff_hz).__name__} {cutoff_hz!r}")
+        raise OptionTypeError(f"cutoff_hz must be a number (Hz), 0 or None, "
+                              f"got {type(cutoff_hz).__name__} {cutoff_hz!r}")
     if cutoff_hz is not None and cutoff_hz != 0 and not (math.isfinite(cutoff_hz) and cutoff_hz > 0):
         raise OptionValueError(f"cutoff_hz must be > 0 Hz (or 0/None: no filtering), got {cutoff_hz!r}")
     return MeasuredTrajectory.from_file(path, model, cutoff_hz=cutoff_hz, unknown="ignore"), str(path)

@@ -288,7 +288,7 @@ def _frames(times, t_start, t_end):
     keep = (times >= lo - TIME_TOL) & (times <= hi + TIME_TOL)
     if not keep.any():
         raise OptionValueError(f"no frame of the motion lies in [t_start, t_end] = [{lo:g}, {hi:g}] s "
-                         f"(the motion runs from {times[0]:g} to {times[-1]:g} s)")
+                               f"(the motion runs from {times[0]:g} to {times[-1]:g} s)")
     return times[keep]
 
 
@@ -339,7 +339,8 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
     t_start = time_arg("t_start", t_start)
     t_end = time_arg("t_end", t_end)
     if not isinstance(passive_force, bool):
-        raise OptionTypeError(f"passive_force must be True or False, got {type(passive_force).__name__} {passive_force!r}")
+        raise OptionTypeError(f"passive_force must be True or False, "
+                              f"got {type(passive_force).__name__} {passive_force!r}")
     tr, motion_file = load_motion(motion, m, cutoff_hz, keep_measured=True)
     times = _frames(np.asarray(tr.time, dtype=float), t_start, t_end)
     q, qd, qdd = (np.ascontiguousarray(v, dtype=float) for v in tr.evaluate(times))

@@ -104,7 +104,7 @@ def _span(times, t_start, t_end, control_rate):
     n = math.floor((hi - lo) * control_rate + STEP_TOL)
     if n < 1:
         raise OptionValueError(f"the span t_start-t_end = {lo:g}-{hi:g} s holds no whole control step "
-                         f"of 1/control_rate = {1 / control_rate:g} s")
+                               f"of 1/control_rate = {1 / control_rate:g} s")
     return lo, hi, n
 
 
@@ -147,7 +147,7 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
             raise OptionTypeError(f"track() sets {name} from the motion; give t_start/t_end instead")
         if name not in SIMULATE_OPTIONS:
             raise OptionTypeError(f"track() got an unexpected keyword argument {name!r}; "
-                            f"it passes on {', '.join(SIMULATE_OPTIONS)}")
+                                  f"it passes on {', '.join(SIMULATE_OPTIONS)}")
     m = model if isinstance(model, Model) else load_model(model)
     t_start, t_end = time_arg("t_start", t_start), time_arg("t_end", t_end)
     options = {"inner_loop": TRACK_INNER_LOOP, "start": TRACK_START, "substeps": TRACK_SUBSTEPS,

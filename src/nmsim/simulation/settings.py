@@ -127,7 +127,8 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
     control_rate = _positive("control_rate", control_rate)
     kf = _positive("kf", kf)
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-        raise OptionValueError(f"substeps must be an integer >= 1 (integration steps per control step), got {substeps!r}")
+        raise OptionValueError(f"substeps must be an integer >= 1 (integration steps per control step), "
+                               f"got {substeps!r}")
     if isinstance(save_every, bool) or not isinstance(save_every, (int, np.integer)) or save_every < 1:
         raise OptionValueError(f"save_every must be an integer >= 1 (keep every n-th control tick), got {save_every!r}")
     n_steps = duration * control_rate
@@ -145,7 +146,7 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
         trajectory = PaperTrajectory(tm=3.0 if tm is None else _positive("tm", tm))
     elif not isinstance(trajectory, (PaperTrajectory, SampledTrajectory, ReachingTrajectory)):
         raise OptionTypeError(f"trajectory must be a PaperTrajectory, SampledTrajectory or ReachingTrajectory, "
-                        f"got {type(trajectory).__name__}")
+                              f"got {type(trajectory).__name__}")
     if trajectory.n_joints != n_joints:
         raise OptionValueError(f"trajectory has {trajectory.n_joints} joints, the model has {n_joints}")
     return RunSettings(criterion=crit, duration=duration, kp=_gains("kp", kp, n_joints),

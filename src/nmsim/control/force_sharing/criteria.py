@@ -326,11 +326,11 @@ def get_criterion(criterion, *, alpha=None) -> Criterion:
         return criterion
     if isinstance(criterion, bool) or not isinstance(criterion, (int, str)):
         raise OptionTypeError(f"criterion must be one of {', '.join(CRITERIA)}, a name or a Criterion, "
-                        f"got {type(criterion).__name__} {criterion!r}")
+                              f"got {type(criterion).__name__} {criterion!r}")
     key = str(criterion).strip().lower().strip("()")
     if key not in _BY_KEY:
         raise OptionValueError(f"unknown criterion {criterion!r}; choose one of {', '.join(CRITERIA)} "
-                         f"or a name: {', '.join(k for k in _BY_KEY if not k.isdigit())}")
+                               f"or a name: {', '.join(k for k in _BY_KEY if not k.isdigit())}")
     cls = _BY_KEY[key]
     if cls is ShiftedSquaredForces:
         return cls() if alpha is None else cls(alpha)
