@@ -5,8 +5,8 @@ of :mod:`nmsim.simulation.integrators.fiber` (docs/performance.md).
 1. A child process runs the (21) and (27) paper runs (5 s, 5 substeps per
    control step: 150,000 solves each) with numba's JIT disabled and records the
    inputs ``(L0, a, lmt, h, p, v_guess)`` and result of every fiber solve.
-2. The parent replays each solve, compiled, with an instrumented copy of the
-   solver that counts the evaluations of the fiber velocity, for three
+2. The parent replays each solve with the solver's own iteration
+   (``fiber_newton``, which counts the evaluations of the fiber velocity), for three
    variants: the warm start of nmsim <= 0.2 (the last step's velocity) with the
    1e-12 step rule alone; the linear predictor with that rule; and the linear
    predictor with the landing-point rule as well (nmsim's default). It compares
@@ -54,48 +54,7 @@ def record(criterion: int, path: str) -> None:
 def _solver():
     from numba import njit
 
-    from nmsim.muscle.families import dispatch as fam
-    from nmsim.simulation.integrators.fiber import FIBER_CURVATURE_S, FIBER_MAX_ITER, FIBER_RTOL
-
-    @njit(error_model="numpy")
-    def solve(family, L0, a, lmt, h, p, v_guess, landing_rtol):
-        """fiber_backward_euler's iteration, counting evaluations; landing_rtol 0: the step rule alone."""
-        n = 0
-        v_lo, v_hi = fam.velocity_bounds(family, a, p)
-        lo_b, hi_b = L0 + h * v_lo, L0 + h * v_hi
-        if math.isnan(v_guess):
-            v_guess = fam.fiber_velocity(family, L0, a, lmt, p)[0]
-            n += 1
-        L = min(max(L0 + h * v_guess, lo_b), hi_b)
-        lo_seen = hi_seen = False
-        first, dv1 = 0.0, 0.0
-        for it in range(FIBER_MAX_ITER):
-            v, dv = fam.fiber_velocity(family, L, a, lmt, p)
-            n += 1
-            g = L - L0 - h * v
-            if g < 0.0:
-                lo_b, lo_seen = L, True
-            elif g > 0.0:
-                hi_b, hi_seen = L, True
-            else:
-                return L, n, first, dv1
-            dg = 1.0 - h * dv
-            Ln = 0.5 * (lo_b + hi_b)
-            if dg > 0.0:
-                step = g / dg
-                if it == 0:
-                    first, dv1 = abs(step), dv
-                if (abs(step) <= FIBER_RTOL * abs(L)
-                        or FIBER_CURVATURE_S * max(abs(dv), 1.0) * step * step <= landing_rtol * abs(L)):
-                    return L - step, n, first, dv1
-                newton = L - step
-                if ((newton > lo_b or (newton == lo_b and not lo_seen))
-                        and (newton < hi_b or (newton == hi_b and not hi_seen))):
-                    Ln = newton
-            if abs(Ln - L) <= FIBER_RTOL * abs(L) or not hi_b > lo_b:
-                return Ln, n, first, dv1
-            L = Ln
-        return L, n, first, dv1
+    from nmsim.simulation.integrators.fiber import fiber_newton
 
     @njit
     def replay(fams, L0s, As, lmts, hs, v1, P, landing_rtol, predictor, nm):
@@ -108,8 +67,8 @@ def _solver():
             vg = v1[k]
             if predictor and k >= nm and not math.isnan(vg) and not math.isnan(v1[k - nm]):
                 vg = 2.0 * vg - v1[k - nm]      # the linear predictor of split.velocity_predictor
-            out[k], ns[k], firsts[k], dvs[k] = solve(fams[k], L0s[k], As[k], lmts[k], hs[k], P[k], vg,
-                                                     landing_rtol)
+            out[k], _, ns[k], firsts[k], dvs[k] = fiber_newton(fams[k], L0s[k], As[k], lmts[k], hs[k], P[k], vg,
+                                                               landing_rtol)
         return out, ns, firsts, dvs
 
     return replay

@@ -122,6 +122,14 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     return status, flags
 
 
+@njit(inline="always", cache=True, error_model="numpy", _nrt=False)
+def _keep(arr, r, j, values, blank):
+    """``arr[r, j, :] = values`` (NaN if ``blank``), unless ``arr`` has no rows (a variable not kept)."""
+    if arr.shape[1] > 0:
+        for k in range(values.shape[0]):
+            arr[r, j, k] = np.nan if blank else values[k]
+
+
 @njit(cache=True, error_model="numpy", _nrt=False)
 def record(out, r, j, t, q, qd, a, L, q_des, qd_des, wk, qp_status, flags, stopped):
     """Write tick ``j`` of run ``r`` into the outputs (NaN for the quantities
@@ -132,51 +140,34 @@ def record(out, r, j, t, q, qd, a, L, q_des, qd_des, wk, qp_status, flags, stopp
     out.time[r, j] = t
     out.qp_status[r, j] = qp_status
     out.step_flags[r, j] = flags
-    if out.q.shape[1] > 0:
-        for k in range(nj):
-            out.q[r, j, k] = q[k]
-    if out.qdot.shape[1] > 0:
-        for k in range(nj):
-            out.qdot[r, j, k] = qd[k]
-    if out.q_des.shape[1] > 0:
-        for k in range(nj):
-            out.q_des[r, j, k] = q_des[k]
-    if out.qdot_des.shape[1] > 0:
-        for k in range(nj):
-            out.qdot_des[r, j, k] = qd_des[k]
+    _keep(out.q, r, j, q, False)
+    _keep(out.qdot, r, j, qd, False)
+    _keep(out.q_des, r, j, q_des, False)
+    _keep(out.qdot_des, r, j, qd_des, False)
+    _keep(out.torque_des, r, j, wk.torque_des, stopped)
+    _keep(out.activation, r, j, a, False)
+    _keep(out.fiber_length_norm, r, j, L, False)
+    _keep(out.lmt, r, j, wk.lmt, False)
+    _keep(out.force_des, r, j, wk.fdes, stopped)
+    _keep(out.force, r, j, wk.ft, stopped)
+    _keep(out.excitation, r, j, wk.u, stopped)
+    _keep(out.fiber_velocity_norm, r, j, wk.vb, stopped)
     if out.torque.shape[1] > 0:
         for k in range(nj):
             tau = 0.0
             for i in range(nm):
                 tau += wk.R[k, i] * wk.ft[i]
             out.torque[r, j, k] = np.nan if stopped else tau
-    if out.torque_des.shape[1] > 0:
-        for k in range(nj):
-            out.torque_des[r, j, k] = np.nan if stopped else wk.torque_des[k]
     if out.moment_arm.shape[1] > 0:
         for k in range(nj):
             for i in range(nm):
                 out.moment_arm[r, j, k, i] = wk.R[k, i]
     for i in range(nm):
         fo = wk.state[i, cr.FO]
-        if out.activation.shape[1] > 0:
-            out.activation[r, j, i] = a[i]
-        if out.fiber_length_norm.shape[1] > 0:
-            out.fiber_length_norm[r, j, i] = L[i]
-        if out.lmt.shape[1] > 0:
-            out.lmt[r, j, i] = wk.lmt[i]
-        if out.force_des.shape[1] > 0:
-            out.force_des[r, j, i] = np.nan if stopped else wk.fdes[i]
-        if out.force.shape[1] > 0:
-            out.force[r, j, i] = np.nan if stopped else wk.ft[i]
         if out.force_min.shape[1] > 0:
             out.force_min[r, j, i] = np.nan if stopped else wk.state[i, cr.FBAR_MIN] * fo
         if out.force_max.shape[1] > 0:
             out.force_max[r, j, i] = np.nan if stopped else wk.state[i, cr.FBAR_MAX] * fo
-        if out.excitation.shape[1] > 0:
-            out.excitation[r, j, i] = np.nan if stopped else wk.u[i]
-        if out.fiber_velocity_norm.shape[1] > 0:
-            out.fiber_velocity_norm[r, j, i] = np.nan if stopped else wk.vb[i]
 
 
 @njit(cache=True, error_model="numpy")

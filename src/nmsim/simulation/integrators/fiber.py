@@ -51,17 +51,33 @@ def fiber_backward_euler(family, L0, a, lmt, h, p, v_guess):
     if the solve ended on a bracket end where ``g != 0`` (the velocity law
     left the family's bounds: the result is the bound, not a root).
     """
+    L, capped, _, _, _ = fiber_newton(family, L0, a, lmt, h, p, v_guess, FIBER_LANDING_RTOL)
+    return L, capped
+
+
+@njit(inline="always", cache=True, error_model="numpy", _nrt=False)
+def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
+    """The iteration of :func:`fiber_backward_euler`, with its landing-point
+    tolerance as an argument (0: the FIBER_RTOL step rule alone) and its
+    bookkeeping: ``(L, capped, evaluations of (10), |first Newton step|, dv/dL
+    at the first iterate)``. Inlined into the kernel, where the unused
+    bookkeeping is compiled away; ``benchmarks/fiber_stats.py`` reads it."""
+    n = 0
+    first = 0.0
+    dv_first = 0.0
     v_lo, v_hi = fam.velocity_bounds(family, a, p)
     lo_b = L0 + h * v_lo
     hi_b = L0 + h * v_hi
     lo_end, hi_end = lo_b, hi_b
     if math.isnan(v_guess):
         v_guess = fam.fiber_velocity(family, L0, a, lmt, p)[0]
+        n += 1
     L = min(max(L0 + h * v_guess, lo_b), hi_b)
     lo_seen = False   # was g evaluated at lo_b (so g(lo_b) < 0)?
     hi_seen = False
-    for _ in range(FIBER_MAX_ITER):
+    for it in range(FIBER_MAX_ITER):
         v, dv = fam.fiber_velocity(family, L, a, lmt, p)
+        n += 1
         g = L - L0 - h * v
         if g < 0.0:
             lo_b = L
@@ -70,14 +86,16 @@ def fiber_backward_euler(family, L0, a, lmt, h, p, v_guess):
             hi_b = L
             hi_seen = True
         else:
-            return L, False
+            return L, False, n, first, dv_first
         dg = 1.0 - h * dv
         Ln = 0.5 * (lo_b + hi_b)
         if dg > 0.0:
             step = g / dg
+            if it == 0:
+                first, dv_first = abs(step), dv
             if (abs(step) <= FIBER_RTOL * abs(L)
-                    or FIBER_CURVATURE_S * max(abs(dv), 1.0) * step * step <= FIBER_LANDING_RTOL * abs(L)):
-                return L - step, False      # converged: the landing point is off by ~K step^2
+                    or FIBER_CURVATURE_S * max(abs(dv), 1.0) * step * step <= landing_rtol * abs(L)):
+                return L - step, False, n, first, dv_first   # converged: the landing point is off by ~K step^2
             newton = L - step
             if ((newton > lo_b or (newton == lo_b and not lo_seen))
                     and (newton < hi_b or (newton == hi_b and not hi_seen))):
@@ -85,7 +103,8 @@ def fiber_backward_euler(family, L0, a, lmt, h, p, v_guess):
         if abs(Ln - L) <= FIBER_RTOL * abs(L) or not hi_b > lo_b:
             # the bracket has collapsed onto the root, or onto an end the root lies beyond
             if Ln == lo_end or Ln == hi_end:
-                return Ln, abs(Ln - L0 - h * fam.fiber_velocity(family, Ln, a, lmt, p)[0]) > _END_TOL
-            return Ln, False
+                miss = abs(Ln - L0 - h * fam.fiber_velocity(family, Ln, a, lmt, p)[0])
+                return Ln, miss > _END_TOL, n + 1, first, dv_first
+            return Ln, False, n, first, dv_first
         L = Ln
-    return L, True
+    return L, True, n, first, dv_first
