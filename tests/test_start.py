@@ -11,7 +11,7 @@ import pytest
 
 import nmsim
 
-MOT = "/work/shared/opensim/arm26/arm26_InverseKinematics.mot"
+from nmsim.analysis.track import ARM26_IK as MOT   # shipped with nmsim (package data)
 KW = dict(criterion="activation-squared", trajectory=MOT, duration=0.1, kf=300.0, kp=1600.0, kd=80.0)
 
 

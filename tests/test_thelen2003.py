@@ -25,12 +25,20 @@ SHARED = Path("/work/shared/opensim")
 OSIM = SHARED / "arm26" / "arm26.osim"
 CSV = SHARED / "reference-4.6" / "thelen2003_states.csv"
 MUSCLES = ("TRIlong", "TRIlat", "TRImed", "BIClong", "BICshort", "BRA")
+#: The shared folder's files are not part of nmsim: the tests that read them skip without them.
+needs_osim = pytest.mark.skipif(not OSIM.is_file(), reason=f"{OSIM} is not on this machine")
 
 
 def arm26_rows() -> dict:
     """{muscle: packed parameter row}: each parameter from the .osim file, or
-    the family default (OpenSim's) when the file leaves it out."""
+    the family default (OpenSim's) when the file leaves it out. Without the
+    file, the built-in arm26's rows (imported from that file: the same numbers)."""
     rows = {}
+    if not OSIM.is_file():
+        from nmsim.models import load_model
+
+        return {mu.name: np.array([mu.params.get(name, par.default) for name, par in Thelen2003.parameters.items()])
+                for mu in load_model("arm26").muscles}
     for el in ET.parse(OSIM).getroot().iter("Thelen2003Muscle"):
         row = []
         for name, par in Thelen2003.parameters.items():
@@ -93,6 +101,8 @@ def evaluate_rows(rows):
 
 @pytest.fixture(scope="module")
 def csv_eval():
+    if not CSV.is_file():
+        pytest.skip(f"{CSV} is not on this machine")
     rows = read_csv()
     mine, ref = evaluate_rows(rows)
     return rows, mine, ref
@@ -129,6 +139,7 @@ def test_csv_covers_both_extrapolation_branches(csv_eval):
     close(mine["norm_fiber_velocity"][slack], -(0.25 + 0.75 * a[slack]), rtol=1e-14)
 
 
+@needs_osim
 def test_csv_parameters_come_from_the_file():
     """The .osim overrides five defaults (e.g. Flen 1.8, Af 0.3) and leaves
     three (threshold, maximum pennation, minimum activation) to OpenSim."""
@@ -510,6 +521,8 @@ def test_excitation_for_activation_clips():
 @pytest.fixture(scope="module")
 def arm26():
     osim = pytest.importorskip("opensim")
+    if not OSIM.is_file():
+        pytest.skip(f"{OSIM} is not on this machine")
     model = osim.Model(str(OSIM))
     state = model.initSystem()
     cs = model.getCoordinateSet()

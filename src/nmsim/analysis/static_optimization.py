@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time as _time
 from pathlib import Path
 from typing import NamedTuple
@@ -63,16 +62,16 @@ from nmsim.control.force_sharing import criteria as cr
 from nmsim.control.force_sharing.qp import QP_BAD_INPUT, QP_INFEASIBLE_FALLBACK, qp_solve, qp_work_size
 from nmsim.errors import OptionTypeError, OptionValueError
 from nmsim.geometry.paths import path_eval
+from nmsim.models.builtin import motion_path
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.skeleton.chain import CHAIN_OK, rnea, workspace_size
 
 __all__ = ["static_optimization", "so_kernel", "SO_VARIABLES", "ARM26_MOTION"]
 
-#: The IK motion of OpenSim's arm26 static-optimization example (shared folder of this project).
-ARM26_MOTION = os.environ.get(
-    "NMSIM_ARM26_MOTION",
-    "/work/shared/opensim/arm26/static_optimization_test/arm26_InverseKinematics.mot")
+#: The IK motion of OpenSim's arm26 static-optimization test, shipped with nmsim (package
+#: data: nmsim/models/builtin/motions/, see its README.md).
+ARM26_MOTION = motion_path("arm26_static_optimization_InverseKinematics.mot")
 #: Frames within this much (s) of t_start/t_end are kept: printed times carry 8 decimals.
 TIME_TOL = 1e-9
 #: A joint counts as short of torque at a frame when |torque_residual| exceeds this (N m);

@@ -37,7 +37,6 @@ from __future__ import annotations
 import json
 import math
 import numbers
-import os
 from pathlib import Path
 
 import numpy as np
@@ -45,11 +44,13 @@ import numpy as np
 from nmsim.analysis.motion import load_motion, time_arg
 from nmsim.control.trajectory import CUTOFF_DEFAULT_HZ, SampledTrajectory
 from nmsim.errors import OptionTypeError, OptionValueError
+from nmsim.models.builtin import motion_path
 
 __all__ = ["track", "write_sto", "sto_paths", "TRACK_GAINS", "ARM26_IK"]
 
-#: The IK motion of OpenSim's arm26 CMC example (shared folder of this project).
-ARM26_IK = os.environ.get("NMSIM_ARM26_IK", "/work/shared/opensim/arm26/arm26_InverseKinematics.mot")
+#: The IK motion of OpenSim's arm26 CMC tutorial, shipped with nmsim (package data:
+#: nmsim/models/builtin/motions/, see its README.md).
+ARM26_IK = motion_path("arm26_InverseKinematics.mot")
 #: Gains for measured motion (kp 1/s^2, kd 1/s, kf 1/s), from the arm26 sweep in docs/opensim.md.
 #: kd = 2 sqrt(kp): the outer loop critically damped at 50 rad/s (8 Hz, above the motion's 6 Hz
 #: cut-off); the force loop 4 times faster (kf dt = 0.2 at 1 kHz).
