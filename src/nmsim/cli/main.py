@@ -10,6 +10,9 @@ Exit statuses and what is printed:
   that it is a bug in nmsim, exit status 1.
 - **Ctrl-C**: one line ``nmsim: interrupted``, exit status 130, no traceback
   (also while the command is still importing; see ``nmsim/__init__.py``).
+- **A closed stdout** (``nmsim ... | head -1``): nothing more is printed, exit
+  status 141 (128 + SIGPIPE, what the shell reports for a command that
+  SIGPIPE ended); the files the command writes are complete.
 
 Options are validated by the library functions (``make_settings``,
 ``load_model``...), which raise ``ValueError``/``TypeError`` for bad input; a
@@ -39,6 +42,8 @@ EXIT_USAGE = 2
 EXIT_BUG = 1
 #: Exit status after Ctrl-C (128 + SIGINT).
 EXIT_INTERRUPTED = 130
+#: Exit status when the reader of stdout went away (128 + SIGPIPE).
+EXIT_BROKEN_PIPE = 141
 #: Subcommand modules of ``nmsim.cli``, imported by :func:`_register`; one not
 #: written yet is skipped. Command ``NAME`` is looked for in ``NAME_cmd`` first
 #: (or the module :data:`COMMAND_HOMES` names), so that running one command
@@ -167,6 +172,11 @@ class _Group(click.Group):
         except KeyboardInterrupt:
             click.echo("nmsim: interrupted", err=True)
             ctx.exit(EXIT_INTERRUPTED)
+        except BrokenPipeError as exc:
+            if not stdout_closed():
+                report_bug(exc)
+                ctx.exit(EXIT_BUG)
+            ctx.exit(EXIT_BROKEN_PIPE)
         except Exception as exc:   # noqa: BLE001 - anything else is a bug: say so
             report_bug(exc)
             ctx.exit(EXIT_BUG)
@@ -230,14 +240,41 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cli.main(args=argv, prog_name="nmsim", standalone_mode=True)
     except SystemExit as exc:
+        if isinstance(sys.stdout, click.utils.PacifyFlushWrapper):   # click's own EPIPE exit (--help | head)
+            return EXIT_BROKEN_PIPE
         return _leave(int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_BUG)
     except KeyboardInterrupt:
         click.echo("nmsim: interrupted", err=True)
         return _leave(EXIT_INTERRUPTED)
+    except BrokenPipeError as exc:   # e.g. nmsim --help | head -1
+        if stdout_closed():
+            return EXIT_BROKEN_PIPE
+        report_bug(exc)
+        return EXIT_BUG
     except Exception as exc:   # noqa: BLE001 - e.g. a subcommand module that fails to import
         report_bug(exc)
         return EXIT_BUG
     return 0
+
+
+def stdout_closed() -> bool:
+    """Whether stdout is a pipe whose reader has gone (``| head``); if so,
+    stdout is pointed at the null device, so that nothing more written to it
+    (the interpreter's last flush included) fails again."""
+    try:
+        import select
+
+        fd = sys.stdout.fileno()
+        poll = select.poll()
+        poll.register(fd, select.POLLOUT)
+        if not any(ev & select.POLLERR for _, ev in poll.poll(0)):
+            return False
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, fd)
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):   # no file descriptor (captured), or no poll
+        return False
+    return True
 
 
 def _leave(status: int) -> int:
