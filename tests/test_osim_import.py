@@ -17,7 +17,8 @@ from click.testing import CliRunner
 osim = pytest.importorskip("opensim")
 
 from nmsim.cli.main import cli  # noqa: E402
-from nmsim.io.osim_import import OsimImportError, euler_xyz, import_osim, parse_box  # noqa: E402
+from nmsim.io.osim_import import (BOX_MARGIN, OsimImportError, default_box, euler_xyz,  # noqa: E402
+                                  glitch_summary, import_osim, parse_box)
 from nmsim.models.loader import load_model, model_from_dict, model_to_dict  # noqa: E402
 from nmsim.skeleton.chain import rotation_xyz  # noqa: E402
 
@@ -130,7 +131,7 @@ def test_tiny_paths_match_opensim(tmp_path):
         assert m.musculotendon_lengths([q])[0] == pytest.approx(mu.getLength(s), abs=1e-5)
         assert m.moment_arms([q])[0, 0] == pytest.approx(mu.computeMomentArm(s, c), abs=1e-4)
     assert d["provenance"]["degree_rule"] == "fixed" and d["provenance"]["fits"][0]["degree"] == 8
-    np.testing.assert_array_equal(m.path_box, [[-1.0, 1.0]])
+    np.testing.assert_array_equal(m.path_box, [[-1.0 - BOX_MARGIN, 1.0 + BOX_MARGIN]])   # default_box
     # every thelen2003 parameter comes from OpenSim's muscle, defaults included
     assert m.muscles[0].params["max_isometric_force"] == 300.0
     assert m.muscles[0].params["pennation_angle_at_optimal"] == 0.1
@@ -250,3 +251,59 @@ def test_conditional_path_point_is_refused(tmp_path):
     with pytest.raises(OsimImportError, match=r"/via: a ConditionalPathPoint is not supported \(only fixed "
                                               r"PathPoints\)$"):
         import_osim(path)
+
+
+def test_default_box_holds_the_default_pose_and_the_usable_range():
+    """The range widened by BOX_MARGIN on both sides; a range wider than a turn
+    is cut to pi either side of the default value, which is always inside."""
+    box = default_box([{"name": "a", "q_rest": 0.3, "range": [-1.0, 2.0]},
+                       {"name": "free", "q_rest": 1.0, "range": [-1e5, 1e5]}])
+    assert box["a"] == (-1.0 - BOX_MARGIN, 2.0 + BOX_MARGIN)
+    assert box["free"] == pytest.approx((1.0 - math.pi - BOX_MARGIN, 1.0 + math.pi + BOX_MARGIN))
+
+
+@needs_arm26
+def test_default_box_holds_arm26s_ik_motion():
+    """Issue 17 #20: over the coordinate ranges (the old default), tracking arm26's
+    IK motion left the box on its first ticks (r_elbow_flex starts at -0.00095
+    rad, below its range's 0): path_extrapolated on 7 of 1,001 ticks. The default
+    box, here put on the built-in's fitted paths, holds the whole run."""
+    import json
+
+    import nmsim
+    from nmsim.simulation import status as st
+
+    joints = model_to_dict(load_model("arm26"))["joints"]     # the importer's joints (test above)
+    motion = str(ARM26.parent / "arm26_InverseKinematics.mot")
+    old = nmsim.load_model("arm26").replace(path_box={j["name"]: tuple(j["range"]) for j in joints})
+    new = nmsim.load_model("arm26").replace(path_box=default_box(joints))
+    flags = {}
+    for label, model in (("ranges", old), ("default", new)):
+        ds = nmsim.track(model, motion, criterion="activation-squared")
+        flags[label] = int(((ds.step_flags.values & st.FLAG_PATH_EXTRAPOLATED) != 0).sum())
+        if label == "default":
+            assert not any("path_extrapolated" in w for w in json.loads(ds.attrs["run_warnings"]))
+            lo, hi = new.path_box[:, 0], new.path_box[:, 1]
+            assert ((ds.q.values >= lo) & (ds.q.values <= hi)).all()
+    assert flags["ranges"] > 0 and flags["default"] == 0, flags
+
+
+@needs_arm26
+def test_import_cli_says_one_line_per_muscle_about_path_jumps(tmp_path):
+    """Issue 17 #20: not one warning per jump (736 for arm26 over its ranges), but
+    one per muscle with the count and the worst jump."""
+    out = tmp_path / "a.toml"
+    res = CliRunner().invoke(cli, ["model", "import-osim", str(ARM26), "-o", str(out), "--degree", "3",
+                                   "--box", "r_shoulder_elev=0.3:0.8", "--box", "r_elbow_flex=0:0.5"])
+    assert res.exit_code == 0, res.output
+    jumps = [ln for ln in res.output.splitlines() if "path jumps" in ln]
+    glitches = load_model(str(out)).provenance["glitches"]
+    per_muscle = {g["muscle"]: [] for g in glitches}
+    for g in glitches:
+        per_muscle[g["muscle"]].append(g)
+    assert len(glitches) > len(per_muscle) == len(jumps) == 2          # BIClong and TRIlong
+    for line, (muscle, gs) in zip(jumps, per_muscle.items()):
+        worst = max(g["mismatch"] for g in gs)
+        assert line.startswith(f"nmsim: warning: {muscle}: OpenSim's path jumps {len(gs)} times over the box, "
+                               f"by up to {worst * 1e3:.3g} mm (between r_shoulder_elev = ")
+    assert glitch_summary([]) == []

@@ -56,22 +56,20 @@ def show_cmd(name: str, fmt: str):
               type=click.Path(dir_okay=False), help="The format-2 model file to write.")
 @click.option("--box", "box", multiple=True, metavar="COORD=LO:HI",
               help="Fit the paths over LO..HI rad for coordinate COORD (repeatable; default: "
-                   "the coordinate ranges). The box is written to the file's [path_box].")
+                   "the coordinate range, 0.025 rad wider on both sides). The box is written to "
+                   "the file's [path_box].")
 @click.option("--degree", type=click.IntRange(1, 10), default=None,
               help="Total degree of every path polynomial (default: per muscle, by held-out error).")
 @click.option("--name", default=None, help="The model's name (default: the .osim model's name).")
 def import_osim_cmd(osim_file: str, output: str, box: tuple, degree: int | None, name: str | None):
     """Import the OpenSim model MODEL.osim as a format-2 model file: revolute
     joints, Thelen2003 muscles, paths fitted to OpenSim's lengths and moment arms."""
-    from nmsim.io.osim_import import import_osim, parse_box
+    from nmsim.io.osim_import import glitch_summary, import_osim, parse_box
     from nmsim.models.loader import model_from_dict
 
     d = import_osim(osim_file, box=parse_box(box), degree=degree, name=name, log=click.echo)
-    for g in d["provenance"]["glitches"]:
-        at = "".join(f", {k} = {v:.4g}" for k, v in g["at"].items())
-        click.echo(f"nmsim: warning: {g['muscle']}: OpenSim's path jumps by {g['mismatch'] * 1e3:.3g} mm "
-                   f"between {g['coordinate']} = {g['between'][0]:.4g} and {g['between'][1]:.4g} rad{at}; "
-                   f"both samples left out of the fit", err=True)
+    for line in glitch_summary(d["provenance"]["glitches"]):
+        click.echo(f"nmsim: warning: {line}", err=True)
     model = model_from_dict(d, origin=output)
     for w in model.warnings:
         click.echo(f"nmsim: warning: {w}", err=True)

@@ -29,8 +29,9 @@ What is imported, and how (OpenSim 4.x API):
    read from the muscle, defaults included, and written to the file.
 4. **Paths.** For each set of crossed coordinates (the joints between the bodies
    of a muscle's path points), OpenSim's ``Muscle.getLength`` and
-   ``Muscle.computeMomentArm`` are sampled on a grid over the box (default: the
-   coordinate ranges) with the other coordinates at their defaults. OpenSim's
+   ``Muscle.computeMomentArm`` are sampled on a grid over the box (default:
+   :func:`default_box`, the coordinate ranges widened by :data:`BOX_MARGIN`)
+   with the other coordinates at their defaults. OpenSim's
    wrapping paths jump: between grid neighbours the length change is compared
    with the trapezoid prediction of OpenSim's moment arms,
    ``dl = -(r_a + r_b)/2 dq``; a miss above ``glitch_tol`` (1 mm) drops both
@@ -63,8 +64,9 @@ from nmsim.errors import NmsimError
 from nmsim.models.model import GROUND
 from nmsim.muscle.families.thelen2003 import Thelen2003
 
-__all__ = ["DEGREE_SLACK", "GLITCH_TOL", "GRID_STEP", "MAX_DEGREE", "MOMENT_ARM_WEIGHT",
-           "OpenSimMissingError", "OsimImportError", "import_osim", "parse_box"]
+__all__ = ["BOX_MARGIN", "DEGREE_SLACK", "GLITCH_TOL", "GRID_STEP", "MAX_DEGREE", "MOMENT_ARM_WEIGHT",
+           "OpenSimMissingError", "OsimImportError", "default_box", "glitch_summary", "import_osim",
+           "parse_box"]
 
 #: m, a length change between grid neighbours that misses the trapezoid
 #: prediction of OpenSim's own moment arms by more is a wrapping glitch.
@@ -81,6 +83,12 @@ MAX_DEGREE = 8
 MOMENT_ARM_WEIGHT = 0.2
 #: The automatic degree is the smallest within this factor of the best held-out error.
 DEGREE_SLACK = 1.1
+#: rad, how far the default box reaches past each coordinate's range on both
+#: sides: measured motions stray a little past the nominal ranges (IK noise, the
+#: filter's overshoot; arm26's IK motion starts at r_elbow_flex = -0.00095 rad,
+#: below its range's 0), and a run that starts there must not be flagged
+#: path_extrapolated. One grid step (1.4 deg).
+BOX_MARGIN = GRID_STEP
 #: The one muscle class imported, and its family.
 THELEN_CLASS, THELEN_FAMILY = "Thelen2003Muscle", Thelen2003.name
 
@@ -181,6 +189,52 @@ def parse_box(items) -> dict[str, tuple[float, float]]:
             raise OsimImportError(f"--box {item!r}: need finite LO < HI (rad)")
         out[name.strip()] = (lo_f, hi_f)
     return out
+
+
+def default_box(joints) -> dict[str, tuple[float, float]]:
+    """The box the paths are fitted over where none is given (rad), per joint
+    (format-2 dicts, as the importer builds them): the usable part of the
+    coordinate's range, at most a turn (pi either side of ``q_rest``), widened
+    by :data:`BOX_MARGIN` on both sides, so that it holds the default pose and
+    a measured motion that strays a little past the range.
+
+    >>> default_box([{"name": "r_elbow_flex", "q_rest": 0.0, "range": [0.0, 2.26892803]}])
+    {'r_elbow_flex': (-0.025, 2.29392803)}
+    >>> default_box([{"name": "free", "q_rest": 0.5, "range": [-99999.0, 99999.0]}])["free"]
+    (-2.666592653589793, 3.666592653589793)
+    """
+    out = {}
+    for j in joints:
+        q0, (lo, hi) = float(j["q_rest"]), j["range"]
+        lo, hi = max(float(lo), q0 - math.pi), min(float(hi), q0 + math.pi)
+        out[j["name"]] = (min(lo, q0) - BOX_MARGIN, max(hi, q0) + BOX_MARGIN)
+    return out
+
+
+def glitch_summary(glitches) -> list[str]:
+    """One line per muscle about the path jumps the import found
+    (``provenance.glitches``): how many, and the worst one.
+
+    >>> glitch_summary([{"muscle": "BIClong", "coordinate": "r_shoulder_elev", "between": [0.525, 0.55],
+    ...                  "at": {"r_elbow_flex": 0.0}, "mismatch": 0.0021},
+    ...                 {"muscle": "BIClong", "coordinate": "r_shoulder_elev", "between": [0.525, 0.55],
+    ...                  "at": {"r_elbow_flex": 0.025}, "mismatch": 0.0034}])
+    ["BIClong: OpenSim's path jumps 2 times over the box, by up to 3.4 mm (between
+      r_shoulder_elev = 0.525 and 0.55 rad, r_elbow_flex = 0.025); the samples ..."]
+    """
+    by_muscle: dict[str, list] = {}
+    for g in glitches:
+        by_muscle.setdefault(g["muscle"], []).append(g)
+    lines = []
+    for muscle, gs in by_muscle.items():
+        w = max(gs, key=lambda g: g["mismatch"])
+        at = "".join(f", {k} = {v:.4g}" for k, v in w["at"].items())
+        times = "once" if len(gs) == 1 else f"{len(gs)} times"
+        lines.append(f"{muscle}: OpenSim's path jumps {times} over the box, by up to "
+                     f"{w['mismatch'] * 1e3:.3g} mm (between {w['coordinate']} = {w['between'][0]:.4g} "
+                     f"and {w['between'][1]:.4g} rad{at}); the samples on both sides of each jump are "
+                     f"left out of the fit ([[provenance.glitches]] lists them)")
+    return lines
 
 
 # --------------------------------------------------------------------------- topology, skeleton
@@ -482,7 +536,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
     """The format-2 dict of the OpenSim model file ``source`` (module docstring).
 
     ``box``: ``{coordinate: (lo, hi)}`` (rad) where the paths are sampled and
-    fitted (default: each coordinate's range); ``degree``: the total degree of
+    fitted (default, per coordinate not given: :func:`default_box`); ``degree``: the total degree of
     every path polynomial (default: chosen per muscle by held-out error, up to
     ``max_degree``); ``glitch_tol`` (m): the glitch threshold;
     ``moment_arm_weight`` (rad): the weight of moment-arm rows; ``name``: the
@@ -514,7 +568,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         segments, joints, where, coordinate_paths = _skeleton(osim, model)
         muscles = _muscles(osim, model, where, joints)
         jnames = [j["name"] for j in joints]
-        fit_box = {j["name"]: tuple(j["range"]) for j in joints}
+        fit_box = default_box(joints)
         for c, rng in (box or {}).items():
             if c not in fit_box:
                 raise OsimImportError(f"box: no coordinate named {c!r} (coordinates: "
