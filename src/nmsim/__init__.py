@@ -12,7 +12,7 @@ subpackages are imported on first use, so ``import nmsim`` (and the ``nmsim``
 command's checks of its options and output paths) stays cheap.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.3.0"
 
 import importlib as _importlib
 import importlib.util as _importlib_util
