@@ -66,3 +66,41 @@ def test_closed_stdout_exits_quietly(tmp_path, args):
         os.close(w)
     assert proc.returncode == 141, proc.stderr
     assert proc.stderr == ""
+
+
+# ------------------------------------------------------------------ motions
+def _ik_lines():
+    from nmsim.analysis.track import ARM26_IK
+
+    return Path(ARM26_IK).read_text().splitlines()
+
+
+def _write_csv(path, t, q):
+    rows = ["time,r_shoulder_elev,r_elbow_flex"] + [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t.tolist(), q[:, 0].tolist(), q[:, 1].tolist())]
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+# ------------------------------------------------------------------ item 14: NaN in a motion
+@pytest.mark.parametrize("command", [["track"], ["static-opt"], ["simulate", "--criterion", "activation-squared"]])
+@pytest.mark.parametrize("kind", ["mot", "csv"])
+def test_nan_in_a_motion_is_the_users_error(capsys, tmp_path, command, kind):
+    """One line naming the file, its line, the row and the column; exit 2."""
+    if kind == "mot":
+        lines = _ik_lines()
+        row = lines.index(next(ln for ln in lines if ln.strip().startswith("time"))) + 9   # data row 9
+        lines[row] = "\t".join(lines[row].split("\t")[:-1] + ["nan"])
+        motion = tmp_path / "bad.mot"
+        motion.write_text("\n".join(lines) + "\n")
+        line = row + 1
+    else:
+        t = np.linspace(0.0, 0.5, 51)
+        q = np.column_stack([0 * t, 0.5 + 0.2 * t])
+        q[8, 1] = np.nan
+        motion, line = _write_csv(tmp_path / "bad.csv", t, q), 10
+    opt = "--trajectory" if command[0] == "simulate" else "--motion"
+    rc, _, err = _cli(capsys, *command, "--model", "arm26", opt, motion, "--out", tmp_path / "x.nc")
+    msg = _one_error_line(err)
+    assert rc == 2
+    assert f"{motion}:{line}:" in msg and "'r_elbow_flex'" in msg and "row 9" in msg and "nan" in msg, msg
+    assert not (tmp_path / "x.nc").exists()

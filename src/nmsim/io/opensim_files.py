@@ -69,8 +69,9 @@ class StoTable:
     """An OpenSim file as written: ``name`` (first header line), ``metadata``
     (the header's ``key=value`` pairs, strings), ``in_degrees``, ``labels`` (the
     columns after ``time``), ``time`` (s, strictly increasing) and ``data``
-    (``(len(time), len(labels))``, the file's units); ``path`` and
-    ``label_line``/``first_data_line`` (1-based) for messages."""
+    (``(len(time), len(labels))``, the file's units); ``path``,
+    ``label_line``/``first_data_line`` and ``data_lines`` (each row's line;
+    all 1-based) for messages."""
 
     path: str
     name: str
@@ -81,6 +82,11 @@ class StoTable:
     data: np.ndarray
     label_line: int = 0
     first_data_line: int = 0
+    data_lines: tuple = ()
+
+    def line_of(self, row: int) -> int:
+        """The file's line (1-based) of data row ``row`` (0-based)."""
+        return self.data_lines[row] if row < len(self.data_lines) else self.first_data_line + row
 
     def column(self, label: str) -> np.ndarray:
         """The column ``label`` (a ``KeyError`` lists the labels)."""
@@ -221,7 +227,7 @@ def read_sto(path) -> StoTable:
         raise MotionFileError(shown, k + 1, "no data rows")
     _check_time(shown, numbers, rows[:, 0])
     return StoTable(shown, name, meta, bool(degrees), labels, rows[:, 0].copy(), rows[:, 1:].copy(),
-                    label_line=k + 1, first_data_line=numbers[0])
+                    label_line=k + 1, first_data_line=numbers[0], data_lines=tuple(numbers))
 
 
 def read_csv(path) -> StoTable:
@@ -260,7 +266,7 @@ def read_csv(path) -> StoTable:
     arr = np.array(data, dtype=float)
     _check_time(shown, numbers, arr[:, 0])
     return StoTable(shown, Path(shown).stem, {}, False, tuple(labels[1:]), arr[:, 0].copy(), arr[:, 1:].copy(),
-                    label_line=first + 1, first_data_line=numbers[0])
+                    label_line=first + 1, first_data_line=numbers[0], data_lines=tuple(numbers))
 
 
 def read_table(path) -> StoTable:
@@ -404,12 +410,25 @@ def read_motion(path, model, *, coordinates=None, unknown="error"):
     return ds
 
 
+def _check_finite(table, label, column):
+    """A coordinate column must hold a number in every row: a
+    :class:`~nmsim.errors.MotionFileError` naming the line, the row and the column."""
+    bad = np.flatnonzero(~np.isfinite(column))
+    if bad.size:
+        k = int(bad[0])
+        more = f" (and {bad.size - 1} more row{'s' if bad.size > 2 else ''})" if bad.size > 1 else ""
+        raise MotionFileError(table.path, table.line_of(k),
+                              f"column {label!r} is {column[k]} in data row {k + 1} (t = {table.time[k]:g} s)"
+                              f"{more}; a motion needs a finite value in every row")
+
+
 def motion_arrays(path, model, *, coordinates=None, unknown="error"):
     """:func:`read_motion` without the Dataset (what the analyses need, without
     xarray's cost): ``(table, model, arrays, unmatched, mapping)``, ``arrays``
     keyed ``"value"`` (rad), ``"speed"`` (rad/s), ``"activation"``,
     ``"fiber_length"`` (m), ``"muscle_value"``, each (time x joint or muscle),
-    NaN where the file has no column."""
+    NaN where the file has no column. A coordinate (angle or speed) that is
+    not finite in some row is a :class:`~nmsim.errors.MotionFileError`."""
     if unknown not in UNKNOWN_CHOICES:
         raise ValueError(f"unknown must be one of {UNKNOWN_CHOICES}, got {unknown!r}")
     m = _resolve_model(model)
@@ -432,6 +451,8 @@ def motion_arrays(path, model, *, coordinates=None, unknown="error"):
         seen[(kind, idx)] = lab
         arr = arrays.setdefault(kind, np.full((n, shapes[kind]), np.nan))
         col = table.column(lab)
+        if kind in ("value", "speed"):
+            _check_finite(table, lab, col)
         arr[:, idx] = col * scale if kind in ("value", "speed") else col
     return table, m, arrays, unmatched, mapping
 
