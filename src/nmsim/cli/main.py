@@ -240,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cli.main(args=argv, prog_name="nmsim", standalone_mode=True)
     except SystemExit as exc:
-        if type(sys.stdout).__name__ == "PacifyFlushWrapper":   # click's own EPIPE exit (--help | head)
+        if type(sys.stdout).__name__.lstrip("_") == "PacifyFlushWrapper":   # click's EPIPE exit (--help | head)
             return EXIT_BROKEN_PIPE
         return _leave(int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_BUG)
     except KeyboardInterrupt:
