@@ -104,3 +104,13 @@ def test_nan_in_a_motion_is_the_users_error(capsys, tmp_path, command, kind):
     assert rc == 2
     assert f"{motion}:{line}:" in msg and "'r_elbow_flex'" in msg and "row 9" in msg and "nan" in msg, msg
     assert not (tmp_path / "x.nc").exists()
+
+
+# ------------------------------------------------------------------ item 12: track's --substeps help
+def test_track_help_states_its_substeps_default(capsys):
+    from nmsim.analysis.track import TRACK_SUBSTEPS
+
+    rc, out, _ = _cli(capsys, "track", "--help")
+    assert rc == 0
+    text = " ".join(out.split())
+    assert f"Integration steps per control step (default {TRACK_SUBSTEPS}," in text, text

@@ -60,7 +60,7 @@ def _inner_modes():
               help="Initial state: moving with the motion (trajectory, default) or at rest.")
 @click.option("--control-rate", type=float, default=None, help="Controller rate, Hz (default 1000).")
 @click.option("--save-every", type=int, default=None, help="Keep every n-th control tick (default 1: all).")
-@click.option("--substeps", type=int, default=None, help="Integration steps per control step (default 5).")
+@click.option("--substeps", type=int, default=None, help="Integration steps per control step (default 2, i.e. h = 0.5 ms at 1 kHz).")
 @click.option("--strict", is_flag=True, help="Refuse a model with plausibility warnings (exit 2).")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
               metavar="FILE.nc", help="Result file (NetCDF), written atomically.")
