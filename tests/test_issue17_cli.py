@@ -114,3 +114,44 @@ def test_track_help_states_its_substeps_default(capsys):
     assert rc == 0
     text = " ".join(out.split())
     assert f"Integration steps per control step (default {TRACK_SUBSTEPS}," in text, text
+
+
+# ------------------------------------------------------------------ item 19 (and 18): one rule for time spans
+@pytest.mark.parametrize("command", ["track", "static-opt"])
+@pytest.mark.parametrize("span, words", [
+    (["--t-start", "-1"], "--t-start (-1 s) must lie within the motion, 0-1 s"),
+    (["--t-end", "5"], "--t-end (5 s) must lie within the motion, 0-1 s"),
+    (["--t-start", "0.8", "--t-end", "0.2"], "--t-start (0.8 s) must be before --t-end (0.2 s)"),
+    (["--t-start", "0.5", "--t-end", "0.5"], "--t-start (0.5 s) must be before --t-end (0.5 s)"),
+])
+def test_time_spans_follow_one_rule(capsys, tmp_path, command, span, words):
+    """track and static-opt refuse the same spans with the same message (static-opt
+    took --t-start -1 silently; track spelled --t-start-t_end)."""
+    from nmsim.analysis.track import ARM26_IK
+
+    rc, _, err = _cli(capsys, command, "--motion", ARM26_IK, *span, "--out", tmp_path / "x.nc")
+    assert rc == 2
+    assert _one_error_line(err) == f"nmsim: error: {words}"
+
+
+def test_a_span_with_no_control_step_names_both_options(capsys, tmp_path):
+    from nmsim.analysis.track import ARM26_IK
+
+    rc, _, err = _cli(capsys, "track", "--motion", ARM26_IK, "--t-start", "0.5", "--t-end", "0.5004",
+                      "--out", tmp_path / "x.nc")
+    assert rc == 2
+    assert _one_error_line(err) == ("nmsim: error: the span from --t-start to --t-end, 0.5-0.5004 s, holds no "
+                                    "whole control step of 1/--control-rate = 0.001 s")
+
+
+def test_simulate_warns_when_duration_outlasts_the_trajectory(capsys, tmp_path):
+    t = np.linspace(0.0, 0.03, 31)
+    motion = _write_csv(tmp_path / "short.csv", t, np.column_stack([0 * t, 0.5 + t]))
+    rc, _, err = _cli(capsys, "simulate", "--model", "arm26", "--criterion", "activation-squared",
+                      "--trajectory", motion, "--duration", "0.05", "--out", tmp_path / "x.nc")
+    assert rc == 0, err
+    assert (f"nmsim: warning: --duration (0.05 s) runs past the end of --trajectory {motion} (0.03 s): the "
+            f"desired motion holds its last sample for the last 0.02 s") in err
+    rc, _, err = _cli(capsys, "simulate", "--model", "arm26", "--criterion", "activation-squared",
+                      "--trajectory", motion, "--duration", "0.03", "--out", tmp_path / "y.nc")
+    assert rc == 0 and "runs past the end" not in err

@@ -103,7 +103,7 @@ def test_result_is_consistent(ds, arm26):
 def test_frames_are_the_files_own(arm26):
     whole = nmsim.static_optimization(arm26, MOTION)
     assert whole.sizes["time"] == 121 and whole.time.values[0] == 0.0 and whole.time.values[-1] == 1.0
-    one = nmsim.static_optimization(arm26, MOTION, t_start=0.5, t_end=0.5)
+    one = nmsim.static_optimization(arm26, MOTION, t_start=0.5, t_end=0.505)   # frames 1/120 s apart
     assert one.sizes["time"] == 1
 
 
@@ -281,7 +281,8 @@ def test_rigid_tendon_thelen_limits(arm26):
 @pytest.mark.parametrize("kwargs, exc, text", [
     (dict(criterion="nope"), ValueError, "unknown criterion"),
     (dict(t_start=0.8, t_end=0.2), ValueError, "t_start"),
-    (dict(t_start=5.0, t_end=6.0), ValueError, "no frame"),
+    (dict(t_start=5.0, t_end=6.0), ValueError, "t_start (5 s) must lie within the motion"),
+    (dict(t_start=0.501, t_end=0.502), ValueError, "holds no frame"),
     (dict(t_start="0.1"), TypeError, "t_start"),
     (dict(cutoff_hz=-1.0), ValueError, "cutoff_hz"),
     (dict(passive_force="yes"), TypeError, "passive_force"),

@@ -107,7 +107,8 @@ def test_span_and_time_offset(arm26):
 
 
 @pytest.mark.parametrize("kwargs, exc, words", [
-    ({"t_start": 0.8, "t_end": 0.5}, ValueError, "no whole control step"),
+    ({"t_start": 0.8, "t_end": 0.5}, ValueError, "t_start (0.8 s) must be before t_end (0.5 s)"),
+    ({"t_start": 0.5, "t_end": 0.5004}, ValueError, "0.5-0.5004 s, holds no whole control step"),
     ({"t_end": 3.0}, ValueError, "t_end (3 s) must lie within the motion"),
     ({"t_start": "0"}, TypeError, "t_start must be a finite number"),
     ({"duration": 1.0}, TypeError, "sets duration from the motion"),

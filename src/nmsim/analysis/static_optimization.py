@@ -56,7 +56,7 @@ import numpy as np
 from numba import njit
 from numba.typed import List
 
-from nmsim.analysis.motion import load_motion, time_arg
+from nmsim.analysis.motion import check_span, load_motion, span_message, time_arg
 
 from nmsim.control.force_sharing import criteria as cr
 from nmsim.control.force_sharing.qp import QP_BAD_INPUT, QP_INFEASIBLE_FALLBACK, qp_solve, qp_work_size
@@ -191,19 +191,13 @@ def so_frame(pk, crit, crit_params, passive, q, qd, qdd, wk):
         if not passive:
             fpas = 0.0
         amin = fam.a_min(code, p)
-        if L < st.LBAR_VALID_MIN or L > st.LBAR_VALID_MAX:
+        L_lo, L_hi, _ = fam.valid_ranges(code, p)
+        if L < L_lo or L > L_hi:
             flags |= st.FLAG_FIBER_RANGE
         if wk.lmt[i] < p[fam.LS]:
             flags |= st.FLAG_TENDON_SLACK
-        row = wk.state[i]
-        row[cr.FO] = p[fam.FO]
-        row[cr.FBAR_MIN] = fpas + amin * act
-        row[cr.FBAR_MAX] = fpas + act
-        row[cr.FBAR_PASSIVE] = fpas
-        row[cr.FBAR_ACTIVE] = act
-        row[cr.ACTIVATION] = wk.a_prev[i]
-        row[cr.LBAR] = L
-        row[cr.VBAR] = v
+        if cr.fill_state_row(wk.state[i], p[fam.FO], fpas + amin * act, fpas + act, fpas, act, wk.a_prev[i], L, v):
+            flags |= st.FLAG_ENVELOPE_CLAMPED
         for j in range(nj):
             wk.A[j, i] = wk.R[j, i] * p[fam.FO]
     crit(crit_params, wk.state, wk.w, wk.c, wk.lb, wk.ub)
@@ -280,14 +274,10 @@ def _criterion_list(criterion):
 
 
 def _frames(times, t_start, t_end):
-    lo = times[0] if t_start is None else t_start
-    hi = times[-1] if t_end is None else t_end
-    if not lo <= hi:
-        raise OptionValueError(f"t_start ({lo:g} s) must not be after t_end ({hi:g} s)")
+    lo, hi = check_span(times, t_start, t_end)
     keep = (times >= lo - TIME_TOL) & (times <= hi + TIME_TOL)
     if not keep.any():
-        raise OptionValueError(f"no frame of the motion lies in [t_start, t_end] = [{lo:g}, {hi:g}] s "
-                               f"(the motion runs from {times[0]:g} to {times[-1]:g} s)")
+        raise OptionValueError(span_message(lo, hi, "holds no frame of the motion"))
     return times[keep]
 
 
@@ -309,7 +299,9 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
     alpha : the shift of criterion (21).
     cutoff_hz : low-pass cut-off of the coordinates (Hz), as OpenSim's
         ``lowpass_cutoff_frequency_for_coordinates``; 0 or None: unfiltered.
-    t_start, t_end : the frames kept (s, inclusive; default the whole motion).
+    t_start, t_end : the frames kept (s, inclusive; default the whole motion),
+        within the motion and ``t_start < t_end``
+        (:func:`nmsim.analysis.motion.check_span`, as for :func:`nmsim.track`).
         The frames are the motion file's own samples.
     passive_force : add the passive fiber force to the muscle force (OpenSim's
         SO leaves it out; default False, as OpenSim).

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nmsim.analysis.motion import load_motion, time_arg
+from nmsim.analysis.motion import check_span, load_motion, span_message, time_arg
 from nmsim.control.trajectory import CUTOFF_DEFAULT_HZ, SampledTrajectory
 from nmsim.errors import OptionTypeError, OptionValueError
 from nmsim.models.builtin import motion_path
@@ -96,16 +96,11 @@ class ShiftedTrajectory(SampledTrajectory):
 def _span(times, t_start, t_end, control_rate):
     """``(t_start, t_end, n_steps)``: the span tracked (the motion's time, s) and
     the whole control steps in it."""
-    t0, t1 = float(times[0]), float(times[-1])
-    lo = t0 if t_start is None else t_start
-    hi = t1 if t_end is None else t_end
-    for name, v in (("t_start", lo), ("t_end", hi)):
-        if not t0 - 1e-9 <= v <= t1 + 1e-9:
-            raise OptionValueError(f"{name} ({v:g} s) must lie within the motion, {t0:g}-{t1:g} s")
+    lo, hi = check_span(times, t_start, t_end)
     n = math.floor((hi - lo) * control_rate + STEP_TOL)
     if n < 1:
-        raise OptionValueError(f"the span t_start-t_end = {lo:g}-{hi:g} s holds no whole control step "
-                               f"of 1/control_rate = {1 / control_rate:g} s")
+        raise OptionValueError(span_message(lo, hi, f"holds no whole control step of 1/control_rate = "
+                                                    f"{1 / control_rate:g} s"))
     return lo, hi, n
 
 
@@ -124,7 +119,9 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
     criterion : any criterion of nmsim (default ``"activation-squared"``,
         OpenSim's ``sum a^2``).
     cutoff_hz : low-pass cut-off of the coordinates, Hz (OpenSim's 6 Hz); 0 or None: unfiltered.
-    t_start, t_end : the span tracked, s in the motion's time (default: all of it);
+    t_start, t_end : the span tracked, s in the motion's time (default: all of it),
+        within the motion and ``t_start < t_end``
+        (:func:`nmsim.analysis.motion.check_span`, as for :func:`nmsim.static_optimization`);
         the run is the whole control steps within it.
     kp, kd : outer-loop gains, 1/s^2 and 1/s (one number or one per joint);
         kf : inner force-loop gain, 1/s. Defaults: :data:`TRACK_GAINS`.

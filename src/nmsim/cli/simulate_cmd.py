@@ -191,6 +191,12 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
         settings = make_settings(m.n_joints, criterion=criterion, alpha=alpha, duration=duration,
                                  **motion, **options)
     check_output_size(settings.n_steps, m.n_joints, m.n_muscles, save_every=settings.save_every)  # (3)
+    if trajectory_file is not None:
+        from nmsim.analysis.motion import past_end_warning
+
+        late = past_end_warning(motion["trajectory"], duration, names=("--duration", f"--trajectory {trajectory_file}"))
+        if late:
+            warning_line(late)
 
     from nmsim.simulation import api
 
