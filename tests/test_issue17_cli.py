@@ -155,3 +155,64 @@ def test_simulate_warns_when_duration_outlasts_the_trajectory(capsys, tmp_path):
     rc, _, err = _cli(capsys, "simulate", "--model", "arm26", "--criterion", "activation-squared",
                       "--trajectory", motion, "--duration", "0.03", "--out", tmp_path / "y.nc")
     assert rc == 0 and "runs past the end" not in err
+
+
+# ------------------------------------------------------------------ item 13: a motion in degrees
+def _radians_header(tmp_path):
+    """OpenSim's arm26 IK motion (degrees) with its header saying radians."""
+    lines = [("inDegrees=no" if ln.strip() == "inDegrees=yes" else ln) for ln in _ik_lines()]
+    path = tmp_path / "deg_as_rad.mot"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("command", [["track"], ["static-opt"], ["simulate", "--criterion", "activation-squared"]])
+def test_a_motion_in_degrees_is_refused(capsys, tmp_path, command):
+    motion = _radians_header(tmp_path)
+    opt = "--trajectory" if command[0] == "simulate" else "--motion"
+    rc, _, err = _cli(capsys, *command, "--model", "arm26", opt, motion, "--out", tmp_path / "x.nc")
+    assert rc == 2
+    msg = _one_error_line(err)
+    assert f"{motion}: joint 'r_elbow_flex' reaches 90.17 rad" in msg and "in degrees?" in msg, msg
+    assert "--allow-out-of-range" in msg and not (tmp_path / "x.nc").exists()
+
+
+def test_a_motion_in_degrees_is_refused_in_python(tmp_path):
+    from nmsim.analysis.motion import check_motion_range
+    from nmsim.control.trajectory import MeasuredTrajectory
+
+    motion = _radians_header(tmp_path)
+    for run in (nmsim.track, nmsim.static_optimization):
+        with pytest.raises(ValueError, match=r"in degrees\?.*allow_out_of_range=True"):
+            run("arm26", motion)
+    # radians, a little past the nominal range (the IK motion's elbow starts at -0.05 rad): fine
+    from nmsim.analysis.track import ARM26_IK
+
+    check_motion_range(MeasuredTrajectory.from_file(ARM26_IK, "arm26"), nmsim.load_model("arm26"))
+
+
+def test_a_run_that_mostly_falls_back_is_not_completed(capsys, tmp_path):
+    """Allowed, the degrees-as-radians run falls back on ~98 % of its ticks: run status
+    "unreliable: ...", in the file too, and exit 1 (it was "completed", exit 0)."""
+    motion = _radians_header(tmp_path)
+    out = tmp_path / "r.nc"
+    rc, stdout, err = _cli(capsys, "track", "--model", "arm26", "--motion", motion, "--allow-out-of-range",
+                           "--t-end", "0.2", "--out", out)
+    assert rc == 1, err
+    assert "run status: unreliable: the QP fell back on" in stdout
+    assert err.splitlines()[-1] == f"nmsim: run unreliable: the QP fell back on 97.5 % of the ticks (> 50 %); {out} holds the whole run"
+    assert nmsim.read_netcdf(out).attrs["run_status"].startswith("unreliable")
+
+
+def test_mark_unreliable_threshold():
+    import xarray as xr
+
+    from nmsim.analysis.motion import mark_unreliable
+
+    def status(frac, run_status="completed"):
+        ds = xr.Dataset(attrs={"run_status": run_status, "qp_fallback_fraction": frac})
+        return mark_unreliable(ds).attrs["run_status"]
+
+    assert status(0.5) == "completed" and status(0.0) == "completed"
+    assert status(0.51) == "unreliable: the QP fell back on 51.0 % of the ticks (> 50 %)"
+    assert status(0.9, "stopped at t = 0.1 s: x") == "stopped at t = 0.1 s: x"

@@ -862,18 +862,21 @@ def test_cli_model_warnings_are_printed_stored_and_strict(capsys, tmp_path, monk
 
 
 def test_cli_fallback_warning_and_result_record_it(capsys, tmp_path, monkeypatch):
-    """F1's run (fo = 1 N): 57 of 101 ticks fall back, > 5 %: a warning line, and the file says so."""
+    """F1's run (fo = 1 N): 57 of 101 ticks fall back, > 5 %: a warning line, and the file says so;
+    more than half: run status "unreliable", exit 1 (issue 17 #13)."""
     import nmsim.models
 
     monkeypatch.setattr(nmsim.models, "load_model", lambda source: MODEL.replace(fo=1.0))
     out = tmp_path / "weak.nc"
     rc, stdout, err = _cli(capsys, "simulate", "--criterion", "27", "--duration", "0.1", "--out", out)
-    assert rc == 0, err
+    assert rc == 1, err
     line = ("nmsim: warning: the force-sharing QP fell back on 57 of 101 ticks (56.4 % > 5 %): the muscles "
             "cannot produce the desired torque there (qp_status = 1)")
     lines = err.strip().splitlines()
-    assert lines[-1] == line and all(ln.startswith("nmsim: warning: ") for ln in lines)  # model warnings first, if any
+    assert lines[-2] == line and all(ln.startswith("nmsim: warning: ") for ln in lines[:-1])  # model warnings first
+    assert lines[-1] == f"nmsim: run unreliable: the QP fell back on 56.4 % of the ticks (> 50 %); {out} holds the whole run"
     ds = read_netcdf(out)
+    assert ds.attrs["run_status"] == "unreliable: the QP fell back on 56.4 % of the ticks (> 50 %)"
     assert json.loads(ds.attrs["run_warnings"]) == [line[len("nmsim: warning: "):]]
     assert ds.attrs["qp_fallback_fraction"] == pytest.approx(57 / 101)
 

@@ -282,7 +282,7 @@ def _frames(times, t_start, t_end):
 
 
 def static_optimization(model, motion, *, criterion="activation-squared", alpha=None, cutoff_hz=6.0,
-                        t_start=None, t_end=None, passive_force=False):
+                        t_start=None, t_end=None, passive_force=False, allow_out_of_range=False):
     """Static optimization of ``motion`` on ``model``: per frame, the
     activations and forces that produce the inverse-dynamics torques and
     minimize the criterion (see the module docstring for the method).
@@ -305,6 +305,9 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
         The frames are the motion file's own samples.
     passive_force : add the passive fiber force to the muscle force (OpenSim's
         SO leaves it out; default False, as OpenSim).
+    allow_out_of_range : use a motion far outside the model's joint ranges
+        (refused by default: most likely degrees read as radians,
+        :func:`nmsim.analysis.motion.check_motion_range`).
 
     Returns an :class:`xarray.Dataset` with dims ``time``, ``joint``,
     ``muscle`` and the variables of :data:`SO_VARIABLES`; attrs record the
@@ -332,7 +335,7 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
     if not isinstance(passive_force, bool):
         raise OptionTypeError(f"passive_force must be True or False, "
                               f"got {type(passive_force).__name__} {passive_force!r}")
-    tr, motion_file = load_motion(motion, m, cutoff_hz, keep_measured=True)
+    tr, motion_file = load_motion(motion, m, cutoff_hz, keep_measured=True, allow_out_of_range=allow_out_of_range)
     times = _frames(np.asarray(tr.time, dtype=float), t_start, t_end)
     q, qd, qdd = (np.ascontiguousarray(v, dtype=float) for v in tr.evaluate(times))
     pk = pack_model(m)

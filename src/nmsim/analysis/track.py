@@ -21,7 +21,10 @@ The result is :func:`nmsim.simulate`'s Dataset, force envelope included
 (``force_min``/``force_max``), plus attrs ``analysis = "track"``,
 ``motion_file``, ``cutoff_hz``, ``time_offset_s``, ``t_start``/``t_end`` (s,
 the motion's time) and the tracking error against the filtered motion per
-joint (``tracking_error_max_rad``, ``tracking_error_rms_rad``, JSON).
+joint (``tracking_error_max_rad``, ``tracking_error_rms_rad``, JSON). A run
+whose QP fell back on more than half of its ticks tracked the closest torque,
+not the criterion's forces: its ``run_status`` is ``"unreliable: ..."``
+(:func:`nmsim.analysis.motion.mark_unreliable`), not ``"completed"``.
 
 >>> import nmsim
 >>> from nmsim.analysis.track import ARM26_IK
@@ -41,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nmsim.analysis.motion import check_span, load_motion, span_message, time_arg
+from nmsim.analysis.motion import check_span, load_motion, mark_unreliable, span_message, time_arg
 from nmsim.control.trajectory import CUTOFF_DEFAULT_HZ, SampledTrajectory
 from nmsim.errors import OptionTypeError, OptionValueError
 from nmsim.models.builtin import motion_path
@@ -105,7 +108,8 @@ def _span(times, t_start, t_end, control_rate):
 
 
 def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEFAULT_HZ, t_start=None,
-          t_end=None, kp=TRACK_GAINS["kp"], kd=TRACK_GAINS["kd"], kf=TRACK_GAINS["kf"], **simulate_options):
+          t_end=None, kp=TRACK_GAINS["kp"], kd=TRACK_GAINS["kd"], kf=TRACK_GAINS["kf"], allow_out_of_range=False,
+          **simulate_options):
     """Track the measured ``motion`` on ``model`` with the closed loop (see the
     module docstring) and return :func:`nmsim.simulate`'s Dataset.
 
@@ -125,6 +129,9 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
         the run is the whole control steps within it.
     kp, kd : outer-loop gains, 1/s^2 and 1/s (one number or one per joint);
         kf : inner force-loop gain, 1/s. Defaults: :data:`TRACK_GAINS`.
+    allow_out_of_range : track a motion far outside the model's joint ranges
+        (refused by default: most likely degrees read as radians,
+        :func:`nmsim.analysis.motion.check_motion_range`).
     simulate_options : passed to :func:`nmsim.simulate`: ``alpha``,
         ``inner_loop`` (default ``"inverse-activation"``), ``start`` (default
         ``"trajectory"``), ``control_rate``, ``substeps`` (default 2: h = 0.5 ms,
@@ -153,7 +160,7 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
     rate = options.get("control_rate", CONTROL_RATE_DEFAULT)
     if isinstance(rate, bool) or not isinstance(rate, numbers.Real) or not (math.isfinite(rate) and rate > 0):
         raise OptionValueError(f"control_rate must be a finite number > 0 (Hz), got {rate!r}")
-    tr, motion_file = load_motion(motion, m, cutoff_hz)
+    tr, motion_file = load_motion(motion, m, cutoff_hz, allow_out_of_range=allow_out_of_range)
     lo, hi, n_steps = _span(np.asarray(tr.time, dtype=float), t_start, t_end, float(rate))
     desired = ShiftedTrajectory(tr, lo) if lo != 0.0 else tr
     ds = api.simulate(m, criterion=criterion, trajectory=desired, duration=n_steps / float(rate),
@@ -170,7 +177,7 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
         "tracking_error_max_rad": json.dumps(dict(zip(joints, np.abs(err).max(axis=0).tolist()))),
         "tracking_error_rms_rad": json.dumps(dict(zip(joints, np.sqrt(np.mean(err ** 2, axis=0)).tolist()))),
     })
-    return ds
+    return mark_unreliable(ds)
 
 
 def sto_paths(prefix) -> dict:

@@ -146,20 +146,23 @@ def load_checked_model(source, *, strict: bool):
               help="Plant integrator: split (compiled, default) or radau (slow oracle).")
 @click.option("--start", type=click.Choice(["rest", "trajectory"]), default=None,
               help="Initial state: at rest at q_des(0) (default), or moving with qdot_des(0) (measured motion).")
+@click.option("--allow-out-of-range", is_flag=True,
+              help="Use a --trajectory far outside the model's joint ranges (refused by default: degrees?).")
 @click.option("--strict", is_flag=True, help="Refuse a model with plausibility warnings (exit 2).")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
               metavar="FILE.nc", help="Result file (NetCDF), written atomically.")
 @click.option("--force", is_flag=True, help="Overwrite FILE.nc if it exists (a regular file only).")
 @click.pass_context
 def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, duration, kp, kd, kf, inner_loop, control_rate,
-                 save_every, substeps, integrator, start, strict, out, force):
+                 save_every, substeps, integrator, start, allow_out_of_range, strict, out, force):
     """Run one closed loop of Rengifo et al. (2010) and write it to FILE.nc.
 
     Prints the run's line of the ``nmsim reproduce`` table (peak elbow error,
     the worst muscle's windows out of its envelope, time with saturated
     activation, QP fallbacks) and warns when more than 5 % of the ticks fell
     back. Exit 0 when the run completed, 1 when it stopped early (the file
-    still holds the data up to the stop), 2 for a user error.
+    still holds the data up to the stop) or fell back on more than half of
+    its ticks (run status "unreliable"), 2 for a user error.
     """
     from nmsim.io.safety import check_output_target
 
@@ -184,6 +187,9 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
         default = getattr(trajectory_module, "default_trajectory", None)
         if trajectory_file is not None:
             motion = {"trajectory": _measured(trajectory_module, trajectory_file, m, cutoff, tm)}
+            from nmsim.analysis.motion import check_motion_range
+
+            check_motion_range(motion["trajectory"], m, str(trajectory_file), allow_out_of_range=allow_out_of_range)
         elif cutoff is not None:
             raise ValueError("--cutoff filters --trajectory FILE; give --trajectory too")
         elif default is not None:   # the motion simulate() will use (validates tm)
@@ -198,11 +204,13 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
         if late:
             warning_line(late)
 
+    from nmsim.analysis.motion import mark_unreliable
     from nmsim.simulation import api
 
     try:
         ds = api.simulate(m, criterion=criterion, alpha=alpha, duration=duration, **options,  # (4)
                           **(motion if trajectory_file is not None else {"tm": tm}))
+        mark_unreliable(ds)
         write_netcdf(ds, out, force=force)                                        # (5)
     except KeyboardInterrupt:
         click.echo(f"nmsim: interrupted; nothing written to {out}", err=True)
@@ -219,10 +227,20 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
     click.echo(f"wrote {out}")
     for w in s["run_warnings"]:
         warning_line(w)
-    if status != "completed":
-        click.echo(f"nmsim: run stopped early ({status}); {out} holds the data up to "
-                   f"t = {s['duration_s']:g} s", err=True)
-        ctx.exit(EXIT_STOPPED)
+    exit_unless_completed(ctx, status, out, s["duration_s"])
+
+
+def exit_unless_completed(ctx, status: str, out, duration_s: float) -> None:
+    """After a closed-loop run that did not complete (stopped early, or
+    ``"unreliable"``: its QP fell back on most ticks), its last line, then exit
+    :data:`EXIT_STOPPED`; nothing after a completed run."""
+    if status == "completed":
+        return
+    if status.startswith("unreliable"):
+        click.echo(f"nmsim: run {status}; {out} holds the whole run", err=True)
+    else:
+        click.echo(f"nmsim: run stopped early ({status}); {out} holds the data up to t = {duration_s:g} s", err=True)
+    ctx.exit(EXIT_STOPPED)
 
 
 def _measured(trajectory_module, path, model, cutoff, tm):

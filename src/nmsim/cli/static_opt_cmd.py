@@ -53,6 +53,8 @@ def _cutoff(text):
 @click.option("--t-end", type=float, default=None, help="Last frame kept, s (default: the motion's last).")
 @click.option("--passive-force", is_flag=True,
               help="Add the passive fiber force to the muscle forces (OpenSim's SO leaves it out).")
+@click.option("--allow-out-of-range", is_flag=True,
+              help="Use a motion far outside the model's joint ranges (refused by default: degrees?).")
 @click.option("--strict", is_flag=True, help="Refuse a model with plausibility warnings (exit 2).")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
               metavar="FILE.nc", help="Result file (NetCDF), written atomically.")
@@ -60,8 +62,8 @@ def _cutoff(text):
               help="Also write PREFIX_activation.sto and PREFIX_force.sto (OpenSim storage files).")
 @click.option("--force", is_flag=True, help="Overwrite existing output files (regular files only).")
 @click.pass_context
-def static_opt_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, passive_force, strict, out,
-                   sto, force):
+def static_opt_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, passive_force, allow_out_of_range,
+                   strict, out, sto, force):
     """Static optimization of FILE (OpenSim's StaticOptimization with
     use_muscle_physiology): per frame, inverse dynamics, rigid-tendon force
     limits and the criterion's QP. Writes FILE.nc (and the .sto files with
@@ -90,7 +92,8 @@ def static_opt_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end,
     try:
         with option_errors(options=_OPTION_NAMES):   # its checks raise Option*Error; anything else is a bug
             ds = so.static_optimization(m, motion, criterion=criterion, alpha=alpha, cutoff_hz=hz,   # (3)
-                                        t_start=t_start, t_end=t_end, passive_force=passive_force)
+                                        t_start=t_start, t_end=t_end, passive_force=passive_force,
+                                        allow_out_of_range=allow_out_of_range)
         write_netcdf(ds, out, force=force)                                   # (4)
         if sto is not None:
             so.write_sto(ds, sto, force=force)

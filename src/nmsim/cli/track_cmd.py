@@ -11,7 +11,8 @@ the tracking error per joint against the filtered motion.
 
 Bad options print one line ``nmsim: error: ...`` and exit 2. Exit 0 when the
 run completed, 1 when it stopped early (the files still hold the data up to
-the stop).
+the stop) or when its QP fell back on more than half of the ticks (run status
+``"unreliable: ..."``).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from pathlib import Path
 import click
 
 from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, option_errors, user_input, warning_line
-from nmsim.cli.simulate_cmd import _LazyChoice
+from nmsim.cli.simulate_cmd import _LazyChoice, exit_unless_completed
 from nmsim.cli.static_opt_cmd import _cutoff
 
 #: Exit status of a run that stopped early (the result files are still written).
@@ -61,6 +62,8 @@ def _inner_modes():
 @click.option("--control-rate", type=float, default=None, help="Controller rate, Hz (default 1000).")
 @click.option("--save-every", type=int, default=None, help="Keep every n-th control tick (default 1: all).")
 @click.option("--substeps", type=int, default=None, help="Integration steps per control step (default 2, i.e. h = 0.5 ms at 1 kHz).")
+@click.option("--allow-out-of-range", is_flag=True,
+              help="Track a motion far outside the model's joint ranges (refused by default: degrees?).")
 @click.option("--strict", is_flag=True, help="Refuse a model with plausibility warnings (exit 2).")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
               metavar="FILE.nc", help="Result file (NetCDF), written atomically.")
@@ -69,12 +72,13 @@ def _inner_modes():
 @click.option("--force", is_flag=True, help="Overwrite existing output files (regular files only).")
 @click.pass_context
 def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, kd, kf, inner_loop, start,
-              control_rate, save_every, substeps, strict, out, sto, force):
+              control_rate, save_every, substeps, allow_out_of_range, strict, out, sto, force):
     """Track the measured motion FILE with the closed loop (computed torque,
     the criterion's QP, the inner force loop) over the motion's time span and
     write FILE.nc (and the .sto files with --sto, timed in the motion's time).
     Prints the run's summary line and the tracking error per joint. Exit 0 when
-    the run completed, 1 when it stopped early, 2 for a user error."""
+    the run completed, 1 when it stopped early or fell back on more than half
+    of its ticks (run status "unreliable"), 2 for a user error."""
     from nmsim.io.safety import check_output_target
 
     check_output_target(out, force=force)                                    # (1) before any work
@@ -104,7 +108,7 @@ def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, 
     try:   # (3) nmsim.simulate refuses a run too large for memory before it allocates
         with option_errors(options=_OPTION_NAMES):   # its checks raise Option*Error; anything else is a bug
             ds = tk.track(m, motion, criterion=criterion, cutoff_hz=hz, t_start=t_start, t_end=t_end,   # (4)
-                          **options)
+                          allow_out_of_range=allow_out_of_range, **options)
         write_netcdf(ds, out, force=force)                                   # (5)
         if sto is not None:
             tk.write_sto(ds, sto, force=force)
@@ -130,7 +134,4 @@ def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, 
     click.echo(f"wrote {out}" + "".join(f", {p}" for p in sto_files.values()))
     for w in s["run_warnings"]:
         warning_line(w)
-    if status != "completed":
-        click.echo(f"nmsim: run stopped early ({status}); {out} holds the data up to "
-                   f"t = {s['duration_s']:g} s", err=True)
-        ctx.exit(EXIT_STOPPED)
+    exit_unless_completed(ctx, status, out, s["duration_s"])
