@@ -120,7 +120,7 @@ def _python_loop(model, settings, qp):
     from nmsim.simulation.kernel import measure
     from nmsim.simulation import status as st
 
-    q, a, L, _ = initial_state(model, settings)
+    q, a, L, _, _ = initial_state(model, settings)
     qd = np.zeros_like(q)
     pk, ps = dt.pack_model(model), dt.pack_settings(settings)
     wk = dt.make_work(pk)
@@ -188,21 +188,23 @@ def _time_kernel(model, criterion, repeats):
     from nmsim.simulation import runner
     from nmsim.simulation.data import allocate_outputs, pack_model, pack_settings
     from nmsim.simulation.initial import initial_state
+    from nmsim.codes import N_TALLY
     from nmsim.simulation.kernel import closed_loop_kernel
 
     s = _settings(criterion, PAPER_DURATION)
     t0 = time.perf_counter()
-    q, a, lbar, _ = initial_state(model, s)
+    q, a, lbar, _, _ = initial_state(model, s)
     t_init = time.perf_counter() - t0
     pk, ps = pack_model(model), pack_settings(s)
     _, qdes, qddes, qdddes = runner.trajectory_samples(s)
     out = allocate_outputs(1, runner.n_saved_max(s), model.n_joints, model.n_muscles)
     crits = runner.criterion_list([s.criterion])
-    closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q, a, lbar, out)
+    tally = np.zeros(N_TALLY, dtype=np.int64)
+    closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q, a, lbar, out, tally)
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q, a, lbar, out)
+        closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q, a, lbar, out, tally)
         walls.append(time.perf_counter() - t0)
     return statistics.median(walls), min(walls), t_init
 
@@ -493,9 +495,9 @@ def table(R, quick=False) -> str:
         rows.append(_row(f"(e{c}) QP alone, exact solver in a compiled loop, {e['n']} instances of a criterion "
                          f"({c}) run ({e['compiled_iters']:.2f} Newton it./solve)", "",
                          f"{_fmt_t(e['compiled_s'])}/solve", f"{ratio:.1f}x faster than daqp", target, met))
-        rows.append(_row(f"(e{c}) daqp from Python (prebuilt arrays; max |dx| {e.get('daqp_maxdiff', float('nan')):.1e})",
+        rows.append(_row(f"(e{c}) daqp from Python (prebuilt arrays; max abs(dx) {e.get('daqp_maxdiff', float('nan')):.1e})",
                          "", f"{_fmt_t(e['daqp_s'])}/solve", "1x", "", None))
-        rows.append(_row(f"(e{c}) quadprog from Python (prebuilt arrays; max |dx| "
+        rows.append(_row(f"(e{c}) quadprog from Python (prebuilt arrays; max abs(dx) "
                          f"{e.get('quadprog_maxdiff', float('nan')):.1e})", "", f"{_fmt_t(e['quadprog_s'])}/solve",
                          f"{e['quadprog_s'] / e['compiled_s']:.1f}x slower than compiled", "", None))
         rows.append(_row(f"(e{c}) exact solver through its Python wrapper `solve_qp`", "",

@@ -3,7 +3,8 @@ its result is from a fully converged root, under the stop rules and warm starts
 of :mod:`nmsim.simulation.integrators.fiber` (docs/performance.md).
 
 1. A child process runs the (21) and (27) paper runs (5 s, 5 substeps per
-   control step: 150,000 solves each) with numba's JIT disabled and records the
+   control step: 150,000 solves each) and an open-loop arm26 run of the
+   thelen2003 family (:data:`CASES`) with numba's JIT disabled and records the
    inputs ``(L0, a, lmt, h, p, v_guess)`` and result of every fiber solve.
 2. The parent replays each solve with the solver's own iteration
    (``fiber_newton``, which counts the evaluations of the fiber velocity), for three
@@ -14,7 +15,7 @@ of :mod:`nmsim.simulation.integrators.fiber` (docs/performance.md).
    the steps above 1e-9, measures the ratio ``error / (|dv/dL| s^2)`` that
    FIBER_CURVATURE_S bounds.
 
-Run:  python benchmarks/fiber_stats.py          (about 30 s)
+Run:  python benchmarks/fiber_stats.py          (about 2 min)
 """
 
 from __future__ import annotations
@@ -28,9 +29,19 @@ import tempfile
 
 import numpy as np
 
-CRITERIA = (21, 27)
+#: The runs replayed: the (21) and (27) paper runs (rengifo2010 family, 5 substeps of
+#: 0.2 ms), and an open-loop arm26 run (thelen2003 family, steps of 0.1 ms) under
+#: excitations that sweep [0.05, 0.95] at 2 Hz, out of phase between muscles.
+CASES = {"(21)": "rengifo2010", "(27)": "rengifo2010", "arm26 forward": "arm26"}
+_RUN = {
+    "(21)": 'nmsim.simulate("rengifo2010", criterion=21, duration=5.0)',
+    "(27)": 'nmsim.simulate("rengifo2010", criterion=27, duration=5.0)',
+    "arm26 forward": ('nmsim.forward("arm26", duration=0.5, q0=[0.0, 1.0], excitation=lambda t: '
+                      '0.5 + 0.45 * np.sin(2 * np.pi * 2.0 * t + np.arange(6)))'),
+}
 _CHILD = r"""
 import pickle, sys
+import numpy as np
 import nmsim
 from nmsim.simulation.integrators import fiber, split
 rec = []
@@ -40,15 +51,15 @@ def recording(family, L0, a, lmt, h, p, v_guess):
     rec.append((family, L0, a, lmt, h, v_guess, out[0], tuple(p)))   # [5] unused: the guess given
     return out
 split.fiber_backward_euler = recording
-nmsim.simulate("rengifo2010", criterion=int(sys.argv[1]), duration=5.0)
+eval(sys.argv[1])
 with open(sys.argv[2], "wb") as fh:
     pickle.dump(rec, fh)
 """
 
 
-def record(criterion: int, path: str) -> None:
+def record(case: str, path: str) -> None:
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
-    subprocess.run([sys.executable, "-c", _CHILD, str(criterion), path], check=True, env=env)
+    subprocess.run([sys.executable, "-c", _CHILD, _RUN[case], path], check=True, env=env)
 
 
 def _solver():
@@ -80,14 +91,14 @@ def main() -> int:
     import nmsim
 
     replay = _solver()
-    nm = nmsim.load_model("rengifo2010").n_muscles
-    print("| criterion | warm start | stop rule | evaluations of (10) per solve | 1 / 2 / 3+ evaluations | "
+    print("| run | warm start | stop rule | evaluations of (10) per solve | 1 / 2 / 3+ evaluations | "
           "median first step (relative) | max relative difference vs converged |")
     print("|---|---|---|---|---|---|---|")
     ratios = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for crit in CRITERIA:
-            path = os.path.join(tmp, f"rec{crit}.pkl")
+        for crit, model in CASES.items():
+            nm = nmsim.load_model(model).n_muscles
+            path = os.path.join(tmp, "rec.pkl")
             record(crit, path)
             with open(path, "rb") as fh:
                 rec = pickle.load(fh)
@@ -108,7 +119,7 @@ def main() -> int:
                 hist = np.bincount(np.minimum(ns, 3), minlength=4)[1:]
                 diff = float(np.max(np.abs(out - ref) / np.abs(ref)))
                 rel = first[first > 0] / np.abs(ref[first > 0])
-                print(f"| ({crit}) | {label} | {rule} | {ns.mean():.3f} | {' / '.join(str(int(x)) for x in hist)} | "
+                print(f"| {crit} | {label} | {rule} | {ns.mean():.3f} | {' / '.join(str(int(x)) for x in hist)} | "
                       f"{np.median(rel):.1e} | {diff:.1e} |")
             # the curvature factor: stop after the first step whatever its size, against the converged root
             out, ns, first, dv1 = replay(fams, L0s, As, lmts, hs, v1, P, math.inf, False, nm)
@@ -117,7 +128,7 @@ def main() -> int:
             ratios[crit] = err / (np.maximum(np.abs(dv1[big]), 1.0) * first[big] ** 2)
     print()
     for crit, r in ratios.items():
-        print(f"({crit}): error of the first Newton landing point / (|dv/dL| s^2), over {r.size} solves whose "
+        print(f"{crit}: error of the first Newton landing point / (|dv/dL| s^2), over {r.size} solves whose "
               f"first step exceeds 1e-9: median {np.median(r):.2f} s, max {r.max():.2f} s "
               f"(FIBER_CURVATURE_S = 10 s)")
     return 0

@@ -22,6 +22,7 @@ from nmsim.models.loader import model_from_dict
 from nmsim.simulation import runner
 from nmsim.simulation.data import allocate_outputs, pack_model, pack_settings
 from nmsim.simulation.initial import initial_state
+from nmsim.codes import N_TALLY
 from nmsim.simulation.kernel import closed_loop_kernel
 from nmsim.simulation.settings import make_settings
 
@@ -61,16 +62,18 @@ def chain_model(n):
 
 
 def time_kernel(model, settings, repeats):
-    q0, a0, L0, _ = initial_state(model, settings)
+    q0, a0, L0, _, _ = initial_state(model, settings)
     pk, ps = pack_model(model), pack_settings(settings)
     times, qdes, qddes, qdddes = runner.trajectory_samples(settings)
     out = allocate_outputs(1, runner.n_saved_max(settings), model.n_joints, model.n_muscles)
     crits = runner.criterion_list([settings.criterion])
-    closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q0, a0, L0, out)
+    tally = np.zeros(N_TALLY, dtype=np.int64)
+    closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q0, a0, L0, out, tally)
     ts = []
     for _ in range(repeats):
         t = time.perf_counter()
-        n_saved, flags, tick = closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q0, a0, L0, out)
+        n_saved, flags, tick = closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q0, a0, L0, out,
+                                                  tally)
         ts.append(time.perf_counter() - t)
     status = "completed" if tick < 0 else f"stopped at tick {tick}"
     qp = out.qp_status[0, :n_saved]

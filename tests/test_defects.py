@@ -117,7 +117,7 @@ def test_long_fiber_model_never_reports_nan_as_success(model):
     for mus in d["muscles"]:
         mus["path"]["lmt_rest"] = 6.0 * mus["lo"] + mus["ls"]
     long = model_from_dict(d, origin="long-fibers")
-    q, a, lbar, _ = initial_state(long, make_settings(2, criterion=27, duration=0.02))
+    q, a, lbar, _, _ = initial_state(long, make_settings(2, criterion=27, duration=0.02))
     assert np.all(np.isfinite(a)) and np.all(np.isfinite(lbar))
     ds = nmsim.simulate(long, criterion=27, duration=0.02)
     for v in ("activation", "force", "force_des", "excitation", "q", "fiber_length_norm"):

@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from nmsim import __version__
+from nmsim import __version__, codes
+from nmsim.codes import fallback_warning  # noqa: F401  (its home is nmsim.codes)
 from nmsim.io.safety import atomic_write
 
 #: CF conventions the files follow.
@@ -56,24 +57,22 @@ VARIABLE_META = {
 # ---------------------------------------------------------------- CF attributes
 def step_flag_attrs(dtype=np.int32) -> dict:
     """CF attributes of ``step_flags``: ``flag_masks`` (the bits of
-    :mod:`nmsim.simulation.status`), ``flag_meanings`` (one word per bit, from
-    the constant's name) and a ``comment`` with each bit's description; stop
+    :mod:`nmsim.codes`), ``flag_meanings`` (one word per bit, from the
+    constant's name) and a ``comment`` with each bit's description; stop
     causes are marked.
 
     >>> a = step_flag_attrs()
     >>> a["flag_masks"][:3].tolist(), a["flag_meanings"].split()[2]
     ([1, 2, 4], 'tendon_rupture')
     """
-    from nmsim.simulation import status as st
-
-    bits = sorted((v, k) for k, v in vars(st).items()
+    bits = sorted((v, k) for k, v in vars(codes).items()
                   if k.startswith("FLAG_") and isinstance(v, int) and v > 0 and v & (v - 1) == 0)
-    names = getattr(st, "FLAG_NAMES", {})
-    stop = getattr(st, "STOP_FLAGS", 0)
-    described = [f"{v}: {names.get(v, k[5:].lower())}{' (stops the run)' if v & stop else ''}" for v, k in bits]
+    described = [f"{v}: {codes.FLAG_NAMES.get(v, k[5:].lower())}{' (stops the run)' if v & codes.STOP_FLAGS else ''}"
+                 for v, k in bits]
     return {"flag_masks": np.array([v for v, _ in bits], dtype=dtype),
             "flag_meanings": " ".join(k[5:].lower() for _, k in bits),
-            "comment": "bits set at this tick; " + "; ".join(described)}
+            "comment": "bits set at this tick or at an unsaved tick since the previous saved one; "
+                       + "; ".join(described)}
 
 
 def qp_status_attrs(dtype=np.int8) -> dict:
@@ -82,14 +81,9 @@ def qp_status_attrs(dtype=np.int8) -> dict:
     >>> qp_status_attrs()["flag_meanings"]
     'not_run optimal infeasible_closest_achievable_torque iteration_cap bad_input'
     """
-    from nmsim.control.force_sharing import qp
-    from nmsim.simulation import status as st
-
-    codes = [(getattr(st, "QP_NOT_RUN", -1), "not_run"), (qp.QP_OPTIMAL, "optimal"),
-             (qp.QP_INFEASIBLE_FALLBACK, "infeasible_closest_achievable_torque"),
-             (qp.QP_MAX_ITER, "iteration_cap"), (qp.QP_BAD_INPUT, "bad_input")]
-    return {"flag_values": np.array([c for c, _ in codes], dtype=dtype),
-            "flag_meanings": " ".join(n for _, n in codes)}
+    names = codes.QP_STATUS_NAMES
+    return {"flag_values": np.array(list(names), dtype=dtype), "flag_meanings": " ".join(names.values()),
+            "comment": "the worst status of this tick and of the unsaved ticks since the previous saved one"}
 
 
 def _model_text_value(text, key):
@@ -148,28 +142,30 @@ def _moment_arms(model):
     return np.asarray(arms() if callable(arms) else arms, dtype=float)
 
 
-def fallback_warning(n_fallback: int, n_ticks: int) -> str | None:
-    """The warning of a run where more than :data:`FALLBACK_WARNING_FRACTION`
-    of the ticks fell back, else ``None``.
-
-    >>> fallback_warning(57, 101)
-    'the force-sharing QP fell back on 57 of 101 ticks (56.4 % > 5 %): the muscles cannot produce the desired torque there (qp_status = 1)'
-    """
-    if n_ticks <= 0 or n_fallback <= FALLBACK_WARNING_FRACTION * n_ticks:
-        return None
-    return (f"the force-sharing QP fell back on {n_fallback} of {n_ticks} ticks "
-            f"({100 * n_fallback / n_ticks:.1f} % > {100 * FALLBACK_WARNING_FRACTION:g} %): the muscles "
-            "cannot produce the desired torque there (qp_status = 1)")
+def run_warnings(tally, initial_qp_status, step_flags_meaning="ticks", initial_no_root=()) -> list:
+    """The warnings of a closed-loop run from its tally over every tick
+    (:mod:`nmsim.codes`): more than :data:`FALLBACK_WARNING_FRACTION` of the
+    ticks fell back, any tick at the QP's iteration cap or with bad input, a
+    non-optimal initial QP, muscles without a static equilibrium at t = 0,
+    and the events of :func:`nmsim.codes.flag_warnings`."""
+    n_ticks = sum(int(tally[codes.TALLY_QP + s]) for s in codes.QP_SOLVED_STATUSES)
+    out = codes.qp_warnings(tally, initial_qp_status, FALLBACK_WARNING_FRACTION)
+    if initial_no_root:
+        out.append(f"no static equilibrium at t = 0 for {', '.join(initial_no_root)}: fibers start with the "
+                   "tendon at slack length")
+    return out + codes.flag_warnings(tally, n_ticks, step_flags_meaning)
 
 
 def records_to_dataset(model, settings, rec, *, wall_time=None) -> xr.Dataset:
-    """Build the result Dataset of one run from the records of either path.
+    """Build the result Dataset of one run from its record (:func:`nmsim.simulation.runner.run_single`).
 
     Besides the variables, attrs record the run: ``criterion``, ``model`` (TOML
     text), ``settings`` (JSON), ``run_status``, ``qp_fallback_steps`` and
     ``qp_fallback_fraction``, ``model_warnings`` (JSON list of the model's
     plausibility warnings) and ``run_warnings`` (JSON list, e.g. more than 5 %
-    of the ticks fell back)."""
+    of the ticks fell back: :func:`run_warnings`). ``rec["tally"]`` holds the
+    counts over every tick (:mod:`nmsim.codes`), so the fallback count and the
+    warnings do not depend on ``save_every``."""
     data_vars = {}
     for name, (dims, units, long_name) in VARIABLE_META.items():
         data_vars[name] = (dims, np.asarray(rec[name]), {"units": units, "long_name": long_name})
@@ -185,17 +181,15 @@ def records_to_dataset(model, settings, rec, *, wall_time=None) -> xr.Dataset:
         "muscle": ("muscle", list(model.muscle_names)),
     }
     ds = xr.Dataset(data_vars, coords=coords)
-    qp = np.asarray(rec["qp_status"])
-    n_fallback = int(np.sum(qp == 1))
-    n_ticks = int(np.sum(qp >= 0))   # a stop tick solves no QP
-    from nmsim.simulation.status import flag_warnings
-
-    run_warnings = [w for w in (fallback_warning(n_fallback, n_ticks),) if w] + flag_warnings(rec["step_flags"])
+    tally = rec["tally"]   # counts over every tick, saved or not
+    n_fallback = int(tally[codes.TALLY_QP + codes.QP_INFEASIBLE_FALLBACK])
+    n_ticks = sum(int(tally[codes.TALLY_QP + s]) for s in codes.QP_SOLVED_STATUSES)   # a stop tick solves no QP
+    warnings = run_warnings(tally, rec["initial_qp_status"], initial_no_root=rec.get("initial_no_root", ()))
     ds.attrs.update({
         "Conventions": CONVENTIONS,
-        "title": f"nmsim closed-loop run, criterion ({settings.criterion.equation}), model {model.name}",
+        "title": f"nmsim closed-loop run, criterion {settings.criterion.label}, model {model.name}",
         "source": f"nmsim {__version__}",
-        "criterion": settings.criterion.equation,
+        "criterion": settings.criterion.equation or settings.criterion.name,   # a name when it has no number
         "criterion_name": settings.criterion.name,
         "model": model.source,
         "model_name": model.name,
@@ -205,8 +199,10 @@ def records_to_dataset(model, settings, rec, *, wall_time=None) -> xr.Dataset:
         "initial_qp_status": int(rec["initial_qp_status"]),
         "qp_fallback_steps": n_fallback,
         "qp_fallback_fraction": n_fallback / n_ticks if n_ticks else 0.0,
+        "qp_ticks": n_ticks,
+        "qp_nonoptimal_steps": n_ticks - int(tally[codes.TALLY_QP + codes.QP_OPTIMAL]),
         "model_warnings": json.dumps([str(w) for w in getattr(model, "warnings", ())]),
-        "run_warnings": json.dumps(run_warnings),
+        "run_warnings": json.dumps(warnings),
     })
     if wall_time is not None:
         ds.attrs["wall_time_s"] = float(wall_time)

@@ -9,9 +9,12 @@ available now (``MemAvailable``, capped by a cgroup limit), or the
 ``NMSIM_MEMORY_LIMIT`` environment variable (bytes, or with a unit:
 ``"4GiB"``, ``"500M"``).
 
->>> estimate_run_bytes(5000, 2, 6)          # the paper's 5-s run, all ticks kept: ~3 MB
+>>> estimate_run_bytes(5000, 2, 6)          # 5 s at 1 kHz, every variable kept: ~3.7 MB
+3746386
+>>> no_R = set(OUTPUT_SHAPES) - {"moment_arm"}   # constant paths: R is stored once, not per tick
+>>> estimate_run_bytes(5000, 2, 6, keep=no_R)    # the paper's 5-s run
 3266194
->>> check_output_size(10**7, 2, 6, limit_bytes=2**31)   # 10,000 s at 1 kHz
+>>> check_output_size(10**7, 2, 6, limit_bytes=2**31, keep=no_R)   # 10,000 s at 1 kHz
 Traceback (most recent call last):
 ...
 nmsim.errors.OutputTooLargeError: the run would need about 6.08 GiB of memory (10,000,001 ticks kept, 10,000,000 control steps), above the limit of 2 GiB (limit_bytes); keep fewer ticks with save_every (e.g. save_every=6) or shorten duration
@@ -25,22 +28,46 @@ import re
 
 from nmsim.errors import OutputTooLargeError
 
-__all__ = ["available_memory", "check_output_size", "estimate_run_bytes", "memory_limit",
-           "parse_size", "ENV_LIMIT"]
+__all__ = ["available_memory", "check_output_size", "estimate_run_bytes", "memory_limit", "output_bytes",
+           "parse_size", "ENV_LIMIT", "OUTPUT_SHAPES", "OUTPUT_DTYPES"]
 
 #: Environment variable overriding the default limit (half the available memory).
 ENV_LIMIT = "NMSIM_MEMORY_LIMIT"
-#: Float variables kept per tick and joint (q, qdot, q_des, qdot_des, torque_des, torque).
-JOINT_FLOATS = 6
-#: Float variables kept per tick and muscle (force_des, force, force_min, force_max,
-#: activation, excitation, fiber_length_norm, fiber_velocity_norm, lmt).
-MUSCLE_FLOATS = 9
-#: Bytes per kept tick besides those: time (float64), qp_status (int8), step_flags (int32).
-TICK_EXTRA_BYTES = 8 + 1 + 4
+#: Every per-tick result variable and its shape per kept tick: "" scalar, "j" joints,
+#: "m" muscles, "jm" both. The one table of the result variables: the kernel's
+#: outputs (:mod:`nmsim.simulation.data`) are allocated from it and sized by it.
+OUTPUT_SHAPES = {
+    "time": "", "q": "j", "qdot": "j", "q_des": "j", "qdot_des": "j", "torque_des": "j", "torque": "j",
+    "force_des": "m", "force": "m", "force_min": "m", "force_max": "m", "activation": "m",
+    "excitation": "m", "fiber_length_norm": "m", "fiber_velocity_norm": "m", "lmt": "m",
+    "moment_arm": "jm", "qp_status": "", "step_flags": "",
+}
+#: Their dtypes (float64 unless named).
+OUTPUT_DTYPES = {"qp_status": "int8", "step_flags": "int32"}
+#: Outputs always recorded (the time grid, and what marks a stop and its padding).
+ALWAYS_RECORDED = ("time", "qp_status", "step_flags")
 #: Bytes per control step of the sampled trajectory: the time grid (8) and
 #: q_des, qdot_des, qddot_des per joint (3 x 8), times 2 for the temporaries of
 #: their evaluation.
 TRAJECTORY_FACTOR = 2
+
+
+def output_bytes(n_runs, n_save, n_joints, n_muscles, keep=None) -> int:
+    """Bytes of the outputs of ``n_runs`` runs of ``n_save`` kept ticks: every
+    variable of :data:`OUTPUT_SHAPES`, or those of ``keep`` (and
+    :data:`ALWAYS_RECORDED`), as :func:`nmsim.simulation.data.allocate_outputs`
+    allocates them.
+
+    >>> output_bytes(1, 1, 2, 6)        # one tick, 2 joints, 6 muscles: 79 float64, an int8 and an int32
+    637
+    """
+    import numpy as np
+
+    per = {"": 1, "j": n_joints, "m": n_muscles, "jm": n_joints * n_muscles}
+    return int(sum(int(n_runs) * int(n_save) * per[kind] * np.dtype(OUTPUT_DTYPES.get(name, "float64")).itemsize
+                   for name, kind in OUTPUT_SHAPES.items()
+                   if keep is None or name in keep or name in ALWAYS_RECORDED))
+
 
 _UNITS = {"": 1, "b": 1, "k": 10**3, "kb": 10**3, "m": 10**6, "mb": 10**6, "g": 10**9, "gb": 10**9,
           "t": 10**12, "tb": 10**12, "kib": 2**10, "mib": 2**20, "gib": 2**30, "tib": 2**40}
@@ -116,23 +143,24 @@ def memory_limit() -> tuple[int | None, str]:
     return (None if avail is None else avail // 2), "half the available memory"
 
 
-def _parts(n_steps, n_joints, n_muscles, save_every, n_runs, n_trajectories):
+def _parts(n_steps, n_joints, n_muscles, save_every, n_runs, n_trajectories, keep=None):
     """(bytes of the kept ticks, bytes of the sampled trajectories, bytes per kept tick)."""
     n_steps, save_every, n_runs = int(n_steps), int(save_every), int(n_runs)
     n_traj = n_runs if n_trajectories is None else int(n_trajectories)
-    per_tick = 8 * (JOINT_FLOATS * n_joints + MUSCLE_FLOATS * n_muscles) + TICK_EXTRA_BYTES
+    per_tick = output_bytes(1, 1, n_joints, n_muscles, keep)
     kept = n_runs * (n_steps // save_every + 2) * per_tick
     per_step = TRAJECTORY_FACTOR * (8 + 3 * 8 * n_joints)
     return kept, n_traj * (n_steps + 1) * per_step, per_tick
 
 
 def estimate_run_bytes(n_steps: int, n_joints: int, n_muscles: int, *, save_every: int = 1,
-                       n_runs: int = 1, n_trajectories: int | None = None) -> int:
+                       n_runs: int = 1, n_trajectories: int | None = None, keep=None) -> int:
     """Bytes a run (or ``n_runs`` runs) of ``n_steps`` control steps needs: the
     kept ticks (``n_steps // save_every + 2`` rows, the last for an off-grid
-    stop tick) of every result variable, plus the trajectory sampled at every
-    control step (``n_trajectories`` of them, default ``n_runs``)."""
-    kept, trajectory, _ = _parts(n_steps, n_joints, n_muscles, save_every, n_runs, n_trajectories)
+    stop tick) of every result variable (:func:`output_bytes`; ``keep``: only
+    those named), plus the trajectory sampled at every control step
+    (``n_trajectories`` of them, default ``n_runs``)."""
+    kept, trajectory, _ = _parts(n_steps, n_joints, n_muscles, save_every, n_runs, n_trajectories, keep)
     return kept + trajectory
 
 
@@ -143,13 +171,13 @@ def _gib(n: float) -> str:
 
 def check_output_size(n_steps: int, n_joints: int, n_muscles: int, *, save_every: int = 1,
                       n_runs: int = 1, n_trajectories: int | None = None,
-                      limit_bytes: int | None = None) -> int:
+                      limit_bytes: int | None = None, keep=None) -> int:
     """Refuse a run whose :func:`estimate_run_bytes` is above ``limit_bytes``
     (default :func:`memory_limit`) with :class:`~nmsim.errors.OutputTooLargeError`
     (a ``ValueError``), one line, suggesting ``save_every`` (CLI:
     ``--save-every``) when fewer kept ticks would fit and a shorter duration
     when the trajectory alone does not. Returns the estimate (bytes)."""
-    kept, trajectory, per_tick = _parts(n_steps, n_joints, n_muscles, save_every, n_runs, n_trajectories)
+    kept, trajectory, per_tick = _parts(n_steps, n_joints, n_muscles, save_every, n_runs, n_trajectories, keep)
     need = kept + trajectory
     if limit_bytes is None:
         limit, source = memory_limit()

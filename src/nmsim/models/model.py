@@ -235,9 +235,14 @@ class Model:
     fo = property(lambda self: self.shared_param(0), doc="Maximal isometric force (N), any family.")
     lo = property(lambda self: self.shared_param(1), doc="Optimal fiber length (m), any family.")
     ls = property(lambda self: self.shared_param(2), doc="Tendon slack length (m), any family.")
-    Kt = property(lambda self: self.muscle_param("Kt"), doc="Tendon stiffness of (2) (-).")
-    tau_a = property(lambda self: self.muscle_param("tau_a"), doc="Activation time constant (s).")
-    tau_d = property(lambda self: self.muscle_param("tau_d"), doc="Deactivation time constant (s).")
+    # parameters of the rengifo2010 family only: a model with other muscles raises a KeyError
+    # naming them (use muscle_param with the family's own names, e.g. "activation_time_constant")
+    Kt = property(lambda self: self.muscle_param("Kt"),
+                  doc="Tendon stiffness of (2) (-), rengifo2010 muscles only (KeyError naming the others).")
+    tau_a = property(lambda self: self.muscle_param("tau_a"),
+                     doc="Activation time constant of (1) (s), rengifo2010 muscles only (KeyError otherwise).")
+    tau_d = property(lambda self: self.muscle_param("tau_d"),
+                     doc="Deactivation time constant of (1) (s), rengifo2010 muscles only (KeyError otherwise).")
 
     # ------------------------------------------------------------ packed forms
     def _cached(self, key, build):

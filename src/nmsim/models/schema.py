@@ -243,6 +243,8 @@ def muscle_schema(family: str) -> type[BaseModel]:
     fields: dict[str, Any] = {"family": (Literal[family], Field(description="muscle family"))}
     for key, p in cls.parameters.items():
         typ = Positive if p.positive else Finite
+        if p.above is not None:
+            typ = Annotated[typ, Field(gt=p.above)]
         default = ... if p.default is None else float(p.default)
         fields[key] = (typ, Field(default, description=f"{p.unit}, {p.description}"))
     return create_model(f"Muscle_{family}", __base__=_MuscleBase,

@@ -49,15 +49,13 @@ def output_force(lbar, lmt, fo, lo, ls, Kt):
     return _r.output_force(lbar, lmt, _row(fo, lo, ls, Kt))
 
 
+@vectorize(_S7, cache=True)
 def fv_star(lbar, a, lmt, fo, lo, ls, Kt):
-    """The argument of (8), from the fiber equilibrium (7), equation (9).
-
+    """The argument of (8), from the fiber equilibrium (7), equation (9):
     ``fv* = (ft(lmt - lbar lo) - fp(lbar)) / (a fl(lbar) fo)``, dimensionless,
-    with ``a`` floored at ``A_MIN`` so the division is defined.
-    """
-    a = np.maximum(np.asarray(a, dtype=float), A_MIN)
-    ft = output_force(lbar, lmt, fo, lo, ls, Kt)
-    return (ft - fp(lbar) * fo) / (a * fl(lbar) * fo)
+    the compiled law of the kernel (``a`` floored at ``A_MIN``, ``a fl`` at
+    1e-300, so it never divides by zero)."""
+    return _r.fv_star(lbar, a, lmt, _row(fo, lo, ls, Kt))
 
 
 @vectorize(_S7, cache=True)

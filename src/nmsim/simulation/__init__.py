@@ -1,1 +1,2 @@
-"""Closed-loop simulation: settings, the reference (NumPy) and compiled (numba) paths."""
+"""Closed-loop simulation: settings, the compiled (numba) kernel and its drivers (one run, a
+batch, open-loop forward runs), and the Python driver of non-compiled integrators (the oracles)."""

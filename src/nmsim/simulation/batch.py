@@ -9,7 +9,9 @@ packed into stacked arrays, and one compiled driver loops over the runs with
 ``numba.prange``, calling the same kernel as :func:`nmsim.simulate`
 (:func:`nmsim.simulation.kernel.closed_loop_kernel`) on slices of stacked
 preallocated outputs. A batch run is therefore bit-for-bit the single run with
-the same options and ``save_every``.
+the same options and ``save_every`` on the saved grid; a run that stops off
+the grid has its stop tick as an extra row in :func:`nmsim.simulate`'s result
+only (the batch's rows are the common grid; ``stop_time`` gives the stop).
 
 All runs share ``duration``, ``control_rate`` and the model's joints and
 muscles (names and count); everything else (criterion, alpha, motion, gains,
@@ -35,7 +37,8 @@ from nmsim.io.limits import check_output_size
 from nmsim.models.loader import load_model
 from nmsim.models.model import Model
 from nmsim.simulation import status as st
-from nmsim.simulation.data import OUTPUT_SHAPES, Outputs, allocate_outputs, pack_model, pack_settings
+from nmsim.simulation.data import (OUTPUT_SHAPES, Outputs, allocate_outputs, pack_model, pack_settings,
+                                   recorded_variables)
 from nmsim.simulation.initial import initial_state
 from nmsim.simulation.runner import criterion_list, typed_list
 from nmsim.simulation.settings import SAVE_EVERY_DEFAULT, make_settings
@@ -127,23 +130,44 @@ def _prepare(runs, model, save_every, common):
 
 
 # ---------------------------------------------------------------- coordinates
-def _model_change_coord(key, models):
-    """Actual value of field ``key`` in every run's model: ``(dims, values)``."""
-    vals = [getattr(m, key) for m in models]
+#: Extra dimensions of the model_changes coordinates (name: labels).
+CHANGE_DIMS = {"xyz": ["x", "y", "z"], "inertia_component": ["Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz"],
+               "bound": ["lo", "hi"]}
+
+
+def _model_values(key, m):
+    """``(dims, values)`` of field ``key`` (any key :meth:`nmsim.Model.replace`
+    accepts) in model ``m``, dims without the run axis."""
     if key in ("name", "angle_reference"):
-        return ("run",), np.array([str(v) for v in vals])
-    arrs = [np.asarray(v, dtype=float) for v in vals]
-    if arrs[0].ndim == 0:
-        return ("run",), np.array(arrs, dtype=float)
-    if all(np.all(a == a.flat[0]) for a in arrs):
-        return ("run",), np.array([a.flat[0] for a in arrs], dtype=float)
-    if key == "moment_arms":
-        return ("run", "joint", "muscle"), np.stack(arrs)
+        return (), np.array(str(getattr(m, key)))
+    if key == "gravity":
+        return ("xyz",), np.asarray(m.gravity, dtype=float)
+    if key == "mass":
+        return ("segment",), np.array([s.mass for s in m.segments], dtype=float)
+    if key == "inertia":
+        return ("segment", "inertia_component"), np.array([s.inertia for s in m.segments], dtype=float)
     if key == "q_rest":
-        return ("run", "joint"), np.stack(arrs)
-    if key in ("mass", "length", "com", "inertia"):
-        return ("run", "segment"), np.stack(arrs)
-    return ("run", "muscle"), np.stack(arrs)
+        return ("joint",), np.asarray(m.q_rest, dtype=float)
+    if key == "path_box":
+        return ("joint", "bound"), np.asarray(m.path_box, dtype=float)
+    if key == "lmt_rest":
+        return ("muscle",), np.array([getattr(mu.path, "lmt_rest", np.nan) for mu in m.muscles], dtype=float)
+    if any(key in mu.params for mu in m.muscles):
+        return ("muscle",), np.array([mu.params.get(key, np.nan) for mu in m.muscles], dtype=float)
+    raise TypeError(f"model_changes: no coordinate for key {key!r}")
+
+
+def _model_change_coord(key, models):
+    """Actual value of field ``key`` in every run's model: ``(dims, values)``;
+    a per-muscle, per-segment or per-joint field whose values are the same
+    within every run is one value per run."""
+    parts = [_model_values(key, m) for m in models]
+    dims = parts[0][0]
+    vals = np.stack([v for _, v in parts])
+    if len(dims) == 1 and dims[0] != "xyz" and all(np.array_equal(v, np.full_like(v, v.flat[0]), equal_nan=True)
+                                                   for v in vals):
+        return ("run",), vals[:, 0]
+    return ("run",) + dims, vals
 
 
 def _tm_of(s):
@@ -215,7 +239,10 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
         if s.n_steps != n or s.dt_control != dtc:
             raise ValueError(f"runs[{i}]: all runs must share duration and control_rate")
 
-    check_output_size(n, m0.n_joints, nm, save_every=int(save_every), n_runs=n_runs)
+    recorded = recorded_variables(models, keep)
+    check_output_size(n, m0.n_joints, nm, save_every=int(save_every), n_runs=n_runs, keep=recorded)
+    # the coordinates of model_changes, before any run (a key without one fails here, not after the runs)
+    change_coords = {key: _model_change_coord(key, models) for key in sorted({k for ch in changes for k in ch})}
 
     # ---- trajectories, shared between runs with the same motion
     times = np.arange(n + 1) * dtc
@@ -238,13 +265,14 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
     a_init = np.empty((n_runs, nm))
     lbar_init = np.empty((n_runs, nm))
     init_qp = np.empty(n_runs, dtype=np.int64)
-    init_cache = {}
+    init_cache, init_no_root = {}, []
     for i, (m, s) in enumerate(zip(models, settings)):
         motion = qdes[traj_idx[i], 0].tobytes() if s.start == "rest" else traj_idx[i]   # moving: q, qd, qdd at 0
         key = (id(m), json.dumps(s.criterion.describe(), sort_keys=True), s.start, motion)
         if key not in init_cache:
             init_cache[key] = initial_state(m, s)
-        q_init[i], a_init[i], lbar_init[i], init_qp[i] = init_cache[key]
+        q_init[i], a_init[i], lbar_init[i], init_qp[i], no_root = init_cache[key]
+        init_no_root.append(", ".join(m.muscle_names[k] for k in no_root))
 
     # ---- packed models, settings and criteria, one per run
     pks = typed_list(pack_model(m) for m in models)
@@ -254,11 +282,9 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
     # ---- stacked outputs: the kept grid plus one row for an off-grid stop tick
     n_grid = n // int(save_every) + 1
     n_rows = n_grid + 1
-    recorded = keep
-    if all(m.constant_paths for m in models):   # R is constant: the Dataset stores it once, not per tick
-        recorded = (set(OUTPUT_SHAPES) if keep is None else set(keep)) - {"moment_arm"}
     out = allocate_outputs(n_runs, n_rows, nj, nm, keep=recorded)
     result = np.zeros((n_runs, 3), dtype=np.int64)
+    tally = np.zeros((n_runs, st.N_TALLY), dtype=np.int64)
 
     # ---- run
     from nmsim.simulation.kernel import batch_driver
@@ -283,7 +309,7 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
             else:
                 sub = tuple(_sublist(x, lo, hi) for x in (pks, pss, crits))
             batch_driver(*sub, traj_idx[lo:hi], qdes, qddes, qdddes, q_init[lo:hi], a_init[lo:hi],
-                         lbar_init[lo:hi], Outputs(*(o[lo:hi] for o in out)), result[lo:hi])
+                         lbar_init[lo:hi], Outputs(*(o[lo:hi] for o in out)), result[lo:hi], tally[lo:hi])
             if bar is not None:
                 bar.update(hi - lo)
         if bar is not None:
@@ -319,7 +345,6 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
         data_vars["moment_arm"] = _moment_arm_var(models, rec["moment_arm"][:, :n_grid])
     data_vars["run_settings"] = (("run",), np.array([s.to_json() for s in settings]),
                                  {"long_name": "settings of each run (JSON, as attrs['settings'] of simulate)"})
-    qp_all = rec["qp_status"][:, :n_grid]
     coords = {
         "run": ("run", np.arange(n_runs)),
         "time": ("time", grid_time, {"units": "s"}),
@@ -338,19 +363,29 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
         "run_status": ("run", np.array(run_status)),
         "stop_time": ("run", stop_time, {"units": "s", "long_name": "time of the stop tick; NaN when completed"}),
         "initial_qp_status": ("run", init_qp),
-        "qp_fallback_steps": ("run", np.sum(qp_all == 1, axis=1)),
+        "qp_fallback_steps": ("run", tally[:, st.TALLY_QP + st.QP_INFEASIBLE_FALLBACK].copy(),
+                              {"long_name": "ticks (saved or not) whose QP fell back to the closest "
+                                            "achievable torque"}),
+        "qp_ticks": ("run", tally[:, st.TALLY_QP:st.TALLY_QP + len(st.QP_SOLVED_STATUSES)].sum(axis=1),
+                     {"long_name": "ticks that solved a QP"}),
+        "qp_status_counts": (("run", "qp_status_value"), tally[:, st.TALLY_QP:st.TALLY_QP +
+                                                                 len(st.QP_SOLVED_STATUSES)].copy(),
+                             {"long_name": "ticks (saved or not) per QP status"}),
+        "qp_status_value": ("qp_status_value", np.array(st.QP_SOLVED_STATUSES)),
+        "initial_no_root": ("run", np.array(init_no_root),
+                            {"long_name": "muscles without a static equilibrium at t = 0 (comma-separated)"}),
     }
     for j, jn in enumerate(m0.joint_names):
         coords[f"kp_{jn}"] = ("run", np.array([s.kp[j] for s in settings]), {"units": "1/s^2"})
         coords[f"kd_{jn}"] = ("run", np.array([s.kd[j] for s in settings]), {"units": "1/s"})
-    change_keys = sorted({k for ch in changes for k in ch})
-    for key in change_keys:
-        if key in coords:
-            raise ValueError(f"model_changes key {key!r} clashes with a run coordinate")
-        dims, vals = _model_change_coord(key, models)
-        coords[key] = (dims, vals, {"long_name": f"model parameter {key} of each run (Model.replace)"})
-        if "segment" in dims and "segment" not in coords:
-            coords["segment"] = ("segment", list(m0.segment_names))
+    for key, (dims, vals) in change_coords.items():
+        name = f"model_{key}" if key in coords else key   # e.g. model_name: the run coordinate is taken
+        coords[name] = (dims, vals, {"long_name": f"model field {key} of each run (Model.replace)"})
+        for dim in dims[1:]:
+            if dim == "segment":
+                coords.setdefault("segment", ("segment", list(m0.segment_names)))
+            elif dim in CHANGE_DIMS:
+                coords.setdefault(dim, (dim, CHANGE_DIMS[dim]))
     ds = xr.Dataset(data_vars, coords=coords)
     ds.attrs.update({
         "model": m0.source,

@@ -25,6 +25,7 @@ from numba import njit
 from nmsim.control.force_sharing.criteria import N_STATE
 from nmsim.control.force_sharing.qp import qp_work_size
 from nmsim.control.inner_loop import INNER_MODE_CODES
+from nmsim.io.limits import ALWAYS_RECORDED, OUTPUT_DTYPES, OUTPUT_SHAPES, output_bytes  # noqa: F401
 from nmsim.muscle.families import FAMILIES
 from nmsim.muscle.families.dispatch import FAMILY_CODES, N_PARAMS_MAX
 from nmsim.skeleton.chain import workspace_size
@@ -57,16 +58,8 @@ class PackedSettings(NamedTuple):
     crit_params: np.ndarray
 
 
-#: Result variables and their per-tick shape: "" scalar, "j" joints, "m" muscles, "jm" both.
-OUTPUT_SHAPES = {
-    "time": "", "q": "j", "qdot": "j", "q_des": "j", "qdot_des": "j", "torque_des": "j", "torque": "j",
-    "force_des": "m", "force": "m", "force_min": "m", "force_max": "m", "activation": "m",
-    "excitation": "m", "fiber_length_norm": "m", "fiber_velocity_norm": "m", "lmt": "m",
-    "moment_arm": "jm", "qp_status": "", "step_flags": "",
-}
-OUTPUT_DTYPES = {"qp_status": np.int8, "step_flags": np.int32}
-
-
+# The result variables, their per-tick shapes and dtypes: one table, in nmsim.io.limits,
+# which also sizes them (output_bytes) for the memory guard.
 class Outputs(NamedTuple):
     """The kernel's result arrays, each (n_runs, n_saved, ...); see :data:`OUTPUT_SHAPES`."""
 
@@ -94,27 +87,25 @@ class Outputs(NamedTuple):
 assert Outputs._fields == tuple(OUTPUT_SHAPES)
 
 
-#: Outputs the kernel always records (the time grid, and what marks a stop and its padding).
-ALWAYS_RECORDED = ("time", "qp_status", "step_flags")
+def recorded_variables(models, variables=None):
+    """The output names the kernel records for runs of ``models`` (None: all):
+    ``variables`` (None: every one), less the per-tick ``moment_arm`` when
+    every model's paths are constant (the Dataset stores R once)."""
+    if all(m.constant_paths for m in models):
+        return (set(OUTPUT_SHAPES) if variables is None else set(variables)) - {"moment_arm"}
+    return None if variables is None else set(variables)
 
 
 def allocate_outputs(n_runs, n_save, n_joints, n_muscles, keep=None) -> Outputs:
     """Uninitialised :class:`Outputs` for ``n_runs`` runs of ``n_save`` kept
     ticks; with ``keep`` (names of :data:`OUTPUT_SHAPES`), the other variables
     get no rows and the kernel does not record them (:data:`ALWAYS_RECORDED`
-    always are)."""
+    always are). Their size is :func:`output_bytes` of the same arguments."""
     dims = {"": (), "j": (n_joints,), "m": (n_muscles,), "jm": (n_joints, n_muscles)}
     rows = {name: n_save if keep is None or name in keep or name in ALWAYS_RECORDED else 0
             for name in OUTPUT_SHAPES}
     return Outputs(*(np.empty((n_runs, rows[name]) + dims[kind], dtype=OUTPUT_DTYPES.get(name, float))
                      for name, kind in OUTPUT_SHAPES.items()))
-
-
-def output_bytes(n_runs, n_save, n_joints, n_muscles) -> int:
-    """Bytes :func:`allocate_outputs` would take."""
-    per = {"": 1, "j": n_joints, "m": n_muscles, "jm": n_joints * n_muscles}
-    return int(sum(n_runs * n_save * per[kind] * np.dtype(OUTPUT_DTYPES.get(name, float)).itemsize
-                   for name, kind in OUTPUT_SHAPES.items()))
 
 
 def pack_model(model) -> PackedModel:

@@ -10,7 +10,8 @@ The compiled loop (:func:`forward_kernel`) reuses the closed loop's laws: the
 state checks of :func:`nmsim.simulation.kernel.measure` and the step of
 :func:`nmsim.simulation.integrators.split.split_step`; ``integrator="radau"``
 runs scipy's Radau on the same right-hand side
-(:func:`nmsim.simulation.integrators.radau.plant_rhs`) as the oracle.
+(:func:`nmsim.simulation.integrators.radau.plant_rhs`) as the oracle, through
+the same ``advance`` as the closed loop's.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ from nmsim.simulation.data import make_work, pack_model
 from nmsim.simulation.integrators.split import split_step
 from nmsim.simulation.kernel import measure
 
-#: Integration step of :func:`forward`, s (the closed loop's default substep).
+#: Integration step of :func:`forward`, s (an explicit-split step small enough for the
+#: stiffest tendon of the built-in models; OpenSim's ForwardTool steps are error-controlled).
 DT_FORWARD = 1e-4
 #: Output rate of :func:`forward`, Hz.
 SAVE_RATE_DEFAULT = 200.0
@@ -120,35 +122,22 @@ def forward_kernel(pk, U, h, save_every, q0, qd0, a0, L0, out_t, out_j, out_m, o
     return n_saved, 0, -1
 
 
-def _radau_run(pk, U, h, save_every, q0, qd0, a0, L0, out_t, out_j, out_m, out_flags, rtol=1e-10, atol=1e-12):
-    """:func:`forward_kernel` with scipy's Radau over each step (the oracle)."""
-    from scipy.integrate import solve_ivp
-
-    from nmsim.simulation.integrators.radau import plant_rhs
-
+def _python_run(pk, U, h, save_every, q0, qd0, a0, L0, out_t, out_j, out_m, out_flags, integrator):
+    """:func:`forward_kernel` with a non-compiled integrator over each step
+    (``integrator.advance``, e.g. scipy's Radau, the oracle); a failed step
+    (FLAG_INTEGRATOR_FAILED) stops the run at the next step's check."""
     wk = make_work(pk)
-    nj, nm = q0.shape[0], a0.shape[0]
-    x = np.concatenate([q0, qd0, a0, L0])
-    dx = np.empty_like(x)
+    q, qd, a, L = q0.copy(), qd0.copy(), a0.copy(), L0.copy()
     n = U.shape[0]
     n_saved, carry = 0, 0
     for k in range(n + 1):
-        q, qd, a, L = x[:nj].copy(), x[nj:2 * nj].copy(), x[2 * nj:2 * nj + nm].copy(), x[2 * nj + nm:].copy()
         n_saved, carry, stop = _observe(pk, U, h, save_every, k, q, qd, a, L, wk, False, carry, n_saved,
                                         out_t, out_j, out_m, out_flags)
         if stop:
             return n_saved, carry & st.STOP_FLAGS, k
         if k == n:
             break
-        u = np.ascontiguousarray(U[k])
-
-        def rhs(_t, y):
-            plant_rhs(pk, u, y, dx, wk)
-            return dx.copy()
-        sol = solve_ivp(rhs, (0.0, h), x, method="Radau", rtol=rtol, atol=atol)
-        if not sol.success:
-            return n_saved, st.FLAG_NONFINITE, k
-        x = sol.y[:, -1].copy()
+        carry |= int(integrator.advance(pk, np.ascontiguousarray(U[k]), h, q, qd, a, L, wk))
     return n_saved, 0, -1
 
 
@@ -176,8 +165,8 @@ def excitation_table(excitation, times, muscle_names, excitation_time=None) -> n
         unknown = sorted(set(excitation) - set(muscle_names))
         missing = [m for m in muscle_names if m not in excitation]
         if unknown or missing:
-            raise OptionValueError(f"excitation dict: unknown muscles {unknown}, missing {missing} "
-                                 f"(the model's muscles are {', '.join(muscle_names)})")
+            wrong = [f"{what} {names}" for what, names in (("unknown muscles", unknown), ("missing", missing)) if names]
+            raise OptionValueError(f"excitation dict: {', '.join(wrong)} (the model's muscles are {', '.join(muscle_names)})")
         U = np.tile([float(excitation[m]) for m in muscle_names], (times.size, 1))
     else:
         arr = np.asarray(excitation, dtype=float)
@@ -219,8 +208,10 @@ def forward(model="arm26", *, excitation, duration, q0=None, qdot0=None, excitat
     q0, qdot0 : initial joint angles (rad; default the model's ``q_rest``) and
         velocities (rad/s; default 0).
     dt : integration step, s; ``save_rate`` output rate, Hz (a divisor of 1/dt).
-    integrator : ``"split"`` (compiled) or ``"radau"`` (scipy's Radau per step:
-        slow, the oracle).
+    integrator : a name of :data:`nmsim.simulation.integrators.INTEGRATORS`, as
+        for :func:`nmsim.simulate`: ``"split"`` (compiled) or ``"radau"``
+        (scipy's Radau per step: slow, the oracle), or one registered there
+        with a Python ``advance``.
     activation0 : initial activations (default: the excitation at t = 0, as
         OpenSim's ForwardTool starts).
 
@@ -250,8 +241,9 @@ def forward(model="arm26", *, excitation, duration, q0=None, qdot0=None, excitat
     save_every = int(round(1.0 / (save_rate * dt)))
     if save_every < 1 or abs(save_every * save_rate * dt - 1.0) > 1e-9:
         raise OptionValueError(f"save_rate {save_rate} Hz must divide the step rate 1/dt = {1 / dt:g} Hz")
-    if integrator not in ("split", "radau"):
-        raise OptionValueError(f"integrator must be 'split' or 'radau', got {integrator!r}")
+    from nmsim.simulation.runner import integrator_of
+
+    integ = integrator_of(integrator)   # the registry of simulate: split (compiled) or a Python advance
 
     def vec(x, default, n, what):
         v = np.array(default if x is None else x, dtype=float).reshape(-1)
@@ -278,8 +270,12 @@ def forward(model="arm26", *, excitation, duration, q0=None, qdot0=None, excitat
     out_t, out_flags = np.empty(n_save), np.zeros(n_save, dtype=np.int32)
     out_j, out_m = np.empty((3, n_save, nj)), np.empty((8, n_save, nm))
     t0 = _time.perf_counter()
-    run = forward_kernel if integrator == "split" else _radau_run
-    n_saved, stop_flags, stop_step = run(pk, U, float(dt), save_every, q, qd, a, L, out_t, out_j, out_m, out_flags)
+    if integ.compiled:
+        n_saved, stop_flags, stop_step = forward_kernel(pk, U, float(dt), save_every, q, qd, a, L, out_t, out_j,
+                                                        out_m, out_flags)
+    else:
+        n_saved, stop_flags, stop_step = _python_run(pk, U, float(dt), save_every, q, qd, a, L, out_t, out_j,
+                                                     out_m, out_flags, integ)
     wall = _time.perf_counter() - t0
     values = dict(zip(("q", "qdot", "torque"), out_j[:, :n_saved]))
     values.update(zip(("force", "force_min", "force_max", "activation", "excitation", "fiber_length_norm",
@@ -292,7 +288,8 @@ def forward(model="arm26", *, excitation, duration, q0=None, qdot0=None, excitat
     ds = xr.Dataset(data_vars, coords=coords)
     status = ("completed" if stop_step < 0 else
               f"stopped at t = {stop_step * dt:.4f} s: {st.describe_flags(int(stop_flags))}")
-    warnings = st.flag_warnings(ds["step_flags"].values)
+    # a saved step carries the events since the previous one: counts of saved steps
+    warnings = st.flag_warnings(st.tally_from_flags(ds["step_flags"].values), n_saved, "saved steps")
     if no_root:
         warnings.append(f"no static equilibrium at t = 0 for {', '.join(no_root)}: fibers start with the tendon "
                         "at slack length")

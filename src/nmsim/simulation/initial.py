@@ -24,7 +24,9 @@ def initial_state(model, settings):
     tendon (2), iterated 5 times because the envelope depends on ``lbar``.
     The activation is then chosen so each fiber is exactly at rest (``fv* =
     1``, clipped to ``[a_min, 1]``) and ``lbar`` re-solved from (7).
-    Returns ``(q, a, lbar, qp_status)``.
+    Returns ``(q, a, lbar, qp_status, no_root)``, ``no_root`` the indices of
+    the muscles whose fiber has no static equilibrium there (their fiber
+    starts at the tendon's slack length; the caller warns).
     """
     pk = pack_model(model)
     mus, fid = pk.mus, pk.family
@@ -38,15 +40,13 @@ def initial_state(model, settings):
     else:
         tau = model.gravity_torque(q)
     lbar = np.array([fam.fiber_length_for_tendon(fid[i], lmt[i], mus[i, fam.LS], mus[i]) for i in range(nm)])
-    state = np.zeros((nm, cr.N_STATE))
-    state[:, cr.FO] = mus[:, fam.FO]
+    state = np.zeros((nm, cr.N_STATE))   # filled by cr.fill_state_row below
     a_min = np.array([fam.a_min(fid[i], mus[i]) for i in range(nm)])
-    state[:, cr.ACTIVATION] = a_min
     status, x = 0, np.zeros(nm)
     for _ in range(5):
         for i in range(nm):
             fmin, fmax, fpas, act = fam.envelope(fid[i], lbar[i], 0.0, mus[i])
-            state[i, cr.FBAR_MIN:cr.VBAR + 1] = (fmin, fmax, fpas, act, a_min[i], lbar[i], 0.0)
+            cr.fill_state_row(state[i], mus[i, fam.FO], fmin, fmax, fpas, act, a_min[i], lbar[i], 0.0)
         w, c, lb, ub = settings.criterion.qp_terms(state)
         res = solve_qp(w, c, np.maximum(lb, state[:, cr.FBAR_MIN]), np.minimum(ub, state[:, cr.FBAR_MAX]), A, tau)
         status, x = res.status, res.x
@@ -54,5 +54,6 @@ def initial_state(model, settings):
                                                      mus[i]) for i in range(nm)])
     a = np.array([min(max(fam.activation_for_velocity(fid[i], lbar[i], 0.0, x[i], mus[i]), a_min[i]), 1.0)
                   for i in range(nm)])
-    lbar = np.array([fam.equilibrium_fiber_length(fid[i], a[i], lmt[i], mus[i])[0] for i in range(nm)])
-    return q, a, lbar, int(status)
+    roots = [fam.equilibrium_fiber_length(fid[i], a[i], lmt[i], mus[i]) for i in range(nm)]
+    lbar = np.array([L for L, _ in roots])
+    return q, a, lbar, int(status), [i for i, (_, ok) in enumerate(roots) if not ok]

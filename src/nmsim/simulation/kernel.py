@@ -34,9 +34,6 @@ from nmsim.simulation import data as dt
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.split import split_step
 from nmsim.simulation.settings import QD_LIMIT, Q_LIMIT
-from nmsim.simulation.status import TENDON_RUPTURE_STRAIN
-
-_RUPTURE = 1.0 + TENDON_RUPTURE_STRAIN
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -71,11 +68,12 @@ def measure(pk, q, qd, a, L, wk, paths_current=False):
     for i in range(nm):
         p = pk.mus[i]
         lt = fam.tendon_length(pk.family[i], wk.lmt[i], L[i], p)
+        L_lo, L_hi, lt_rupture = fam.valid_ranges(pk.family[i], p)
         if L[i] <= 0.0:
             flags |= st.FLAG_FIBER_COLLAPSE
-        if L[i] < st.LBAR_VALID_MIN or L[i] > st.LBAR_VALID_MAX:
+        if L[i] < L_lo or L[i] > L_hi:
             flags |= st.FLAG_FIBER_RANGE
-        if lt > _RUPTURE * p[fam.LS]:
+        if lt > lt_rupture:
             flags |= st.FLAG_TENDON_RUPTURE
         if lt < p[fam.LS]:
             flags |= st.FLAG_TENDON_SLACK
@@ -86,30 +84,25 @@ def measure(pk, q, qd, a, L, wk, paths_current=False):
 def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     """Steps 2-3 at one tick (after :func:`measure`): fills ``wk.torque_des``,
     ``wk.vb``, ``wk.state`` (envelope), ``wk.x``, ``wk.fdes`` and ``wk.u``.
-    Returns ``(qp_status, flags)``."""
+    Returns ``(qp_status, flags)``; the envelope is stored as a valid
+    interval (:func:`~nmsim.control.force_sharing.criteria.fill_state_row`),
+    and a tick where it had to be clamped is flagged FLAG_ENVELOPE_CLAMPED."""
     nm = pk.mus.shape[0]
     nj = q.shape[0]
     sc = ps.scalars
+    flags = 0
     computed_torque(pk.chain, q, qd, q_des, qd_des, qdd_des, ps.kp, ps.kd, wk.eta, wk.torque_des, wk.chain_ws)
     for i in range(nm):
         p = pk.mus[i]
         v, _ = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], p)
         wk.vb[i] = v
         fmin, fmax, fpas, act = fam.envelope(pk.family[i], L[i], v, p)
-        row = wk.state[i]
-        row[cr.FO] = p[fam.FO]
-        row[cr.FBAR_MIN] = fmin
-        row[cr.FBAR_MAX] = fmax
-        row[cr.FBAR_PASSIVE] = fpas
-        row[cr.FBAR_ACTIVE] = act
-        row[cr.ACTIVATION] = a[i]
-        row[cr.LBAR] = L[i]
-        row[cr.VBAR] = v
+        if cr.fill_state_row(wk.state[i], p[fam.FO], fmin, fmax, fpas, act, a[i], L[i], v):
+            flags |= st.FLAG_ENVELOPE_CLAMPED
         for j in range(nj):
             wk.A[j, i] = wk.R[j, i] * p[fam.FO]
     crit(ps.crit_params, wk.state, wk.w, wk.c, wk.lb, wk.ub)
     status, _ = qp_solve(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.torque_des, wk.x, wk.qp_ws)
-    flags = 0
     mode = int(sc[dt.INNER_MODE])
     for i in range(nm):
         p = pk.mus[i]
@@ -170,29 +163,58 @@ def record(out, r, j, t, q, qd, a, L, q_des, qd_des, wk, qp_status, flags, stopp
             out.force_max[r, j, i] = np.nan if stopped else wk.state[i, cr.FBAR_MAX] * fo
 
 
+@njit(inline="always", cache=True, error_model="numpy", _nrt=False)
+def count_tick(tally, qp_status, flags):
+    """Add one tick to the run's tally (:mod:`nmsim.codes`): its QP status
+    (a stop tick solves none) and each flag bit set."""
+    if qp_status >= 0:
+        tally[st.TALLY_QP + qp_status] += 1
+    for b in range(st.N_FLAG_BITS):
+        if (flags >> b) & 1:
+            tally[st.TALLY_FLAGS + b] += 1
+
+
 @njit(cache=True, error_model="numpy")
-def loop_tick(pk, ps, crits, r, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved, carry, wk, paths_current):
-    """Tick ``k`` of run ``r``: measure, control (criterion ``crits[r]``) and
-    record when the tick is kept; ``carry`` holds the integrator's flags since
-    the last tick; ``paths_current`` as in :func:`measure`. Returns ``(n_saved, flags, stop)``."""
+def loop_tick(pk, ps, crits, r, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved, carry, pending, tally, wk,
+              paths_current):
+    """Tick ``k`` of run ``r``: measure, control (criterion ``crits[r]``),
+    count (``tally``, every tick) and record when the tick is kept. ``carry``
+    holds the integrator's flags since the last tick; ``pending`` (2 int64:
+    flags, worst QP status) the events of the unsaved ticks since the last
+    saved one, so that a saved tick carries the OR of the flags and the worst
+    QP status of its block (a stop tick, which solves no QP, keeps
+    ``QP_NOT_RUN`` unless a tick of its block did worse than optimal);
+    ``paths_current`` as in :func:`measure`. Returns ``(n_saved, flags, stop)``."""
     flags = measure(pk, q, qd, a, L, wk, paths_current) | carry
     stop = (flags & st.STOP_FLAGS) != 0
     qp_status = st.QP_NOT_RUN
     if not stop:
         qp_status, cflags = control_tick(pk, ps, crits[r], q, qd, a, L, qdes[k], qddes[k], qdddes[k], wk)
         flags |= cflags
+    count_tick(tally, qp_status, flags)
     if stop or k % int(ps.scalars[dt.SAVE_EVERY]) == 0:
+        if stop:
+            row_qp = pending[1] if pending[1] > st.QP_OPTIMAL else st.QP_NOT_RUN
+        else:
+            row_qp = max(pending[1], qp_status)
         record(out, r, n_saved, k * ps.scalars[dt.DT_CONTROL], q, qd, a, L, qdes[k], qddes[k], wk,
-               qp_status, flags, stop)
+               row_qp, flags | pending[0], stop)
         n_saved += 1
+        pending[0] = 0
+        pending[1] = st.QP_NOT_RUN
+    else:
+        pending[0] |= flags
+        pending[1] = max(pending[1], qp_status)
     return n_saved, flags, stop
 
 
 @njit(cache=True, error_model="numpy")
-def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out):
+def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out, tally):
     """Run closed loop ``r`` (its criterion is ``crits[r]``) from rest at
-    ``(q0, a0, L0)``; writes run ``r`` of ``out``. Returns ``(n_saved,
-    stop_flags, stop_tick)`` (``stop_tick = -1`` when completed)."""
+    ``(q0, a0, L0)``; writes run ``r`` of ``out`` and adds every tick to
+    ``tally`` (int64, :data:`nmsim.codes.N_TALLY`, zeroed by the caller).
+    Returns ``(n_saved, stop_flags, stop_tick)`` (``stop_tick = -1`` when
+    completed)."""
     wk = dt.make_work(pk)
     q = q0.copy()
     qd = qddes[0].copy() if ps.scalars[dt.START_MOVING] != 0.0 else np.zeros_like(q0)
@@ -205,9 +227,10 @@ def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out):
         wk.state[i, cr.FO] = pk.mus[i, fam.FO]
     n_saved = 0
     carry = 0
+    pending = np.array([0, st.QP_NOT_RUN], dtype=np.int64)
     for k in range(n_steps + 1):
         n_saved, flags, stop = loop_tick(pk, ps, crits, r, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved,
-                                         carry, wk, k > 0)   # after a split step the paths are current
+                                         carry, pending, tally, wk, k > 0)   # after a split step the paths are current
         if stop:
             return n_saved, flags & st.STOP_FLAGS, k
         if k == n_steps:
@@ -219,26 +242,29 @@ def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out):
 
 
 @njit(parallel=True, cache=True)
-def batch_driver(pks, pss, crits, traj_idx, qdes, qddes, qdddes, q0, a0, L0, out, result):
+def batch_driver(pks, pss, crits, traj_idx, qdes, qddes, qdddes, q0, a0, L0, out, result, tally):
     """Run ``len(pks)`` closed loops in parallel (``numba.prange``): run ``r``
     has model ``pks[r]``, settings ``pss[r]``, criterion ``crits[r]``,
     trajectory ``traj_idx[r]`` of the stacked ``qdes``...; ``result[r] =
-    (n_saved, stop_flags, stop_tick)``."""
+    (n_saved, stop_flags, stop_tick)``; ``tally[r]`` the run's counts over
+    every tick (int64, :data:`nmsim.codes.N_TALLY`, zeroed by the caller)."""
     n = np.int64(len(pks))
     for k in prange(n):
         r = np.int64(k)   # the prange index is unsigned; typed Lists take int64
         t = traj_idx[r]
         ns, fl, tick = closed_loop_kernel(pks[r], pss[r], crits, r, qdes[t], qddes[t], qdddes[t],
-                                          q0[r], a0[r], L0[r], out)
+                                          q0[r], a0[r], L0[r], out, tally[r])
         result[r, 0] = ns
         result[r, 1] = fl
         result[r, 2] = tick
 
 
-def run_python_loop(pk, ps, crits, qdes, qddes, qdddes, q0, a0, L0, out, integrator):
+def run_python_loop(pk, ps, crits, qdes, qddes, qdddes, q0, a0, L0, out, tally, integrator):
     """The loop of :func:`closed_loop_kernel` driven from Python with a
     non-compiled integrator (``integrator.advance``, e.g. Radau) between the
-    same compiled ticks (:func:`loop_tick`). For oracles only (slow)."""
+    same compiled ticks (:func:`loop_tick`). For oracles only (slow). The
+    integrator returns event flags; a failed step (FLAG_INTEGRATOR_FAILED)
+    stops the run at the next tick."""
     wk = dt.make_work(pk)
     q, a, L = q0.copy(), a0.copy(), L0.copy()
     qd = qddes[0].copy() if ps.scalars[dt.START_MOVING] != 0.0 else np.zeros_like(q0)
@@ -246,12 +272,13 @@ def run_python_loop(pk, ps, crits, qdes, qddes, qdddes, q0, a0, L0, out, integra
     dtc = ps.scalars[dt.DT_CONTROL]
     n_steps = qdes.shape[0] - 1
     n_saved, carry = 0, 0
+    pending = np.array([0, st.QP_NOT_RUN], dtype=np.int64)
     for k in range(n_steps + 1):
         n_saved, flags, stop = loop_tick(pk, ps, crits, 0, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved,
-                                         carry, wk, False)
+                                         carry, pending, tally, wk, False)
         if stop:
             return n_saved, flags & st.STOP_FLAGS, k
         if k == n_steps:
             break
-        carry = integrator.advance(pk, wk.u.copy(), dtc, q, qd, a, L, wk)
+        carry = int(integrator.advance(pk, wk.u.copy(), dtc, q, qd, a, L, wk))
     return n_saved, 0, -1

@@ -8,9 +8,8 @@ from numba.typed import List
 
 from nmsim.control.force_sharing.criteria import CRITERION_TYPE
 from nmsim.simulation import status as st
-from nmsim.simulation.data import OUTPUT_SHAPES, allocate_outputs, pack_model, pack_settings
+from nmsim.simulation.data import OUTPUT_SHAPES, allocate_outputs, pack_model, pack_settings, recorded_variables
 from nmsim.simulation.initial import initial_state
-from nmsim.simulation.integrators import INTEGRATORS
 
 
 def criterion_list(criteria):
@@ -70,26 +69,50 @@ def unpack(out, r, n_saved, stop_flags, stop_tick, times):
     return rec
 
 
+def integrator_of(name):
+    """The registered integrator ``name`` (:data:`nmsim.simulation.integrators.INTEGRATORS`),
+    an instance: the compiled kernel's own step (``split``) or a Python
+    ``advance`` (``compiled = False``). A compiled integrator other than the
+    kernel's is refused: the kernel has one step compiled in, and running it in
+    another's place would be a silent substitution."""
+    from nmsim.errors import OptionValueError
+    from nmsim.simulation.integrators import INTEGRATORS, LieSplit
+
+    if name not in INTEGRATORS:
+        raise OptionValueError(f"unknown integrator {name!r}; choose one of {', '.join(INTEGRATORS)}")
+    cls = INTEGRATORS[name]
+    if cls.compiled and cls is not LieSplit:
+        raise OptionValueError(f"integrator {name!r} is compiled, but the compiled kernel runs only its own "
+                               f"step ({LieSplit.name!r}); register it with compiled = False and a Python "
+                               "advance(pk, u, dt, q, qd, a, lbar, work) instead")
+    return cls()
+
+
 def run_single(model, settings):
     """Run one closed loop; returns the record dict (see :func:`unpack`) with
-    ``initial_qp_status``."""
+    ``initial_qp_status``, ``initial_no_root`` (muscles without a static
+    equilibrium at t = 0) and ``tally`` (the counts over every tick,
+    :mod:`nmsim.codes`)."""
     from nmsim.simulation.kernel import closed_loop_kernel, run_python_loop
 
-    q0, a0, L0, init_status = initial_state(model, settings)
+    integ = integrator_of(settings.integrator)
+    q0, a0, L0, init_status, no_root = initial_state(model, settings)
     pk, ps = pack_model(model), pack_settings(settings)
     times, qdes, qddes, qdddes = trajectory_samples(settings)
-    # constant paths: R is stored once in the Dataset, not recorded per tick
-    keep = set(OUTPUT_SHAPES) - {"moment_arm"} if model.constant_paths else None
-    out = allocate_outputs(1, n_saved_max(settings), model.n_joints, model.n_muscles, keep=keep)
+    out = allocate_outputs(1, n_saved_max(settings), model.n_joints, model.n_muscles,
+                           keep=recorded_variables([model]))
     crits = criterion_list([settings.criterion])
-    integ = INTEGRATORS[settings.integrator]
+    tally = np.zeros(st.N_TALLY, dtype=np.int64)
     if integ.compiled:
-        n_saved, stop_flags, stop_tick = closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q0, a0, L0, out)
+        n_saved, stop_flags, stop_tick = closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q0, a0, L0, out,
+                                                            tally)
     else:
         n_saved, stop_flags, stop_tick = run_python_loop(pk, ps, crits, qdes, qddes, qdddes, q0, a0, L0, out,
-                                                         integ())
+                                                         tally, integ)
     rec = unpack(out, 0, n_saved, stop_flags, stop_tick, times)
     if model.constant_paths:
         del rec["moment_arm"]    # the Dataset stores the constant R once
     rec["initial_qp_status"] = init_status
+    rec["initial_no_root"] = [model.muscle_names[i] for i in no_root]
+    rec["tally"] = tally
     return rec

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from nmsim.codes import QP_INFEASIBLE_FALLBACK, QP_OPTIMAL
+
 from nmsim.analysis.summary import SATURATION_AFTER_S, SATURATION_LEVEL
 
 __all__ = ["ENVELOPE_TOL_FRACTION", "METRIC_DIMS", "METRIC_INPUTS", "failed_metrics", "run_metrics"]
@@ -156,10 +158,11 @@ def run_metrics(ds, fo: np.ndarray, *, max_windows: int) -> dict:
     out["saturated_time_muscle"] = np.round(np.count_nonzero(sat, axis=1) * dt, 12)
     out["max_activation"] = max_act
 
-    qp = np.asarray(ds["qp_status"].transpose("run", "time").values)
-    ticked = np.asarray(ds["step_flags"].transpose("run", "time").values) >= 0   # not padding after a stop
-    out["qp_fallback_steps"] = np.count_nonzero((qp == 1) & ticked, axis=1).astype(np.int64)
-    out["qp_nonoptimal_steps"] = np.count_nonzero((qp != 0) & ticked, axis=1).astype(np.int64)
+    # counted by the kernel over every tick, saved or not (nmsim.codes' tally)
+    counts = np.asarray(ds["qp_status_counts"].transpose("run", "qp_status_value").values, dtype=np.int64)
+    status = list(ds["qp_status_value"].values)
+    out["qp_fallback_steps"] = counts[:, status.index(QP_INFEASIBLE_FALLBACK)]
+    out["qp_nonoptimal_steps"] = counts.sum(axis=1) - counts[:, status.index(QP_OPTIMAL)]
     out["initial_qp_status"] = np.asarray(ds["initial_qp_status"].values, dtype=np.int64)
     out["stop_time"] = np.asarray(ds["stop_time"].values, dtype=float)
     out["run_status"] = np.asarray([str(s) for s in ds["run_status"].values], dtype=object)

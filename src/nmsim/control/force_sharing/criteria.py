@@ -72,6 +72,41 @@ CRITERION_TYPE = types.FunctionType(CRITERION_SIG)
 WIDTH_FLOOR = 1e-12
 
 
+@njit(inline="always", cache=True, error_model="numpy")
+def fill_state_row(row, fo, fbar_min, fbar_max, fbar_passive, fbar_active, activation, lbar, vbar):
+    """Write one muscle's row of the state table (:data:`STATE_COLUMNS`; the
+    one function that fills it, for the kernel, static optimization and the
+    initial state). The envelope (12) is stored as a valid interval of
+    tendon forces, ``0 <= fbar_min <= fbar_max`` (/fo): ``fbar_max`` floored
+    at 0 (a tendon cannot push) and ``fbar_min`` clamped into ``[0,
+    fbar_max]``. A family's envelope leaves that interval when the fiber
+    shortens faster than its maximal velocity (Thelen's unfloored inverse
+    force-velocity gives negative "forces" there, fbar_min > fbar_max below
+    ``-(0.25 + 0.75 a_min) vmax``). Returns True when it had to clamp (the
+    caller flags the tick, FLAG_ENVELOPE_CLAMPED)."""
+    clamped = False
+    hi = fbar_max
+    if hi < 0.0:
+        hi = 0.0
+        clamped = True
+    lo = fbar_min
+    if lo < 0.0:
+        lo = 0.0
+        clamped = True
+    if lo > hi:          # NaN compares False everywhere above: it is kept, for the QP to report
+        lo = hi
+        clamped = True
+    row[FO] = fo
+    row[FBAR_MIN] = lo
+    row[FBAR_MAX] = hi
+    row[FBAR_PASSIVE] = fbar_passive
+    row[FBAR_ACTIVE] = fbar_active
+    row[ACTIVATION] = activation
+    row[LBAR] = lbar
+    row[VBAR] = vbar
+    return clamped
+
+
 def criterion_terms(fn=None, *, cache=False):
     """Compile ``fn`` as a criterion's terms function (signature
     :data:`CRITERION_SIG`, numba ``error_model="numpy"``)."""
@@ -242,7 +277,16 @@ class ActivationSquared(Criterion):
     """Minimize ``sum a_i^2`` (OpenSim static optimization's default). With
     ``f = fo (fp + a fl fv)`` it is the same separable QP in ``x = f/fo``:
     ``w_i = 1/(fl fv)^2``, ``c_i = fp``, bounds ``a in [a_min, 1]``, i.e. the
-    envelope (12)."""
+    envelope (12).
+
+    Exact where the force is linear in the activation at the fiber's
+    velocity: always for rengifo2010 ((12): fv depends on v alone) and for a
+    rigid tendon (static optimization at the motion's velocity), but for the
+    thelen2003 family only at ``v = 0``: Thelen's force-velocity law scales the
+    velocity by ``0.25 + 0.75 a``, so away from isometry ``f(a)`` is not linear
+    and the criterion minimizes ``sum ((f/fo - fp)/(f(1)/fo - fp))^2``, the
+    activation read off the line through ``f(0) = fp`` and ``f(1)``, not
+    ``sum a^2`` exactly (the bounds are exact: ``f(a_min)``, ``f(1)``)."""
 
     name = "activation-squared"
     equation = ""

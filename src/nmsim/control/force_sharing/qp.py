@@ -153,8 +153,9 @@ numba ``@njit(cache=True)`` function that allocates nothing: ``work`` is a
 float64 1-D array of at least ``qp_work_size(n, m)`` entries, ``A`` is any
 float64 2-D array (copied into ``work``).  On return ``work[:m]`` holds the
 multipliers ``lambda`` of a ``QP_OPTIMAL`` Newton solve (zero after an m > 2
-fallback, whose multipliers diverge); ``qp_solve_warm`` starts from them (useful at 1 kHz, where consecutive
-problems are close).  ``solve_qp`` is the validating Python wrapper.
+fallback, whose multipliers diverge); ``qp_solve_warm`` starts from them, for
+callers whose consecutive problems are close (the closed-loop kernel does not
+use it: it solves every tick cold).  ``solve_qp`` is the validating Python wrapper.
 """
 
 from __future__ import annotations
@@ -163,6 +164,8 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+
+from nmsim.codes import QP_BAD_INPUT, QP_INFEASIBLE_FALLBACK, QP_MAX_ITER, QP_OPTIMAL
 
 __all__ = [
     "QP_BAD_INPUT",
@@ -177,19 +180,17 @@ __all__ = [
     "solve_qp",
 ]
 
-QP_OPTIMAL = 0
-"""Exact optimum: KKT satisfied, ``|A x - b|`` at roundoff (1e-13 relative)."""
-QP_INFEASIBLE_FALLBACK = 1
-"""``b`` outside the achievable set: closest achievable torque ``b*``, then the criterion on ``A x = b*``."""
-QP_MAX_ITER = 2
-"""Iteration limit hit (or a fallback step failed): last iterate returned, inside the box, flagged."""
-QP_BAD_INPUT = 3
-"""NaN/inf in w, c, b or A, w <= 0, NaN or lb > ub, or inconsistent shapes: x filled with NaN."""
+# The statuses (defined once, in nmsim.codes):
+# QP_OPTIMAL: exact optimum, KKT satisfied, |A x - b| at roundoff (1e-13 relative);
+# QP_INFEASIBLE_FALLBACK: b outside the achievable set: closest achievable torque b*, then the
+#   criterion on A x = b*;
+# QP_MAX_ITER: iteration limit hit (or a fallback step failed): last iterate returned, inside the box;
+# QP_BAD_INPUT: NaN/inf in w, c, b or A, w <= 0, NaN or lb > ub, or inconsistent shapes: x is NaN.
 
 QP_STATUS_REASON = {
     QP_OPTIMAL: "optimal",
     QP_INFEASIBLE_FALLBACK: "desired torque not achievable: closest achievable torque used, then the criterion",
-    QP_MAX_ITER: "iteration limit reached: last iterate returned (inside the box), increase max_iter or check the data",
+    QP_MAX_ITER: "iteration limit reached: last iterate returned (inside the box); check the data (w, A, b)",
     QP_BAD_INPUT: "bad input (non-finite w, c, A or b, w <= 0, lb > ub, or shapes): x is NaN",
 }
 

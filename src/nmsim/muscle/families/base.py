@@ -14,12 +14,15 @@ from typing import NamedTuple
 
 class Parameter(NamedTuple):
     """One family parameter: ``unit`` (SI), ``description``, ``default`` (None:
-    required in the model file), and validity: ``positive`` (> 0) or any finite."""
+    required in the model file), and validity: ``positive`` (> 0) or any
+    finite, and ``above`` (a value it must exceed, e.g. Thelen's ``Flen > 1``,
+    where its law divides by ``Flen - 1``; None: no such bound)."""
 
     unit: str
     description: str
     default: float | None = None
     positive: bool = True
+    above: float | None = None
 
 
 class MuscleFamily:

@@ -7,7 +7,9 @@ the law of the muscle's family, so the kernel is written once for every family
 and a model may mix families. The laws themselves are in the family modules
 (:mod:`~nmsim.muscle.families.rengifo2010`, :mod:`~nmsim.muscle.families.thelen2003`);
 nothing here computes anything. Units and equations: see each family's function
-of the same name.
+of the same name. A code that names no family gets NaN from every law (the run
+stops on a non-finite state), never another family's law;
+:func:`nmsim.simulation.data.pack_model` refuses such a model before it runs.
 
 Every family shares the first three columns of its row (``fo``, ``lo``, ``ls``:
 maximal isometric force N, optimal fiber length m, tendon slack length m), so
@@ -31,6 +33,9 @@ assert (FO, LO, LS) == (_th.FO, _th.LO, _th.LS), "families must share the fo, lo
 N_PARAMS_MAX = max(_rg.N_PARAMS, _th.N_PARAMS)
 
 _KW = dict(inline="always", cache=True, error_model="numpy")
+#: What every law returns for a family code it does not know: NaN, which the
+#: kernel's state check stops on ("non-finite state"); never another family's law.
+_NAN = float("nan")
 
 
 @njit(**_KW)
@@ -38,7 +43,9 @@ def tendon_length(fam, lmt, L, p):
     """Tendon length (m) at fiber length ``L`` (lo) and ``lmt`` (m)."""
     if fam == THELEN2003:
         return _th.tendon_length(lmt, L, p)
-    return _rg.tendon_length(lmt, L, p)
+    if fam == RENGIFO2010:
+        return _rg.tendon_length(lmt, L, p)
+    return _NAN   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -46,7 +53,9 @@ def tendon_length_for_force(fam, ft, p):
     """Tendon length (m) carrying ``ft`` (/fo)."""
     if fam == THELEN2003:
         return _th.tendon_length_for_force(ft, p)
-    return _rg.tendon_length_for_force(ft, p)
+    if fam == RENGIFO2010:
+        return _rg.tendon_length_for_force(ft, p)
+    return _NAN   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -54,7 +63,9 @@ def fiber_length_for_tendon(fam, lmt, lt, p):
     """Normalized fiber length L (lo) that leaves ``lt`` (m) of ``lmt`` (m) to the tendon."""
     if fam == THELEN2003:
         return _th.fiber_length_for_tendon(lmt, lt, p)
-    return _rg.fiber_length_for_tendon(lmt, lt, p)
+    if fam == RENGIFO2010:
+        return _rg.fiber_length_for_tendon(lmt, lt, p)
+    return _NAN   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -62,7 +73,9 @@ def output_force(fam, L, lmt, p):
     """Tendon (output) force in N."""
     if fam == THELEN2003:
         return _th.output_force(L, lmt, p)
-    return _rg.output_force(L, lmt, p)
+    if fam == RENGIFO2010:
+        return _rg.output_force(L, lmt, p)
+    return _NAN   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -70,7 +83,9 @@ def fiber_velocity(fam, L, a, lmt, p):
     """``(dL/dt, d(dL/dt)/dL)`` in 1/s: the contraction dynamics."""
     if fam == THELEN2003:
         return _th.fiber_velocity(L, a, lmt, p)
-    return _rg.fiber_velocity(L, a, lmt, p)
+    if fam == RENGIFO2010:
+        return _rg.fiber_velocity(L, a, lmt, p)
+    return (_NAN, _NAN)   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -78,7 +93,9 @@ def velocity_bounds(fam, a, p):
     """``(v_lo, v_hi)`` in 1/s: the bracket of a backward-Euler fiber solve."""
     if fam == THELEN2003:
         return _th.velocity_bounds(a, p)
-    return _rg.velocity_bounds(a, p)
+    if fam == RENGIFO2010:
+        return _rg.velocity_bounds(a, p)
+    return (_NAN, _NAN)   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -86,7 +103,9 @@ def envelope(fam, L, v, p):
     """``(fbar_min, fbar_max, fbar_passive, fbar_active)`` (/fo) at ``(L, v)``."""
     if fam == THELEN2003:
         return _th.envelope(L, v, p)
-    return _rg.envelope(L, v, p)
+    if fam == RENGIFO2010:
+        return _rg.envelope(L, v, p)
+    return (_NAN, _NAN, _NAN, _NAN)   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -94,7 +113,9 @@ def activation_for_velocity(fam, L, v, ft, p):
     """The (unclipped) activation that gives fiber velocity ``v`` (1/s) at tendon force ``ft`` (/fo)."""
     if fam == THELEN2003:
         return _th.activation_for_velocity(L, v, ft, p)
-    return _rg.activation_for_velocity(L, v, ft, p)
+    if fam == RENGIFO2010:
+        return _rg.activation_for_velocity(L, v, ft, p)
+    return _NAN   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -102,7 +123,9 @@ def wanted_velocity(fam, L, lmt, lmt_dot, ft_rate, p):
     """The fiber velocity (1/s) that changes the tendon force at ``ft_rate`` N/s."""
     if fam == THELEN2003:
         return _th.wanted_velocity(L, lmt, lmt_dot, ft_rate, p)
-    return _rg.wanted_velocity(L, lmt, lmt_dot, ft_rate, p)
+    if fam == RENGIFO2010:
+        return _rg.wanted_velocity(L, lmt, lmt_dot, ft_rate, p)
+    return _NAN   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -110,7 +133,9 @@ def activation_rate(fam, u, a, p):
     """``da/dt`` (1/s) under excitation ``u``."""
     if fam == THELEN2003:
         return _th.activation_rate(u, a, p)
-    return _rg.activation_rate(u, a, p)
+    if fam == RENGIFO2010:
+        return _rg.activation_rate(u, a, p)
+    return _NAN   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -118,7 +143,9 @@ def activation_step(fam, u, a, h, p):
     """The activation after ``h`` s with ``u`` held."""
     if fam == THELEN2003:
         return _th.activation_step(u, a, h, p)
-    return _rg.activation_step(u, a, h, p)
+    if fam == RENGIFO2010:
+        return _rg.activation_step(u, a, h, p)
+    return _NAN   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -126,7 +153,9 @@ def excitation_for_activation(fam, a_target, a, dt, p):
     """The constant excitation that takes the activation from ``a`` to ``a_target`` in ``dt`` s."""
     if fam == THELEN2003:
         return _th.excitation_for_activation(a_target, a, dt, p)
-    return _rg.excitation_for_activation(a_target, a, dt, p)
+    if fam == RENGIFO2010:
+        return _rg.excitation_for_activation(a_target, a, dt, p)
+    return _NAN   # an unknown family code: no law, never a substitute
 
 
 @njit(cache=True, error_model="numpy")
@@ -134,7 +163,9 @@ def equilibrium_fiber_length(fam, a, lmt, p):
     """``(L, has_root)``: the fiber length at rest (v = 0) at activation ``a``."""
     if fam == THELEN2003:
         return _th.equilibrium_fiber_length(a, lmt, p)
-    return _rg.equilibrium_fiber_length(a, lmt, p)
+    if fam == RENGIFO2010:
+        return _rg.equilibrium_fiber_length(a, lmt, p)
+    return (_NAN, False)   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -142,7 +173,9 @@ def a_min(fam, p):
     """The muscle's minimal activation."""
     if fam == THELEN2003:
         return _th.a_min(p)
-    return _rg.a_min(p)
+    if fam == RENGIFO2010:
+        return _rg.a_min(p)
+    return _NAN   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
@@ -151,4 +184,17 @@ def rigid_tendon_state(fam, lmt, lmt_dot, p):
     along the tendon (/fo; active at a = 1) with the tendon held at its slack length."""
     if fam == THELEN2003:
         return _th.rigid_tendon_state(lmt, lmt_dot, p)
-    return _rg.rigid_tendon_state(lmt, lmt_dot, p)
+    if fam == RENGIFO2010:
+        return _rg.rigid_tendon_state(lmt, lmt_dot, p)
+    return (_NAN, _NAN, _NAN, _NAN)   # an unknown family code: no law, never a substitute
+
+
+@njit(**_KW)
+def valid_ranges(fam, p):
+    """``(L_lo, L_hi, lt_rupture)``: the family's valid fiber range (lo) and
+    its tendon length at rupture (m)."""
+    if fam == THELEN2003:
+        return _th.valid_ranges(p)
+    if fam == RENGIFO2010:
+        return _rg.valid_ranges(p)
+    return (_NAN, _NAN, _NAN)   # an unknown family code: no law, never a substitute

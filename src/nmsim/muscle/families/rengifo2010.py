@@ -50,6 +50,9 @@ FL_SLOPE, FL_LOW, FL_HIGH = 12.0, 0.6, 1.4
 FV_SLOPE = 6.0
 #: Tendon strain at rupture: lt = 1.1 ls (paper, Section 2.2, from Zajac 1989).
 TENDON_RUPTURE_STRAIN = 0.1
+#: Normalized fiber lengths over which the curves (4)-(5) are fitted, lo: outside, the
+#: state is flagged FLAG_FIBER_RANGE (information).
+FIBER_RANGE = (0.25, 1.75)
 
 # fl's two sigmoids and fp share their slope, so with e2 = exp(12 (L - 1.4)):
 # exp(-12 (L - 0.6)) = exp(-12 (1.4 - 0.6)) / e2 and exp(-12 (L - 1.425)) =
@@ -185,22 +188,37 @@ def output_force(L, lmt, p):
 
 
 @njit(inline="always", **_KW)
-def fiber_velocity(L, a, lmt, p):
-    """Contraction dynamics (10) with (8)-(9): ``(dL/dt, d(dL/dt)/dL)``, 1/s.
-
-    ``fv* = (ft - fp) / (a fl)`` (9) with ``a`` floored at A_MIN and ``a fl``
-    at 1e-300 (fl is exactly 0 for L >~ 4.5: the quotient then saturates (8)
-    instead of dividing by zero); the slope is the stiff eigenvalue of the
-    fiber ODE (0 on the saturated branches)."""
+def _fv_star_terms(L, a, lmt, p):
+    """(9) and the terms of its slope: ``(fv*, a, a fl, dft/dlt, dfl/dL,
+    dfp/dL)`` with ``a`` floored at A_MIN and ``a fl`` at 1e-300."""
     if a < A_MIN:
         a = A_MIN
     ft, dft_dlt = tendon_force(lmt - L * p[LO], p)
     fl_, fp_, dfl, dfp = curves(L)
-    num = ft - fp_
     den = a * fl_
     if den < _DEN_FLOOR:
         den = _DEN_FLOOR
-    f = num / den
+    return (ft - fp_) / den, a, den, dft_dlt, dfl, dfp
+
+
+@njit(inline="always", **_KW)
+def fv_star(L, a, lmt, p):
+    """The argument of (8) from the fiber equilibrium (7), equation (9):
+    ``fv* = (ft(lmt - L lo) - fp(L)) / (a fl(L))`` (dimensionless, forces /
+    fo), ``a`` floored at A_MIN and ``a fl`` at 1e-300 (fl is exactly 0 for
+    L >~ 4.5)."""
+    return _fv_star_terms(L, a, lmt, p)[0]
+
+
+@njit(inline="always", **_KW)
+def fiber_velocity(L, a, lmt, p):
+    """Contraction dynamics (10) with (8)-(9): ``(dL/dt, d(dL/dt)/dL)``, 1/s.
+
+    ``fv* = (ft - fp) / (a fl)`` (9) (:func:`fv_star`: with ``a`` floored at
+    A_MIN and ``a fl`` at 1e-300, fl being exactly 0 for L >~ 4.5, the
+    quotient then saturates (8) instead of dividing by zero); the slope is the
+    stiff eigenvalue of the fiber ODE (0 on the saturated branches)."""
+    f, a, den, dft_dlt, dfl, dfp = _fv_star_terms(L, a, lmt, p)
     v, dv_df = gcd(f)
     if dv_df == 0.0:
         return v, 0.0
@@ -325,3 +343,11 @@ def rigid_tendon_state(lmt, lmt_dot, p):
     v = lmt_dot / p[LO]
     fl_, fp_, _, _ = curves(L)
     return L, v, fp_, fl_ * fv(v)
+
+
+@njit(inline="always", **_KW)
+def valid_ranges(p):
+    """The family's validity limits: ``(L_lo, L_hi, lt_rupture)``, the fiber
+    range of the fitted curves (:data:`FIBER_RANGE`, lo) and the tendon length
+    at rupture ``(1 + TENDON_RUPTURE_STRAIN) ls`` (m, Section 2.2)."""
+    return FIBER_RANGE[0], FIBER_RANGE[1], (1.0 + TENDON_RUPTURE_STRAIN) * p[LS]

@@ -66,7 +66,7 @@ class Thelen2003(MuscleFamily):
         "KshapeActive": Parameter("-", "shape factor of the Gaussian active force-length curve", 0.45),
         "KshapePassive": Parameter("-", "exponential shape factor of the passive force-length curve", 5.0),
         "Af": Parameter("-", "force-velocity shape factor", 0.25),
-        "Flen": Parameter("-", "maximal normalized lengthening force", 1.4),
+        "Flen": Parameter("-", "maximal normalized lengthening force", 1.4, above=1.0),
         "fv_linear_extrap_threshold": Parameter("-", "fv above which the force-velocity inverse is "
                                                 "extrapolated linearly", 0.95),
         "maximum_pennation_angle": Parameter("rad", "maximal pennation angle (sets the minimal fiber length)",
@@ -113,6 +113,15 @@ _COS_FLOOR: float = 1e-12
 #: - fpe)/(a fal) of -X_BELOW and of X_ABOVE above the extrapolation threshold.
 X_BELOW: float = 10.0
 X_ABOVE: float = 10.0
+
+#: Tendon strain taken as rupture, a stop: OpenSim's Thelen2003Muscle checks none; nmsim
+#: applies the physiological limit of any tendon (Zajac 1989: about 10 % strain), the
+#: same as the rengifo2010 family's.
+TENDON_RUPTURE_STRAIN: float = 0.1
+#: Longest normalized fiber length taken as valid: OpenSim bounds none (only the
+#: minimal fiber length of the pennation model, :func:`min_fiber_length`, where the
+#: fiber state is clamped); nmsim flags none either.
+FIBER_MAX: float = math.inf
 
 _KW = dict(cache=True, error_model="numpy")
 
@@ -266,6 +275,21 @@ def output_force(L, lmt, p):
 
 # ---------------------------------------------------------------- force-velocity: eqs (6)-(7)
 @njit(inline="always", **_KW)
+def _eccentric(p):
+    """The constants of the eccentric branch, eq (7), and of its linear
+    extrapolation: ``(kb, x0, g0, g1)`` with ``kb = (2 + 2/Af)/(Flen - 1)``
+    (eq (7)'s denominator factor; Flen > 1 is checked by the model file's
+    schema), ``x0 = th Flen`` the extrapolation threshold (th =
+    fv_linear_extrap_threshold), and ``g0``, ``g1`` the law's value and slope
+    at ``x0`` (dimensionless)."""
+    flen = p[FLEN]
+    x0 = p[FV_EXTRAP] * flen
+    kb = (2.0 + 2.0 / p[AF]) / (flen - 1.0)
+    b0 = kb * max(flen - x0, _DEN_FLOOR)
+    return kb, x0, (x0 - 1.0) / b0, kb * (flen - 1.0) / (b0 * b0)
+
+
+@njit(inline="always", **_KW)
 def _fv_core(x, p):
     """Thelen's velocity law as OpenSim computes it (calcdlceN /
     calcDdlceDaFalFv), divided by ``0.25 + 0.75 a``: ``(g, dg/dx)`` with
@@ -285,16 +309,13 @@ def _fv_core(x, p):
         if x <= 1.0:
             b = 1.0 + x / af
             return (x - 1.0) / b, (1.0 + 1.0 / af) / (b * b)
-        kb = (2.0 + 2.0 / af) / (flen - 1.0)
+        kb, _, _, _ = _eccentric(p)
         b = kb * (flen - x)
         return (x - 1.0) / b, kb * (flen - 1.0) / (b * b)
     if x <= 0.0:
         k = 1.0 + 1.0 / af
         return -1.0 + k * x, k
-    kb = (2.0 + 2.0 / af) / (flen - 1.0)
-    b0 = kb * max(flen - x0, _DEN_FLOOR)
-    g0 = (x0 - 1.0) / b0
-    g1 = kb * (flen - 1.0) / (b0 * b0)
+    _, x0, g0, g1 = _eccentric(p)
     return g0 + g1 * (x - x0), g1
 
 
@@ -304,17 +325,13 @@ def _fv_core_inverse(z, p):
     law is linear-fractional in x on each of its four branches)."""
     af = p[AF]
     flen = p[FLEN]
-    x0 = p[FV_EXTRAP] * flen
     if z <= -1.0:
         return (z + 1.0) / (1.0 + 1.0 / af)
     if z <= 0.0:
         return (1.0 + z) / (1.0 - z / af)
-    kb = (2.0 + 2.0 / af) / (flen - 1.0)
-    b0 = kb * max(flen - x0, _DEN_FLOOR)
-    g0 = (x0 - 1.0) / b0
+    kb, x0, g0, g1 = _eccentric(p)
     if z < g0:
         return (z * kb * flen + 1.0) / (1.0 + z * kb)
-    g1 = kb * (flen - 1.0) / (b0 * b0)
     return x0 + (z - g0) / g1
 
 
@@ -468,11 +485,7 @@ def activation_for_velocity(L, v, ft, p):
         return max(r1, r2)
     if y == 0.0:
         return F / f
-    x0 = p[FV_EXTRAP] * flen
-    kb = (2.0 + 2.0 / af) / (flen - 1.0)
-    b0 = kb * max(flen - x0, _DEN_FLOOR)
-    g0 = (x0 - 1.0) / b0
-    g1 = kb * (flen - 1.0) / (b0 * b0)
+    kb, x0, g0, g1 = _eccentric(p)
     a_thr = F / (f * x0)
     if y < 0.0:          # concentric, eq (6): 0 < x < 1, a in (F/f, inf)
         r1, r2 = _branch_roots(1.0, -1.0, 1.0 / af, 1.0, F, f, y)
@@ -731,3 +744,12 @@ def rigid_tendon_state(lmt, lmt_dot, p):
     fal, _ = active_force_length(Lc, p)
     fv = max(_fv_core_inverse(v / p[VMAX], p), 0.0)
     return L, v, fpe * c, fal * fv * c
+
+
+@njit(inline="always", **_KW)
+def valid_ranges(p):
+    """The family's validity limits: ``(L_lo, L_hi, lt_rupture)``: the fiber
+    range OpenSim's Thelen2003Muscle enforces (from :func:`min_fiber_length`,
+    where it clamps the fiber, to :data:`FIBER_MAX`; lo) and the tendon length
+    taken as rupture, ``(1 + TENDON_RUPTURE_STRAIN) ls`` (m)."""
+    return min_fiber_length(p), FIBER_MAX, (1.0 + TENDON_RUPTURE_STRAIN) * p[LS]

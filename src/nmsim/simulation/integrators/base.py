@@ -5,17 +5,24 @@ The plant state is ``(q, qd, a, lbar)``: joint angles (rad) and speeds
 held constant over a control step (sample and hold). An integrator advances it
 over one control step of ``dt`` seconds.
 
-A concrete integrator must provide (class attributes):
+A concrete integrator provides (class attributes):
 
-1. ``name`` (the ``integrator=`` option) and ``description`` (one line, stored
-   in the result's ``settings``);
-2. either ``compiled = True`` and a numba function ``step`` with the signature
-   of :func:`nmsim.simulation.integrators.split.split_step`, which the kernel
-   calls ``substeps`` times per control step and which returns event flags
-   (:mod:`nmsim.simulation.status`) instead of raising; or ``compiled = False``
-   and a Python method ``advance(pk, u, dt, q, qd, a, lbar, work) -> flags``
-   that updates the state arrays in place (used by the Python driver of
-   :func:`nmsim.simulation.kernel.run_python_loop`, for oracles only).
+1. ``name`` (the ``integrator=`` option of :func:`nmsim.simulate` and
+   :func:`nmsim.forward`) and ``description`` (one line, stored in the
+   result's ``settings``);
+2. ``compiled = False`` and a Python method ``advance(pk, u, dt, q, qd, a,
+   lbar, work) -> flags`` that advances the state arrays in place over
+   ``dt`` and returns event flags (:mod:`nmsim.codes`; a failed step is
+   ``FLAG_INTEGRATOR_FAILED``, which stops the run). The Python drivers
+   (:func:`nmsim.simulation.kernel.run_python_loop`, the forward runs) call it
+   between the compiled ticks: slow, for oracles and experiments.
+
+The one compiled integrator is the kernel's own step,
+:class:`~nmsim.simulation.integrators.split.LieSplit` (``compiled = True``),
+compiled into the kernel; another integrator registered with ``compiled =
+True`` is refused (:func:`nmsim.simulation.runner.integrator_of`), never run
+as the split step. Register one in
+:data:`nmsim.simulation.integrators.INTEGRATORS` under its ``name``.
 """
 
 from __future__ import annotations

@@ -66,4 +66,4 @@ class RadauReference(Integrator):
                         rtol=self.rtol, atol=self.atol)
         x = sol.y[:, -1]
         q[:], qd[:], a[:], L[:] = x[:nj], x[nj:2 * nj], x[2 * nj:2 * nj + nm], x[2 * nj + nm:]
-        return 0 if sol.success else st.FLAG_FIBER_NEWTON
+        return 0 if sol.success else st.FLAG_INTEGRATOR_FAILED
