@@ -273,3 +273,12 @@ def test_page_examples_run(page, tmp_path, monkeypatch, capsys):
             print(f"\n  ran {s}", end="")
     assert not failures, f"{len(failures)} example(s) of {page} fail:\n\n" + "\n\n".join(failures)
     assert ran or skipped or not [b for b in blocks(page) if b[1] != "text"]
+
+
+def test_version_is_the_changelogs():
+    """nmsim.__version__, pyproject.toml and CHANGELOG.md's newest entry agree (issue 17 #12)."""
+    import nmsim
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    newest = re.search(r"^## (\S+)", (ROOT / "CHANGELOG.md").read_text(encoding="utf-8"), re.M).group(1)
+    assert nmsim.__version__ == project["version"] == newest
