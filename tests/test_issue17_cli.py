@@ -216,3 +216,94 @@ def test_mark_unreliable_threshold():
     assert status(0.5) == "completed" and status(0.0) == "completed"
     assert status(0.51) == "unreliable: the QP fell back on 51.0 % of the ticks (> 50 %)"
     assert status(0.9, "stopped at t = 0.1 s: x") == "stopped at t = 0.1 s: x"
+
+
+# ------------------------------------------------------------------ item 18: messages that mislead
+def test_a_bad_criterion_in_cross_is_blamed_on_the_criterion():
+    from nmsim.sweep.spec import SpecError, spec_from_text
+
+    text = ('model = "rengifo2010"\n[run]\ncriterion = 21\nduration = 0.3\n'
+            '[parameters]\nalpha = [0.2, 0.3]\n[cross]\ncriterion = [21, 72]\n')
+    with pytest.raises(SpecError) as info:
+        spec_from_text(text, origin="s.toml")
+    assert str(info.value).startswith("s.toml: cross.criterion: value 72 "), str(info.value)
+    assert "alpha" not in str(info.value).split("unknown criterion")[0]
+
+
+def test_no_angle_column_lists_the_files_columns(capsys, tmp_path):
+    t = np.linspace(0.0, 0.5, 11)
+    path = tmp_path / "names.csv"
+    path.write_text("time,shoulder,elbow\n" + "".join(f"{x!r},0.0,{x!r}\n" for x in t.tolist()))
+    rc, _, err = _cli(capsys, "track", "--motion", path, "--out", tmp_path / "x.nc")
+    assert rc == 2
+    assert _one_error_line(err) == (f"nmsim: error: {path}: no angle column for joint(s) ['r_shoulder_elev', "
+                                    f"'r_elbow_flex'] (the file's columns: ['shoulder', 'elbow'])")
+
+
+@pytest.mark.parametrize("spec, words", [
+    ("TRIlong=0.1", "--excitation: no value for muscle(s) TRIlat, TRImed, BIClong, BICshort, BRA: give NAME=U "
+                    "for every muscle, or one number for all"),
+    ("TRIlong=0.1,Foo=0.2", "--excitation: Foo is not a muscle of the model (its muscles: TRIlong, TRIlat, "
+                            "TRImed, BIClong, BICshort, BRA)"),
+])
+def test_forward_excitation_names_what_is_wrong(capsys, tmp_path, spec, words):
+    rc, _, err = _cli(capsys, "forward", "--excitation", spec, "--duration", "0.1", "--out", tmp_path / "x.nc")
+    assert rc == 2 and _one_error_line(err) == f"nmsim: error: {words}"
+
+
+def test_excitation_dict_lists_only_what_is_wrong():
+    with pytest.raises(ValueError) as info:
+        nmsim.forward("arm26", excitation={"TRIlong": 0.1}, duration=0.01)
+    assert "unknown muscles []" not in str(info.value) and "missing ['TRIlat'" in str(info.value)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["simulate", "--model", "arm3", "--tm", "2", "--criterion", "27"],
+     "--tm sets the paper's two-joint motion (16); model 'arm3' has 3 joints: give --trajectory FILE"),
+    (["simulate", "--model", "arm26", "--criterion", "27"], "give --trajectory FILE (a .mot/.sto or CSV motion)"),
+    (["forward", "--excitation", "0.1", "--duration", "-1"], "--duration must be a positive number of seconds"),
+    (["forward", "--excitation", "0.1", "--duration", "0.1", "--dt", "0.3"], "--dt must be in (0, duration]"),
+])
+def test_command_errors_name_options_not_python(capsys, tmp_path, args, words):
+    rc, _, err = _cli(capsys, *args, "--out", tmp_path / "x.nc")
+    msg = _one_error_line(err)
+    assert rc == 2 and words in msg, msg
+    assert "=" not in msg.split("give")[-1] and "nmsim." not in msg, msg
+
+
+def test_model_warnings_name_the_file_once(capsys, tmp_path):
+    from nmsim.models.loader import builtin_text
+
+    text = builtin_text("rengifo2010").replace("lo = ", "lo = 5.0  # ", 1)
+    path = tmp_path / "deg2.toml"
+    path.write_text(text)
+    rc, _, err = _cli(capsys, "simulate", "--model", path, "--criterion", "99", "--out", tmp_path / "x.nc")
+    assert rc == 2
+    warns = [ln for ln in err.splitlines() if ln.startswith("nmsim: warning: ")]
+    assert warns and all(ln.count("deg2.toml:") == 1 for ln in warns), warns
+    rc, _, err = _cli(capsys, "simulate", "--model", path, "--criterion", "27", "--strict", "--out", tmp_path / "x.nc")
+    assert rc == 2 and _one_error_line(err).count("deg2.toml:") == 1
+
+
+# ------------------------------------------------------------------ item 21: CMC's controls file
+def test_forward_takes_cmc_controls_with_reserve_columns(capsys, tmp_path):
+    """OpenSim CMC's controls name the reserve actuators too: ignored, and said so."""
+    muscles = ["TRIlong", "TRIlat", "TRImed", "BIClong", "BICshort", "BRA"]
+    reserves = ["r_shoulder_elev_reserve", "r_elbow_flex_reserve"]
+    lines = ["arm26_controls", "version=1", "nRows=3", "nColumns=9", "inDegrees=no", "endheader",
+             "\t".join(["time"] + muscles + reserves)]
+    lines += ["\t".join([f"{t}"] + ["0.1"] * 6 + ["-3.5", "12.0"]) for t in (0.0, 0.05, 0.1)]
+    controls = tmp_path / "arm26_controls.sto"
+    controls.write_text("\n".join(lines) + "\n")
+    rc, _, err = _cli(capsys, "forward", "--excitation-file", controls, "--duration", "0.1",
+                      "--out", tmp_path / "f.nc")
+    assert rc == 0, err
+    assert (f"nmsim: warning: {controls}: ignored 2 columns that name no muscle of the model: "
+            f"r_shoulder_elev_reserve, r_elbow_flex_reserve") in err.splitlines()
+    ds = nmsim.read_netcdf(tmp_path / "f.nc")
+    np.testing.assert_allclose(ds.excitation.values, 0.1)
+    # a muscle missing is still an error, naming it and the file's columns
+    (tmp_path / "short.sto").write_text("\n".join(lines).replace("\tBRA\t", "\tBRX\t") + "\n")
+    rc, _, err = _cli(capsys, "forward", "--excitation-file", tmp_path / "short.sto", "--duration", "0.1",
+                      "--out", tmp_path / "g.nc")
+    assert rc == 2 and "no column for muscle(s) BRA (the file's columns: TRIlong" in _one_error_line(err)

@@ -16,12 +16,15 @@ import click
 from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, option_errors, user_input, warning_line
 
 EXIT_STOPPED = 1
+#: forward()'s arguments that are options of the command, for messages spelled with option names.
+_OPTION_NAMES = ("duration", "dt", "save_rate", "q0", "integrator")
 
 
 def _excitation(spec, file, muscle_names):
     """``--excitation`` (one number, or ``NAME=VALUE,...`` naming every muscle)
     or ``--excitation-file`` (.sto/.mot/CSV: time, one column per muscle,
-    named as the muscle or ``/forceset/<muscle>``) -> (excitation, times)."""
+    named as the muscle or ``/forceset/<muscle>``; other columns, e.g. CMC's
+    reserve actuators, are ignored) -> (excitation, times, ignored columns)."""
     if (spec is None) == (file is None):
         raise ValueError("give exactly one of --excitation and --excitation-file")
     if file is not None:
@@ -31,19 +34,28 @@ def _excitation(spec, file, muscle_names):
 
         table = read_table(file)
         names = [lab.split("/")[-1] if lab.startswith("/forceset/") else lab for lab in table.labels]
-        unknown = sorted(set(names) - set(muscle_names))
         missing = [m for m in muscle_names if m not in names]
-        if unknown or missing:
-            raise ValueError(f"{file}: columns must name the model's muscles: unknown {unknown}, missing {missing}")
+        if missing:
+            raise ValueError(f"{file}: no column for muscle(s) {', '.join(missing)} (the file's columns: "
+                             f"{', '.join(table.labels)})")
         cols = [names.index(m) for m in muscle_names]
-        return np.ascontiguousarray(table.data[:, cols], dtype=float), table.time
+        ignored = [lab for lab, n in zip(table.labels, names) if n not in muscle_names]
+        return np.ascontiguousarray(table.data[:, cols], dtype=float), table.time, ignored
     if "=" not in spec:
-        return float(spec), None
+        return float(spec), None, []
     values = {}
     for item in spec.split(","):
         name, _, value = item.partition("=")
         values[name.strip()] = float(value)
-    return values, None
+    unknown = [n for n in values if n not in muscle_names]
+    missing = [m for m in muscle_names if m not in values]
+    if unknown:
+        raise ValueError(f"--excitation: {', '.join(unknown)} {'is not a muscle' if len(unknown) == 1 else 'are not muscles'} "
+                         f"of the model (its muscles: {', '.join(muscle_names)})")
+    if missing:
+        raise ValueError(f"--excitation: no value for muscle(s) {', '.join(missing)}: give NAME=U for every muscle, "
+                         f"or one number for all")
+    return values, None, []
 
 
 @cli.command("forward", cls=OneLineCommand,
@@ -88,10 +100,13 @@ def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_
 
     m = load_checked_model(model, strict=False)
     with user_input():
-        exc, exc_time = _excitation(excitation, excitation_file, m.muscle_names)
+        exc, exc_time, ignored = _excitation(excitation, excitation_file, m.muscle_names)
         q_init = None if q0 is None else [float(x) for x in q0.split(",")]
+    if ignored:
+        warning_line(f"{excitation_file}: ignored {len(ignored)} column{'s' if len(ignored) > 1 else ''} that "
+                     f"name{'s' if len(ignored) == 1 else ''} no muscle of the model: {', '.join(ignored)}")
     try:
-        with option_errors():   # forward's checks raise OptionValueError; anything else is a bug
+        with option_errors(options=_OPTION_NAMES):   # forward's checks raise OptionValueError; anything else is a bug
             ds = forward(m, excitation=exc, excitation_time=exc_time, duration=duration, q0=q_init,
                          dt=DT_FORWARD if dt is None else dt,
                          save_rate=SAVE_RATE_DEFAULT if save_rate is None else save_rate, integrator=integrator)

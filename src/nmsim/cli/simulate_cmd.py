@@ -107,12 +107,12 @@ def load_checked_model(source, *, strict: bool):
 
     with user_input("--model: ", ()):
         model = load_model(source)
-    warnings = [str(w) for w in (getattr(model, "warnings", ()) or ())]
+    warnings = model_warning_lines(source, getattr(model, "warnings", ()) or ())
     if strict and warnings:
         more = f" (and {len(warnings) - 1} more warning{'s' if len(warnings) > 2 else ''})" if len(warnings) > 1 else ""
-        raise ModelWarningError(f"{source}: {warnings[0]}{more}; --strict turns model warnings into errors")
+        raise ModelWarningError(f"{warnings[0]}{more}; --strict turns model warnings into errors")
     for w in warnings:
-        warning_line(f"{source}: {w}")
+        warning_line(w)
     return model
 
 
@@ -193,7 +193,7 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
         elif cutoff is not None:
             raise ValueError("--cutoff filters --trajectory FILE; give --trajectory too")
         elif default is not None:   # the motion simulate() will use (validates tm)
-            motion = {"trajectory": default(m, tm)}
+            motion = {"trajectory": _default_motion(default, m, tm)}
         settings = make_settings(m.n_joints, criterion=criterion, alpha=alpha, duration=duration,
                                  **motion, **options)
     check_output_size(settings.n_steps, m.n_joints, m.n_muscles, save_every=settings.save_every)  # (3)
@@ -241,6 +241,28 @@ def exit_unless_completed(ctx, status: str, out, duration_s: float) -> None:
     else:
         click.echo(f"nmsim: run stopped early ({status}); {out} holds the data up to t = {duration_s:g} s", err=True)
     ctx.exit(EXIT_STOPPED)
+
+
+def _default_motion(default, model, tm):
+    """``default(model, tm)``, its refusal spelled for the command: the motion
+    to give is ``--trajectory FILE``, not a Python object."""
+    import re
+
+    try:
+        return default(model, tm)
+    except ValueError as exc:
+        text = " ".join(str(exc).split())
+        raise ValueError(re.sub(r"give (a )?trajectory\b.*$", "give --trajectory FILE (a .mot/.sto or CSV motion)",
+                                text)) from None
+
+
+def model_warning_lines(source, warnings) -> list[str]:
+    """The model's plausibility warnings, each naming ``source`` once (a
+    warning about a file names it already)."""
+    from pathlib import Path
+
+    names = (f"{source}:", f"{Path(str(source)).name}:")
+    return [w if w.startswith(names) else f"{source}: {w}" for w in map(str, warnings)]
 
 
 def _measured(trajectory_module, path, model, cutoff, tm):

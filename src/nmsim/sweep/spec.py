@@ -730,7 +730,10 @@ def _check_values(spec: SweepSpec, columns) -> None:
     origin = spec.origin
     cache = {}
     extremes = {}
-    for p in spec.all_parameters:
+    # a swept criterion first: the other parameters are checked under each of its values, so a bad
+    # criterion value must be named as such, not as the first other parameter's
+    sets_criterion = lambda q: any(t.keys == ("criterion",) for t, _ in q.targets)   # noqa: E731
+    for p in sorted(spec.all_parameters, key=lambda q: not sets_criterion(q)):
         section = "cross" if p in spec.cross else "parameters"
         where = f"{origin}: {section}.{_fmt_key(p.name)}"
         if p.discrete:
