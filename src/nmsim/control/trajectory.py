@@ -398,7 +398,7 @@ class MeasuredTrajectory(SampledTrajectory):
         if np.isnan(q).all(axis=0).any():
             missing = [j for j, gone in zip(m.joint_names, np.isnan(q).all(axis=0)) if gone]
             raise MotionFileError(table.path, None, f"no angle column for joint(s) {missing} "
-                                                    f"(columns: {[f'{k}={v[0]}' for k, v in mapping.items()]})")
+                                                    f"(the file's columns: {list(table.labels)})")
         return cls(table.time, q, cutoff_hz=cutoff_hz, names=list(m.joint_names))
 
     def derivative(self, t, n):
