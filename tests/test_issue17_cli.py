@@ -307,3 +307,29 @@ def test_forward_takes_cmc_controls_with_reserve_columns(capsys, tmp_path):
     rc, _, err = _cli(capsys, "forward", "--excitation-file", tmp_path / "short.sto", "--duration", "0.1",
                       "--out", tmp_path / "g.nc")
     assert rc == 2 and "no column for muscle(s) BRA (the file's columns: TRIlong" in _one_error_line(err)
+
+
+# ------------------------------------------------------------------ item 22: model check, sweep plan
+def _mixed_model():
+    """rengifo2010 with its first muscle a Thelen2003 muscle (arm26's TRIlong): two families."""
+    from nmsim.models.loader import model_from_dict, model_to_dict
+
+    d = model_to_dict(nmsim.load_model("rengifo2010"))
+    thelen = model_to_dict(nmsim.load_model("arm26"))["muscles"][0]
+    d["muscles"][0] = dict(thelen, name=d["muscles"][0]["name"], path=d["muscles"][0]["path"])
+    return model_from_dict(d, origin="mixed.toml")
+
+
+@pytest.mark.parametrize("name", ["mixed", "arm26", "rengifo2010"])
+def test_model_check_fits_the_screen_and_names_muscles(name):
+    from nmsim.cli.model_cmd import TABLE_WIDTH, summary
+
+    model = _mixed_model() if name == "mixed" else nmsim.load_model(name)
+    text = summary(model)
+    assert max(len(line) for line in text.splitlines()) <= TABLE_WIDTH, text
+    arms = text.split("moment arms R(q_rest)")[1].split("\nat rest")[0]
+    for muscle in model.muscle_names:
+        assert muscle in arms
+    assert " m1 " not in arms and "m2 " not in arms.replace("m2_", "")
+    for family in {m.family for m in model.muscles}:
+        assert f"muscles, family {family}:" in text

@@ -96,11 +96,29 @@ def check_cmd(file: str, strict: bool):
     click.echo(summary(model))
 
 
-def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+#: Widest line of a summary table (characters): wider tables are split into blocks of columns.
+TABLE_WIDTH = 100
+
+
+def _table(header: list[str], rows: list[list[str]], width: int = TABLE_WIDTH) -> list[str]:
+    """A table, first column left-aligned and the others right-aligned; when
+    it would be wider than ``width``, its columns after the first are split
+    into blocks that fit, each block a table of its own under the first column."""
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
-    fmt = lambda cells: "  " + "  ".join(  # noqa: E731
-        c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
-    return [fmt(header)] + [fmt(r) for r in rows]
+    blocks, line = [[]], 2 + widths[0]
+    for i in range(1, len(header)):
+        if blocks[-1] and line + 2 + widths[i] > width:
+            blocks.append([])
+            line = 2 + widths[0]
+        blocks[-1].append(i)
+        line += 2 + widths[i]
+    out = []
+    for k, cols in enumerate(blocks):
+        keep = [0] + cols
+        fmt = lambda cells: "  " + "  ".join(  # noqa: E731
+            cells[i].ljust(widths[i]) if i == 0 else cells[i].rjust(widths[i]) for i in keep)
+        out += ([""] if k else []) + [fmt(header)] + [fmt(r) for r in rows]
+    return out
 
 
 def _g(x: float, digits: int = 4) -> str:
@@ -132,7 +150,7 @@ def summary(model: Model) -> str:
     if model.angle_reference:
         fmt += f", angle reference {model.angle_reference!r} ({_REFERENCE[model.angle_reference]})"
     lines = [f"model {model.name!r}  ({model.path})  OK",
-             f"  {fmt}; gravity {_vec(model.gravity)} m/s^2",
+             f"  {fmt};", f"  gravity {_vec(model.gravity)} m/s^2",
              "", "segments:"]
     lines += _table(["name", "mass kg", "com m", "inertia kg m^2 (Ixx Iyy Izz Ixy Ixz Iyz)"],
                     [[sg.name, _g(sg.mass), _vec(sg.com), _vec(sg.inertia, digits=3)] for sg in model.segments])
@@ -140,15 +158,24 @@ def summary(model: Model) -> str:
     lines += _table(["name", "parent", "origin m", "axis", "q_rest deg", "range deg"],
                     [[j.name, j.parent, _vec(j.origin), _vec(j.axis, digits=3), f"{np.degrees(j.q_rest):.2f}",
                       _vec(j.range, scale=180 / math.pi, digits=4)] for j in model.joints])
-    keys = sorted({k for m in model.muscles for k in m.params}, key=lambda k: list(model.muscles[0].params).index(k)
-                  if k in model.muscles[0].params else 99)
-    lines += ["", "muscles:"]
-    lines += _table(["name", "family", "path"] + keys,
-                    [[m.name, m.family, m.path.type] + [_g(m.params[k]) if k in m.params else "-" for k in keys]
-                     for m in model.muscles])
+    families = list(dict.fromkeys(m.family for m in model.muscles))
+    for fam in families:   # one table per family: each its own parameters
+        group = [m for m in model.muscles if m.family == fam]
+        keys = list(dict.fromkeys(k for m in group for k in m.params))
+        cell = lambda m, k: _g(m.params[k]) if k in m.params else "-"   # noqa: E731
+        same = [k for k in keys if len(group) > 1 and len({cell(m, k) for m in group}) == 1]
+        lines += ["", f"muscles, family {fam}:"]
+        lines += _table(["name", "path"] + [k for k in keys if k not in same],
+                        [[m.name, m.path.type] + [cell(m, k) for k in keys if k not in same] for m in group])
+        if same:
+            import textwrap
+
+            text = "same for every muscle: " + ", ".join(f"{k}\u00a0{cell(group[0], k)}" for k in same)
+            lines += [w.replace("\u00a0", " ") for w in textwrap.wrap(text, width=TABLE_WIDTH, initial_indent="  ",
+                                                                       subsequent_indent="    ")]
     R = model.moment_arms(model.q_rest)
-    lines += ["", "moment arms R(q_rest) = -d lmt/dq, mm (rows: joints, columns: muscles in the order above):"]
-    lines += _table(["joint"] + [f"m{i + 1}" for i in range(model.n_muscles)],
+    lines += ["", "moment arms R(q_rest) = -d lmt/dq, mm (rows: joints, columns: muscles):"]
+    lines += _table(["joint"] + list(model.muscle_names),
                     [[n] + [f"{1e3 * r:+.1f}" if r else "0" for r in R[j]]
                      for j, n in enumerate(model.joint_names)])
     lmt = model.musculotendon_lengths(model.q_rest)
@@ -161,8 +188,8 @@ def summary(model: Model) -> str:
     lo, ls = model.lo, model.ls
     lbar = [dispatch.fiber_length_for_tendon(pk.family[i], lmt[i], ls[i], pk.mus[i]) for i in range(model.n_muscles)]
     lt1 = [dispatch.tendon_length(pk.family[i], lmt[i], 1.0, pk.mus[i]) for i in range(model.n_muscles)]
-    lines += ["", "at rest (q = q_rest): lbar_rest, the fiber length (/lo) with the tendon at slack; "
-                  "the tendon with lbar = 1 (pennation included):"]
+    lines += ["", "at rest (q = q_rest): lbar_rest, the fiber length (/lo) with the tendon at slack;",
+              "the tendon with lbar = 1 (pennation included):"]
     lines += _table(["name", "lmt m", "lbar_rest", "tendon at lbar = 1"],
                     [[n, _g(lmt[i]), f"{lbar[i]:.3f}", tendon_state(lmt[i], lo[i], ls[i], lt1[i])]
                      for i, n in enumerate(model.muscle_names)])
@@ -172,9 +199,9 @@ def summary(model: Model) -> str:
                                                               for n, b in box)]
     prov = model.provenance
     if prov is not None:
-        lines += [f"imported from {prov['source']} (sha256 {prov['source_sha256'][:12]}...) by "
-                  f"{prov['importer']}, {prov['opensim_version']}; {len(prov['glitches'])} glitch "
-                  f"pair(s) left out", "path fit residuals (max; mm):"]
+        lines += [f"imported from {prov['source']} (sha256 {prov['source_sha256'][:12]}...) by {prov['importer']},",
+                  f"  OpenSim {prov['opensim_version']}; {len(prov['glitches'])} glitch pair(s) left out",
+                  "path fit residuals (max; mm):"]
         lines += _table(["muscle", "degree", "lmt", "moment arms"],
                         [[f["muscle"], str(f["degree"]), f"{f['lmt_max'] * 1e3:.3f}",
                           ", ".join(f"{k} {v * 1e3:.3f}" for k, v in f["r_max"].items())]
