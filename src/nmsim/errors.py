@@ -103,3 +103,8 @@ class MotionFileError(InputFileError):
         where = f"{path}:{line}" if line is not None else f"{path}"
         super().__init__(f"{where}: {message}")
         self.path, self.line = str(path), line
+
+
+class SweepError(NmsimError, RuntimeError):
+    """A sweep could not run or finish (no scheduler, a chunk that kept failing,
+    a store that holds another sweep); the message is one line."""

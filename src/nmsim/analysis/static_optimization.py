@@ -62,6 +62,7 @@ from nmsim.control.force_sharing import criteria as cr
 from nmsim.control.force_sharing.qp import QP_BAD_INPUT, QP_INFEASIBLE_FALLBACK, qp_solve, qp_work_size
 from nmsim.errors import OptionTypeError, OptionValueError
 from nmsim.geometry.paths import path_eval
+from nmsim.io.dataset import VARIABLE_META
 from nmsim.models.builtin import motion_path
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
@@ -81,27 +82,35 @@ RESIDUAL_TOL = 1e-6
 #: reported as a_min (OpenSim's sum a^2 sends such a free activation to its lower bound).
 ACTIVE_FLOOR = cr.WIDTH_FLOOR
 
-#: (dims, units, long name) of the result's variables; names as nmsim.simulate's where they apply.
-SO_VARIABLES = {
-    "q": (("time", "joint"), "rad", "joint angle, filtered"),
-    "qdot": (("time", "joint"), "rad/s", "joint angular velocity, filtered"),
+#: Long names of the result's variables where they differ from nmsim.simulate's (same
+#: names, dims and units: :data:`nmsim.io.dataset.VARIABLE_META`), then SO's own.
+_SO_LONG_NAMES = {
+    "q": "joint angle, filtered",
+    "qdot": "joint angular velocity, filtered",
+    "torque_des": "joint torque by inverse dynamics M qddot + C qdot + G",
+    "torque": "joint torque R F produced by the muscle forces",
+    "activation": "muscle activation a in [a_min, 1]",
+    "force": "musculotendon force fo (fbar_passive + a fbar_active), rigid tendon",
+    "force_min": "force at a = a_min, rigid tendon",
+    "force_max": "force at a = 1, rigid tendon",
+    "fiber_length_norm": "normalized fiber length lm/lo, rigid tendon",
+    "fiber_velocity_norm": "normalized fiber velocity d(lm/lo)/dt, rigid tendon",
+    "lmt": "musculotendon length",
+    "qp_status": "QP status: 0 optimal, 1 infeasible -> closest achievable torque then criterion, "
+                 "2 iteration cap, 3 bad input",
+    "step_flags": "bitmask of events at this frame, see nmsim.codes",
+}
+_SO_OWN = {
     "qddot": (("time", "joint"), "rad/s^2", "joint angular acceleration, filtered"),
-    "torque_des": (("time", "joint"), "N m", "joint torque by inverse dynamics M qddot + C qdot + G"),
-    "torque": (("time", "joint"), "N m", "joint torque R F produced by the muscle forces"),
     "torque_residual": (("time", "joint"), "N m",
                         "torque_des - torque: what the muscles cannot produce (0 when feasible)"),
-    "activation": (("time", "muscle"), "1", "muscle activation a in [a_min, 1]"),
-    "force": (("time", "muscle"), "N", "musculotendon force fo (fbar_passive + a fbar_active), rigid tendon"),
-    "force_min": (("time", "muscle"), "N", "force at a = a_min, rigid tendon"),
-    "force_max": (("time", "muscle"), "N", "force at a = 1, rigid tendon"),
-    "fiber_length_norm": (("time", "muscle"), "1", "normalized fiber length lm/lo, rigid tendon"),
-    "fiber_velocity_norm": (("time", "muscle"), "1/s", "normalized fiber velocity d(lm/lo)/dt, rigid tendon"),
-    "lmt": (("time", "muscle"), "m", "musculotendon length"),
     "moment_arm": (("time", "joint", "muscle"), "m", "moment-arm matrix R = -dlmt/dq"),
-    "qp_status": (("time",), "1", "QP status: 0 optimal, 1 infeasible -> closest achievable torque "
-                                  "then criterion, 2 iteration cap, 3 bad input"),
-    "step_flags": (("time",), "1", "bitmask of events at this frame, see nmsim.simulation.status"),
 }
+#: (dims, units, long name) of the result's variables, in the result's order.
+SO_VARIABLES = {name: _SO_OWN[name] if name in _SO_OWN else VARIABLE_META[name][:2] + (_SO_LONG_NAMES[name],)
+                for name in ("q", "qdot", "qddot", "torque_des", "torque", "torque_residual", "activation", "force",
+                             "force_min", "force_max", "fiber_length_norm", "fiber_velocity_norm", "lmt",
+                             "moment_arm", "qp_status", "step_flags")}
 _INT = {"qp_status": np.int8, "step_flags": np.int32}
 
 

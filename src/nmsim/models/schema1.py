@@ -28,8 +28,10 @@ import difflib
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, ValidationError,
+from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, ValidationError, create_model,
                       model_validator)
+
+from nmsim.muscle.families.rengifo2010 import Rengifo2010
 
 __all__ = ["JointSchema", "ModelSchema", "MuscleSchema", "SegmentSchema",
            "SchemaProblem", "format_validation_error"]
@@ -97,19 +99,20 @@ class JointSchema(BaseModel):
     q_rest: Finite = Field(description="rad")
 
 
-class MuscleSchema(BaseModel):
-    """One Hill-type musculotendon unit (Table 2, (1)-(11), (15))."""
-
+class _MuscleName(BaseModel):
     model_config = _Strict
 
     name: Name
-    fo: Positive = Field(description="N, maximal isometric force")
-    lo: Positive = Field(description="m, optimal fiber length")
-    ls: Positive = Field(description="m, tendon slack length")
-    Kt: Positive = Field(description="-, tendon stiffness of (2)")
-    tau_a: Positive = Field(description="s, activation time constant of (1)")
-    tau_d: Positive = Field(description="s, deactivation time constant of (1)")
-    lmt_rest: Positive = Field(description="m, musculotendon length at q_rest (15)")
+
+
+#: One Hill-type musculotendon unit (Table 2, (1)-(11), (15)): its name, the rengifo2010
+#: family's parameters (listed once, in :attr:`Rengifo2010.parameters`) and ``lmt_rest``.
+MuscleSchema = create_model(
+    "MuscleSchema", __base__=_MuscleName,
+    __doc__="One Hill-type musculotendon unit (Table 2, (1)-(11), (15)).",
+    **{key: (Positive, Field(description=f"{p.unit}, {p.description}"))
+       for key, p in Rengifo2010.parameters.items()},
+    lmt_rest=(Positive, Field(description="m, musculotendon length at q_rest (15)")))
 
 
 def _check_unique(items, kind: str) -> None:

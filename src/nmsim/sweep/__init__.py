@@ -34,7 +34,7 @@ _LAZY = {
     "SweepSpec": "nmsim.sweep.spec",
     "load_spec": "nmsim.sweep.spec",
     "spec_from_text": "nmsim.sweep.spec",
-    "SweepError": "nmsim.sweep.execute",
+    "SweepError": "nmsim.errors",
 }
 
 

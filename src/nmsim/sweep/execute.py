@@ -49,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nmsim.errors import NmsimError
+from nmsim.errors import SweepError
 
 __all__ = ["DEFAULT_CHUNK_SIZE", "ChunksFailedError", "SweepError", "default_workers", "run_chunk", "run_sweep"]
 
@@ -61,11 +61,6 @@ DEFAULT_CHUNK_SIZE = 50
 IN_FLIGHT_PER_THREAD = 2
 #: Seconds to wait for a scheduler given by address.
 CONNECT_TIMEOUT_S = 20
-
-
-class SweepError(NmsimError, RuntimeError):
-    """A sweep could not run or finish (no scheduler, a chunk that kept failing,
-    a store that holds another sweep); the message is one line."""
 
 
 class ChunksFailedError(SweepError):

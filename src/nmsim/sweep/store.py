@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nmsim.errors import SweepError
 from nmsim.sweep.metrics import METRIC_DIMS
 
 __all__ = ["FORMAT", "StoreState", "create", "is_sweep_store", "open_store", "prepare", "read_attrs",
@@ -107,11 +108,10 @@ def prepare(out, spec, chunk_size, *, force: bool, default_chunk_size: int) -> S
     """Check ``out`` and make it ready: resume it if it holds this sweep, else
     (after the checks of :func:`nmsim.io.safety.check_output_target`) create it.
 
-    Raises :class:`~nmsim.sweep.execute.SweepError` if it holds another sweep
+    Raises :class:`~nmsim.errors.SweepError` if it holds another sweep
     (or this sweep from another nmsim version) and ``force`` is false."""
     from nmsim import __version__
     from nmsim.io.safety import check_output_target
-    from nmsim.sweep.execute import SweepError
 
     out = Path(out)
     attrs = read_attrs(out)
