@@ -62,7 +62,9 @@ def test_coordinates(batch):
     assert batch.Kt.values.tolist() == [37.5, 37.5, 37.5, 30.0]
     assert all(str(s) == "completed" for s in batch.run_status.values)
     assert np.all(np.isnan(batch.stop_time.values))
-    assert dict(batch.sizes) == {"run": 4, "time": 21, "joint": 2, "muscle": 6}
+    # qp_status_value: the QP statuses counted over every tick (qp_status_counts, issue 17 #2)
+    assert dict(batch.sizes) == {"run": 4, "time": 21, "joint": 2, "muscle": 6, "qp_status_value": 4}
+    assert batch.qp_status_counts.sum("qp_status_value").values.tolist() == batch.qp_ticks.values.tolist()
 
 
 def test_stopped_run_is_nan_padded():
@@ -129,12 +131,14 @@ def test_variables_keeps_only_those_and_the_same_values(batch):
 
 
 def test_variables_on_posture_dependent_paths():
-    """arm26 (polynomial paths): R is recorded per tick only when asked for."""
-    full = simulate_batch([{"criterion": 27}], model="arm26", duration=0.02)
-    sub = simulate_batch([{"criterion": 27}], model="arm26", duration=0.02, variables=["moment_arm", "q"])
+    """arm26 (polynomial paths): R is recorded per tick only when asked for.
+    (arm26 has no default motion: tm asks for the paper's (16).)"""
+    run = [{"criterion": 27, "tm": 3.0}]
+    full = simulate_batch(run, model="arm26", duration=0.02)
+    sub = simulate_batch(run, model="arm26", duration=0.02, variables=["moment_arm", "q"])
     assert full.moment_arm.dims == ("run", "time", "joint", "muscle")
     np.testing.assert_array_equal(sub.moment_arm.values, full.moment_arm.values)
-    assert "moment_arm" not in simulate_batch([{"criterion": 27}], model="arm26", duration=0.02, variables=["q"])
+    assert "moment_arm" not in simulate_batch(run, model="arm26", duration=0.02, variables=["q"])
 
 
 @pytest.mark.parametrize("variables, exc, word", [

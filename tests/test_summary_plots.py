@@ -76,6 +76,7 @@ def test_summarize_exact_values():
     assert s["criterion"] == 27
     assert s["peak_elbow_error_deg"] == pytest.approx(math.degrees(0.2), abs=1e-12)
     assert s["peak_shoulder_error_deg"] == pytest.approx(math.degrees(0.05), abs=1e-12)
+    assert s["peak_error_deg"] == {"shoulder": s["peak_shoulder_error_deg"], "elbow": s["peak_elbow_error_deg"]}
     assert s["envelope_windows"] == {
         "m1_flexor": {"above_max": [[0.2, 0.4]], "below_min": [[0.7, 0.7]]},
         "m2_extensor": {"above_max": [[0.9, 1.0]], "below_min": []},
@@ -100,8 +101,9 @@ def test_summarize_tolerance_and_fallbacks():
     s = summarize(ds, tol_fraction=0.0)
     # without the slack, tick 9 of m1 (1e-5 N above the max) joins the windows
     assert s["envelope_windows"]["m1_flexor"]["above_max"] == [[0.2, 0.4], [0.9, 0.9]]
-    assert s["peak_elbow_error_deg"] == pytest.approx(math.degrees(0.2))  # joint index 1
-    assert s["peak_shoulder_error_deg"] == pytest.approx(math.degrees(0.05))  # joint index 0
+    # joints named otherwise: every joint by its name, and no joint taken for an elbow by position
+    assert s["peak_error_deg"] == {"j0": pytest.approx(math.degrees(0.05)), "j1": pytest.approx(math.degrees(0.2))}
+    assert "peak_elbow_error_deg" not in s and "peak_shoulder_error_deg" not in s
     assert s["wall_time_s"] is None
     # a looser tolerance (0.2 fo = 20 N for m1) removes m1's windows but not m2's (100 % over)
     loose = summarize(ds, tol_fraction=0.2)["envelope_windows"]

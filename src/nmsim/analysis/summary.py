@@ -36,8 +36,10 @@ import tomllib
 
 import numpy as np
 
+from nmsim.codes import QP_INFEASIBLE_FALLBACK, QP_OPTIMAL
+
 __all__ = ["batch_member", "envelope_text", "is_batch", "muscle_fo", "out_of_envelope_windows",
-           "summarize", "summary_lines", "window_overlap", "SATURATION_LEVEL", "SATURATION_AFTER_S"]
+           "peak_errors_deg", "summarize", "summary_lines", "window_overlap", "SATURATION_LEVEL", "SATURATION_AFTER_S"]
 
 #: An activation at or above this level counts as saturated (a <= 1 by (1)).
 SATURATION_LEVEL = 0.99
@@ -159,16 +161,39 @@ def window_overlap(windows, interval) -> tuple[float, float]:
     return float(overlap), float(union)
 
 
-def _joint_index(ds, name: str, fallback: int) -> int | None:
-    joints = [str(j) for j in ds["joint"].values]
-    if name in joints:
-        return joints.index(name)
-    return fallback if fallback < len(joints) else None
+#: Joints whose peak error also has a key of its own, ``peak_<name>_error_deg``
+#: (the paper's arm; ``nmsim reproduce``'s summary.json and docs/reproduction.md).
+NAMED_JOINT_KEYS = ("shoulder", "elbow")
 
 
 def _peak_deg(x: np.ndarray) -> float | None:
     x = x[np.isfinite(x)]
     return float(np.degrees(np.max(np.abs(x)))) if x.size else None
+
+
+def peak_errors_deg(ds) -> dict:
+    """Peak tracking error of every joint, ``{joint name: max over time of
+    |q_des - q|}`` in degrees (``None`` for a joint with no finite value), in
+    the order of the ``joint`` coordinate.
+
+    >>> import xarray as xr
+    >>> ds = xr.Dataset({"q": (("time", "joint"), [[0.0, 0.0], [0.0, 0.1]]),
+    ...                  "q_des": (("time", "joint"), [[0.0, -0.2], [0.05, 0.0]])},
+    ...                 coords={"joint": ["hip", "knee"]})
+    >>> {k: round(v, 3) for k, v in peak_errors_deg(ds).items()}
+    {'hip': 2.865, 'knee': 11.459}
+    """
+    err = np.asarray((ds["q_des"] - ds["q"]).transpose("time", "joint").values, dtype=float)
+    return {str(name): _peak_deg(err[:, j]) for j, name in enumerate(ds["joint"].values)}
+
+
+def _worst_joint(peaks: dict):
+    """``(name, deg)`` of the joint with the largest peak error, ``(None, None)`` if none has one."""
+    known = {k: v for k, v in peaks.items() if v is not None}
+    if not known:
+        return None, None
+    name = max(known, key=known.get)
+    return name, known[name]
 
 
 def _criterion(ds):
@@ -207,10 +232,13 @@ def batch_member(ds, run: int):
         if not valid.all():
             one = one.isel(time=np.flatnonzero(valid))
     attrs = {k: v for k, v in ds.attrs.items() if k not in ("wall_time_s", "n_runs", "runs_completed", "workers")}
-    for key in ("criterion", "run_status", "model_name", "initial_qp_status", "qp_fallback_steps"):
+    for key in ("criterion", "run_status", "model_name", "initial_qp_status", "qp_fallback_steps", "qp_ticks"):
         if key in one.coords:
             value = one[key].values.item()
             attrs[key] = str(value) if key == "criterion" else value
+    if "qp_status_counts" in one.coords:   # the run's tally over every tick, as simulate() records it
+        counts = dict(zip(one["qp_status_value"].values.tolist(), one["qp_status_counts"].values.tolist()))
+        attrs["qp_nonoptimal_steps"] = int(sum(c for v, c in counts.items() if v != QP_OPTIMAL))
     if "run_settings" in one:
         attrs["settings"] = str(one["run_settings"].values.item())
     attrs["batch_run"] = int(run) % n
@@ -234,9 +262,12 @@ def summarize(ds, tol_fraction=1e-6, *, fo=None):
     """Summary of one result, as plain JSON-serialisable types; for a batch, a
     table (:class:`pandas.DataFrame`, one row per run, see below).
 
-    Keys: ``criterion``; ``peak_elbow_error_deg`` and ``peak_shoulder_error_deg``
-    (max over time of ``|q_des - q|``, degrees; joints named ``"elbow"`` and
-    ``"shoulder"``, else indices 1 and 0); ``envelope_windows`` (per muscle,
+    Keys: ``criterion``; ``peak_error_deg`` (per joint, by name: max over time
+    of ``|q_des - q|``, degrees, see :func:`peak_errors_deg`); for a model
+    with joints named ``"elbow"`` or ``"shoulder"`` (the paper's arm, arm3)
+    also ``peak_elbow_error_deg`` / ``peak_shoulder_error_deg``, the same
+    numbers (a model without such a joint has no such key: no joint is taken
+    for an elbow by its position); ``envelope_windows`` (per muscle,
     ``above_max`` / ``below_min`` windows ``[t_start, t_end]`` s, see
     :func:`out_of_envelope_windows`) with ``envelope_time_s`` (per muscle, the
     time out of the envelope, ticks times the tick spacing) and
@@ -255,7 +286,8 @@ def summarize(ds, tol_fraction=1e-6, *, fo=None):
 
     A batch gives one row per run, indexed by ``run``: the run's coordinates
     (``criterion``, ``alpha``, ``tm``, gains...) then the scalar entries of the
-    dict above, with the envelope windows as text (``envelope``, e.g.
+    dict above, the peak errors as one column per joint (``peak_<joint>_error_deg``),
+    with the envelope windows as text (``envelope``, e.g.
     ``"m3 >max 1.30-2.04"``, see :func:`envelope_text`) and the time the worst
     muscle spends out of its envelope (``worst_muscle_out_s``).
     """
@@ -263,8 +295,7 @@ def summarize(ds, tol_fraction=1e-6, *, fo=None):
         return _summarize_batch(ds, tol_fraction=tol_fraction, fo=fo)
     time = np.asarray(ds["time"].values, dtype=float)
     dt = _tick(time)
-    err = np.asarray((ds["q_des"] - ds["q"]).transpose("time", "joint").values, dtype=float)
-    i_sh, i_el = _joint_index(ds, "shoulder", 0), _joint_index(ds, "elbow", 1)
+    peaks = peak_errors_deg(ds)
 
     windows = out_of_envelope_windows(ds, fo=fo, tol_fraction=tol_fraction)
     # Time out of the envelope per muscle: ticks in windows times the tick spacing.
@@ -284,12 +315,16 @@ def summarize(ds, tol_fraction=1e-6, *, fo=None):
     late = time > SATURATION_AFTER_S + _T_EPS
     qp = np.asarray(ds["qp_status"].values)
     wall = ds.attrs.get("wall_time_s")
-    n_solved = int(np.count_nonzero(qp >= 0))
-    n_fallback = int(np.count_nonzero(qp == 1))
+    # counts over every tick (the kernel's tally, in the attrs since nmsim 0.3); a file of an
+    # older nmsim has only its saved ticks to count
+    n_solved = int(ds.attrs.get("qp_ticks", np.count_nonzero(qp >= 0)))
+    n_fallback = int(ds.attrs.get("qp_fallback_steps", np.count_nonzero(qp == QP_INFEASIBLE_FALLBACK)))
+    n_nonoptimal = int(ds.attrs.get("qp_nonoptimal_steps", np.count_nonzero((qp >= 0) & (qp != QP_OPTIMAL))))
+    named = {f"peak_{j}_error_deg": peaks[j] for j in reversed(NAMED_JOINT_KEYS) if j in peaks}
     return {
         "criterion": _criterion(ds),
-        "peak_elbow_error_deg": None if i_el is None else _peak_deg(err[:, i_el]),
-        "peak_shoulder_error_deg": None if i_sh is None else _peak_deg(err[:, i_sh]),
+        "peak_error_deg": peaks,
+        **named,
         "envelope_windows": windows,
         "envelope_time_s": env_time,
         "worst_muscle": worst,
@@ -299,7 +334,7 @@ def summarize(ds, tol_fraction=1e-6, *, fo=None):
                                         for j, m in enumerate(ds["muscle"].values)},
         "qp_fallback_steps": n_fallback,
         "qp_fallback_fraction": n_fallback / n_solved if n_solved else 0.0,
-        "qp_nonoptimal_steps": int(np.count_nonzero(qp != 0)),
+        "qp_nonoptimal_steps": n_nonoptimal,
         "run_status": str(ds.attrs.get("run_status", "unknown")),
         "wall_time_s": None if wall is None or not math.isfinite(float(wall)) else float(wall),
         "duration_s": _t(time[-1] - time[0]) if time.size else 0.0,
@@ -339,17 +374,24 @@ def _fmt(x, spec: str) -> str:
 def summary_lines(summaries: dict) -> list[str]:
     """The table printed by ``nmsim simulate`` and ``nmsim reproduce``: a header
     and one line per ``{label: summary}`` (labels are criteria; a key
-    ``"settings"`` is skipped): peak elbow error, the worst muscle's windows
-    out of its envelope, time with a saturated activation, QP fallbacks, wall
-    time and run status."""
-    header = ["criterion", "elbow err (deg)", "worst muscle out of envelope (s)",
+    ``"settings"`` is skipped): peak elbow error (``elbow err``, when every run
+    has a joint named ``"elbow"``; else ``peak err``, the largest over the
+    joints, with the joint's name), the worst muscle's windows out of its
+    envelope, time with a saturated activation, QP fallbacks, wall time and
+    run status."""
+    runs = {k: s for k, s in summaries.items() if k != "settings"}
+    elbow = bool(runs) and all("peak_elbow_error_deg" in s for s in runs.values())
+    header = ["criterion", "elbow err (deg)" if elbow else "peak err (deg)", "worst muscle out of envelope (s)",
               "a>=0.99 (s)", "QP fallback", "wall (s)", "status"]
     rows = []
-    for key, s in summaries.items():
-        if key == "settings":
-            continue
+    for key, s in runs.items():
         label = str(key) if str(key).startswith("(") else f"({key})"
-        rows.append([label, _fmt(s["peak_elbow_error_deg"], ".2f"), envelope_text(s),
+        if elbow:
+            err = _fmt(s["peak_elbow_error_deg"], ".2f")
+        else:
+            joint, deg = _worst_joint(s.get("peak_error_deg", {}))
+            err = "n/a" if joint is None else f"{_fmt(deg, '.2f')} {joint}"
+        rows.append([label, err, envelope_text(s),
                      _fmt(s["saturated_time_s"], ".3f"), str(s["qp_fallback_steps"]),
                      _fmt(s["wall_time_s"], ".2f"), s["run_status"]])
     widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)]
@@ -363,7 +405,7 @@ def summary_lines(summaries: dict) -> list[str]:
 
 
 _ROW_SKIP = ("envelope_windows", "envelope_time_s", "saturated_time_per_muscle_s", "model_warnings",
-             "run_warnings", "wall_time_s", "criterion")
+             "run_warnings", "wall_time_s", "criterion", "peak_error_deg")
 
 
 def _summarize_batch(ds, *, tol_fraction, fo):
@@ -381,6 +423,7 @@ def _summarize_batch(ds, *, tol_fraction, fo):
         if "criterion" in row:
             row["criterion"] = s["criterion"]   # 21, not "21"
         row.update({k: v for k, v in s.items() if k not in _ROW_SKIP})
+        row.update({f"peak_{j}_error_deg": v for j, v in s["peak_error_deg"].items()})
         row["envelope"] = envelope_text(s)
         row["worst_muscle_out_s"] = s["envelope_time_s"].get(s["worst_muscle"], 0.0) if s["worst_muscle"] else 0.0
         row["warnings"] = "; ".join(s["run_warnings"])

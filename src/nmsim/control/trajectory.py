@@ -207,19 +207,36 @@ BUILTIN_MOTIONS = {
 }
 
 
+#: The model whose motion is the paper's (16): it is the default only there.
+PAPER_MODEL = "rengifo2010"
+
+
 def default_trajectory(model, tm=None):
-    """The motion a run uses when none is given: the paper's (16) (``tm``,
-    default 3 s) for a two-joint model, else the model's built-in motion
-    (:data:`BUILTIN_MOTIONS`); ``ValueError`` when there is none."""
-    if model.n_joints == 2 and (tm is not None or model.name not in BUILTIN_MOTIONS):
-        return PaperTrajectory(tm=3.0 if tm is None else tm)   # validates tm
+    """The motion a run uses when none is given.
+
+    - ``tm`` given: the paper's (16) with that half period, on any two-joint
+      model (asking for ``tm`` asks for (16));
+    - the paper's model (:data:`PAPER_MODEL`): (16) with ``tm = 3`` s;
+    - a model with a built-in motion (:data:`BUILTIN_MOTIONS`, e.g. arm3's reach):
+      that motion;
+    - any other model: ``ValueError`` saying that it needs a motion. (16) is
+      not its default: its joint 1 is not the paper's elbow, nor its range the
+      paper's.
+    """
     if tm is not None:
-        raise ValueError(f"tm sets the paper's two-joint motion (16); model {model.name!r} has "
-                         f"{model.n_joints} joints: give trajectory=... instead")
-    if model.name in BUILTIN_MOTIONS:
+        if model.n_joints != 2:
+            raise ValueError(f"tm sets the paper's two-joint motion (16); model {model.name!r} has "
+                             f"{model.n_joints} joints: give a trajectory instead")
+        return PaperTrajectory(tm=tm)   # validates tm
+    if model.name == PAPER_MODEL and model.n_joints == 2:
+        return PaperTrajectory(tm=3.0)
+    if model.name in BUILTIN_MOTIONS and BUILTIN_MOTIONS[model.name].n_joints == model.n_joints:
         return BUILTIN_MOTIONS[model.name]
-    raise ValueError(f"model {model.name!r} has {model.n_joints} joints and no built-in motion: give "
-                     f"trajectory=nmsim.SampledTrajectory(time, q) or a ReachingTrajectory")
+    paper = (f"; or tm (s) for the paper's motion (16) on its {model.joint_names[1]!r} joint"
+             if model.n_joints == 2 else "")
+    raise ValueError(f"model {model.name!r} has no default motion (only {PAPER_MODEL!r} has the paper's "
+                     f"motion (16), and {', '.join(map(repr, BUILTIN_MOTIONS))} a built-in one): give a "
+                     f"trajectory (a motion file, nmsim.SampledTrajectory(time, q), a ReachingTrajectory){paper}")
 
 
 # ------------------------------------------------------------ measured motion

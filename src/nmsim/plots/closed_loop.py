@@ -132,11 +132,20 @@ def _as_runs(runs) -> list:
     return out
 
 
+def _criterion_label(ds, default: str) -> str:
+    """``criterion (27)`` for the paper's numbered criteria, ``criterion
+    activation-squared`` for a named one (``attrs["criterion"]`` is the number,
+    else the name), ``default`` when the result does not say."""
+    crit = str(ds.attrs.get("criterion") or "").strip()
+    if not crit:
+        return default
+    return f"criterion ({crit})" if crit.isdigit() else f"criterion {crit}"
+
+
 def _default_labels(runs) -> list[str]:
     labels = []
     for ds in runs:
-        crit = ds.attrs.get("criterion")
-        label = f"criterion ({crit})" if crit not in (None, "") else "run"
+        label = _criterion_label(ds, "run")
         if "batch_run" in ds.attrs:
             label = f"run {ds.attrs['batch_run']}: {label}"
         labels.append(label)
@@ -343,8 +352,7 @@ def result_figures(ds, out_dir, *, run=None, force: bool = False) -> list[Path]:
     paths = [out / name for name in RESULT_FIGURES]
     for p in paths:
         check_output_target(p, force=force)
-    crit = ds.attrs.get("criterion")
-    what = f"criterion ({crit})" if crit not in (None, "") else "result"
+    what = _criterion_label(ds, "result")
     if "batch_run" in ds.attrs:
         what = f"run {ds.attrs['batch_run']}, {what}"
     force_figure(ds, paths[0], f"forces and their envelope (12), {what}", force=force)

@@ -10,6 +10,7 @@ from nmsim.control.trajectory import default_trajectory
 from nmsim.io.dataset import records_to_dataset
 from nmsim.io.limits import check_output_size
 from nmsim.models.loader import load_model
+from nmsim.simulation.data import recorded_variables
 from nmsim.simulation.settings import (
     CONTROL_RATE_DEFAULT,
     INNER_DEFAULT,
@@ -39,14 +40,15 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
         including a user-defined one.
     duration : simulated time, s (a whole number of control steps).
     alpha : shift of criterion (21), in [0, 1] (default 1/3).
-    tm : half period of the paper's motion (16), s (default 3.0; two-joint
-        models); or ``trajectory``: a :class:`nmsim.SampledTrajectory` or
+    tm : half period of the paper's motion (16), s (any two-joint model;
+        default 3.0 on the paper's ``rengifo2010``); or ``trajectory``: a :class:`nmsim.SampledTrajectory` or
         :class:`~nmsim.control.trajectory.ReachingTrajectory`, or the path of
         a ``.mot``/``.sto``/``.csv`` motion (columns mapped onto the model's
         joints, filtered at 6 Hz as OpenSim does:
         :meth:`~nmsim.control.trajectory.MeasuredTrajectory.from_file`; build
-        one yourself for another cut-off). Default: (16) for two joints, else
-        the model's built-in motion.
+        one yourself for another cut-off). Default: (16) for ``rengifo2010``,
+        the model's built-in motion for arm3; any other model needs a motion
+        (``ValueError`` without one; :func:`~nmsim.control.trajectory.default_trajectory`).
     kp, kd : outer-loop gains (18) per joint, 1/s^2 and 1/s.
     kf : inner force-loop gain, 1/s (paper: 10).
     inner_loop : ``"paper"`` (u = a) or ``"inverse-activation"``.
@@ -77,7 +79,8 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
                              trajectory=trajectory, kp=kp, kd=kd, kf=kf, inner_loop=inner_loop,
                              control_rate=control_rate, substeps=substeps, save_every=save_every,
                              integrator=integrator, start=start)
-    check_output_size(settings.n_steps, m.n_joints, m.n_muscles, save_every=settings.save_every)
+    check_output_size(settings.n_steps, m.n_joints, m.n_muscles, save_every=settings.save_every,
+                      keep=recorded_variables([m]))
     from nmsim.simulation.runner import run_single
 
     t0 = _time.perf_counter()

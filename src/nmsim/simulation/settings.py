@@ -98,7 +98,6 @@ class RunSettings:
     def to_json(self) -> str:
         d = {
             "criterion": self.criterion.describe(),
-            "alpha": None if math.isnan(self.criterion.alpha) else self.criterion.alpha,
             "duration_s": self.duration,
             "kp_per_s2": list(self.kp),
             "kd_per_s": list(self.kd),
@@ -113,6 +112,8 @@ class RunSettings:
             "initial_state": (START_DESCRIPTIONS[self.start]
                               + ", fibers in static equilibrium (nmsim.simulation.initial)"),
         }
+        if not math.isnan(self.criterion.alpha):   # only for the criteria that have one, (21)
+            d["alpha"] = self.criterion.alpha
         return json.dumps(d, sort_keys=True)
 
 
