@@ -45,25 +45,66 @@ def test_bench_smoke():
         assert np.all(naive.x >= LB[k] - 1e-9) and np.all(naive.x <= UB[k] + 1e-9)
         if naive.status == 0:
             np.testing.assert_allclose(AA[k] @ naive.x, B[k], rtol=1e-6, atol=1e-6)
-    # helpers and the report table from made-up measurements
+    # helpers
     assert bench._fmt_t(0.0123) == "12.3 ms" and bench._fmt_t(float("nan")) == "n/a"
+    assert bench._fmt_t(2.5) == "2.50 s" and bench._fmt_t(1.5e-6) == "1.50 us"
     runs = bench.paper_batch_runs(4)
     assert [r["criterion"] for r in runs] == [21, 27, 21, 27]
     assert {"cpu", "cores", "numba"} <= set(bench.machine_info())
+
+
+def _measurements(c27_wall_s=0.04, n_runs=40):
+    """Made-up measurements of every case of ``bench.table``."""
     R = {}
-    for c in bench.CRITERIA:
+    for c in (21, 27):
         R[f"a{c}"] = {"wall_s": 10.0, "segment_s": 0.5, "measured_s": 1.0}
         R[f"b{c}"] = {"wall_s": 2.0, "segment_s": 5.0, "measured_s": 2.0}
         R[f"c{c}"] = {"wall_s": 0.04, "min_s": 0.03, "kernel_s": 0.03, "kernel_min_s": 0.02,
                       "initial_state_s": 0.001}
         R[f"e{c}"] = {"n": 10, "compiled_s": 1e-6, "compiled_iters": 2.0, "wrapper_s": 1e-5,
                       "daqp_s": 5e-6, "quadprog_s": 8e-6}
-    R["d"] = {"n_runs": 40, "wall_s": 1.0, "workers": 2, "dataset_mib": 10.0, "maxrss_mib": 300.0,
+    R["c27"]["wall_s"] = c27_wall_s
+    R["d"] = {"n_runs": n_runs, "wall_s": 1.0, "workers": 2, "dataset_mib": 10.0, "maxrss_mib": 300.0,
               "maxrss_before_mib": 200.0}
     R["f"] = {k: {"import_s": 1.0, "simulate_s": 0.1, "batch_s": 0.2, "process_s": 1.5} for k in ("cold", "warm")}
     R["cli"] = {"simulate": {"skipped": "test"}, "reproduce": {"skipped": "test"}}
-    table = bench.table(R, quick=True)
-    assert table.count("\n") > 15 and "(a27) naive baseline" in table
+    return R
+
+
+def _cells(table, case):
+    """The cells of the row whose case starts with ``case`` (exactly one)."""
+    rows = [line for line in table.splitlines() if line.startswith(f"| {case}")]
+    assert len(rows) == 1, (case, rows)
+    return [c.strip() for c in rows[0].strip("|").split("|")]
+
+
+def test_bench_table_reports_the_measurements():
+    """The report table against numbers worked out by hand from the inputs
+    (issue 17: the old smoke test only counted the table's lines): wall times,
+    per simulated second (5-s runs), the speed-up ratios and the targets met or
+    missed."""
+    bench = _load("bench")
+    assert bench.CRITERIA == (21, 27) and bench.PAPER_DURATION == 5.0   # the numbers below assume these
+    table = bench.table(_measurements(), quick=True)
+    assert _cells(table, "(a27) naive baseline")[1:4] == ["10.00 s", "2.00 s", "1x (baseline)"]
+    assert _cells(table, "(b27)")[1:4] == ["2.00 s", "400.0 ms", "5.0x faster than (a27)"]
+    c27 = _cells(table, "(c27) compiled")
+    assert c27[1:4] == ["40.0 ms", "8.0 ms", "250x faster than (a27)"] and c27[5] == "yes"
+    assert _cells(table, "(c21) compiled")[5] == ""        # targets are set for (27) only
+    assert _cells(table, "(c27')")[1:4] == ["30.0 ms", "6.0 ms", "333x"]
+    d = _cells(table, "(d)")
+    assert d[1:3] == ["1.00 s", "25.0 ms per run"]
+    assert d[3] == "1.60x faster than 40 serial (c); 400x faster than 40 x (a)"
+    assert d[4:6] == ["(quick: not 1,000 runs)", ""]
+    e27 = _cells(table, "(e27) QP alone")
+    assert e27[2:4] == ["1.00 us/solve", "5.0x faster than daqp"] and e27[5] == "yes"
+    assert _cells(table, "(e27) quadprog")[3] == "8.0x slower than compiled"
+    assert all(line.count("|") == 7 for line in table.splitlines()), "a '|' inside a cell splits the row"
+    assert "(f) `nmsim simulate` whole process: skipped (test)" in table
+    # a missed target says so: (c27) at 60 ms is over 50 ms; 1,000 runs in 1 s meet (d)'s 30 s
+    slow = bench.table(_measurements(c27_wall_s=0.06, n_runs=1000), quick=False)
+    assert _cells(slow, "(c27) compiled")[5] == "**no**"
+    assert _cells(slow, "(d)")[4:6] == ["<= 30 s for 1,000 runs", "yes"]
 
 
 @pytest.mark.parametrize("script", ["bench.py", "qp_bench.py", "chain_bench.py"])

@@ -190,13 +190,22 @@ def test_write_and_read_bad_input(tmp_path):
 
 
 def test_integration_step_is_a_divisor_of_the_control_step_by_construction():
-    """There is no separate integration step to get wrong: h = 1/(control_rate *
-    substeps) with substeps an integer >= 1, and duration must be whole control steps."""
-    s = make_settings(2, criterion=27, duration=0.05, control_rate=500.0, substeps=7)
-    assert s.dt_control == pytest.approx(7 * s.dt)
-    assert s.n_steps == 25
+    """There is no separate integration step to get wrong: no entry point takes
+    one (h = 1/(control_rate * substeps), substeps an integer >= 1, checked by
+    A29-A30). Issue 17: the arithmetic this test used to check (dt_control == 7
+    dt) could not fail; what can is a new step option, refused here by name."""
+    import inspect
+
+    from nmsim.simulation.batch import simulate_batch
+
+    step_words = {"dt", "h", "step", "time_step", "integration_step", "dt_integration"}
+    for fn in (nmsim.simulate, simulate_batch, make_settings, nmsim.track):
+        taken = step_words & set(inspect.signature(fn).parameters)
+        assert not taken, (fn.__name__, taken)
     with pytest.raises(TypeError, match="unexpected keyword argument 'dt'"):
         make_settings(2, criterion=27, dt=1e-4)
+    with pytest.raises(TypeError, match="'dt'"):
+        nmsim.simulate(criterion=27, duration=D, dt=1e-4)
 
 
 def test_batch_bad_input():
@@ -499,8 +508,10 @@ def test_fault_fiber_outside_valid_range():
     m = MODEL.replace(lmt_rest=0.5 * MODEL.lmt_rest)
     ds = nmsim.simulate(m, criterion=27, tm=0.6, duration=0.3)
     _assert_completed_and_finite(ds, 301)
+    from nmsim.muscle.families.rengifo2010 import FIBER_RANGE   # the range is the family's (issue 17 #11)
+
     lbar = ds.fiber_length_norm.values
-    out = ((lbar < st.LBAR_VALID_MIN) | (lbar > st.LBAR_VALID_MAX)).any(axis=1)
+    out = ((lbar < FIBER_RANGE[0]) | (lbar > FIBER_RANGE[1])).any(axis=1)
     assert out.any()
     assert np.array_equal(out, (ds.step_flags.values & st.FLAG_FIBER_RANGE) != 0)
 
@@ -796,10 +807,12 @@ def test_write_error_names_the_target_not_the_temporary(tmp_path, monkeypatch):
 
 
 def test_output_size_refused_before_allocating():
+    # without keep= the guard counts every variable a run may record, the moment arms
+    # (2 x 6 per tick) included: 698 GiB, not the 608 GiB of a constant-path model (issue 17 #5)
     with pytest.raises(OutputTooLargeError) as info:
         check_output_size(10**9, 2, 6, limit_bytes=2**33)
     assert str(info.value) == (
-        "the run would need about 608 GiB of memory (1,000,000,001 ticks kept, 1,000,000,000 control steps), "
+        "the run would need about 698 GiB of memory (1,000,000,001 ticks kept, 1,000,000,000 control steps), "
         "above the limit of 8 GiB (limit_bytes); shorten duration: its trajectory, sampled at every control "
         "step, alone needs 104 GiB whatever save_every is")
     with pytest.raises(OutputTooLargeError) as info:
@@ -914,13 +927,15 @@ def test_results_describe_themselves(tmp_path):
 
 
 def test_single_and_batch_default_save_every_agree():
-    import inspect
-
+    """Run both with their defaults and compare what they saved (issue 17: the
+    old test compared two signatures that read the same constant): the same
+    ticks, every control tick of the run (0, 1, ..., 50 ms at 1 kHz), and the
+    same values."""
     from nmsim.simulation.batch import simulate_batch
 
-    single = inspect.signature(nmsim.simulate).parameters["save_every"].default
-    batch = inspect.signature(simulate_batch).parameters["save_every"].default
-    if single != batch:
-        pytest.xfail(f"simulate() keeps every {single}th tick by default, simulate_batch() every {batch}th: "
-                     "awaits one SAVE_EVERY_DEFAULT in simulation/settings.py")
-    assert single == batch
+    single = nmsim.simulate(criterion=27, duration=0.05)
+    batch = simulate_batch([{"criterion": 27}], duration=0.05)
+    expected = np.arange(51) * 1e-3
+    np.testing.assert_allclose(single.time.values, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(batch.time.values, expected, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(batch.q.values[0], single.q.values)

@@ -40,9 +40,22 @@ def test_start_is_validated():
 
 
 def test_rest_start_is_the_default_and_unchanged():
-    a = nmsim.simulate("rengifo2010", criterion=27, duration=0.05)
-    b = nmsim.simulate("rengifo2010", criterion=27, duration=0.05, start="rest")
-    np.testing.assert_array_equal(a.q.values, b.q.values)
+    """On a motion that moves at t = 0 (elbow at 0.5 rad/s), where the two
+    starts differ (issue 17: the paper's motion starts at rest, so the old
+    test compared the default with itself whatever the default was): the
+    default starts at rest, is the same run as start="rest", and differs
+    from start="trajectory"."""
+    t = np.linspace(0.0, 0.2, 41)
+    motion = nmsim.SampledTrajectory(t, np.stack([0.0 * t, 0.3 + 0.5 * t], -1))
+    kw = dict(criterion=27, trajectory=motion, duration=0.05)
+    default = nmsim.simulate("rengifo2010", **kw)
+    rest = nmsim.simulate("rengifo2010", start="rest", **kw)
+    moving = nmsim.simulate("rengifo2010", start="trajectory", **kw)
+    np.testing.assert_array_equal(default.qdot.values[0], [0.0, 0.0])
+    assert moving.qdot.values[0, 1] == pytest.approx(0.5, rel=1e-6)
+    for name in ("q", "qdot", "activation", "force"):
+        np.testing.assert_array_equal(default[name].values, rest[name].values)
+    assert not np.array_equal(default.q.values, moving.q.values)
 
 
 def test_closed_loop_says_when_it_leaves_the_path_box():
