@@ -333,3 +333,21 @@ def test_model_check_fits_the_screen_and_names_muscles(name):
     assert " m1 " not in arms and "m2 " not in arms.replace("m2_", "")
     for family in {m.family for m in model.muscles}:
         assert f"muscles, family {family}:" in text
+
+
+def test_a_resumed_sweeps_plan_line_uses_the_stores_chunks(capsys, tmp_path):
+    """A store started with --chunk-size 4: resuming without the option runs its
+    chunks of 4 (10 of them), and the plan line says so (it said 1 chunk of up to 50)."""
+    from nmsim.sweep import store
+    from nmsim.sweep.spec import load_spec
+
+    values = ", ".join(f"{0.1 + 0.01 * i:.2f}" for i in range(40))
+    path = tmp_path / "s.toml"
+    path.write_text(f'model = "rengifo2010"\n[run]\ncriterion = 21\nduration = 0.3\n[parameters]\nalpha = [{values}]\n')
+    spec = load_spec(path)
+    out = tmp_path / "r.zarr"
+    store.create(out, spec, 4)
+    rc, stdout, _ = _cli(capsys, "sweep", path, "--out", out, "--dry-run")
+    assert rc == 0 and "; 10 chunks of up to 4 runs (0 of 10 stored: resuming);" in stdout, stdout
+    rc, stdout, _ = _cli(capsys, "sweep", path, "--out", tmp_path / "new.zarr", "--dry-run")
+    assert rc == 0 and "; 1 chunk of up to 50 runs;" in stdout, stdout

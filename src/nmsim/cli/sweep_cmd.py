@@ -23,10 +23,32 @@ from nmsim.cli.main import EXIT_BUG, EXIT_INTERRUPTED, OneLineCommand, cli, erro
 EXIT_CHUNKS_FAILED = EXIT_BUG
 
 
-def _plan(spec, chunk_size) -> str:
+def _resumable(out, spec):
+    """``(chunk_size, chunks stored, chunks)`` of the store ``out`` if it holds
+    this sweep (a run resumes it), else None."""
+    from nmsim.sweep import store
+
+    if out is None:
+        return None
+    try:
+        attrs = store.read_attrs(out)
+        if attrs is None or attrs.get("spec_sha256") != spec.sha256():
+            return None
+        flags = store._done_flags(out)
+        return int(attrs["chunk_size"]), int(flags.sum()), int(flags.size)
+    except Exception:  # noqa: BLE001 - only for the plan line; the run itself checks the store
+        return None
+
+
+def _plan(spec, chunk_size, out=None, force=False) -> str:
+    """The plan line; for a store ``out`` that the run resumes (this sweep, no
+    ``force``), with the store's own chunk size and how many chunks it holds."""
     from nmsim.sweep.execute import DEFAULT_CHUNK_SIZE
 
     cs = chunk_size or DEFAULT_CHUNK_SIZE
+    resumed = None if force else _resumable(out, spec)
+    if resumed is not None and chunk_size is None:
+        cs = resumed[0]
     sizes = " x ".join(str(len(p.values)) for p in spec.parameters) if spec.method == "grid" else \
         f"{spec.method}, n = {spec.n}, seed {spec.seed}"
     cross = f" x {spec.n_cross} ({', '.join(c.name for c in spec.cross)})" if spec.cross else ""
@@ -35,8 +57,11 @@ def _plan(spec, chunk_size) -> str:
     rates = f"summaries at {control / spec.output.summary_every:g} Hz"
     if keep == "traces":
         rates += f", traces at {control / spec.output.trace_every:g} Hz"
+    n_chunks = math.ceil(spec.n_runs / cs)
+    stored = f" ({resumed[1]} of {resumed[2]} stored: resuming)" if resumed is not None and resumed[0] == cs else ""
     return (f"sweep: {spec.n_runs} runs ({spec.n_points} points: {sizes}{cross}) of {spec.duration:g} s, "
-            f"model {spec.model.name!r}; {math.ceil(spec.n_runs / cs)} chunks of up to {cs} runs; {rates}")
+            f"model {spec.model.name!r}; {n_chunks} chunk{'s' if n_chunks != 1 else ''} of up to {cs} runs{stored}; "
+            f"{rates}")
 
 
 def _stored_chunks(out) -> tuple[int, int]:
@@ -110,7 +135,7 @@ def sweep_cmd(spec_path, out, scheduler, workers, chunk_size, no_progress, force
     from nmsim.sweep.spec import load_spec
 
     spec = load_spec(spec_path)
-    click.echo(_plan(spec, chunk_size))
+    click.echo(_plan(spec, chunk_size, out, force))
     if dry_run:
         return
     ds = _run(spec, out, scheduler, workers, chunk_size, force, not no_progress)
@@ -170,7 +195,7 @@ def sensitivity_cmd(out_dir, store_path, spec_path, n, scheduler, workers, chunk
         raise SpecError(f"{origin}: the sensitivity needs [sample] method = \"saltelli\" and "
                         f"[cross] criterion = [21, 27]")
     store_path = store_path or out_dir / "sensitivity.zarr"
-    click.echo(_plan(spec, chunk_size))
+    click.echo(_plan(spec, chunk_size, store_path))
     ds = _run(spec, store_path, scheduler, workers, chunk_size, False, not no_progress)
     click.echo(f"stored {ds.sizes['run']} runs in {store_path}: {_status_counts(ds)}")
     outcomes = sens.paper_outcomes(ds)
