@@ -13,7 +13,8 @@ from pathlib import Path
 
 import click
 
-from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, option_errors, user_input, warning_line
+from nmsim.cli.main import OneLineCommand, cli, option_errors, user_input, warning_line
+from nmsim.cli.options import interrupt_writes_nothing, options, print_warnings
 
 EXIT_STOPPED = 1
 #: forward()'s arguments that are options of the command, for messages spelled with option names.
@@ -60,23 +61,19 @@ def _excitation(spec, file, muscle_names):
 
 @cli.command("forward", cls=OneLineCommand,
              short_help="Open-loop run under given excitations (ForwardTool).")
-@click.option("--model", default="arm26", show_default=True, metavar="NAME|FILE",
-              help="Built-in model name or TOML model file.")
+@options("model")
 @click.option("--excitation", default=None, metavar="U|NAME=U,...",
               help="Constant excitation in [0, 1]: one number for every muscle, or NAME=U for each muscle.")
 @click.option("--excitation-file", default=None, type=click.Path(dir_okay=False, path_type=Path), metavar="FILE",
               help="Excitations over time: .sto/.mot (e.g. OpenSim controls) or CSV, one column per muscle.")
-@click.option("--duration", type=float, required=True, help="Simulated time, s.")
+@options("duration")
 @click.option("--q0", default=None, metavar="Q", help="Initial joint angles, rad: one number or one per joint (a,b).")
 @click.option("--dt", type=float, default=None, help="Integration step, s (default 1e-4).")
 @click.option("--save-rate", type=float, default=None, help="Output rate, Hz (default 200).")
 @click.option("--integrator", type=click.Choice(["split", "radau"]), default="split", show_default=True,
               help="split (compiled) or radau (scipy, slow: the oracle).")
-@click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              metavar="FILE.nc", help="Result file (NetCDF), written atomically.")
-@click.option("--sto", "sto", default=None, metavar="PREFIX",
-              help="Also write PREFIX_states.sto, PREFIX_controls.sto and PREFIX_forces.sto (OpenSim 4.x).")
-@click.option("--force", is_flag=True, help="Overwrite existing output files (regular files only).")
+@options("out", "sto", "force",
+         sto={"help": "Also write PREFIX_states.sto, PREFIX_controls.sto and PREFIX_forces.sto (OpenSim 4.x)."})
 @click.pass_context
 def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_rate, integrator, out, sto, force):
     """Integrate MODEL from rest (fibers in static equilibrium) under the
@@ -105,7 +102,7 @@ def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_
     if ignored:
         warning_line(f"{excitation_file}: ignored {len(ignored)} column{'s' if len(ignored) > 1 else ''} that "
                      f"name{'s' if len(ignored) == 1 else ''} no muscle of the model: {', '.join(ignored)}")
-    try:
+    with interrupt_writes_nothing(ctx, out):
         with option_errors(options=_OPTION_NAMES):   # forward's checks raise OptionValueError; anything else is a bug
             ds = forward(m, excitation=exc, excitation_time=exc_time, duration=duration, q0=q_init,
                          dt=DT_FORWARD if dt is None else dt,
@@ -117,9 +114,6 @@ def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_
             write_states(ds, f"{sto}_states.sto", m, force=force)
             write_controls(ds, f"{sto}_controls.sto", force=force)
             write_forces(ds, f"{sto}_forces.sto", force=force)
-    except KeyboardInterrupt:
-        click.echo(f"nmsim: interrupted; nothing written to {out}", err=True)
-        ctx.exit(EXIT_INTERRUPTED)
 
     fo = m.fo
     frac = np.nanmax(ds.force.values, axis=0) / fo
@@ -129,8 +123,6 @@ def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_
     click.echo("final q (deg): " + ", ".join(f"{j} {v:.2f}" for j, v in zip(m.joint_names, qf)))
     click.echo(f"largest force: {m.muscle_names[worst]} {100 * frac[worst]:.1f} % of its maximal isometric force")
     click.echo(f"run status: {ds.attrs['run_status']}")
-    click.echo(f"wrote {', '.join(map(str, targets))}")
-    for w in json.loads(ds.attrs["run_warnings"]):
-        warning_line(w)
+    print_warnings(targets, json.loads(ds.attrs["run_warnings"]))
     if ds.attrs["run_status"] != "completed":
         ctx.exit(EXIT_STOPPED)

@@ -21,43 +21,13 @@ from pathlib import Path
 import click
 
 from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, user_input, warning_line
+from nmsim.cli.options import interrupt_writes_nothing, options, parse_cutoff, parse_gains, print_warnings
 
 #: Exit status of a run that stopped early (the result file is still written).
 EXIT_STOPPED = 1
 #: Python names of the options, for messages spelled with option names.
 _OPTION_NAMES = ("save_every", "control_rate", "inner_loop", "duration", "substeps", "alpha", "tm",
                  "kp", "kd", "kf", "integrator", "criterion", "start")
-
-
-class _LazyChoice(click.ParamType):
-    """A choice whose values come from a module imported only when needed, so
-    that ``nmsim --help`` and the early output checks do not import it."""
-
-    name = "choice"
-
-    def __init__(self, load):
-        self._load = load
-
-    def get_metavar(self, param, *args, **kwargs):
-        return "[" + "|".join(self._load()) + "]"
-
-    def convert(self, value, param, ctx):
-        choices = tuple(self._load())
-        if value in choices:
-            return value
-        self.fail(f"{value!r} is not one of {', '.join(map(repr, choices))}.", param, ctx)
-
-
-def _inner_modes():
-    from nmsim.control.inner_loop import INNER_MODES
-
-    return INNER_MODES
-
-
-def _integrators():
-    from nmsim.simulation.integrators import INTEGRATORS
-
-    return tuple(INTEGRATORS)
 
 
 def criteria_lines() -> list[str]:
@@ -86,18 +56,6 @@ def _list_criteria(ctx, param, value):
     ctx.exit(0)
 
 
-def _gains(name: str, text: str | None):
-    """``"400"`` -> 400.0; ``"400,300"`` -> (400.0, 300.0) (one per joint)."""
-    if text is None:
-        return None
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise ValueError(f"{name} must be a number or comma-separated numbers (one per joint), "
-                         f"got {text!r}") from None
-    return values[0] if len(values) == 1 else values
-
-
 def load_checked_model(source, *, strict: bool):
     """Load a model for a command: print each plausibility warning as
     ``nmsim: warning: ...`` or, with ``strict``, refuse the model (one line,
@@ -120,38 +78,24 @@ def load_checked_model(source, *, strict: bool):
              short_help="Run one closed-loop simulation and write it to a NetCDF file.")
 @click.option("--list-criteria", is_flag=True, is_eager=True, expose_value=False, callback=_list_criteria,
               help="List the force-sharing criteria, one line each, and exit.")
-@click.option("--model", default="rengifo2010", show_default=True, metavar="NAME|FILE",
-              help="Built-in model name or TOML model file.")
-@click.option("--criterion", required=True, metavar="CRITERION",
-              help="Force-sharing criterion: 20, 21, 25, 27 or a name (see --list-criteria).")
-@click.option("--alpha", type=float, default=None, help="Shift of criterion (21), in [0, 1] (default 1/3).")
+@options("model", "criterion", "alpha", model={"default": "rengifo2010"},
+         criterion={"default": None, "required": True, "show_default": False,
+                    "help": "Force-sharing criterion: 20, 21, 25, 27 or a name (see --list-criteria)."})
 @click.option("--tm", type=float, default=None, help="Half period of motion (16), s (default 3).")
 @click.option("--trajectory", "trajectory_file", default=None, metavar="FILE",
               type=click.Path(dir_okay=False, path_type=Path),
               help="Desired motion: .mot/.sto (OpenSim) or CSV (time, then one column per joint, rad).")
-@click.option("--cutoff", default=None, metavar="HZ",
-              help="Low-pass cut-off for --trajectory, Hz, as OpenSim filters coordinates "
-                   "(default 6; 0 or none: no filtering).")
-@click.option("--duration", type=float, default=5.0, show_default=True, help="Simulated time, s.")
-@click.option("--kp", default=None, metavar="KP", help="Outer-loop gain kp, 1/s^2: one number or one per joint (a,b).")
-@click.option("--kd", default=None, metavar="KD", help="Outer-loop gain kd, 1/s: one number or one per joint (a,b).")
-@click.option("--kf", type=float, default=None, help="Inner force-loop gain kf, 1/s (paper: 10).")
-@click.option("--inner-loop", type=_LazyChoice(_inner_modes), default=None,
-              help="Inner force loop: the paper's u = a, or inverting the activation dynamics.")
-@click.option("--control-rate", type=float, default=None, help="Controller rate, Hz (default 1000).")
-@click.option("--save-every", type=int, default=None, help="Keep every n-th control tick (default 1: all).")
-@click.option("--substeps", type=int, default=None,
-              help="Integration steps per control step (default 5, i.e. h = 0.2 ms at 1 kHz).")
-@click.option("--integrator", type=_LazyChoice(_integrators), default=None,
-              help="Plant integrator: split (compiled, default) or radau (slow oracle).")
-@click.option("--start", type=click.Choice(["rest", "trajectory"]), default=None,
-              help="Initial state: at rest at q_des(0) (default), or moving with qdot_des(0) (measured motion).")
-@click.option("--allow-out-of-range", is_flag=True,
-              help="Use a --trajectory far outside the model's joint ranges (refused by default: degrees?).")
-@click.option("--strict", is_flag=True, help="Refuse a model with plausibility warnings (exit 2).")
-@click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              metavar="FILE.nc", help="Result file (NetCDF), written atomically.")
-@click.option("--force", is_flag=True, help="Overwrite FILE.nc if it exists (a regular file only).")
+@options("cutoff", "duration", "kp", "kd", "kf", "inner_loop", "control_rate", "save_every", "substeps", "integrator",
+         "start", "allow_out_of_range", "strict", "out", "force",
+         cutoff={"help": "Low-pass cut-off for --trajectory, Hz, as OpenSim filters coordinates "
+                         "(default 6; 0 or none: no filtering)."},
+         duration={"default": 5.0, "required": False, "show_default": True},
+         kf={"help": "Inner force-loop gain kf, 1/s (paper: 10)."},
+         substeps={"help": "Integration steps per control step (default 5, i.e. h = 0.2 ms at 1 kHz)."},
+         start={"help": "Initial state: at rest at q_des(0) (default), or moving with qdot_des(0) (measured motion)."},
+         allow_out_of_range={"help": "Use a --trajectory far outside the model's joint ranges (refused by default: "
+                                     "degrees?)."},
+         force={"help": "Overwrite FILE.nc if it exists (a regular file only)."})
 @click.pass_context
 def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, duration, kp, kd, kf, inner_loop, control_rate,
                  save_every, substeps, integrator, start, allow_out_of_range, strict, out, force):
@@ -179,10 +123,10 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
     with user_input("--criterion: "):
         get_criterion(criterion)
     with user_input(options=_OPTION_NAMES):
-        options = {"kp": _gains("--kp", kp), "kd": _gains("--kd", kd), "kf": kf, "inner_loop": inner_loop,
+        run_options = {"kp": parse_gains("--kp", kp), "kd": parse_gains("--kd", kd), "kf": kf, "inner_loop": inner_loop,
                    "control_rate": control_rate, "substeps": substeps, "save_every": save_every,
                    "integrator": integrator, "start": start}
-        options = {k: v for k, v in options.items() if v is not None}
+        run_options = {k: v for k, v in run_options.items() if v is not None}
         motion = {"tm": tm}
         default = getattr(trajectory_module, "default_trajectory", None)
         if trajectory_file is not None:
@@ -195,7 +139,7 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
         elif default is not None:   # the motion simulate() will use (validates tm)
             motion = {"trajectory": _default_motion(default, m, tm)}
         settings = make_settings(m.n_joints, criterion=criterion, alpha=alpha, duration=duration,
-                                 **motion, **options)
+                                 **motion, **run_options)
     check_output_size(settings.n_steps, m.n_joints, m.n_muscles, save_every=settings.save_every)  # (3)
     if trajectory_file is not None:
         from nmsim.analysis.motion import past_end_warning
@@ -207,14 +151,11 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
     from nmsim.analysis.motion import mark_unreliable
     from nmsim.simulation import api
 
-    try:
-        ds = api.simulate(m, criterion=criterion, alpha=alpha, duration=duration, **options,  # (4)
+    with interrupt_writes_nothing(ctx, out):
+        ds = api.simulate(m, criterion=criterion, alpha=alpha, duration=duration, **run_options,  # (4)
                           **(motion if trajectory_file is not None else {"tm": tm}))
         mark_unreliable(ds)
         write_netcdf(ds, out, force=force)                                        # (5)
-    except KeyboardInterrupt:
-        click.echo(f"nmsim: interrupted; nothing written to {out}", err=True)
-        ctx.exit(EXIT_INTERRUPTED)
 
     s = summarize(ds)                                                             # (6)
     status = s["run_status"]
@@ -224,9 +165,7 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
     for line in summary_lines({str(label): s}):
         click.echo(line)
     click.echo(f"run status: {status}")
-    click.echo(f"wrote {out}")
-    for w in s["run_warnings"]:
-        warning_line(w)
+    print_warnings([out], s["run_warnings"])
     exit_unless_completed(ctx, status, out, s["duration_s"])
 
 
@@ -270,17 +209,7 @@ def _measured(trajectory_module, path, model, cutoff, tm):
     ``--trajectory FILE --cutoff HZ`` (``none`` or 0: unfiltered)."""
     if tm is not None:
         raise ValueError("--tm sets the paper's motion (16); it cannot go with --trajectory")
-    text = "6" if cutoff is None else str(cutoff).strip().lower()
-    if text in ("none", "0", "0.0"):
-        hz = None
-    else:
-        try:
-            hz = float(text)
-        except ValueError:
-            raise ValueError(f"--cutoff must be a frequency in Hz, 0 or 'none', got {cutoff!r}") from None
-        if not hz > 0:
-            raise ValueError(f"--cutoff must be > 0 Hz (or 0/'none' for no filtering), got {cutoff!r}")
-    return trajectory_module.MeasuredTrajectory.from_file(path, model, cutoff_hz=hz)
+    return trajectory_module.MeasuredTrajectory.from_file(path, model, cutoff_hz=parse_cutoff(cutoff))
 
 
 def summary_table(summary: dict) -> list[str]:
@@ -296,10 +225,8 @@ def summary_table(summary: dict) -> list[str]:
 @click.option("--out", "out_dir", default="reproduction", show_default=True,
               type=click.Path(file_okay=False, path_type=Path),
               help="Directory for c20.nc ... c27.nc, Figs. 10-13 and summary.json.")
-@click.option("--model", default="rengifo2010", show_default=True, metavar="NAME|FILE",
-              help="Built-in model name or TOML model file.")
-@click.option("--strict", is_flag=True, help="Refuse a model with plausibility warnings (exit 2).")
-@click.option("--force", is_flag=True, help="Overwrite existing files in DIR (regular files only).")
+@options("model", "strict", "force", model={"default": "rengifo2010"},
+         force={"help": "Overwrite existing files in DIR (regular files only)."})
 @click.option("--no-progress", is_flag=True, help="Do not show the progress bar.")
 @click.pass_context
 def reproduce_cmd(ctx, out_dir, model, strict, force, no_progress):

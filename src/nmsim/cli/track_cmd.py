@@ -17,13 +17,11 @@ the stop) or when its QP fell back on more than half of the ticks (run status
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
-from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, option_errors, user_input, warning_line
-from nmsim.cli.simulate_cmd import _LazyChoice, exit_unless_completed
-from nmsim.cli.static_opt_cmd import _cutoff
+from nmsim.cli.main import OneLineCommand, cli, option_errors, user_input
+from nmsim.cli.options import interrupt_writes_nothing, motion_command_inputs, options, parse_gains, print_warnings
+from nmsim.cli.simulate_cmd import exit_unless_completed
 
 #: Exit status of a run that stopped early (the result files are still written).
 EXIT_STOPPED = 1
@@ -31,45 +29,22 @@ _OPTION_NAMES = ("t_start", "t_end", "cutoff_hz", "control_rate", "save_every", 
                  "kp", "kd", "kf", "integrator", "criterion", "alpha", "motion", "start")
 
 
-def _inner_modes():
-    from nmsim.control.inner_loop import INNER_MODES
-
-    return INNER_MODES
-
-
 @cli.command("track", cls=OneLineCommand,
              short_help="Track a measured motion with the closed loop (OpenSim's CMC).")
-@click.option("--model", default="arm26", show_default=True, metavar="NAME|FILE",
-              help="Built-in model name or TOML model file.")
-@click.option("--motion", required=True, type=click.Path(dir_okay=False, path_type=Path), metavar="FILE",
-              help="Motion: .mot/.sto (OpenSim IK) or CSV (time, then one column per joint, rad).")
-@click.option("--criterion", default="activation-squared", show_default=True, metavar="CRITERION",
-              help="Force-sharing criterion: activation-squared (OpenSim's sum a^2), 20, 21, 25, 27 or a name.")
-@click.option("--alpha", type=float, default=None, help="Shift of criterion (21), in [0, 1] (default 1/3).")
-@click.option("--cutoff", default=None, metavar="HZ",
-              help="Low-pass cut-off of the coordinates, Hz, as OpenSim filters them (default 6; 0 or none: no filtering).")
-@click.option("--t-start", type=float, default=None, help="Start of the span tracked, s (default: the motion's first sample).")
-@click.option("--t-end", type=float, default=None, help="End of the span tracked, s (default: the motion's last sample).")
-@click.option("--kp", default=None, metavar="KP",
-              help="Outer-loop gain kp, 1/s^2: one number or one per joint (a,b) (default 2500).")
-@click.option("--kd", default=None, metavar="KD",
-              help="Outer-loop gain kd, 1/s: one number or one per joint (a,b) (default 100).")
-@click.option("--kf", type=float, default=None, help="Inner force-loop gain kf, 1/s (default 200).")
-@click.option("--inner-loop", type=_LazyChoice(_inner_modes), default=None,
-              help="Inner force loop (default inverse-activation).")
-@click.option("--start", type=click.Choice(["rest", "trajectory"]), default=None,
-              help="Initial state: moving with the motion (trajectory, default) or at rest.")
-@click.option("--control-rate", type=float, default=None, help="Controller rate, Hz (default 1000).")
-@click.option("--save-every", type=int, default=None, help="Keep every n-th control tick (default 1: all).")
-@click.option("--substeps", type=int, default=None, help="Integration steps per control step (default 2, i.e. h = 0.5 ms at 1 kHz).")
-@click.option("--allow-out-of-range", is_flag=True,
-              help="Track a motion far outside the model's joint ranges (refused by default: degrees?).")
-@click.option("--strict", is_flag=True, help="Refuse a model with plausibility warnings (exit 2).")
-@click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              metavar="FILE.nc", help="Result file (NetCDF), written atomically.")
-@click.option("--sto", "sto", default=None, metavar="PREFIX",
-              help="Also write PREFIX_states.sto, PREFIX_controls.sto and PREFIX_forces.sto (OpenSim storage files).")
-@click.option("--force", is_flag=True, help="Overwrite existing output files (regular files only).")
+@options("model", "motion", "criterion", "alpha", "cutoff", "t_start", "t_end", "kp", "kd", "kf", "inner_loop",
+         "start", "control_rate", "save_every", "substeps", "allow_out_of_range", "strict", "out", "sto", "force",
+         t_start={"help": "Start of the span tracked, s (default: the motion's first sample)."},
+         t_end={"help": "End of the span tracked, s (default: the motion's last sample)."},
+         kp={"help": "Outer-loop gain kp, 1/s^2: one number or one per joint (a,b) (default 2500)."},
+         kd={"help": "Outer-loop gain kd, 1/s: one number or one per joint (a,b) (default 100)."},
+         kf={"help": "Inner force-loop gain kf, 1/s (default 200)."},
+         inner_loop={"help": "Inner force loop (default inverse-activation)."},
+         start={"help": "Initial state: moving with the motion (trajectory, default) or at rest."},
+         substeps={"help": "Integration steps per control step (default 2, i.e. h = 0.5 ms at 1 kHz)."},
+         allow_out_of_range={"help": "Track a motion far outside the model's joint ranges (refused by default: "
+                                     "degrees?)."},
+         sto={"help": "Also write PREFIX_states.sto, PREFIX_controls.sto and PREFIX_forces.sto (OpenSim storage "
+                      "files)."})
 @click.pass_context
 def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, kd, kf, inner_loop, start,
               control_rate, save_every, substeps, allow_out_of_range, strict, out, sto, force):
@@ -79,42 +54,28 @@ def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, 
     Prints the run's summary line and the tracking error per joint. Exit 0 when
     the run completed, 1 when it stopped early or fell back on more than half
     of its ticks (run status "unreliable"), 2 for a user error."""
-    from nmsim.io.safety import check_output_target
-
-    check_output_target(out, force=force)                                    # (1) before any work
     from nmsim.analysis import track as tk
 
     sto_files = tk.sto_paths(sto) if sto is not None else {}
-    for p in sto_files.values():
-        check_output_target(p, force=force)
+    m, hz = motion_command_inputs(targets=[out, *sto_files.values()], force=force, model=model,   # (1), (2)
+                                  strict=strict, criterion=criterion, alpha=alpha, motion=motion, cutoff=cutoff,
+                                  option_names=_OPTION_NAMES)
 
     from nmsim.analysis.summary import summarize, summary_lines
-    from nmsim.cli.simulate_cmd import _gains, load_checked_model
-    from nmsim.control.force_sharing.criteria import get_criterion
     from nmsim.io.dataset import write_netcdf
 
-    m = load_checked_model(model, strict=strict)                             # (2)
-    with user_input("--criterion: "):
-        get_criterion(criterion, alpha=alpha)
-    with user_input("--motion: ", options=_OPTION_NAMES):
-        if not motion.is_file():
-            raise ValueError(f"{motion} does not exist or is not a file")
     with user_input(options=_OPTION_NAMES):
-        hz = _cutoff(cutoff)
-        options = {"kp": _gains("--kp", kp), "kd": _gains("--kd", kd), "kf": kf, "inner_loop": inner_loop,
+        run_options = {"kp": parse_gains("--kp", kp), "kd": parse_gains("--kd", kd), "kf": kf, "inner_loop": inner_loop,
                    "start": start, "control_rate": control_rate, "substeps": substeps, "save_every": save_every,
                    "alpha": alpha}
-        options = {k: v for k, v in options.items() if v is not None}
-    try:   # (3) nmsim.simulate refuses a run too large for memory before it allocates
+        run_options = {k: v for k, v in run_options.items() if v is not None}
+    with interrupt_writes_nothing(ctx, out):   # (3) nmsim.simulate refuses a run too large for memory before it allocates
         with option_errors(options=_OPTION_NAMES):   # its checks raise Option*Error; anything else is a bug
             ds = tk.track(m, motion, criterion=criterion, cutoff_hz=hz, t_start=t_start, t_end=t_end,   # (4)
-                          allow_out_of_range=allow_out_of_range, **options)
+                          allow_out_of_range=allow_out_of_range, **run_options)
         write_netcdf(ds, out, force=force)                                   # (5)
         if sto is not None:
             tk.write_sto(ds, sto, force=force)
-    except KeyboardInterrupt:
-        click.echo(f"nmsim: interrupted; nothing written to {out}", err=True)
-        ctx.exit(EXIT_INTERRUPTED)
 
     import json
 
@@ -131,7 +92,5 @@ def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, 
     for j in e_max:
         click.echo(f"  {j:<{width}}  tracking error max {1e3 * e_max[j]:.3f} mrad, RMS {1e3 * e_rms[j]:.3f} mrad")
     click.echo(f"run status: {status}")
-    click.echo(f"wrote {out}" + "".join(f", {p}" for p in sto_files.values()))
-    for w in s["run_warnings"]:
-        warning_line(w)
+    print_warnings([out, *sto_files.values()], s["run_warnings"])
     exit_unless_completed(ctx, status, out, s["duration_s"])
