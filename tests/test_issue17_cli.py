@@ -351,3 +351,53 @@ def test_a_resumed_sweeps_plan_line_uses_the_stores_chunks(capsys, tmp_path):
     assert rc == 0 and "; 10 chunks of up to 4 runs (0 of 10 stored: resuming);" in stdout, stdout
     rc, stdout, _ = _cli(capsys, "sweep", path, "--out", tmp_path / "new.zarr", "--dry-run")
     assert rc == 0 and "; 1 chunk of up to 50 runs;" in stdout, stdout
+
+
+# ------------------------------------------------------------------ seams: one option set
+@pytest.mark.parametrize("bad, message", [
+    ("abc", "nmsim: error: --cutoff must be a frequency in Hz, 0 or 'none', got 'abc'"),
+    ("-3", "nmsim: error: --cutoff must be > 0 Hz (or 0/'none' for no filtering), got '-3'"),
+])
+def test_the_commands_share_one_cutoff_and_one_output_check(capsys, tmp_path, bad, message):
+    """simulate, track and static-opt parse --cutoff with one parser (three copies
+    of it were in the commands, issue 17 seams): the same line for the same bad
+    value; and an existing --out is refused first, by all of them, before any input
+    is read."""
+    from nmsim.analysis.track import ARM26_IK
+
+    commands = {"simulate": ["--criterion", "21", "--trajectory", ARM26_IK],
+                "track": ["--motion", ARM26_IK], "static-opt": ["--motion", ARM26_IK]}
+    model = {"simulate": ["--model", "arm26"], "track": [], "static-opt": []}
+    for cmd, args in commands.items():
+        rc, _, err = _cli(capsys, cmd, *model[cmd], *args, "--cutoff", bad, "--out", tmp_path / f"{cmd}.nc")
+        assert rc == 2 and _one_error_line(err) == message, (cmd, err)
+        taken = tmp_path / "taken.nc"
+        taken.write_text("")
+        rc, _, err = _cli(capsys, cmd, *args, "--cutoff", bad, "--out", taken)
+        assert rc == 2 and "exists" in _one_error_line(err), (cmd, err)
+
+
+def test_shared_options_are_defined_once():
+    """Every run command takes its shared options from nmsim.cli.options: the
+    same flags, type and default, whatever help text it gives them."""
+    import click
+
+    from nmsim.cli.main import cli
+    from nmsim.cli.options import OPTIONS, options
+
+    expected_defaults = {"model": {"simulate": "rengifo2010", "reproduce": "rengifo2010"},
+                         "duration": {"simulate": 5.0}, "criterion": {"simulate": None},   # simulate: required
+                         "integrator": {"forward": "split"}}
+    for cmd in ("simulate", "track", "static-opt", "forward", "reproduce"):
+        command = cli.get_command(click.Context(cli), cmd)
+        params = {p.name: p for p in command.params if isinstance(p, click.Option)}
+        for name, (flags, kwargs) in OPTIONS.items():
+            if name not in params:
+                continue
+            p = params[name]
+            assert p.opts == [flags[0]], (cmd, name, p.opts)
+            own = {"default": expected_defaults[name][cmd]} if cmd in expected_defaults.get(name, {}) else {}
+            ref = click.Option([flags[0]], **{**kwargs, **own})   # the shared definition, as click builds it
+            assert (p.default, p.is_flag, type(p.type)) == (ref.default, ref.is_flag, type(ref.type)), (cmd, name)
+    with pytest.raises(KeyError, match="no shared option --typo"):
+        options("--typo")

@@ -70,8 +70,8 @@ def _excitation(spec, file, muscle_names):
 @click.option("--q0", default=None, metavar="Q", help="Initial joint angles, rad: one number or one per joint (a,b).")
 @click.option("--dt", type=float, default=None, help="Integration step, s (default 1e-4).")
 @click.option("--save-rate", type=float, default=None, help="Output rate, Hz (default 200).")
-@click.option("--integrator", type=click.Choice(["split", "radau"]), default="split", show_default=True,
-              help="split (compiled) or radau (scipy, slow: the oracle).")
+@options("integrator", integrator={"default": "split", "show_default": True,
+                                   "help": "split (compiled) or radau (scipy, slow: the oracle)."})
 @options("out", "sto", "force",
          sto={"help": "Also write PREFIX_states.sto, PREFIX_controls.sto and PREFIX_forces.sto (OpenSim 4.x)."})
 @click.pass_context
