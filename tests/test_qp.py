@@ -28,7 +28,6 @@ from nmsim.control.force_sharing.qp import (  # noqa: E402
     QP_MAX_ITER,
     QP_OPTIMAL,
     QPResult,
-    _qp_solve_general,
     qp_solve,
     qp_solve_warm,
     qp_work_size,
@@ -626,26 +625,6 @@ def test_rows_1_to_12_infeasible_fallback():
     print(f"\n[rows infeasible] instances={done} |A x - A x_bvls|/|b| max={worst_t:.3e} "
           f"x vs face oracle max rel err={worst_x:.3e} KKT instead={n_kkt}")
     assert done > 250 and n_kkt < 0.05 * done
-
-
-def test_any_m_path_agrees_with_the_two_row_machinery():
-    """For m = 1 and 2 the exact interval/polygon machinery and the any-m path
-    (BVLS, face normals from the tangent cone) are independent: same status and x
-    on degenerate instances at and near the edge of Z."""
-    rng = np.random.default_rng(99)
-    done = 0
-    for i in range(300):
-        m = 1 + i % 2
-        w, c, lb, ub, A, b = make_degenerate(m, int(rng.integers(1, 8)), int(rng.integers(2**32)),
-                                             STRUCTURES[i % 5], (0.0, 0.3)[i % 2], WHERE[(i // 2) % 5])
-        res = solve_qp(w, c, lb, ub, A, b)
-        x = np.empty(A.shape[1])
-        st_, _ = _qp_solve_general(w, c, lb, ub, np.ascontiguousarray(A), b, x,
-                                   np.zeros(qp_work_size(A.shape[1], m)))
-        assert st_ == res.status, (i, st_, res.status)
-        np.testing.assert_allclose(x, res.x, rtol=TOL, atol=TOL)
-        done += 1
-    assert done == 300
 
 
 @njit(cache=True)

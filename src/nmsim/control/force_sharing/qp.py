@@ -42,33 +42,22 @@ the scale that includes ``|A^T lambda|/(2w)`` of the free variables and
 ``<= 1e-10 (|b_j| + sum_k |A_jk x_k|)``).
 If ``lambda`` grows so large that ``c + A^T lambda/(2w)`` loses 8 digits, or the
 iteration does not converge, ``b`` is on the edge of ``Z`` to roundoff (or
-outside ``Z``) and the exact machinery below takes over: for m <= 2 the edge
-solution, for m > 2 the BVLS projection and the face steps.  Status
-``QP_OPTIMAL`` when ``b`` is within the feasibility tolerance of ``Z``, else
-``QP_INFEASIBLE_FALLBACK``.  For m > 2 a Newton solve that converged only on the
-looser floor (``lambda`` large: ``b`` within roundoff of the edge of ``Z``) is
-handed to the face steps too, whose answer is exact there (the Newton iterate is
-kept if they fail).  Typical iteration counts are 1-4 for the paper's problem.
+outside ``Z``) and the exact machinery below takes over (one path for every m):
+the BVLS projection and the face steps.  Status ``QP_OPTIMAL`` when ``b`` is
+within the feasibility tolerance of ``Z``, else ``QP_INFEASIBLE_FALLBACK``.  A
+Newton solve that converged only on the looser floor (``lambda`` large: ``b``
+within roundoff of the edge of ``Z``) is handed to the face steps too, whose
+answer is exact there (the Newton iterate is kept if they fail).  Typical
+iteration counts are 1-4 for the paper's problem.
 
 Feasibility (exact)
 -------------------
 The Newton solve runs first: a converged iterate is a box-feasible ``x`` with
 ``A x = b`` to the residual tolerance above, which certifies feasibility, so the
-tests below run only when the Newton solve fails (they are then what tells an
+test below runs only when the Newton solve fails (it is then what tells an
 infeasible ``b`` from one on the edge of ``Z``).
 
-*m <= 2.*  The achievable torques ``Z = {A x : lb <= x <= ub}`` form an
-interval (m = 1) or a zonotope, i.e. a convex polygon (m = 2).  ``b`` is
-feasible iff for every facet normal ``d`` (unit vector perpendicular to a column
-``a_k``, both signs) ``d.b <= h(d) = sum_k max(d.a_k lb_k, d.a_k ub_k)``, with
-tolerance ``_FEAS_RTOL = 1e-12`` times ``|b|_1 + sum_k |a_k| max|finite bound_k|``.
-``h(d) = +inf`` when some ``k`` has ``d.a_k > 0`` and ``ub_k = +inf`` (or
-``d.a_k < 0`` and ``lb_k = -inf``).  The directions ``+-a_k0/|a_k0|`` of the
-longest column are tested too, which makes the test exact for a rank-1 ``A``
-(segment ``Z``).
-
-*Any m (used for m > 2).*  ``b* = A x_ls`` with ``x_ls`` minimizing
-``|A x - b|_2`` over the box, by bounded-variable least squares (the active-set
+``b* = A x_ls`` with ``x_ls`` minimizing ``|A x - b|_2`` over the box, by bounded-variable least squares (the active-set
 method of Stark & Parker 1995, ``_bvls``): the free variables solve their
 least-squares problem by Gram-Schmidt QR (twice, so the residual is orthogonal
 to roundoff), the others sit at a bound with a gradient of the right sign.  A
@@ -90,23 +79,12 @@ cannot produce ``Gamma_d``), the solver returns status
 ``QP_INFEASIBLE_FALLBACK`` and
 
 1. computes ``b*``, the achievable torque closest to ``b`` in the Euclidean
-   norm (N m): the projection of ``b`` on ``Z``.  For m = 2 it is the nearest
-   point over the polygon's edges; for m > 2 the BVLS point above.  An infinite
-   bound is replaced by a finite stand-in (``+-_INF_CAP`` for m = 2, as above
-   for m > 2) *for this construction only*;
+   norm (N m): the projection of ``b`` on ``Z``, the BVLS point above (an
+   infinite bound replaced by its finite stand-in *for this construction only*);
 2. solves the criterion restricted to ``A x = b*``.  On the boundary the
-   multipliers diverge, so this is done directly.
-
-   *m <= 2.*  With ``d`` the outward normal of the edge that contains ``b*``
-   (``(b - b*)/|b - b*|`` when ``b*`` is inside that edge), variables with
-   ``d.a_i > eps`` go to ``ub_i``, those with ``d.a_i < -eps`` go to ``lb_i``
-   (``eps = 1e-13 |a_i|``), and the remaining columns (parallel to the edge,
-   including zero columns) solve the 1-row QP along the edge direction with the
-   same Newton routine (m = 1).  For m = 1 the interval end is taken: ``a_i > 0``
-   to the bound on the side of ``b``, zero columns to ``clip(c_i)``.
-
-   *m > 2*, face by face (``_face_solve``; the same steps give the exact
-   optimum when a feasible ``b`` lies on the edge of ``Z``, with ``b*`` = ``b``):
+   multipliers diverge, so this is done face by face (``_face_solve``; the same
+   steps give the exact optimum when a feasible ``b`` lies on the edge of ``Z``,
+   with ``b*`` = ``b``):
 
    a. *A normal at b* (``_find_normal``).*  ``Z - b* = A(box - x_ls)``, so the
       tangent cone of ``Z`` at ``b*`` is the image of the box's tangent cone at
@@ -152,7 +130,7 @@ Compiled interface
 numba ``@njit(cache=True)`` function that allocates nothing: ``work`` is a
 float64 1-D array of at least ``qp_work_size(n, m)`` entries, ``A`` is any
 float64 2-D array (copied into ``work``).  On return ``work[:m]`` holds the
-multipliers ``lambda`` of a ``QP_OPTIMAL`` Newton solve (zero after an m > 2
+multipliers ``lambda`` of a ``QP_OPTIMAL`` Newton solve (zero after a
 fallback, whose multipliers diverge); ``qp_solve_warm`` starts from them, for
 callers whose consecutive problems are close (the closed-loop kernel does not
 use it: it solves every tick cold).  ``solve_qp`` is the validating Python wrapper.
@@ -203,9 +181,7 @@ _RES_FLOOR = 1e-10
 _RES_LOOSE = 1e-10
 """If the line search stalls at roundoff, the iterate is accepted when the residual is below this."""
 _FEAS_RTOL = 1e-12
-"""Relative tolerance of the feasibility tests (polygon facets for m <= 2, |b - b*| for any m)."""
-_PAR_RTOL = 1e-13
-"""Column a_k counts as parallel to an edge (normal d) when |d.a_k| <= _PAR_RTOL |a_k|."""
+"""Relative tolerance of the feasibility test |b - b*| <= _FEAS_RTOL * scale."""
 _PIVOT_RTOL = 1e-14
 """A Cholesky pivot below this fraction of its diagonal means a singular Jacobian."""
 _LM_RTOL = 1e-13
@@ -239,7 +215,100 @@ _C_LOOSE = 3  # converged on the looser floor only (lambda large, or a stall bel
 @njit(cache=True)
 def qp_work_size(n, m):
     """Length of the float64 workspace for ``n`` variables and ``m`` rows (njit and Python)."""
-    return 19 * n + 3 * m * n + 5 * m * m + 8 * m + 2
+    return 18 * n + 3 * m * n + 5 * m * m + 8 * m
+
+
+# ------------------------------------------------------------- linear algebra
+# Flat row-major storage throughout: matrix G (r x n) has G[j, k] at G[j * n + k];
+# vector i of an orthonormal set Q (row stride ld) is Q[i * ld : i * ld + r].
+@njit(cache=True, error_model="numpy", inline="always")
+def _col_norm(G, r, n, k):
+    """|G[:, k]|_2 of the flat (r, n) matrix G."""
+    s = 0.0
+    for j in range(r):
+        v = G[j * n + k]
+        s += v * v
+    return np.sqrt(s)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _cholesky(J, L, m, mu):
+    """L L^T = J + mu I for the lower triangle of J (m x m, row-major).  False when a
+    pivot is below _PIVOT_RTOL of its diagonal (singular), L then incomplete."""
+    for j in range(m):
+        djj = J[j * m + j] + mu
+        d = djj
+        for l2 in range(j):
+            d -= L[j * m + l2] * L[j * m + l2]
+        if not (d > _PIVOT_RTOL * djj) or not (d > 0.0):
+            return False
+        L[j * m + j] = np.sqrt(d)
+        for i in range(j + 1, m):
+            v = J[i * m + j]
+            for l2 in range(j):
+                v -= L[i * m + l2] * L[j * m + l2]
+            L[i * m + j] = v / L[j * m + j]
+    return True
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _chol_solve(L, m, rhs, sgn, out):
+    """out = (L L^T)^-1 (sgn rhs), forward then back substitution."""
+    for j in range(m):
+        v = sgn * rhs[j]
+        for l2 in range(j):
+            v -= L[j * m + l2] * out[l2]
+        out[j] = v / L[j * m + j]
+    for j in range(m - 1, -1, -1):
+        v = out[j]
+        for i in range(j + 1, m):
+            v -= L[i * m + j] * out[i]
+        out[j] = v / L[j * m + j]
+
+
+@njit(cache=True, error_model="numpy")
+def _project_out(Q, ld, nq, v, vo, vs, r, passes, R, ro, rs):
+    """Gram-Schmidt: v <- v - sum_i (q_i.v) q_i over the orthonormal q_i, i < nq
+    (modified Gram-Schmidt, ``passes`` times: twice makes v orthogonal to roundoff).
+    v is ``v[vo + j * vs]``, j < r (a column of a flat matrix: vs = its row stride).
+    When ro >= 0 the coefficients are added to ``R[ro + i * rs]``.  Returns |v|_2."""
+    for _ in range(passes):
+        for i in range(nq):
+            qi = i * ld
+            p = 0.0
+            for j in range(r):
+                p += Q[qi + j] * v[vo + j * vs]
+            if ro >= 0:
+                R[ro + i * rs] += p
+            for j in range(r):
+                v[vo + j * vs] -= p * Q[qi + j]
+    s = 0.0
+    for j in range(r):
+        s += v[vo + j * vs] * v[vo + j * vs]
+    return np.sqrt(s)
+
+
+@njit(cache=True, error_model="numpy")
+def _append_column(Gs, r, n, kb, scale, Qb, ld, nq):
+    """Pivoted Gram-Schmidt step: q = Gs[:, kb] / scale, re-orthogonalized against
+    Qb's nq vectors and normalized, becomes vector nq of Qb, and every column of
+    Gs loses its component along q.  False (nothing changed but Qb's slot nq) when
+    q keeps less than half its length: it was already in their span."""
+    qi = nq * ld
+    for j in range(r):
+        Qb[qi + j] = Gs[j * n + kb] / scale
+    nv = _project_out(Qb, ld, nq, Qb, qi, 1, r, 2, Qb, -1, 0)
+    if not (nv > 0.5):
+        return False
+    for j in range(r):
+        Qb[qi + j] /= nv
+    for k in range(n):
+        p = 0.0
+        for j in range(r):
+            p += Qb[qi + j] * Gs[j * n + k]
+        for j in range(r):
+            Gs[j * n + k] -= p * Qb[qi + j]
+    return True
 
 
 # --------------------------------------------------------------------------- core
@@ -407,42 +476,15 @@ def _core(w, c, lb, ub, Af, m, n, b, x, lam, ws, maxit):
         tr = 0.0
         for j in range(m):
             tr += J[j * m + j]
-        # Cholesky of J + mu I, Levenberg term only if singular
-        mu = 0.0
-        for attempt in range(2):
-            ok = True
-            for j in range(m):
-                djj = J[j * m + j] + mu
-                d = djj
-                for l2 in range(j):
-                    d -= L[j * m + l2] * L[j * m + l2]
-                if not (d > _PIVOT_RTOL * djj) or not (d > 0.0):
-                    ok = False
-                    break
-                L[j * m + j] = np.sqrt(d)
-                for i in range(j + 1, m):
-                    v = J[i * m + j]
-                    for l2 in range(j):
-                        v -= L[i * m + l2] * L[j * m + l2]
-                    L[i * m + j] = v / L[j * m + j]
-            if ok:
-                break
+        # Cholesky of J + mu I, Levenberg term only if singular; L L^T dl = -F
+        if not _cholesky(J, L, m, 0.0):
             mu = _LM_RTOL * tr
             if not (mu > 0.0):
                 mu = _LM_RTOL * trf
             if not (mu > 0.0):
                 mu = 1.0
-        # solve L L^T dl = -F
-        for j in range(m):
-            v = -F[j]
-            for l2 in range(j):
-                v -= L[j * m + l2] * dl[l2]
-            dl[j] = v / L[j * m + j]
-        for j in range(m - 1, -1, -1):
-            v = dl[j]
-            for i in range(j + 1, m):
-                v -= L[i * m + j] * dl[i]
-            dl[j] = v / L[j * m + j]
+            _cholesky(J, L, m, mu)
+        _chol_solve(L, m, F, -1.0, dl)
         t, unbounded = _line_search(lb, ub, w, m, n, b, u, s, q, bp, F, dl, Af)
         if unbounded:
             return _C_UNBOUNDED, it
@@ -458,246 +500,7 @@ def _core(w, c, lb, ub, Af, m, n, b, x, lam, ws, maxit):
             return _C_MAXIT, it
 
 
-# ------------------------------------------------------------------ one-row solve
-@njit(cache=True, error_model="numpy")
-def _end_point(w, c, lb, ub, row, n, sgn, x):
-    """x at the end of the achievable interval of row.x in direction sgn (+1/-1)."""
-    for k in range(n):
-        a = row[k] * sgn
-        if a > 0.0:
-            x[k] = ub[k]
-        elif a < 0.0:
-            x[k] = lb[k]
-        else:
-            x[k] = min(max(c[k], lb[k]), ub[k])
-
-
-@njit(cache=True, error_model="numpy")
-def _solve_1row(w, c, lb, ub, row, n, beta, x, lam1, ws, maxit, warm):
-    """m = 1 problem row.x = beta[0]; returns (status, iterations)."""
-    lo = 0.0
-    hi = 0.0
-    sc = abs(beta[0])
-    for k in range(n):
-        a = row[k]
-        if a == 0.0:
-            continue
-        if lb[k] == ub[k]:  # fixed variable (finite)
-            lo += a * lb[k]
-            hi += a * lb[k]
-            sc += abs(a * lb[k])
-            continue
-        if a > 0.0:
-            lo += a * lb[k]
-            hi += a * ub[k]
-        else:
-            lo += a * ub[k]
-            hi += a * lb[k]
-        if abs(lb[k]) < np.inf:
-            sc += abs(a * lb[k])
-        if abs(ub[k]) < np.inf:
-            sc += abs(a * ub[k])
-    tol = _FEAS_RTOL * sc
-    if beta[0] > hi + tol:
-        _end_point(w, c, lb, ub, row, n, 1.0, x)
-        return QP_INFEASIBLE_FALLBACK, 0
-    if beta[0] < lo - tol:
-        _end_point(w, c, lb, ub, row, n, -1.0, x)
-        return QP_INFEASIBLE_FALLBACK, 0
-    if not warm:
-        lam1[0] = 0.0
-    code, it = _core(w, c, lb, ub, row, 1, n, beta, x, lam1, ws, maxit)
-    if code == _C_CONV or code == _C_LOOSE:
-        return QP_OPTIMAL, it
-    if code == _C_UNBOUNDED:  # beta within tol of an interval end
-        r = -beta[0]
-        for k in range(n):
-            r += row[k] * x[k]
-        _end_point(w, c, lb, ub, row, n, 1.0 if r < 0.0 else -1.0, x)
-        return QP_OPTIMAL, it
-    return QP_MAX_ITER, it
-
-
-# ----------------------------------------------------------------- two-row pieces
-@njit(cache=True, error_model="numpy")
-def _scale2(lb, ub, Af, n, b):
-    """Torque scale |b|_1 + sum_k |a_k| max|finite bound_k| (N m) of the m = 2 tolerances."""
-    sc = abs(b[0]) + abs(b[1])
-    for k in range(n):
-        bb = 0.0
-        if abs(lb[k]) < np.inf:
-            bb = abs(lb[k])
-        if abs(ub[k]) < np.inf and abs(ub[k]) > bb:
-            bb = abs(ub[k])
-        sc += np.hypot(Af[k], Af[n + k]) * bb
-    return sc
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _side(d0, d1, a0, a1, norm):
-    """Which way column ``a = (a0, a1)`` (length ``norm``) points across a face
-    with normal ``d``: +1 (out, the variable sits at its upper bound on that face),
-    -1 (in, lower bound), 0 (parallel to the face, within _PAR_RTOL)."""
-    sk = d0 * a0 + d1 * a1
-    tiny = _PAR_RTOL * norm
-    if sk > tiny:
-        return 1
-    if sk < -tiny:
-        return -1
-    return 0
-
-
-@njit(cache=True, error_model="numpy")
-def _feasible2(lb, ub, Af, n, b, nrm):
-    """Exact zonotope test b in {A x : lb <= x <= ub} for m = 2 (tolerance _FEAS_RTOL).
-    ``nrm`` (length n) is scratch: it receives the column norms, computed once."""
-    kmax = -1
-    nmax = 0.0
-    for k in range(n):
-        nk = np.hypot(Af[k], Af[n + k])
-        nrm[k] = nk
-        if nk > nmax:
-            nmax = nk
-            kmax = k
-    if kmax < 0:  # A = 0: Z = {0}
-        return b[0] == 0.0 and b[1] == 0.0
-    tol = _FEAS_RTOL * _scale2(lb, ub, Af, n, b)
-    for jj in range(n + 1):
-        j = jj if jj < n else kmax
-        nj = nrm[j]
-        if nj == 0.0:
-            continue
-        if jj < n:  # normal of the edges parallel to column j
-            d0 = -Af[n + j] / nj
-            d1 = Af[j] / nj
-        else:  # along the longest column (exactness for rank-1 A)
-            d0 = Af[j] / nj
-            d1 = Af[n + j] / nj
-        for sg in range(2):
-            if sg == 1:
-                d0 = -d0
-                d1 = -d1
-            db = d0 * b[0] + d1 * b[1]
-            h = 0.0
-            infinite = False
-            for k in range(n):
-                a0 = Af[k]
-                a1 = Af[n + k]
-                sk = d0 * a0 + d1 * a1
-                side = _side(d0, d1, a0, a1, nrm[k])
-                if side > 0:
-                    if ub[k] == np.inf:
-                        infinite = True
-                        break
-                    h += sk * ub[k]
-                elif side < 0:
-                    if lb[k] == -np.inf:
-                        infinite = True
-                        break
-                    h += sk * lb[k]
-                # |sk| <= tiny: column parallel to the edge, contributes 0
-            if infinite:
-                continue
-            if db > h + tol:
-                return False
-    return True
-
-
-@njit(cache=True, error_model="numpy")
-def _capped(v):
-    if v > _INF_CAP:
-        return _INF_CAP
-    if v < -_INF_CAP:
-        return -_INF_CAP
-    return v
-
-
-@njit(cache=True, error_model="numpy")
-def _fallback2(w, c, lb, ub, Af, n, b, x, sublb, subub, srow, beta, lam1, ws, maxit):
-    """Projection of b on the polygon Z, then the criterion on that edge.
-
-    Returns (status of the 1-row solve, iterations)."""
-    best = np.inf
-    bj = -1
-    bsg = 1.0
-    bbeta = 0.0
-    for j in range(n):
-        nj = np.hypot(Af[j], Af[n + j])
-        if nj == 0.0:
-            continue
-        e0 = Af[j] / nj
-        e1 = Af[n + j] / nj
-        for sgi in range(2):
-            sg = 1.0 if sgi == 0 else -1.0
-            d0 = -e1 * sg
-            d1 = e0 * sg
-            p0 = 0.0
-            p1 = 0.0
-            lo = 0.0
-            hi = 0.0
-            for k in range(n):
-                a0 = Af[k]
-                a1 = Af[n + k]
-                side = _side(d0, d1, a0, a1, np.hypot(a0, a1))
-                if side > 0:
-                    v = _capped(ub[k])
-                    p0 += a0 * v
-                    p1 += a1 * v
-                elif side < 0:
-                    v = _capped(lb[k])
-                    p0 += a0 * v
-                    p1 += a1 * v
-                else:
-                    ek = e0 * a0 + e1 * a1
-                    vl = ek * _capped(lb[k])
-                    vu = ek * _capped(ub[k])
-                    lo += min(vl, vu)
-                    hi += max(vl, vu)
-            be = e0 * (b[0] - p0) + e1 * (b[1] - p1)
-            if be < lo:
-                be = lo
-            if be > hi:
-                be = hi
-            r0 = b[0] - p0 - be * e0
-            r1 = b[1] - p1 - be * e1
-            dist = r0 * r0 + r1 * r1
-            if dist < best:
-                best = dist
-                bj = j
-                bsg = sg
-                bbeta = be
-    if bj < 0:  # A = 0: Z = {0}, every x gives A x = 0
-        for k in range(n):
-            x[k] = min(max(c[k], lb[k]), ub[k])
-        return QP_OPTIMAL, 0
-    nj = np.hypot(Af[bj], Af[n + bj])
-    e0 = Af[bj] / nj
-    e1 = Af[n + bj] / nj
-    d0 = -e1 * bsg
-    d1 = e0 * bsg
-    for k in range(n):
-        a0 = Af[k]
-        a1 = Af[n + k]
-        side = _side(d0, d1, a0, a1, np.hypot(a0, a1))
-        if side > 0:
-            v = _capped(ub[k])
-            sublb[k] = v
-            subub[k] = v
-            srow[k] = 0.0
-        elif side < 0:
-            v = _capped(lb[k])
-            sublb[k] = v
-            subub[k] = v
-            srow[k] = 0.0
-        else:
-            sublb[k] = lb[k]
-            subub[k] = ub[k]
-            srow[k] = e0 * a0 + e1 * a1
-    beta[0] = bbeta
-    return _solve_1row(w, c, sublb, subub, srow, n, beta, x, lam1, ws, maxit, False)
-
-
-# --------------------------------------------------------------- any-m pieces
+# ------------------------------------------------------ feasibility and fallback
 @njit(cache=True, error_model="numpy", inline="always")
 def _cap_lo(lo, hi):
     """Finite stand-in for the lower bound (normalized force), used only to project b on Z."""
@@ -718,15 +521,6 @@ def _cap_hi(lo, hi):
     return _INF_CAP
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _col_norm(G, r, n, k):
-    s = 0.0
-    for j in range(r):
-        v = G[j * n + k]
-        s += v * v
-    return np.sqrt(s)
-
-
 @njit(cache=True, error_model="numpy")
 def _qr_free(G, r, n, fidx, nf, Qf, Rf, ld):
     """Gram-Schmidt (twice) QR of the free columns ``G[:, fidx[:nf]]``: ``Qf[i*ld:]``
@@ -743,19 +537,7 @@ def _qr_free(G, r, n, fidx, nf, Qf, Rf, ld):
             nk2 += v * v
         for l2 in range(i):
             Rf[l2 * ld + i] = 0.0
-        for _ in range(2):
-            for l2 in range(i):
-                ql = l2 * ld
-                p = 0.0
-                for j in range(r):
-                    p += Qf[ql + j] * Qf[qi + j]
-                Rf[l2 * ld + i] += p
-                for j in range(r):
-                    Qf[qi + j] -= p * Qf[ql + j]
-        nv = 0.0
-        for j in range(r):
-            nv += Qf[qi + j] * Qf[qi + j]
-        nv = np.sqrt(nv)
+        nv = _project_out(Qf, ld, i, Qf, qi, 1, r, 2, Rf, i, ld)
         if not (nv > _RANK_RTOL * np.sqrt(nk2)):
             return i
         Rf[i * ld + i] = nv
@@ -854,13 +636,8 @@ def _bvls(G, r, n, t, lo, hi, x, st, rej, fidx, z, res, Qf, Rf, ld, maxit):
                 continue
             # z = R^-1 Q^T rhs (modified Gram-Schmidt on the right-hand side)
             for i in range(nf):
-                qi = i * ld
-                p = 0.0
-                for j in range(r):
-                    p += Qf[qi + j] * res[j]
-                z[i] = p
-                for j in range(r):
-                    res[j] -= p * Qf[qi + j]
+                z[i] = 0.0
+            _project_out(Qf, ld, nf, res, 0, 1, r, 1, z, 0, 1)
             for i in range(nf - 1, -1, -1):
                 v = z[i]
                 for l2 in range(i + 1, nf):
@@ -962,33 +739,8 @@ def _reduce_basis(G, r, n, g, d, use_d, Gs, Qb, ld, tmp):
                 kb = k
         if kb < 0 or not (best > _RANK_RTOL * cmax):
             break
-        qi = r2 * ld
-        for j in range(r):
-            Qb[qi + j] = Gs[j * n + kb] / best
-        nq = 1.0
-        for _ in range(2):  # re-orthogonalize against the previous vectors
-            for l2 in range(r2):
-                p = 0.0
-                for j in range(r):
-                    p += Qb[l2 * ld + j] * Qb[qi + j]
-                for j in range(r):
-                    Qb[qi + j] -= p * Qb[l2 * ld + j]
-            nq = 0.0
-            for j in range(r):
-                nq += Qb[qi + j] * Qb[qi + j]
-            nq = np.sqrt(nq)
-            if not (nq > 0.5):  # the column was already in the span (cannot happen twice)
-                break
-            for j in range(r):
-                Qb[qi + j] /= nq
-        if not (nq > 0.5):
+        if not _append_column(Gs, r, n, kb, best, Qb, ld, r2):
             break
-        for k in range(n):
-            p = 0.0
-            for j in range(r):
-                p += Qb[qi + j] * Gs[j * n + k]
-            for j in range(r):
-                Gs[j * n + k] -= p * Qb[qi + j]
         r2 += 1
     for i in range(r2):
         for k in range(n):
@@ -1120,29 +872,13 @@ def _find_normal(lb, ub, clo, chi, G, r, n, g, xf, d, tolv, y, lo2, hi2, Gs, bst
         nk = _col_norm(G, r, n, k)
         for j in range(r):
             Qf[qi + j] = G[j * n + k]
-        for _ in range(2):
-            for l2 in range(ns):
-                p = 0.0
-                for j in range(r):
-                    p += Qf[l2 * ld + j] * Qf[qi + j]
-                for j in range(r):
-                    Qf[qi + j] -= p * Qf[l2 * ld + j]
-        nq = 0.0
-        for j in range(r):
-            nq += Qf[qi + j] * Qf[qi + j]
-        nq = np.sqrt(nq)
+        nq = _project_out(Qf, ld, ns, Qf, qi, 1, r, 2, Qf, -1, 0)
         if nq > _RANK_RTOL * nk:
             for j in range(r):
                 Qf[qi + j] /= nq
             ns += 1
     # project S out of v and of the bound columns; sign-constrained bounds
-    for _ in range(2):
-        for i in range(ns):
-            p = 0.0
-            for j in range(r):
-                p += Qf[i * ld + j] * d[j]
-            for j in range(r):
-                d[j] -= p * Qf[i * ld + j]
+    _project_out(Qf, ld, ns, d, 0, 1, r, 2, Qf, -1, 0)
     for k in range(n):
         lo2[k] = 0.0
         hi2[k] = 0.0
@@ -1156,14 +892,7 @@ def _find_normal(lb, ub, clo, chi, G, r, n, g, xf, d, tolv, y, lo2, hi2, Gs, bst
             Gs[j * n + k] = G[j * n + k] if side != 0 else 0.0
         if side == 0:
             continue
-        for _ in range(2):
-            for i in range(ns):
-                p = 0.0
-                for j in range(r):
-                    p += Qf[i * ld + j] * Gs[j * n + k]
-                for j in range(r):
-                    Gs[j * n + k] -= p * Qf[i * ld + j]
-        nk = _col_norm(Gs, r, n, k)
+        nk = _project_out(Qf, ld, ns, Gs, k, n, r, 2, Qf, -1, 0)
         if not (nk > _RANK_RTOL * _col_norm(G, r, n, k)):
             for j in range(r):
                 Gs[j * n + k] = 0.0
@@ -1235,30 +964,8 @@ def _primal_as(w, c, lb, ub, G, r, n, g, x, st, Gs, Qb, ld, J, L, mu, rr, p, max
                 if nk > _RANK_RTOL * cmax and nk > best:
                     best = nk
                     kb = k
-            if kb < 0:
+            if kb < 0 or not _append_column(Gs, r, n, kb, best, Qb, ld, rf):
                 break
-            qi = rf * ld
-            for j in range(r):
-                Qb[qi + j] = Gs[j * n + kb] / best
-            for _ in range(2):
-                for l2 in range(rf):
-                    pq = 0.0
-                    for j in range(r):
-                        pq += Qb[l2 * ld + j] * Qb[qi + j]
-                    for j in range(r):
-                        Qb[qi + j] -= pq * Qb[l2 * ld + j]
-                nq = 0.0
-                for j in range(r):
-                    nq += Qb[qi + j] * Qb[qi + j]
-                nq = np.sqrt(nq)
-                for j in range(r):
-                    Qb[qi + j] /= nq
-            for k in range(n):
-                pq = 0.0
-                for j in range(r):
-                    pq += Qb[qi + j] * Gs[j * n + k]
-                for j in range(r):
-                    Gs[j * n + k] -= pq * Qb[qi + j]
             rf += 1
             if phase == 1:
                 st[kb] = 0.0
@@ -1287,29 +994,9 @@ def _primal_as(w, c, lb, ub, G, r, n, g, x, st, Gs, Qb, ld, J, L, mu, rr, p, max
                 ah = ajk * h
                 for l2 in range(j + 1):
                     J[j * r + l2] += ah * G[l2 * n + k]
-        for j in range(r):
-            djj = J[j * r + j]
-            dd = djj
-            for l2 in range(j):
-                dd -= L[j * r + l2] * L[j * r + l2]
-            if not (dd > _PIVOT_RTOL * djj) or not (dd > 0.0):
-                return False, it
-            L[j * r + j] = np.sqrt(dd)
-            for i in range(j + 1, r):
-                v = J[i * r + j]
-                for l2 in range(j):
-                    v -= L[i * r + l2] * L[j * r + l2]
-                L[i * r + j] = v / L[j * r + j]
-        for j in range(r):
-            v = rr[j]
-            for l2 in range(j):
-                v -= L[j * r + l2] * mu[l2]
-            mu[j] = v / L[j * r + j]
-        for j in range(r - 1, -1, -1):
-            v = mu[j]
-            for i in range(j + 1, r):
-                v -= L[i * r + j] * mu[i]
-            mu[j] = v / L[j * r + j]
+        if not _cholesky(J, L, r, 0.0):
+            return False, it
+        _chol_solve(L, r, rr, 1.0, mu)
         # step p_F = c_F - x_F + G_F^T mu / (2 w_F); first bound crossed
         small = True
         alpha = 1.0
@@ -1590,7 +1277,7 @@ def _general(w, c, lb, ub, Af, m, n, b, x, xkeep, sublb, subub, ws, gw):
 
 # ------------------------------------------------------------------- entry points
 @njit(cache=True, error_model="numpy")
-def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit, general):
+def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit):
     n = x_out.shape[0]
     m = A.shape[0]
     bad = (
@@ -1629,11 +1316,6 @@ def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit, general):
     o += n
     subub = work[o : o + n]
     o += n
-    srow = work[o : o + n]
-    o += n
-    beta = work[o : o + 1]
-    lam1 = work[o + 1 : o + 2]
-    o += 2
     xkeep = work[o : o + n]
     o += n
     ws = work[o : o + 5 * n + 2 * m * m + 2 * m]
@@ -1644,19 +1326,15 @@ def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit, general):
             Af[j * n + k] = A[j, k]
         if not warm:
             lam[j] = 0.0
-    if m == 1 and not general:
-        beta[0] = b[0]
-        st, it = _solve_1row(w, c, lb, ub, Af, n, beta, x_out, lam, ws, maxit, True)
-        return st, it
     # A converged dual iterate is a box-feasible x with A x = b: that certifies
-    # feasibility, so the exact zonotope test runs only when the dual fails.
+    # feasibility, so the exact feasibility test runs only when the dual fails.
     code, it = _core(w, c, lb, ub, Af, m, n, b, x_out, lam, ws, maxit)
-    if code == _C_CONV or (code == _C_LOOSE and m <= 2 and not general):
+    if code == _C_CONV:
         return QP_OPTIMAL, it
+    st, it2 = _general(w, c, lb, ub, Af, m, n, b, x_out, xkeep, sublb, subub, ws, gw)
     if code == _C_LOOSE:
         # converged only on the loose roundoff floor (lambda large: b within
         # roundoff of the edge of Z): the face solve is exact there, else keep x
-        st, it2 = _general(w, c, lb, ub, Af, m, n, b, x_out, xkeep, sublb, subub, ws, gw)
         if st == QP_OPTIMAL:
             for j in range(m):
                 lam[j] = 0.0
@@ -1664,33 +1342,6 @@ def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit, general):
             for k in range(n):
                 x_out[k] = xkeep[k]
         return QP_OPTIMAL, it + it2
-    if m == 2 and not general:
-        if not _feasible2(lb, ub, Af, n, b, srow):  # srow: scratch until the fallback
-            st, it2 = _fallback2(w, c, lb, ub, Af, n, b, x_out, sublb, subub, srow, beta, lam1, ws, maxit)
-            if st == QP_MAX_ITER:
-                return QP_MAX_ITER, it + it2
-            return QP_INFEASIBLE_FALLBACK, it + it2
-        # b passed the feasibility test but the dual diverges or stalls: b is on
-        # the edge of Z.  The edge solution is exact if b is within tolerance of it.
-        for k in range(n):
-            xkeep[k] = x_out[k]
-        st, it2 = _fallback2(w, c, lb, ub, Af, n, b, x_out, sublb, subub, srow, beta, lam1, ws, maxit)
-        it += it2
-        if st != QP_MAX_ITER:
-            r0 = -b[0]
-            r1 = -b[1]
-            for k in range(n):
-                r0 += Af[k] * x_out[k]
-                r1 += Af[n + k] * x_out[k]
-            if np.hypot(r0, r1) <= _FEAS_RTOL * _scale2(lb, ub, Af, n, b):
-                return QP_OPTIMAL, it
-            # b passed every facet test by < _FEAS_RTOL yet is farther than that
-            # from Z (a sharp vertex): honest answer is the flagged fallback
-            return QP_INFEASIBLE_FALLBACK, it
-        for k in range(n):
-            x_out[k] = xkeep[k]
-        return QP_MAX_ITER, it
-    st, it2 = _general(w, c, lb, ub, Af, m, n, b, x_out, xkeep, sublb, subub, ws, gw)
     for j in range(m):  # the multipliers diverged: a later warm start begins at 0
         lam[j] = 0.0
     return st, it + it2
@@ -1713,19 +1364,13 @@ def qp_solve(w, c, lb, ub, A, b, x_out, work):
     counts the Newton iterations, plus the BVLS and active-set iterations of the
     fallback when it runs.
     """
-    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, False, _MAX_ITER, False)
+    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, False, _MAX_ITER)
 
 
 @njit(cache=True, error_model="numpy")
 def qp_solve_warm(w, c, lb, ub, A, b, x_out, work):
     """As ``qp_solve`` but starts the Newton iteration from ``lambda = work[:m]``."""
-    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, True, _MAX_ITER, False)
-
-
-@njit(cache=True, error_model="numpy")
-def _qp_solve_general(w, c, lb, ub, A, b, x_out, work):
-    """As ``qp_solve`` but with the any-m feasibility test and fallback for every m (tests)."""
-    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, False, _MAX_ITER, True)
+    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, True, _MAX_ITER)
 
 
 # ---------------------------------------------------------------- Python wrapper
