@@ -45,7 +45,6 @@ from hypothesis import strategies as st
 from nmsim.errors import ModelFileError, OptionValueError
 from nmsim.skeleton import functions as fn
 from nmsim.skeleton.functions import (
-    FN_POLYNOMIAL,
     FN_SIMMSPLINE,
     FunctionData,
     constant,
@@ -219,7 +218,8 @@ def test_the_comparison_can_fail():
     good = simm_spline(x, y)
     assert disagreement(good, of, probe_points(good)) == ([0.0, 0.0, 0.0], [])
     c2 = 1 + 1 + 3 * 5 + 2                          # [m, n, x(5), y(5), b(5), c(5)...]: c_2
-    for change, caught in ((lambda v: v * (1 + 1e-9), "tolerance"), (lambda v: np.nextafter(v, np.inf), "measure")):
+    changes = ((lambda v: v * (1 + 1e-9), "tolerance"), (lambda v: np.nextafter(v, np.inf), "measure"))
+    for change, caught in changes:
         data = good.data.copy()
         data[c2] = change(data[c2])
         worst, bad = disagreement(FunctionData(good.kind, data), of, probe_points(good))
@@ -290,9 +290,13 @@ def numbers(values) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
+def spline_xml(tag: str, x, y) -> str:
+    return f"<{tag}><x>{numbers(x)}</x><y>{numbers(y)}</y></{tag}>"
+
+
 inner_functions = st.one_of(
-    knots().map(lambda k: f"<SimmSpline><x>{numbers(k[0])}</x><y>{numbers(k[1])}</y></SimmSpline>"),
-    knots().map(lambda k: f"<NaturalCubicSpline><x>{numbers(k[0])}</x><y>{numbers(k[1])}</y></NaturalCubicSpline>"),
+    knots().map(lambda k: spline_xml("SimmSpline", *k)),
+    knots().map(lambda k: spline_xml("NaturalCubicSpline", *k)),
     st.lists(finite, min_size=1, max_size=7).map(
         lambda a: f"<PolynomialFunction><coefficients>{numbers(a)}</coefficients></PolynomialFunction>"),
     st.tuples(finite, finite).map(lambda a: f"<LinearFunction><coefficients>{numbers(a)}</coefficients>"
@@ -388,7 +392,8 @@ def test_polynomial_of_degree_zero_and_one():
     ("<SimmSpline><y>0 1</y></SimmSpline>", "SimmSpline: no <x>"),
     ("<SimmSpline><x>0 one</x><y>0 1</y></SimmSpline>", "SimmSpline: <x> holds 'one', not a number"),
     ("<SimmSpline><x>0 nan</x><y>0 1</y></SimmSpline>", "SimmSpline: x must be finite"),
-    ("<LinearFunction><coefficients>1 2 3</coefficients></LinearFunction>", "LinearFunction: <coefficients> must be 2"),
+    ("<LinearFunction><coefficients>1 2 3</coefficients></LinearFunction>",
+     "LinearFunction: <coefficients> must be 2"),
     ("<PolynomialFunction><coefficients></coefficients></PolynomialFunction>", "PolynomialFunction: coefficients"),
     ("<Constant><value>1 2</value></Constant>", "Constant: <value> must be one number"),
     ("<MultiplierFunction><scale>2</scale></MultiplierFunction>", "MultiplierFunction: <function> must hold one"),
