@@ -261,8 +261,8 @@ def simm_spline(x, y, *, type_name: str = "SimmSpline") -> FunctionData:
     bad = np.flatnonzero(np.diff(x) <= 0)
     if bad.size:
         k = int(bad[0])
-        raise ModelFileError(f"{type_name}: x must increase strictly, x[{k + 1}] = {x[k + 1]!r} "
-                             f"follows x[{k}] = {x[k]!r}")
+        raise ModelFileError(f"{type_name}: x must increase strictly, x[{k + 1}] = {float(x[k + 1])!r} "
+                             f"follows x[{k}] = {float(x[k])!r}")
     b, c, d = simm_spline_coefficients(x, y)
     return _record(FN_SIMMSPLINE, [float(x.size), *x, *y, *b, *c, *d])
 
