@@ -169,16 +169,17 @@ _COORD, _FUNC = 0, 6
 N_JINT = 12
 
 _JIT = dict(cache=True, error_model="numpy", _nrt=False)
+_INLINE = dict(_JIT, inline="always")
 
 
 # --------------------------------------------------------------------------- 3-vector and 3x3 algebra
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _rot_axis(ax, ay, az, theta):
     """Rot(a, theta) row-major (9-tuple): ``c 1 + s [a]x + (1 - c) a a^T`` (Rodrigues), a unit."""
     s = math.sin(theta)
@@ -189,7 +190,7 @@ def _rot_axis(ax, ay, az, theta):
             v * ax * az - s * ay, v * ay * az + s * ax, c + v * az * az)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _matmul(A, B):
     """A B of two row-major 3x3 9-tuples."""
     return (A[0] * B[0] + A[1] * B[3] + A[2] * B[6], A[0] * B[1] + A[1] * B[4] + A[2] * B[7],
@@ -200,13 +201,13 @@ def _matmul(A, B):
             A[6] * B[2] + A[7] * B[5] + A[8] * B[8])
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _tmul(A, x, y, z):
     """A^T v of a row-major 3x3 9-tuple."""
     return (A[0] * x + A[3] * y + A[6] * z, A[1] * x + A[4] * y + A[7] * z, A[2] * x + A[5] * y + A[8] * z)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _put_transform(out, o, R, px, py, pz):
     for k in range(9):
         out[o + k] = R[k]
@@ -215,7 +216,7 @@ def _put_transform(out, o, R, px, py, pz):
     out[o + 11] = pz
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _put6(out, o, a, b, c, d, e, f):
     out[o] = a
     out[o + 1] = b
@@ -230,13 +231,13 @@ _IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 # --------------------------------------------------------------------------- joint models
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _weld(out, oX):
     """WeldJoint: nq = 0, R = 1, p = 0; no S, c_J = 0."""
     _put_transform(out, oX, _IDENTITY, 0.0, 0.0, 0.0)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _revolute(jpar, i, q, qo, with_c, out, oX, oS, oc):
     """Revolute about the unit axis a (F = M coordinates on the axis): R = Rot(a, q) (q rad),
     p = 0, S = (a, 0), c_J = 0 (Featherstone 2008, Table 4.1)."""
@@ -247,7 +248,7 @@ def _revolute(jpar, i, q, qo, with_c, out, oX, oS, oc):
         _put6(out, oc, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _prismatic(jpar, i, q, qo, with_c, out, oX, oS, oc):
     """Prismatic along the unit axis a: R = 1, p = q a (q m), S = (0, a), c_J = 0
     (Featherstone 2008, Table 4.1)."""
@@ -259,7 +260,7 @@ def _prismatic(jpar, i, q, qo, with_c, out, oX, oS, oc):
         _put6(out, oc, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _universal(jpar, i, q, qd, qo, with_c, out, oX, oS, oc):
     """Universal (OpenSim UniversalJoint, a1 = x, a2 = y): R = Rot(a1, q0) Rot(a2, q1) (rad),
     p = 0; S = [(R2^T a1, 0), (a2, 0)]; c_J = (qd0 qd1 (R2^T a1) x a2, 0)."""
@@ -276,7 +277,7 @@ def _universal(jpar, i, q, qd, qo, with_c, out, oX, oS, oc):
         _put6(out, oc, r * cx, r * cy, r * cz, 0.0, 0.0, 0.0)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _planar(q, qd, qo, with_c, out, oX, oS, oc):
     """Planar (OpenSim PlanarJoint, Simbody's Planar): coordinates (rz rad, tx m, ty m);
     R = Rot(z, rz), p = (tx, ty, 0) in F. S = [(z, 0), (0, R^T x), (0, R^T y)];
@@ -294,7 +295,7 @@ def _planar(q, qd, qo, with_c, out, oX, oS, oc):
         _put6(out, oc, 0.0, 0.0, 0.0, vy * w, -vx * w, 0.0)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _axis_value(jtype, jpar, jint, i, k, fk, fo, fd, q, qo):
     """(f, f', f'') of transform axis k (0-2 rotations, 3-5 translations) of a free or
     custom joint: rad or m, per unit of its coordinate and per unit squared."""
@@ -307,7 +308,7 @@ def _axis_value(jtype, jpar, jint, i, k, fk, fo, fd, q, qo):
     return fn_eval(fk[g], fd, fo[g], q[qo + j])
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _rate(jint, i, k, df, ddf, qd, qo):
     """(f' qd_j, f'' qd_j^2) of transform axis k driven by coordinate j; zeros without one."""
     j = jint[i, _COORD + k]
@@ -317,7 +318,7 @@ def _rate(jint, i, k, df, ddf, qd, qo):
     return df * u, ddf * u * u
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _spatial_transform(jtype, jpar, jint, i, nq, fk, fo, fd, q, qd, qo, with_c, out, oX, oS, oc):
     """Free and custom joints (OpenSim's SpatialTransform): the module docstring's formulas.
 
@@ -386,7 +387,7 @@ def _spatial_transform(jtype, jpar, jint, i, nq, fk, fo, fd, q, qd, qo, with_c, 
         out[oc + 3 + k] = s3 * u1[k] + s4 * u2[k] + s5 * u3[k] + vw[k]
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def joint_calc(jtype, i, nq, jpar, jint, fk, fo, fd, q, qd, qo, with_c, out, oX, oS, oc):
     """Joint i's ``X_J(q)``, ``S(q)`` and, if ``with_c``, ``c_J = (dS/dt) qd``, into ``out``.
 

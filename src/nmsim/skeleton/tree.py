@@ -294,7 +294,7 @@ def _layout(nb, nv):
     """Offsets of the workspace regions (and its size, last):
 
     X 12 nb (each body's R, r in its parent's frame) | S 6 nv | c_J 6 nb | v, a, f 6 nb each |
-    composite inertia 10 nb | M nv^2 | rhs nv | scratch 156 |
+    composite inertia 10 nb | M nv^2 | rhs nv | scratch 114 |
     articulated inertia 36 nb | p^A 6 nb | U 6 nv | D's factor 36 nb | u nv
     """
     oX = 0
@@ -307,7 +307,7 @@ def _layout(nb, nv):
     oM = oI + 10 * nb
     oB = oM + nv * nv
     oT = oB + nv
-    oIA = oT + 156
+    oIA = oT + 114
     oPA = oIA + 36 * nb
     oU = oPA + 6 * nb
     oD = oU + 6 * nv
@@ -635,6 +635,48 @@ def _chol_solve(work, o, n, x, ox):
 
 
 @njit(**_INLINE)
+def _add_articulated_inertia(work, o, kc, kt, kp):
+    """``I_p += X^T I X`` for the symmetric 6 x 6 I = [[A, B], [B^T, C]] at work[kc:kc+36]
+    (row-major, child frame; X at work[o:o+12]), into work[kp:kp+36] (Featherstone 2008,
+    eq. 2.66 for any spatial inertia). Blockwise, with A', B', C' = R (A, B, C) R^T:
+    ``[[A' + [r]x B'^T - (B' + [r]x C') [r]x, B' + [r]x C'], [..^T, C']]``; work[kt:kt+36]
+    is scratch."""
+    for blk in range(3):                        # A', B', C' into kt + 9 blk
+        r0 = 0 if blk < 2 else 3
+        c0 = 0 if blk == 0 else 3
+        for r in range(3):                      # T = (block) R^T, row r
+            for c in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += work[kc + 6 * (r0 + r) + c0 + k] * work[o + 3 * c + k]
+                work[kt + 27 + 3 * r + c] = acc
+        for r in range(3):                      # R T
+            for c in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += work[o + 3 * r + k] * work[kt + 27 + 3 * k + c]
+                work[kt + 9 * blk + 3 * r + c] = acc
+    rx, ry, rz = work[o + 9], work[o + 10], work[o + 11]
+    kA, kB, kC = kt, kt + 9, kt + 18
+    for c in range(3):                          # TR = B' + [r]x C' (column c), into kp's top right
+        x, y, z = _cross(rx, ry, rz, work[kC + c], work[kC + 3 + c], work[kC + 6 + c])
+        work[kt + 27 + c] = work[kB + c] + x
+        work[kt + 30 + c] = work[kB + 3 + c] + y
+        work[kt + 33 + c] = work[kB + 6 + c] + z
+    for r in range(3):
+        for c in range(3):
+            # ([r]x B'^T)_rc = (r x (row c of B'))_r;  (TR [r]x)_rc = -(r x (row r of TR))_c
+            bx, by, bz = _cross(rx, ry, rz, work[kB + 3 * c], work[kB + 3 * c + 1], work[kB + 3 * c + 2])
+            tx, ty, tz = _cross(rx, ry, rz, work[kt + 27 + 3 * r], work[kt + 28 + 3 * r], work[kt + 29 + 3 * r])
+            rb = bx if r == 0 else (by if r == 1 else bz)
+            tr_ = tx if c == 0 else (ty if c == 1 else tz)
+            work[kp + 6 * r + c] += work[kA + 3 * r + c] + rb + tr_
+            work[kp + 6 * r + 3 + c] += work[kt + 27 + 3 * r + c]
+            work[kp + 6 * (3 + c) + r] += work[kt + 27 + 3 * r + c]
+            work[kp + 6 * (3 + r) + 3 + c] += work[kC + 3 * r + c]
+
+
+@njit(**_INLINE)
 def _aba_pass(tree, nb, qd, tau, qdd, work, oX, oS, oC, oV, oA, oT, oIA, oPA, oU, oD, ou):
     """Featherstone (2008) Table 7.1 (articulated-body algorithm), multi-coordinate joints
     as in its §7.3; joints already evaluated (with c_J). Returns a status; qdd (rad/s^2
@@ -649,7 +691,7 @@ def _aba_pass(tree, nb, qd, tau, qdd, work, oX, oS, oC, oV, oA, oT, oIA, oPA, oU
     """
     B = tree.body
     g = tree.gravity
-    oW, oIa, oTmp, oP, oy = oT, oT + 36, oT + 72, oT + 108, oT + 144
+    oW, oIa, oTmp, oy = oT, oT + 36, oT + 72, oT + 108
     for i in range(nb):
         p = tree.parent[i]
         o = oX + 12 * i
@@ -744,38 +786,7 @@ def _aba_pass(tree, nb, qd, tau, qdd, work, oX, oS, oC, oV, oA, oT, oIA, oPA, oU
             work[oTmp + r] = acc
         _xt_force_add(work, o, work[oTmp], work[oTmp + 1], work[oTmp + 2], work[oTmp + 3], work[oTmp + 4],
                       work[oTmp + 5], oPA + 6 * p)
-        # I^A_p += P I^a P^T with P = X^T = [[R, [r]x R], [0, R]]
-        rx, ry, rz = work[o + 9], work[o + 10], work[o + 11]
-        for r in range(6):
-            for c in range(6):
-                work[oP + 6 * r + c] = 0.0
-        for r in range(3):
-            for c in range(3):
-                R = work[o + 3 * r + c]
-                work[oP + 6 * r + c] = R
-                work[oP + 6 * (r + 3) + c + 3] = R
-            # row r of [r]x R: ([r]x)_r . column c of R
-            for c in range(3):
-                if r == 0:
-                    v = -rz * work[o + 3 + c] + ry * work[o + 6 + c]
-                elif r == 1:
-                    v = rz * work[o + c] - rx * work[o + 6 + c]
-                else:
-                    v = -ry * work[o + c] + rx * work[o + 3 + c]
-                work[oP + 6 * r + c + 3] = v
-        for r in range(6):                              # T = P I^a
-            for c in range(6):
-                acc = 0.0
-                for k in range(6):
-                    acc += work[oP + 6 * r + k] * work[oIa + 6 * k + c]
-                work[oTmp + 6 * r + c] = acc
-        kIp = oIA + 36 * p
-        for r in range(6):                              # I^A_p += T P^T
-            for c in range(6):
-                acc = 0.0
-                for k in range(6):
-                    acc += work[oTmp + 6 * r + k] * work[oP + 6 * c + k]
-                work[kIp + 6 * r + c] += acc
+        _add_articulated_inertia(work, o, oIa, oTmp, oIA + 36 * p)
     for i in range(nb):
         p = tree.parent[i]
         o = oX + 12 * i
