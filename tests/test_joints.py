@@ -7,6 +7,9 @@ every joint type nmsim reads, and gait10dof18musc.osim with its SimmSpline knees
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -685,6 +688,33 @@ def test_tree_is_frozen_and_rotation_xyz_matches_chain():
         assert arr.flags.c_contiguous and not arr.flags.writeable, name
     angles = np.array([0.3, -0.7, 1.9])
     np.testing.assert_array_equal(tr.rotation_xyz(angles), ch.rotation_xyz(angles))
+
+
+def test_numba_cache_is_hit_by_a_second_process(tmp_path):
+    """The kernels take a Tree (a NamedTuple of arrays) with a custom joint's functions and
+    still cache on disk: a second process loads forward_dynamics instead of compiling it."""
+    code = textwrap.dedent("""
+        import numpy as np
+        from nmsim.skeleton import functions as fn, joints as jt, tree as tr
+        knee = jt.custom(np.vstack([np.eye(3), np.eye(3)]), [0, -1, -1, 0, -1, -1],
+                         [None, None, None, fn.simm_spline([-2, 0, 2], [0.01, 0.0, 0.02]), None, None])
+        t = tr.build_tree([jt.planar(), knee], parent=[-1, 0], origin=np.zeros((2, 3)),
+                          orientation=np.zeros((2, 3)), mass=[1.0, 2.0], com=[[0, -0.1, 0], [0, -0.2, 0]],
+                          inertia=[[0.1, 0.1, 0.1, 0, 0, 0]] * 2, gravity=[0, -9.81, 0])
+        out = np.empty(4)
+        assert tr.forward_dynamics(t, np.zeros(4), np.zeros(4), np.zeros(4), out, tr.make_workspace(t)) == 0
+        s = tr.forward_dynamics.stats
+        print(sum(s.cache_hits.values()), sum(s.cache_misses.values()))
+    """)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+
+    def run():
+        res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr
+        return res.stdout.split()
+
+    assert run() == ["0", "1"]        # compiled and saved
+    assert run() == ["1", "0"]        # loaded from the cache
 
 
 # --------------------------------------------------------------------------- OpenSim, live
