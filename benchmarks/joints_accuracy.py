@@ -49,7 +49,8 @@ def chain():
         for _ in range(20):
             q, qd, qdd, tau = rng.uniform(-np.pi, np.pi, nb), *T.random_state(rng, t)[1:]
             worst = np.maximum(worst, [T.rel_err(tr.mass_matrix(t, q), ch.mass_matrix(c, q)),
-                                       T.rel_err(tr.inverse_dynamics(t, q, qd, qdd), ch.inverse_dynamics(c, q, qd, qdd)),
+                                       T.rel_err(tr.inverse_dynamics(t, q, qd, qdd),
+                                                 ch.inverse_dynamics(c, q, qd, qdd)),
                                        T.rel_err(tr.forward_dynamics_py(t, q, qd, tau),
                                                  ch.forward_dynamics_py(c, q, qd, tau))])
     print(f"chain.py (revolute trees of 2-12)  M {worst[0]:.1e}  tau {worst[1]:.1e}  qdd {worst[2]:.1e}")

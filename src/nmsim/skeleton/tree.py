@@ -29,8 +29,8 @@ one generic pass that asks the joint models (:func:`nmsim.skeleton.joints.joint_
 for X_J, S and c_J and never names a joint type: the recursive Newton-Euler
 algorithm (Table 5.1) for tau and for the bias ``C qd + G`` (gravity as a
 fictitious base acceleration ``-g``), the composite-rigid-body algorithm (Table
-6.2) for M, and forward dynamics either by a Cholesky solve of M (§6.3) or by the
-articulated-body algorithm (Table 7.1, multi-coordinate joints as in its §7.3).
+6.2) for M, and forward dynamics either by a Cholesky solve of M or by the
+articulated-body algorithm (Table 7.1, with multi-coordinate joints).
 Spatial vectors are pairs of 3-vectors in each body's frame, angular first.
 
 Compiled interface (``@njit(cache=True)``, allocation-free, callable from other
@@ -330,7 +330,7 @@ def make_workspace(tree: Tree) -> np.ndarray:
 #
 # A body's transform from its parent (R, r) sits at work[o:o+12]: R row-major maps
 # the body's coordinates to the parent's, r (m) is the body frame's origin in the
-# parent's. As Plücker transforms (Featherstone 2008, §2.8):
+# parent's. As Plücker transforms (Featherstone 2008, ch. 2):
 #   X (w, v)   = (R^T w, R^T (v - r x w))            motion, parent -> body
 #   X^T (n, f) = (R n + r x R f, R f)                force,  body -> parent
 
@@ -382,7 +382,8 @@ def _xt_force_add(work, o, nx, ny, nz, fx, fy, fz, k):
 @njit(**_INLINE)
 def _inertia_times(m, hx, hy, hz, Jxx, Jyy, Jzz, Jxy, Jxz, Jyz, wx, wy, wz, vx, vy, vz):
     """Rigid-body inertia times a motion vector: ``I (w, v) = (J w + h x v, m v - h x w)``
-    (Featherstone 2008, eq. 2.63 about a point other than the centre of mass)."""
+    about a point other than the centre of
+    mass (Featherstone 2008, ch. 2)."""
     tx, ty, tz = _cross(hx, hy, hz, vx, vy, vz)
     nx = Jxx * wx + Jxy * wy + Jxz * wz + tx
     ny = Jxy * wx + Jyy * wy + Jyz * wz + ty
@@ -502,7 +503,7 @@ def _add_transformed_inertia(work, o, kc, kp):
 
     With u = R h: ``m' = m``, ``h' = u + m r`` and, by parallel axes,
     ``J' = R J R^T - (u r^T + r u^T) + 2 (r.u) 1 + m (|r|^2 1 - r r^T)``
-    (Featherstone 2008, eq. 2.66 for a rigid-body inertia).
+    (a rigid-body inertia moved to the parent's frame).
     """
     rx, ry, rz = work[o + 9], work[o + 10], work[o + 11]
     m = work[kc]
@@ -637,9 +638,9 @@ def _chol_solve(work, o, n, x, ox):
 @njit(**_INLINE)
 def _add_articulated_inertia(work, o, kc, kt, kp):
     """``I_p += X^T I X`` for the symmetric 6 x 6 I = [[A, B], [B^T, C]] at work[kc:kc+36]
-    (row-major, child frame; X at work[o:o+12]), into work[kp:kp+36] (Featherstone 2008,
-    eq. 2.66 for any spatial inertia). Blockwise, with A', B', C' = R (A, B, C) R^T:
-    ``[[A' + [r]x B'^T - (B' + [r]x C') [r]x, B' + [r]x C'], [..^T, C']]``; work[kt:kt+36]
+    (row-major, child frame; X at work[o:o+12]), into work[kp:kp+36]. Blockwise, with
+    A', B', C' = R (A, B, C) R^T: ``[[A' + [r]x B'^T - (B' + [r]x C') [r]x, B' + [r]x C'],
+    [..^T, C']]``; work[kt:kt+36]
     is scratch."""
     for blk in range(3):                        # A', B', C' into kt + 9 blk
         r0 = 0 if blk < 2 else 3
@@ -678,9 +679,9 @@ def _add_articulated_inertia(work, o, kc, kt, kp):
 
 @njit(**_INLINE)
 def _aba_pass(tree, nb, qd, tau, qdd, work, oX, oS, oC, oV, oA, oT, oIA, oPA, oU, oD, ou):
-    """Featherstone (2008) Table 7.1 (articulated-body algorithm), multi-coordinate joints
-    as in its §7.3; joints already evaluated (with c_J). Returns a status; qdd (rad/s^2
-    or m/s^2) into qdd[0:nv].
+    """Featherstone (2008) Table 7.1 (articulated-body algorithm) with multi-coordinate
+    joints (D = S^T U is nq x nq); joints already evaluated (with c_J). Returns a status;
+    qdd (rad/s^2 or m/s^2) into qdd[0:nv].
 
     Forward: ``v_i = X_i v_p + v_J``, ``c_i = c_J + v_i x v_J``, ``I^A_i = I_i``,
     ``p^A_i = v_i x* I_i v_i``. Backward: ``U_i = I^A_i S_i``, ``D_i = S_i^T U_i``,
@@ -890,7 +891,7 @@ def forward_dynamics(tree, q, qd, tau, qdd_out, work):
     """Forward dynamics of (13), generalized: ``qdd = M^-1 (tau - C qd - G)`` (rad/s^2 or m/s^2).
 
     The joints are evaluated once and shared by the CRBA (M, Featherstone 2008,
-    Table 6.2) and the RNEA bias pass (Table 5.1); M is solved by Cholesky (§6.3).
+    Table 6.2) and the RNEA bias pass (Table 5.1); M is solved by Cholesky.
     q rad or m, qd rad/s or m/s, tau N m or N. Returns TREE_OK,
     TREE_NOT_POSITIVE_DEFINITE, TREE_NONFINITE, TREE_BAD_SIZE or TREE_BAD_JOINT;
     qdd_out is NaN unless TREE_OK.
