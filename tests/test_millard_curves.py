@@ -583,14 +583,21 @@ def test_near_vmax_slope_below_sqrt_eps_is_refused(osim):
     assert "\n" not in msg and "'tiny'" in msg and "eccentric_slope_near_vmax" in msg
 
 
-@pytest.mark.parametrize("text,prop", [("abc", "minimum_value"), ("", "minimum_value")])
-def test_bad_file_values_name_muscle_and_property(text, prop):
-    el = muscle_xml(name="vastus", fal=dict(minimum_value=0.0))
-    el.find("ActiveForceLengthCurve/minimum_value").text = text
+@pytest.mark.parametrize("text", ["abc", "", "0.6abc"])
+def test_bad_file_values_name_muscle_and_property(osim, text):
+    """A value that is empty or not a number is one ModelFileError line naming the
+    muscle and the property. OpenSim silently keeps the default instead (and reads
+    a number's prefix): a deliberate departure, checked here so that it is noticed
+    if OpenSim changes."""
+    prop = "transition_norm_fiber_length"
+    el = muscle_xml(name="vastus", fal={prop: 0.6})
+    el.find(f"ActiveForceLengthCurve/{prop}").text = text
     with pytest.raises(ModelFileError) as exc:
         mc.curves_from_xml(el)
     msg = str(exc.value)
     assert "\n" not in msg and "'vastus'" in msg and f"ActiveForceLengthCurve/{prop}" in msg
+    _, mu = opensim_muscle(osim, el)
+    assert mu.getActiveForceLengthCurve().getTransitionFiberLength() == (0.6 if text == "0.6abc" else 0.73)
 
 
 def test_invalid_file_curve_names_muscle():

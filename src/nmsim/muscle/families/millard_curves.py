@@ -779,7 +779,9 @@ def curve_properties_from_xml(muscle_element) -> dict:
     (:data:`CURVE_DEFAULTS`, :data:`MUSCLE_DEFAULTS`); an optional property
     left empty (``<curviness></curviness>``) is None ("not set"). A value that
     is not a number, or an empty required property, is one
-    :class:`~nmsim.errors.ModelFileError` line naming the muscle and the property."""
+    :class:`~nmsim.errors.ModelFileError` line naming the muscle and the
+    property (OpenSim silently keeps the default there, and reads ``0.6abc``
+    as 0.6). A ``<defaults>`` block of the model is not applied."""
     name = _muscle_name(muscle_element)
     out = {}
     for kind, defaults in CURVE_DEFAULTS.items():
