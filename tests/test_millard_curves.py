@@ -73,6 +73,19 @@ def osim():
     return osim
 
 
+@pytest.fixture(scope="module", autouse=True)
+def report():
+    """After this file's tests: the worst errors, points and referee calls of the
+    run, printed (``pytest -s``); docs/millard2012.md quotes them."""
+    yield
+    print(f"\nlibrary: {len(MUSCLES_CHECKED)} muscles in {len({p for p, _ in MUSCLES_CHECKED})} files, "
+          f"{len(SEEN)} distinct curves compared point by point")
+    for (cat, kind, j), e in sorted(WORST.items()):
+        print(f"{cat:9s} {kind:26s} order {j}: worst {e:.2e}")
+    for (cat, kind), n in sorted(COUNT.items()):
+        print(f"{cat:9s} {kind:26s} {n} points, {REFEREED.get((cat, kind), 0)} (point, order) refereed")
+
+
 # --------------------------------------------------------------------------- the measure
 
 def grid(curve, n=2001) -> np.ndarray:
@@ -674,13 +687,3 @@ def test_compare_catches_other_control_points(osim):
     with pytest.raises(AssertionError):
         compare(bad, osim.ActiveForceLengthCurve(), grid(bad, n=501))
     compare(good, osim.ActiveForceLengthCurve(), grid(good, n=501))
-
-
-def test_zz_report():
-    """Prints the worst errors of this run (``pytest -s``); runs last in this file."""
-    print(f"\nlibrary: {len(MUSCLES_CHECKED)} muscles in {len({p for p, _ in MUSCLES_CHECKED})} files, "
-          f"{len(SEEN)} distinct curves compared point by point")
-    for (cat, kind, j), e in sorted(WORST.items()):
-        print(f"{cat:9s} {kind:26s} order {j}: worst {e:.2e}")
-    for (cat, kind), n in sorted(COUNT.items()):
-        print(f"{cat:9s} {kind:26s} {n} points, {REFEREED.get((cat, kind), 0)} (point, order) refereed")
