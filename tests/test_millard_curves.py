@@ -16,12 +16,12 @@ by its u-slope times the u this leaves open, and the power form loses the
 digits of a small x'(u) (a segment short next to |x| ~ 1: the tendon's toe
 with a small strain, the inverse force-velocity curve's ends), which the
 second derivative divides by three times. Where the two differ by more than
-RTOL, a 40-digit evaluation of nmsim's control points (mpmath) referees
-(:func:`referee`): nmsim must be within REFEREE_TOL of the exact curve at its
-own u (which meets OpenSim's tolerance), and OpenSim within a first-order bound
-of its own rounding (:func:`opensim_bound`) of the exact curve at x. Both
-together say the difference is OpenSim's rounding, not another law or other
-control points."""
+RTOL, a 30-digit evaluation of nmsim's control points (mpmath) referees
+(:func:`referee`): nmsim's u must meet OpenSim's tolerance, nmsim must be
+within REFEREE_TOL (beyond its own, smaller, Bernstein-form rounding) of the
+exact curve at that u, and OpenSim within a first-order bound of its own
+rounding (:func:`opensim_bound`) of the exact curve at x. Together they say the
+difference is OpenSim's rounding, not another law or other control points."""
 
 from __future__ import annotations
 
@@ -47,8 +47,12 @@ needs_models = pytest.mark.skipif(not OSIM_FILES, reason=f"{MODELS} (OpenSim's m
 RTOL = 1e-10
 #: Below FLOOR * (the order's largest |OpenSim| on the grid) the error is measured against that floor.
 FLOOR = 1e-3
-#: Where nmsim and OpenSim differ by more than RTOL: nmsim's error from the exact curve at its u.
+#: Where nmsim and OpenSim differ by more than RTOL: nmsim's error from the exact curve at its u,
+#: beyond its own rounding (NMSIM_ROUNDING carried through the chain rule).
 REFEREE_TOL = RTOL
+#: The rounding of nmsim's Bernstein-form Bézier polynomial (order 0, 1, 2 in u), per unit of the
+#: largest |control point|, eps times: a few operations on terms that sum to at most that unit.
+NMSIM_ROUNDING = tuple(16 * k * 2.220446049250313e-16 for k in (1, 5, 20))
 #: The rounding of OpenSim's power-form Bézier polynomial (order 0, 1, 2 in u), per
 #: unit of the largest |control point|, eps times: the sum of the magnitudes of
 #: its terms, at most 2^5 * 10 for the value, times 5 and 20 for the derivatives.
@@ -121,30 +125,44 @@ def exact_at_u(mp, X, Y, u) -> list:
     return [bernstein(mp, Y, u, 0), dydx, (bernstein(mp, Y, u, 2) - dydx * ddx) / dx ** 2]
 
 
+def rounding_bound(mp, X, Y, u, rounding) -> list:
+    """First-order bound of the error in each order from rounding the Bézier
+    polynomials by ``rounding[k]`` (order k in u) per unit of the largest
+    |control point|, carried through dy/dx = y'/x' and d2y/dx2 = (y'' - y_x
+    x'')/x'^2 at u."""
+    x1, x2 = bernstein(mp, X, u, 1), bernstein(mp, X, u, 2)
+    y1, y2 = bernstein(mp, Y, u, 1), bernstein(mp, Y, u, 2)
+    r0, r1, r2 = rounding
+    mx, my = max(abs(float(v)) for v in X), max(abs(float(v)) for v in Y)
+    o1 = y1 / x1
+    o2 = (y2 - o1 * x2) / x1 ** 2
+    round1 = (r1 * my + abs(o1) * r1 * mx) / abs(x1)
+    round2 = (r2 * my + abs(o1) * r2 * mx + abs(x2) * round1) / x1 ** 2 + 2 * abs(o2) * r1 * mx / abs(x1)
+    return [float(r0 * my), float(round1), float(round2)]
+
+
 def opensim_bound(mp, X, Y, u) -> list:
     """First-order bound of OpenSim's error in each order at the exact u: the
-    rounding of its power-form polynomials (POWER_FORM_ROUNDING) carried through
-    dy/dx = y'/x' and d2y/dx2 = (y'' - y_x x'')/x'^2, plus each order's u-slope
-    times the u that its Newton tolerance (UTOL, and the rounding of x(u))
-    leaves open."""
+    rounding of its power-form polynomials (:func:`rounding_bound` with
+    POWER_FORM_ROUNDING), plus each order's u-slope times the u that its Newton
+    tolerance (UTOL, and the rounding of x(u)) leaves open."""
     x1, x2, x3 = (bernstein(mp, X, u, k) for k in (1, 2, 3))
     y1, y2, y3 = (bernstein(mp, Y, u, k) for k in (1, 2, 3))
-    r0, r1, r2 = POWER_FORM_ROUNDING
-    mx, my = max(abs(float(v)) for v in X), max(abs(float(v)) for v in Y)
+    mx = max(abs(float(v)) for v in X)
     o1 = y1 / x1
     o2 = (y2 - o1 * x2) / x1 ** 2
     do1 = o2 * x1                                          # d(dy/dx)/du
     do2 = (y3 - do1 * x2 - o1 * x3) / x1 ** 2 - 2 * (y2 - o1 * x2) * x2 / x1 ** 3
-    du = (mc.UTOL + r0 * mx) / abs(x1)
-    round1 = (r1 * my + abs(o1) * r1 * mx) / abs(x1)
-    round2 = (r2 * my + abs(o1) * r2 * mx + abs(x2) * round1) / x1 ** 2 + 2 * abs(o2) * r1 * mx / abs(x1)
-    return [float(r0 * my + abs(y1) * du), float(round1 + abs(do1) * du), float(round2 + abs(do2) * du)]
+    du = (mc.UTOL + POWER_FORM_ROUNDING[0] * mx) / abs(x1)
+    r = rounding_bound(mp, X, Y, u, POWER_FORM_ROUNDING)
+    return [r[0] + float(abs(y1) * du), r[1] + float(abs(do1) * du), r[2] + float(abs(do2) * du)]
 
 
-def referee(curve, x: float) -> tuple[float, list, list, list]:
-    """With 30 digits (mpmath), at x in the curve's domain: ``(|x(u) - x|, exact
-    orders at u, exact orders at x, OpenSim's error bound at x)`` for nmsim's u
-    (:func:`mc.solve_u`); the exact u of x by Newton's method from nmsim's."""
+def referee(curve, x: float) -> tuple[float, list, list, list, list]:
+    """With 30 digits (mpmath), at x in the curve's domain: ``(|x(u) - x| less
+    x_rounding, exact orders at u, nmsim's rounding bound there, exact orders at
+    x, OpenSim's error bound at x)`` for nmsim's u (:func:`mc.solve_u`); the
+    exact u of x by Newton's method from nmsim's."""
     mp = pytest.importorskip("mpmath")
     mp.mp.dps = 30
     X, Y = curve.control_points
@@ -154,8 +172,15 @@ def referee(curve, x: float) -> tuple[float, list, list, list]:
     for _ in range(4):
         u_exact = min(max(u_exact - (bernstein(mp, X[s], u_exact, 0) - x) / bernstein(mp, X[s], u_exact, 1),
                           mp.mpf(0)), mp.mpf(1))
-    return (float(abs(bernstein(mp, X[s], u, 0) - mp.mpf(x))), exact_at_u(mp, X[s], Y[s], u),
-            exact_at_u(mp, X[s], Y[s], u_exact), opensim_bound(mp, X[s], Y[s], u_exact))
+    return (float(abs(bernstein(mp, X[s], u, 0) - mp.mpf(x))) - x_rounding(X[s]), exact_at_u(mp, X[s], Y[s], u),
+            rounding_bound(mp, X[s], Y[s], u, NMSIM_ROUNDING), exact_at_u(mp, X[s], Y[s], u_exact),
+            opensim_bound(mp, X[s], Y[s], u_exact))
+
+
+def x_rounding(X) -> float:
+    """What nmsim's double-precision x(u) may round off (16 eps of the largest |x
+    control point|): its Newton stops on the rounded |x(u) - x| <= UTOL."""
+    return 16 * 2.220446049250313e-16 * float(np.max(np.abs(X)))
 
 
 def compare(curve, ref, xs=None, category="") -> list[float]:
@@ -173,12 +198,14 @@ def compare(curve, ref, xs=None, category="") -> list[float]:
         x = float(xs[i])
         where = f"{curve.kind} at x = {x!r}: nmsim {mine[i].tolist()}, OpenSim {theirs[i].tolist()}"
         assert lo <= x <= hi, f"{where} (on an end line: no rounding excuses that)"
-        dist, at_u, at_x, bound = referee(curve, x)
-        assert dist <= 1.01 * mc.UTOL, f"{where}: nmsim's u leaves |x(u) - x| = {dist:.2e}"
+        dist, at_u, mine_bound, at_x, bound = referee(curve, x)
+        assert dist <= mc.UTOL, f"{where}: nmsim's u leaves |x(u) - x| = {dist:.2e} (less its rounding)"
         for j in np.flatnonzero(err[i] > RTOL):
             e_mine = abs(mine[i, j] - float(at_u[j])) / denom[i, j]
             e_theirs = abs(theirs[i, j] - float(at_x[j]))
-            assert e_mine <= REFEREE_TOL, f"{where}: order {j}, nmsim {e_mine:.2e} from the exact curve at its u"
+            assert e_mine <= REFEREE_TOL + mine_bound[j] / denom[i, j], (
+                f"{where}: order {j}, nmsim {e_mine:.2e} from the exact curve at its u, more than its "
+                f"rounding ({mine_bound[j] / denom[i, j]:.2e})")
             assert e_theirs <= bound[j] + RTOL * denom[i, j], (
                 f"{where}: order {j}, OpenSim {e_theirs:.2e} from the exact curve, more than its "
                 f"rounding ({bound[j]:.2e}): not the same control points?")
@@ -670,7 +697,7 @@ def test_against_high_precision():
         for x in np.linspace(lo, hi, 61)[1:-1]:
             s = next(i for i in range(len(X)) if X[i, 0] <= x < X[i, 5])
             u = mc.solve_u(curve.data, mc.HEADER + mc.SEGMENT * s, x)
-            assert abs(bernstein(mp, X[s], mp.mpf(u), 0) - mp.mpf(x)) <= 1.01 * mc.UTOL, (kind, x)
+            assert abs(bernstein(mp, X[s], mp.mpf(u), 0) - mp.mpf(x)) <= mc.UTOL + x_rounding(X[s]), (kind, x)
             exact = exact_at_u(mp, X[s], Y[s], mp.mpf(u))
             mine = curve.eval(float(x))
             for j in range(3):
