@@ -21,6 +21,7 @@ from nmsim.skeleton import chain as ch
 from nmsim.skeleton import functions as fn
 from nmsim.skeleton import joints as jt
 from nmsim.skeleton import tree as tr
+from nmsim.skeleton.opensim_tree import _vec, tree_from_opensim
 
 try:
     import pinocchio as pin
@@ -718,91 +719,6 @@ def test_numba_cache_is_hit_by_a_second_process(tmp_path):
 
 
 # --------------------------------------------------------------------------- OpenSim, live
-
-def _vec(v):
-    return np.array([v.get(i) for i in range(v.size())])
-
-
-def _mat33(R):
-    return np.array([[R.get(i, j) for j in range(3)] for i in range(3)])
-
-
-def _function(f):
-    """An OpenSim function as a FunctionData, read through the API."""
-    name = f.getConcreteClassName()
-    if name == "Constant":
-        return fn.constant(osim.Constant.safeDownCast(f).getValue())
-    if name == "LinearFunction":
-        lf = osim.LinearFunction.safeDownCast(f)
-        return fn.linear(lf.getSlope(), lf.getIntercept())
-    if name == "SimmSpline":
-        s = osim.SimmSpline.safeDownCast(f)
-        return fn.simm_spline([s.getX(i) for i in range(s.getSize())], [s.getY(i) for i in range(s.getSize())])
-    if name == "PolynomialFunction":
-        return fn.polynomial(_vec(osim.PolynomialFunction.safeDownCast(f).getCoefficients()))
-    if name == "MultiplierFunction":
-        m = osim.MultiplierFunction.safeDownCast(f)
-        return fn.multiplier(_function(m.getFunction()), m.getScale())
-    raise NotImplementedError(name)
-
-
-def _joint(j):
-    """(Joint, its coordinates' names in the Joint's order) of an OpenSim joint."""
-    kind = j.getConcreteClassName()
-    names = [j.get_coordinates(i).getName() for i in range(j.numCoordinates())]
-    simple = {"PinJoint": lambda: jt.revolute([0, 0, 1]), "SliderJoint": lambda: jt.prismatic([1, 0, 0]),
-              "WeldJoint": jt.weld, "PlanarJoint": jt.planar, "UniversalJoint": jt.universal}
-    if kind in simple:
-        return simple[kind](), names
-    if kind != "CustomJoint":
-        raise NotImplementedError(kind)
-    st_ = osim.CustomJoint.safeDownCast(j).getSpatialTransform()
-    axes, coords, functions = [], [], []
-    for k in range(6):
-        ta = st_.getTransformAxis(k)
-        axes.append(_vec(ta.getAxis()))
-        cn = ta.getCoordinateNamesInArray()
-        coords.append(names.index(cn.get(0)) if cn.getSize() else -1)
-        functions.append(_function(ta.getFunction()))
-    return jt.custom(axes, coords, functions), names
-
-
-def tree_from_opensim(model):
-    """build_tree's keywords and the coordinate names (in the tree's order) of an OpenSim
-    model: bodies in breadth-first order from the ground, frames through the API."""
-    js = model.getJointSet()
-    by_parent = {}
-    for k in range(js.getSize()):
-        j = js.get(k)
-        by_parent.setdefault(j.getParentFrame().findBaseFrame().getName(), []).append(j)
-    ground = model.getGround().getName()
-    queue, order = [(ground, -1)], []
-    while queue:
-        name, idx = queue.pop(0)
-        for j in by_parent.get(name, []):
-            order.append((j, idx))
-            queue.append((j.getChildFrame().findBaseFrame().getName(), len(order) - 1))
-    kw = {k: [] for k in ("joints", "parent", "origin", "orientation", "mass", "com", "inertia",
-                          "child_origin", "child_orientation")}
-    coordinates = []
-    for j, p in order:
-        joint, names = _joint(j)
-        coordinates += names
-        body = osim.Body.safeDownCast(j.getChildFrame().findBaseFrame())
-        Xp, Xc = j.getParentFrame().findTransformInBaseFrame(), j.getChildFrame().findTransformInBaseFrame()
-        I = body.getInertia()
-        kw["joints"].append(joint)
-        kw["parent"].append(p)
-        kw["origin"].append(_vec(Xp.p()))
-        kw["orientation"].append(_vec(Xp.R().convertRotationToBodyFixedXYZ()))
-        kw["child_origin"].append(_vec(Xc.p()))
-        kw["child_orientation"].append(_vec(Xc.R().convertRotationToBodyFixedXYZ()))
-        kw["mass"].append(body.getMass())
-        kw["com"].append(_vec(body.getMassCenter()))
-        kw["inertia"].append(np.r_[_vec(I.getMoments()), _vec(I.getProducts())])
-    kw["gravity"] = _vec(model.getGravity())
-    return kw, coordinates
-
 
 class OpenSimOracle:
     """M (calcM) and inverse dynamics (InverseDynamicsSolver) of an OpenSim model with
