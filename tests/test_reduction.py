@@ -363,3 +363,17 @@ def test_reduced_mass_matrix_and_inverse_dynamics_through_the_jacobian(path):
         worst = [max(worst[0], e_M), max(worst[1], e_t)]
     assert worst[0] < RTOL and worst[1] < RTOL, worst
     print(path, worst)
+
+
+@needs_opensim
+def test_coupler_of_two_independent_coordinates_is_refused():
+    from nmsim.skeleton.opensim_tree import reduction_from_opensim
+    osim.Logger.setLevelString("error")
+    model = osim.Model(str(_model_file("Leg6Dof9Musc/leg6dof9musc.osim")))
+    cc = osim.CoordinateCouplerConstraint.safeDownCast(model.getConstraintSet().get(0))
+    names = osim.ArrayStr()
+    names.append("knee_angle_r")
+    names.append("hip_flexion_r")
+    cc.setIndependentCoordinateNames(names)
+    with pytest.raises(ValueError, match="2 independent coordinates, only one is supported"):
+        reduction_from_opensim(model)
