@@ -130,6 +130,7 @@ def test_random_states_against_opensim(osim, model_variant):
     kind, model, s, rows = model_variant
     rng = np.random.default_rng(18)
     n_flag = n_clamped = n = 0
+    signs = set()
     for _ in range(12):
         random_state(osim, model, s, rng)
         for mu in muscles(osim, model):
@@ -144,9 +145,12 @@ def test_random_states_against_opensim(osim, model_variant):
             a = rng.uniform(0.0, 1.0)
             out = compare_state(osim, model, s, mu, p, a, max(lm, 1e-4), kind)
             n += 1
+            if out[5] and not out[4]:
+                signs.add(out[0] > 0.0)
             n_flag += not out[5]
             n_clamped += out[4]
     assert n_flag <= n // 10
+    assert signs == {True, False} and n_clamped > 0      # lengthening, shortening and clamped fibers
     print(f"\n{kind}: {n} states, {n_flag} not converged (OpenSim threw too), {n_clamped} clamped")
 
 
