@@ -106,7 +106,16 @@ def row_from_xml(muscle_element) -> np.ndarray:
     """The packed row of a ``Millard2012EquilibriumMuscle`` element (an
     ``xml.etree.ElementTree.Element``): its properties (absent: OpenSim 4.6's
     defaults), adjusted as extendFinalizeFromProperties adjusts them (fiber
-    damping below 0.001 becomes 0), and its curves (:func:`curves_from_xml`)."""
+    damping below 0.001 becomes 0), and its curves (:func:`curves_from_xml`).
+
+    >>> import xml.etree.ElementTree as ET
+    >>> p = row_from_xml(ET.fromstring('<Millard2012EquilibriumMuscle name="m"/>'))   # all defaults
+    >>> p.shape == (ROW_LENGTH,), round(min_fiber_length(p), 4)      # the active curve's minimum
+    (True, 0.4441)
+    >>> v, fv, fm_at, ft, clamped, ok = fiber_state(1.0, 1.0, 0.1 + 0.2 * 1.049, 0.0, p)
+    >>> round(ft, 6), ok, clamped      # tendon at its strain of one fo: the fiber lengthens
+    (1.0, True, False)
+    """
     c = curves_from_xml(muscle_element)
     f = lambda name, d: float(_text(muscle_element, name, d))  # noqa: E731
     b = lambda name: _text(muscle_element, name, "false").lower() == "true"  # noqa: E731
