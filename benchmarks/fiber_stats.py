@@ -13,7 +13,7 @@ of :mod:`nmsim.simulation.integrators.fiber` (docs/performance.md).
    predictor with the landing-point rule as well (nmsim's default). It compares
    every result against the same solve converged with the 1e-12 rule and, for
    the steps above 1e-9, measures the ratio ``error / (|dv/dL| s^2)`` that
-   FIBER_CURVATURE_S bounds.
+   each family's FIBER_CURVATURE_S bounds.
 
 Run:  python benchmarks/fiber_stats.py          (about 2 min)
 """
@@ -33,6 +33,17 @@ import numpy as np
 #: 0.2 ms), and an open-loop arm26 run (thelen2003 family, steps of 0.1 ms) under
 #: excitations that sweep [0.05, 0.95] at 2 Hz, out of phase between muscles.
 CASES = {"(21)": "rengifo2010", "(27)": "rengifo2010", "arm26 forward": "arm26"}
+#: The family of each case's model (its muscles are all of one family).
+_FAMILY = {"rengifo2010": "rengifo2010", "arm26": "thelen2003"}
+
+
+def _curvature_s(model_name):
+    """The curvature factor S (s) that the fiber solve of ``model_name``'s family uses."""
+    import importlib
+
+    return importlib.import_module(f"nmsim.muscle.families.{_FAMILY[model_name]}").FIBER_CURVATURE_S
+
+
 _RUN = {
     "(21)": 'nmsim.simulate("rengifo2010", criterion=21, duration=5.0)',
     "(27)": 'nmsim.simulate("rengifo2010", criterion=27, duration=5.0)',
@@ -130,7 +141,7 @@ def main() -> int:
     for crit, r in ratios.items():
         print(f"{crit}: error of the first Newton landing point / (|dv/dL| s^2), over {r.size} solves whose "
               f"first step exceeds 1e-9: median {np.median(r):.2f} s, max {r.max():.2f} s "
-              f"(FIBER_CURVATURE_S = 10 s)")
+              f"(the family's FIBER_CURVATURE_S = {_curvature_s(CASES[crit]):g} s)")
     return 0
 
 

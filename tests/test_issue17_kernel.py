@@ -350,3 +350,58 @@ def test_a_thelen_fiber_below_rengifos_range_is_not_flagged():
     wk = make_work(P26)
     flags = measure(P26, q, np.zeros(2), np.full(ARM26.n_muscles, 0.1), L, wk)
     assert not flags & codes.FLAG_FIBER_RANGE
+
+
+# ------------------------------------------------ item 11: the fiber solve's curvature factor is the family's
+def test_fiber_curvature_factor_is_each_familys():
+    """FIBER_CURVATURE_S was derived from Rengifo's (8) and applied to every
+    family; benchmarks/fiber_stats.py measured Thelen's ratio up to 337 s
+    (arm26 forward). Each family now gives its own, an unknown family none."""
+    from nmsim.muscle.families import dispatch as fam
+    from nmsim.muscle.families import rengifo2010, thelen2003
+
+    assert fam.fiber_curvature_s(fam.RENGIFO2010) == rengifo2010.FIBER_CURVATURE_S == 10.0
+    assert fam.fiber_curvature_s(fam.THELEN2003) == thelen2003.FIBER_CURVATURE_S >= 2 * 337.0   # measured 337 s
+    assert math.isnan(fam.fiber_curvature_s(99))
+
+
+def test_thelen_fiber_solve_lands_on_brentqs_root():
+    """States of an arm26 forward run (Thelen muscles, excitations swept over
+    [0.05, 0.95]: the force-velocity inverse and its linear extrapolations):
+    from guesses 1e-9 off the root, as the kernel's predictor gives, the fiber
+    solve ends at scipy's brentq root of g(L) = L - L0 - h v(L) to 1e-13 relative."""
+    from scipy.optimize import brentq
+
+    from nmsim.muscle.families import dispatch as fam
+    from nmsim.simulation.data import pack_model
+    from nmsim.simulation.integrators import fiber_backward_euler
+
+    model = nmsim.load_model("arm26")
+    pk = pack_model(model)
+    ds = nmsim.forward(model, duration=0.3, q0=[0.0, 1.0], save_rate=100.0,
+                       excitation=lambda t: 0.5 + 0.45 * np.sin(2 * np.pi * 2.0 * t + np.arange(6)))
+    h = 1e-4
+    done = 0
+    worst = 0.0
+    for j in range(1, ds.sizes["time"]):
+        for i in range(model.n_muscles):
+            p = pk.mus[i]
+            L0 = float(ds.fiber_length_norm.values[j, i])
+            a = float(ds.activation.values[j, i])
+            lmt = float(ds.lmt.values[j, i])
+
+            def g(L):
+                return L - L0 - h * fam.fiber_velocity(fam.THELEN2003, L, a, lmt, p)[0]
+            v_lo, v_hi = fam.velocity_bounds(fam.THELEN2003, a, p)
+            lo, hi = L0 + h * v_lo, L0 + h * v_hi
+            if not g(lo) < 0.0 < g(hi):
+                continue
+            ref = brentq(g, lo, hi, xtol=1e-16, rtol=8.9e-16, maxiter=500)
+            for offset in (-1e-9, 1e-9):
+                L, capped = fiber_backward_euler(fam.THELEN2003, L0, a, lmt, h, p,
+                                                 (ref * (1.0 + offset) - L0) / h)
+                assert not capped
+                worst = max(worst, abs(L - ref) / abs(ref))
+                done += 1
+    assert done > 300
+    assert worst <= 1e-13, worst

@@ -190,6 +190,20 @@ def rigid_tendon_state(fam, lmt, lmt_dot, p):
 
 
 @njit(**_KW)
+def fiber_curvature_s(fam):
+    """``S`` (s): the bound ``K <= S |dv/dL|`` on the curvature ratio
+    ``K = |g''| / (2 |g'|)`` of the family's backward-Euler residual, which
+    lets the fiber Newton stop at a landing point
+    (:func:`nmsim.simulation.integrators.fiber.fiber_newton`); NaN for an
+    unknown family (the solve then never stops early)."""
+    if fam == THELEN2003:
+        return _th.FIBER_CURVATURE_S
+    if fam == RENGIFO2010:
+        return _rg.FIBER_CURVATURE_S
+    return _NAN
+
+
+@njit(**_KW)
 def valid_ranges(fam, p):
     """``(L_lo, L_hi, lt_rupture)``: the family's valid fiber range (lo) and
     its tendon length at rupture (m)."""

@@ -50,6 +50,13 @@ FL_SLOPE, FL_LOW, FL_HIGH = 12.0, 0.6, 1.4
 FV_SLOPE = 6.0
 #: Tendon strain at rupture: lt = 1.1 ls (paper, Section 2.2, from Zajac 1989).
 TENDON_RUPTURE_STRAIN = 0.1
+#: Curvature factor of the fiber solve's landing-point stop (s): for ``v = gcd(f(L))``
+#: the curvature of (8) gives ``K = |g''|/(2|g'|) <~ (FV_SLOPE / 2) |dv/dL|`` = 3 s
+#: ``|dv/dL|`` (``gcd'' = 6 s (f - 1) gcd'^2``), measured at most 1.8 s ``|dv/dL|`` over
+#: the 300,000 solves of the (21) and (27) paper runs (``benchmarks/fiber_stats.py``);
+#: 10 s keeps a margin. At a kink of (8), or where ``a`` is tiny, ``|dv/dL|`` is huge
+#: and the estimate sends the solve on.
+FIBER_CURVATURE_S = 10.0
 #: Normalized fiber lengths over which the curves (4)-(5) are fitted, lo: outside, the
 #: state is flagged FLAG_FIBER_RANGE (information).
 FIBER_RANGE = (0.25, 1.75)

@@ -746,6 +746,15 @@ def rigid_tendon_state(lmt, lmt_dot, p):
     return L, v, fpe * c, fal * fv * c
 
 
+#: Curvature factor of the fiber solve's landing-point stop (s), see
+#: :func:`nmsim.muscle.families.dispatch.fiber_curvature_s`: measured at most 337 s
+#: ``|dv/dL|`` over the 29,853 solves (first step > 1e-9) of an arm26 forward run under
+#: excitations sweeping [0.05, 0.95] (``benchmarks/fiber_stats.py``, 2026-12-20), where
+#: the force-velocity inverse meets its linear extrapolations; Rengifo's 10 s, which
+#: this family used before, was 34x too small. 1000 s keeps a margin of about 3.
+FIBER_CURVATURE_S = 1000.0
+
+
 @njit(inline="always", **_KW)
 def valid_ranges(p):
     """The family's validity limits: ``(L_lo, L_hi, lt_rupture)``: the fiber

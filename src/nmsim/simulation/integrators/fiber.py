@@ -15,14 +15,10 @@ FIBER_MAX_ITER = 60
 FIBER_RTOL = 1e-12
 #: The fiber Newton also stops after a step ``s`` whose landing point is
 #: already at the root to FIBER_LANDING_RTOL (relative), by quadratic
-#: convergence: its error is ``K s^2`` with ``K = |g''| / (2 |g'|)``, and for
-#: ``v = gcd(f(L))`` the curvature of (8) gives ``K <~ (FV_SLOPE / 2) |dv/dL|``
-#: = 3 s ``|dv/dL|`` (``gcd'' = 6 s (f - 1) gcd'^2``), measured at most
-#: 1.8 s ``|dv/dL|`` over the 300,000 solves of the (21) and (27) paper runs
-#: (``benchmarks/fiber_stats.py``).
-#: FIBER_CURVATURE_S is that factor with a margin; at a kink of (8), or where
-#: ``a`` is tiny, ``|dv/dL|`` is huge and the estimate sends the solve on.
-FIBER_CURVATURE_S = 10.0
+#: convergence: its error is ``K s^2`` with ``K = |g''| / (2 |g'|)``, bounded
+#: by ``S |dv/dL|`` with ``S`` (s) a property of the family's velocity law
+#: (:func:`nmsim.muscle.families.dispatch.fiber_curvature_s`: rengifo2010
+#: 10 s, thelen2003 1000 s, each measured by ``benchmarks/fiber_stats.py``).
 FIBER_LANDING_RTOL = 1e-14
 #: |g| above which a solve that ended on a bracket end is reported (it is not a root there).
 _END_TOL = 1e-10
@@ -44,7 +40,8 @@ def fiber_backward_euler(family, L0, a, lmt, h, p, v_guess):
     onto an end already evaluated (where g != 0) would never shrink the
     bracket, so it is replaced by bisection. It stops after a Newton step of
     at most FIBER_RTOL (relative), or one whose landing point's estimated
-    error ``FIBER_CURVATURE_S max(|dv/dL|, 1/s) step^2`` is at most
+    error ``S max(|dv/dL|, 1/s) step^2`` (``S``: the family's
+    :func:`~nmsim.muscle.families.dispatch.fiber_curvature_s`) is at most
     FIBER_LANDING_RTOL (relative), and returns that landing point: with the
     kernel's velocity predictor most solves take one evaluation of (10).
     Returns ``(L, capped)``, ``capped`` True if FIBER_MAX_ITER was reached, or
@@ -66,6 +63,7 @@ def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
     first = 0.0
     dv_first = 0.0
     v_lo, v_hi = fam.velocity_bounds(family, a, p)
+    curvature_s = fam.fiber_curvature_s(family)   # NaN for an unknown family: no landing stop
     lo_b = L0 + h * v_lo
     hi_b = L0 + h * v_hi
     lo_end, hi_end = lo_b, hi_b
@@ -94,7 +92,7 @@ def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
             if it == 0:
                 first, dv_first = abs(step), dv
             if (abs(step) <= FIBER_RTOL * abs(L)
-                    or FIBER_CURVATURE_S * max(abs(dv), 1.0) * step * step <= landing_rtol * abs(L)):
+                    or curvature_s * max(abs(dv), 1.0) * step * step <= landing_rtol * abs(L)):
                 return L - step, False, n, first, dv_first   # converged: the landing point is off by ~K step^2
             newton = L - step
             if ((newton > lo_b or (newton == lo_b and not lo_seen))
