@@ -33,6 +33,8 @@ import numpy as np
 #: 0.2 ms), and an open-loop arm26 run (thelen2003 family, steps of 0.1 ms) under
 #: excitations that sweep [0.05, 0.95] at 2 Hz, out of phase between muscles.
 CASES = {"(21)": "rengifo2010", "(27)": "rengifo2010", "arm26 forward": "arm26"}
+#: An error above this (relative) is measurable: 64 eps, well above the roundoff of L.
+_MEASURABLE = 64 * 2.0**-52
 #: The family of each case's model (its muscles are all of one family).
 _FAMILY = {"rengifo2010": "rengifo2010", "arm26": "thelen2003"}
 
@@ -136,11 +138,17 @@ def main() -> int:
             out, ns, first, dv1 = replay(fams, L0s, As, lmts, hs, v1, P, math.inf, False, nm)
             big = first > 1e-9 * np.abs(ref)
             err = np.abs(out - ref)[big]
-            ratios[crit] = err / (np.maximum(np.abs(dv1[big]), 1.0) * first[big] ** 2)
+            ratio = err / (np.maximum(np.abs(dv1[big]), 1.0) * first[big] ** 2)
+            # where the error is at roundoff (a few eps of L) the ratio measures roundoff / step^2,
+            # not the curvature: the bound is read where the error is measurable
+            measurable = err > _MEASURABLE * np.abs(ref[big])
+            ratios[crit] = (ratio, ratio[measurable])
     print()
-    for crit, r in ratios.items():
+    for crit, (r, rm) in ratios.items():
         print(f"{crit}: error of the first Newton landing point / (|dv/dL| s^2), over {r.size} solves whose "
-              f"first step exceeds 1e-9: median {np.median(r):.2f} s, max {r.max():.2f} s "
+              f"first step exceeds 1e-9: median {np.median(r):.2f} s, max {r.max():.2f} s; over the "
+              f"{rm.size} whose error exceeds {_MEASURABLE:g} (relative, above roundoff): max "
+              f"{rm.max() if rm.size else float('nan'):.2f} s "
               f"(the family's FIBER_CURVATURE_S = {_curvature_s(CASES[crit]):g} s)")
     return 0
 
