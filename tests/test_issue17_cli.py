@@ -401,3 +401,50 @@ def test_shared_options_are_defined_once():
             assert (p.default, p.is_flag, type(p.type)) == (ref.default, ref.is_flag, type(ref.type)), (cmd, name)
     with pytest.raises(KeyError, match="no shared option --typo"):
         options("--typo")
+
+
+# ------------------------------------------------------------------ issue 20: say when it compiles
+def test_is_cached_reads_nmsims_cache_folder(tmp_path, monkeypatch):
+    """The kernel counts as cached when nmsim's folder for these sources holds
+    its numba index; nmsim cannot tell when numba's own locators are in charge."""
+    from numba.core import config
+
+    from nmsim import _jit_cache as jc
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.delenv(jc.ENV_OPT_OUT, raising=False)
+    monkeypatch.setattr(config, "CACHE_DIR", "")
+    assert jc.is_cached("simulation/kernel", "closed_loop_kernel") is False
+    folder = tmp_path / "nmsim" / "numba" / jc.source_fingerprint() / "simulation"
+    folder.mkdir(parents=True)
+    (folder / "kernel.closed_loop_kernel-150.py311.nbi").write_bytes(b"")
+    assert jc.is_cached("simulation/kernel", "closed_loop_kernel") is True
+    assert jc.is_cached("simulation/forward", "forward_kernel") is False
+    monkeypatch.setenv(jc.ENV_OPT_OUT, "numba")
+    assert jc.is_cached("simulation/kernel", "closed_loop_kernel") is None
+    monkeypatch.delenv(jc.ENV_OPT_OUT)
+    monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert jc.is_cached("simulation/kernel", "closed_loop_kernel") is None
+
+
+@pytest.mark.parametrize("cached", [False, True, None])
+def test_a_first_run_says_it_compiles(capsys, tmp_path, monkeypatch, cached):
+    """Issue 20: a first run printed a progress bar stuck at 0 % for two
+    minutes. simulate, track and forward now say first that they compile
+    (on stderr), and only when the kernel is not cached."""
+    from nmsim import _jit_cache
+    from nmsim.analysis.track import ARM26_IK
+
+    monkeypatch.setattr(_jit_cache, "is_cached", lambda module, function: cached)
+    runs = {"simulate": ["--criterion", "27", "--duration", "0.01"],
+            "track": ["--motion", ARM26_IK, "--t-end", "0.01"],
+            "forward": ["--excitation", "0.3", "--duration", "0.01"]}
+    for cmd, args in runs.items():
+        rc, _, err = _cli(capsys, cmd, *args, "--out", tmp_path / f"{cmd}_{cached}.nc")
+        assert rc == 0, (cmd, err)
+        said = [ln for ln in err.splitlines() if ln.startswith("nmsim: compiling")]
+        if cached is False:
+            assert len(said) == 1 and "once for this version of nmsim" in said[0], (cmd, err)
+            assert ("forward-run" in said[0]) == (cmd == "forward"), said
+        else:
+            assert not said, (cmd, err)

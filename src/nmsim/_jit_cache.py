@@ -85,6 +85,21 @@ def _make_locator():
     return NmsimCacheLocator
 
 
+def is_cached(module: str, function: str) -> bool | None:
+    """Whether nmsim's cache folder holds the compiled ``function`` of
+    ``module`` (a path below the package, e.g. ``"simulation/kernel"``), so
+    that its first call loads it instead of compiling it: True or False; None
+    when nmsim's locator is not the one in charge (``NUMBA_CACHE_DIR`` or
+    ``NMSIM_NUMBA_CACHE=numba``: numba decides where, and nmsim does not know)."""
+    from numba.core import config
+
+    if config.CACHE_DIR or os.environ.get(ENV_OPT_OUT) == "numba":
+        return None
+    folder, _, name = module.rpartition("/")
+    path = cache_dir() / (folder.replace("/", "_") or "nmsim")
+    return any(path.glob(f"{name}.{function}-*.nbi"))
+
+
 def locator_installed() -> bool:
     """True if nmsim's locator is first in numba's list of cache locators."""
     from numba.core import caching

@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 
 from nmsim.cli.main import OneLineCommand, cli, option_errors, user_input, warning_line
-from nmsim.cli.options import interrupt_writes_nothing, options, print_warnings
+from nmsim.cli.options import interrupt_writes_nothing, options, print_warnings, say_if_compiling
 
 EXIT_STOPPED = 1
 #: forward()'s arguments that are options of the command, for messages spelled with option names.
@@ -102,6 +102,8 @@ def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_
     if ignored:
         warning_line(f"{excitation_file}: ignored {len(ignored)} column{'s' if len(ignored) > 1 else ''} that "
                      f"name{'s' if len(ignored) == 1 else ''} no muscle of the model: {', '.join(ignored)}")
+    if integrator == "split":
+        say_if_compiling("forward")
     with interrupt_writes_nothing(ctx, out):
         with option_errors(options=_OPTION_NAMES):   # forward's checks raise OptionValueError; anything else is a bug
             ds = forward(m, excitation=exc, excitation_time=exc_time, duration=duration, q0=q_init,

@@ -22,8 +22,9 @@ import click
 
 from nmsim.cli.main import EXIT_INTERRUPTED, warning_line
 
-__all__ = ["OPTIONS", "check_input_file", "interrupt_writes_nothing", "motion_command_inputs", "options",
-           "parse_cutoff", "parse_gains", "print_warnings", "LazyChoice"]
+__all__ = ["COMPILED", "OPTIONS", "check_input_file", "compile_notice", "interrupt_writes_nothing",
+           "motion_command_inputs", "options", "parse_cutoff", "parse_gains", "print_warnings", "say_if_compiling",
+           "LazyChoice"]
 
 
 class LazyChoice(click.ParamType):
@@ -189,6 +190,35 @@ def interrupt_writes_nothing(ctx, out):
     except KeyboardInterrupt:
         click.echo(f"nmsim: interrupted; nothing written to {out}", err=True)
         ctx.exit(EXIT_INTERRUPTED)
+
+
+#: What a run command compiles on its first call: (module, function, what, about how long on 2 cores),
+#: the times those of the README (benchmarks/bench.py (f), fresh venvs).
+COMPILED = {
+    "closed loop": ("simulation/kernel", "closed_loop_kernel", "the closed-loop kernel", "2-3 min"),
+    "forward": ("simulation/forward", "forward_kernel", "the forward-run kernel", "about 1-3 min"),
+}
+
+
+def compile_notice(kind: str) -> str | None:
+    """The line a command prints (on stderr) before a run whose kernel is not
+    in nmsim's cache yet, so that a first run's wait is explained and not a
+    progress bar at 0 %; None when it is cached (or nmsim cannot tell:
+    :func:`nmsim._jit_cache.is_cached`)."""
+    from nmsim._jit_cache import is_cached
+
+    module, function, what, how_long = COMPILED[kind]
+    if is_cached(module, function) is not False:
+        return None
+    return (f"nmsim: compiling {what}, once for this version of nmsim ({how_long} on 2 cores); "
+            f"later runs load it from the cache")
+
+
+def say_if_compiling(kind: str) -> None:
+    """Print :func:`compile_notice` on stderr if there is one."""
+    line = compile_notice(kind)
+    if line:
+        click.echo(line, err=True)
 
 
 def print_warnings(written, warnings) -> None:

@@ -21,7 +21,8 @@ from pathlib import Path
 import click
 
 from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, user_input, warning_line
-from nmsim.cli.options import interrupt_writes_nothing, options, parse_cutoff, parse_gains, print_warnings
+from nmsim.cli.options import (interrupt_writes_nothing, options, parse_cutoff, parse_gains, print_warnings,
+                               say_if_compiling)
 
 #: Exit status of a run that stopped early (the result file is still written).
 EXIT_STOPPED = 1
@@ -151,6 +152,7 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
     from nmsim.analysis.motion import mark_unreliable
     from nmsim.simulation import api
 
+    say_if_compiling("closed loop")
     with interrupt_writes_nothing(ctx, out):
         ds = api.simulate(m, criterion=criterion, alpha=alpha, duration=duration, **run_options,  # (4)
                           **(motion if trajectory_file is not None else {"tm": tm}))
@@ -237,6 +239,7 @@ def reproduce_cmd(ctx, out_dir, model, strict, force, no_progress):
 
     rp.check_targets(out_dir, force=force)
     m = load_checked_model(model, strict=strict)
+    say_if_compiling("closed loop")
     try:
         summary = rp.reproduce(out_dir, force=force, progress=not no_progress, model=m)
     except KeyboardInterrupt:

@@ -20,7 +20,8 @@ from __future__ import annotations
 import click
 
 from nmsim.cli.main import OneLineCommand, cli, option_errors, user_input
-from nmsim.cli.options import interrupt_writes_nothing, motion_command_inputs, options, parse_gains, print_warnings
+from nmsim.cli.options import (interrupt_writes_nothing, motion_command_inputs, options, parse_gains, print_warnings,
+                               say_if_compiling)
 from nmsim.cli.simulate_cmd import exit_unless_completed
 
 #: Exit status of a run that stopped early (the result files are still written).
@@ -69,6 +70,7 @@ def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, 
                    "start": start, "control_rate": control_rate, "substeps": substeps, "save_every": save_every,
                    "alpha": alpha}
         run_options = {k: v for k, v in run_options.items() if v is not None}
+    say_if_compiling("closed loop")
     with interrupt_writes_nothing(ctx, out):   # (3) nmsim.simulate refuses a run too large for memory before it allocates
         with option_errors(options=_OPTION_NAMES):   # its checks raise Option*Error; anything else is a bug
             ds = tk.track(m, motion, criterion=criterion, cutoff_hz=hz, t_start=t_start, t_end=t_end,   # (4)
