@@ -83,6 +83,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from nmsim.skeleton.chain import _cross   # each law once
 from nmsim.skeleton.functions import (FN_CONSTANT, FN_LINEAR, FunctionData, constant, evaluate, fn_eval, linear,
                                       pack_functions)
 
@@ -173,11 +174,6 @@ _INLINE = dict(_JIT, inline="always")
 
 
 # --------------------------------------------------------------------------- 3-vector and 3x3 algebra
-
-@njit(**_INLINE)
-def _cross(ax, ay, az, bx, by, bz):
-    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-
 
 @njit(**_INLINE)
 def _rot_axis(ax, ay, az, theta):

@@ -63,6 +63,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from nmsim.skeleton.chain import _add_transformed_inertia, _cross, _rot, _rot_t   # each law once
 from nmsim.skeleton.functions import pack_functions
 from nmsim.skeleton.joints import N_JINT, N_JPAR, Joint, joint_calc
 
@@ -336,27 +337,6 @@ def make_workspace(tree: Tree) -> np.ndarray:
 
 
 @njit(**_INLINE)
-def _cross(ax, ay, az, bx, by, bz):
-    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-
-
-@njit(**_INLINE)
-def _rot(w, o, x, y, z):
-    """R v with R row-major in w[o:o+9]."""
-    return (w[o] * x + w[o + 1] * y + w[o + 2] * z,
-            w[o + 3] * x + w[o + 4] * y + w[o + 5] * z,
-            w[o + 6] * x + w[o + 7] * y + w[o + 8] * z)
-
-
-@njit(**_INLINE)
-def _rot_t(w, o, x, y, z):
-    """R^T v with R row-major in w[o:o+9]."""
-    return (w[o] * x + w[o + 3] * y + w[o + 6] * z,
-            w[o + 1] * x + w[o + 4] * y + w[o + 7] * z,
-            w[o + 2] * x + w[o + 5] * y + w[o + 8] * z)
-
-
-@njit(**_INLINE)
 def _x_motion(work, o, k):
     """X m for the motion vector m at work[k:k+6], X at work[o:o+12]."""
     tx, ty, tz = _cross(work[o + 9], work[o + 10], work[o + 11], work[k], work[k + 1], work[k + 2])
@@ -497,45 +477,6 @@ def _rnea_pass(tree, nb, qd, qdd, with_qdd, out, o_out, work, oX, oS, oC, oV, oA
 
 
 @njit(**_INLINE)
-def _add_transformed_inertia(work, o, kc, kp):
-    """Add the composite inertia at work[kc:kc+10] (child frame; its transform X at
-    work[o:o+12]) to the one at work[kp:kp+10] (parent frame): ``I_p += X^T I_c X``.
-
-    With u = R h: ``m' = m``, ``h' = u + m r`` and, by parallel axes,
-    ``J' = R J R^T - (u r^T + r u^T) + 2 (r.u) 1 + m (|r|^2 1 - r r^T)``
-    (a rigid-body inertia moved to the parent's frame).
-    """
-    rx, ry, rz = work[o + 9], work[o + 10], work[o + 11]
-    m = work[kc]
-    ux, uy, uz = _rot(work, o, work[kc + 1], work[kc + 2], work[kc + 3])
-    Jxx, Jyy, Jzz, Jxy, Jxz, Jyz = work[kc + 4], work[kc + 5], work[kc + 6], work[kc + 7], work[kc + 8], work[kc + 9]
-    R00, R01, R02 = work[o], work[o + 1], work[o + 2]
-    R10, R11, R12 = work[o + 3], work[o + 4], work[o + 5]
-    R20, R21, R22 = work[o + 6], work[o + 7], work[o + 8]
-    # a_c = J (row c of R), so that (R J R^T)_rc = (row r of R) . a_c
-    a0x = Jxx * R00 + Jxy * R01 + Jxz * R02
-    a0y = Jxy * R00 + Jyy * R01 + Jyz * R02
-    a0z = Jxz * R00 + Jyz * R01 + Jzz * R02
-    a1x = Jxx * R10 + Jxy * R11 + Jxz * R12
-    a1y = Jxy * R10 + Jyy * R11 + Jyz * R12
-    a1z = Jxz * R10 + Jyz * R11 + Jzz * R12
-    a2x = Jxx * R20 + Jxy * R21 + Jxz * R22
-    a2y = Jxy * R20 + Jyy * R21 + Jyz * R22
-    a2z = Jxz * R20 + Jyz * R21 + Jzz * R22
-    d = 2.0 * (rx * ux + ry * uy + rz * uz) + m * (rx * rx + ry * ry + rz * rz)
-    work[kp] += m
-    work[kp + 1] += ux + m * rx
-    work[kp + 2] += uy + m * ry
-    work[kp + 3] += uz + m * rz
-    work[kp + 4] += R00 * a0x + R01 * a0y + R02 * a0z - 2.0 * ux * rx + d - m * rx * rx
-    work[kp + 5] += R10 * a1x + R11 * a1y + R12 * a1z - 2.0 * uy * ry + d - m * ry * ry
-    work[kp + 6] += R20 * a2x + R21 * a2y + R22 * a2z - 2.0 * uz * rz + d - m * rz * rz
-    work[kp + 7] += R00 * a1x + R01 * a1y + R02 * a1z - (ux * ry + rx * uy) - m * rx * ry
-    work[kp + 8] += R00 * a2x + R01 * a2y + R02 * a2z - (ux * rz + rx * uz) - m * rx * rz
-    work[kp + 9] += R10 * a2x + R11 * a2y + R12 * a2z - (uy * rz + ry * uz) - m * ry * rz
-
-
-@njit(**_INLINE)
 def _dot6(work, a, b):
     return (work[a] * work[b] + work[a + 1] * work[b + 1] + work[a + 2] * work[b + 2]
             + work[a + 3] * work[b + 3] + work[a + 4] * work[b + 4] + work[a + 5] * work[b + 5])
@@ -593,7 +534,8 @@ def _crba_pass(tree, nb, nv, work, oX, oS, oI, oM, oT):
                     work[oM + (qo + d) * nv + qj + e] = mij
         p = tree.parent[i]
         if p >= 0:
-            _add_transformed_inertia(work, oX + 12 * i, k, oI + 10 * p)
+            o = oX + 12 * i   # X = (R at work[o:o+9], r at work[o+9:o+12]): I_p += X^T I_c X
+            _add_transformed_inertia(work, o, work[o + 9], work[o + 10], work[o + 11], k, oI + 10 * p)
 
 
 @njit(**_INLINE)
