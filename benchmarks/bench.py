@@ -132,8 +132,8 @@ def _python_loop(model, settings, qp):
     for k in range(qdes.shape[0]):
         if measure(pk, q, qd, a, L, wk) & st.STOP_FLAGS:
             return f"stopped at tick {k}"
-        computed_torque(pk.chain, q, qd, qdes[k], qddes[k], qdddes[k], ps.kp, ps.kd, wk.eta, wk.torque_des,
-                        wk.chain_ws)
+        computed_torque(pk.tree, pk.red, q, qd, qdes[k], qddes[k], qdddes[k], ps.kp, ps.kd, wk.eta,
+                        wk.torque_des, wk.skeleton_ws)
         state = np.zeros((model.n_muscles, cr.N_STATE))
         for i in range(model.n_muscles):
             v = fam.fiber_velocity(L[i], a[i], wk.lmt[i], mus[i])[0]

@@ -8,7 +8,7 @@ OpenSim 4.6's ``StaticOptimization`` analysis with ``use_muscle_physiology``:
    Butterworth forward and backward at ``cutoff_hz``), and their analytic
    derivatives ``q, qdot, qddot``;
 2. inverse dynamics ``torque_des = M(q) qddot + C(q, qdot) qdot + G(q)``
-   (:func:`nmsim.skeleton.chain.rnea`);
+   (:func:`nmsim.skeleton.reduction.reduced_inverse_dynamics`);
 3. each muscle with its tendon held rigid (``lt = ls``), the law
    :func:`nmsim.muscle.families.dispatch.rigid_tendon_state`: fiber length from
    ``lmt - ls`` with the family's pennation, fiber velocity from ``dlmt/dt =
@@ -66,7 +66,8 @@ from nmsim.io.dataset import VARIABLE_META
 from nmsim.models.builtin import motion_path
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
-from nmsim.skeleton.chain import CHAIN_OK, rnea, workspace_size
+from nmsim.skeleton.reduction import reduced_inverse_dynamics, reduction_workspace_size
+from nmsim.skeleton.tree import TREE_OK
 
 __all__ = ["static_optimization", "so_kernel", "SO_VARIABLES", "ARM26_MOTION"]
 
@@ -130,7 +131,7 @@ class SOWork(NamedTuple):
     x: np.ndarray        # (m,) QP solution f/fo
     a_prev: np.ndarray   # (m,) the previous frame's activation
     tau: np.ndarray      # (n,) N m
-    chain_ws: np.ndarray
+    skeleton_ws: np.ndarray
     qp_ws: np.ndarray
     path_ws: np.ndarray
 
@@ -164,12 +165,13 @@ def allocate_outputs(n_frames, n_joints, n_muscles) -> SOOutputs:
 @njit(cache=True)
 def make_so_work(pk):
     """An :class:`SOWork` for the packed model ``pk``."""
-    n = pk.chain.parent.shape[0]
+    n = pk.red.ni
     m = pk.mus.shape[0]
     deg = pk.paths.max_degree[0]
     return SOWork(np.empty(m), np.empty(m), np.empty((n, m)), np.empty((n, m)), np.empty((m, cr.N_STATE)),
                   np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(n),
-                  np.empty(workspace_size(n)), np.empty(qp_work_size(m, n)), np.empty(n * (deg + 1)))
+                  np.empty(reduction_workspace_size(pk.tree.parent.shape[0], pk.tree.qstart[-1])),
+                  np.empty(qp_work_size(m, n)), np.empty(n * (deg + 1)))
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -181,7 +183,7 @@ def so_frame(pk, crit, crit_params, passive, q, qd, qdd, wk):
     nm = pk.mus.shape[0]
     nj = q.shape[0]
     flags = 0
-    if rnea(pk.chain, q, qd, qdd, wk.tau, wk.chain_ws) != CHAIN_OK:
+    if reduced_inverse_dynamics(pk.tree, pk.red, q, qd, qdd, wk.tau, wk.skeleton_ws) != TREE_OK:
         flags |= st.FLAG_NONFINITE
     path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)
     for j in range(nj):

@@ -1,7 +1,9 @@
 """The packed forms the compiled kernel reads (pinocchio's Model/Data split).
 
 - :class:`PackedModel`: one immutable model as a NamedTuple of arrays: the
-  skeleton (:class:`nmsim.skeleton.chain.Chain`), the paths
+  skeleton (the joint tree :class:`nmsim.skeleton.tree.Tree` and the map from
+  the independent coordinates to its coordinates,
+  :class:`nmsim.skeleton.reduction.Reduction`), the paths
   (:class:`nmsim.geometry.paths.PathTable`), the muscle table (one row of
   family parameters per muscle, columns in the family's parameter order,
   padded with zeros to the longest family's row), the family code of each
@@ -28,15 +30,17 @@ from nmsim.control.inner_loop import INNER_MODE_CODES
 from nmsim.io.limits import ALWAYS_RECORDED, OUTPUT_DTYPES, OUTPUT_SHAPES, output_bytes  # noqa: F401
 from nmsim.muscle.families import FAMILIES
 from nmsim.muscle.families.dispatch import FAMILY_CODES, N_PARAMS_MAX
-from nmsim.skeleton.chain import workspace_size
+from nmsim.skeleton.reduction import reduction_workspace_size
 
 
 class PackedModel(NamedTuple):
-    """``chain`` (skeleton), ``paths`` (lmt(q), R(q)), ``mus`` (n_muscles x
+    """``tree`` and ``red`` (the skeleton in its independent coordinates q, the
+    kernel's coordinates), ``paths`` (lmt(q), R(q)), ``mus`` (n_muscles x
     N_PARAMS_MAX float64, SI units), ``family`` (n_muscles int64 family codes),
-    ``path_box`` (n_joints x 2, rad: the paths' validity box, +-inf if none)."""
+    ``path_box`` (n_joints x 2, rad or m: the paths' validity box, +-inf if none)."""
 
-    chain: object
+    tree: object
+    red: object
     paths: object
     mus: np.ndarray
     family: np.ndarray
@@ -121,7 +125,7 @@ def pack_model(model) -> PackedModel:
             mus[i, :len(row)] = row
         family = np.array([FAMILY_CODES.index(m.family) for m in model.muscles], dtype=np.int64)
         box = np.ascontiguousarray(model.path_box, dtype=float)    # +-inf where the model gives none
-        return PackedModel(model.chain, model.path_table, mus, family, box)
+        return PackedModel(model.tree, model.reduction.reduction, model.path_table, mus, family, box)
     return model._cached("packed", build)
 
 
@@ -158,7 +162,7 @@ class Work(NamedTuple):
     qdd: np.ndarray       # (n,) rad/s^2
     vguess: np.ndarray    # (m,) fiber velocity of the last substep, 1/s (NaN before the first)
     vprev: np.ndarray     # (m,) fiber velocity of the substep before it, 1/s (NaN before the second)
-    chain_ws: np.ndarray
+    skeleton_ws: np.ndarray   # the reduced dynamics' (nmsim.skeleton.reduction)
     qp_ws: np.ndarray
     path_ws: np.ndarray
 
@@ -166,7 +170,7 @@ class Work(NamedTuple):
 @njit(cache=True)
 def make_work(pk):
     """A :class:`Work` for the packed model ``pk``."""
-    n = pk.chain.parent.shape[0]
+    n = pk.red.ni
     m = pk.mus.shape[0]
     deg = pk.paths.max_degree[0]
     vguess = np.full(m, np.nan)
@@ -174,4 +178,5 @@ def make_work(pk):
     return Work(np.empty(m), np.empty(m), np.empty((n, m)), np.empty((n, m)), np.empty(m), np.empty(m),
                 np.empty((m, N_STATE)), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m),
                 np.empty(m), np.empty(m), np.empty(n), np.empty(n), np.empty(n), np.empty(n), vguess, vprev,
-                np.empty(workspace_size(n)), np.empty(qp_work_size(m, n)), np.empty(n * (deg + 1)))
+                np.empty(reduction_workspace_size(pk.tree.parent.shape[0], pk.tree.qstart[-1])),
+                np.empty(qp_work_size(m, n)), np.empty(n * (deg + 1)))

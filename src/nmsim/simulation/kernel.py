@@ -91,7 +91,8 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     nj = q.shape[0]
     sc = ps.scalars
     flags = 0
-    computed_torque(pk.chain, q, qd, q_des, qd_des, qdd_des, ps.kp, ps.kd, wk.eta, wk.torque_des, wk.chain_ws)
+    computed_torque(pk.tree, pk.red, q, qd, q_des, qd_des, qdd_des, ps.kp, ps.kd, wk.eta, wk.torque_des,
+                    wk.skeleton_ws)
     for i in range(nm):
         p = pk.mus[i]
         v, _ = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], p)

@@ -316,8 +316,8 @@ def reduced_forward_dynamics(tree, red, qi, qdi, taui, qddi_out, work):
     ``qdd_i = (J^T M J)^-1 (tau_i - J^T (C qd + G + M Jdot qd_i))``, into qddi_out.
 
     ``C qd + G + M Jdot qd_i`` is one RNEA pass (Featherstone 2008, Table 5.1) at
-    qdd = Jdot qd_i, M the CRBA (Table 6.2); the reduced matrix is solved by
-    Cholesky. tau_i (N m or N) are the generalized forces in the independent
+    qdd = Jdot qd_i, M the CRBA (Table 6.2), both on one evaluation of the
+    joints; the reduced matrix is solved by Cholesky. tau_i (N m or N) are the generalized forces in the independent
     coordinates. Returns TREE_OK, TREE_NOT_POSITIVE_DEFINITE, TREE_NONFINITE,
     TREE_BAD_SIZE or TREE_BAD_JOINT; qddi_out is NaN unless TREE_OK.
     """
@@ -328,28 +328,29 @@ def reduced_forward_dynamics(tree, red, qi, qdi, taui, qddi_out, work):
             qddi_out[a] = np.nan
         return tr.TREE_BAD_SIZE
     n, oq, oqd, oJ, oJd, ov, oM = _offsets(tree)
+    nb = tree.parent.shape[0]
     q, qd, jdqd, tau = work[oq:oq + n], work[oqd:oqd + n], work[oJd:oJd + n], work[ov:ov + n]
     _map(red, qi, qdi, q, qd, work[oJ:oJ + n], jdqd)
-    status = tr.rnea(tree, q, qd, jdqd, tau, work)
-    if status == tr.TREE_OK:
-        status = tr.crba(tree, q, work[oM:oM + n * n].reshape((n, n)), work)
-    if status != tr.TREE_OK:
+    # one joint pass shared by the CRBA and the RNEA, as tree.forward_dynamics
+    oX, oS, oC, oV, oA, oF, oI, oMt, oB, oT = tr._layout(nb, n)[:10]
+    if tr._kinematics(tree, nb, q, qd, True, work, oX, oS, oC) != tr.TREE_OK:
         for a in range(ni):
             qddi_out[a] = np.nan
-        return status
+        return tr.TREE_BAD_JOINT
+    tr._crba_pass(tree, nb, n, work, oX, oS, oI, oMt, oT)
+    tr._rnea_pass(tree, nb, qd, jdqd, True, tau, 0, work, oX, oS, oC, oV, oA, oF)
     for a in range(ni):
         qddi_out[a] = taui[a]
     for k in range(n):
         if red.index[k] >= 0:
             qddi_out[red.index[k]] -= work[oJ + k] * tau[k]
-    # J^T M J into the (now free) front of the workspace, then Cholesky
-    Mr = work[0:ni * ni].reshape((ni, ni))
-    _reduced_mass(red, n, work, oJ, oM, Mr)
-    if not tr._chol_factor(work, 0, ni):
+    # J^T M J (n_i x n_i) into the reduction's matrix region, then Cholesky there
+    _reduced_mass(red, n, work, oJ, oMt, work[oM:oM + ni * ni].reshape((ni, ni)))
+    if not tr._chol_factor(work, oM, ni):
         for a in range(ni):
             qddi_out[a] = np.nan
         return tr.TREE_NOT_POSITIVE_DEFINITE
-    tr._chol_solve(work, 0, ni, qddi_out, 0)
+    tr._chol_solve(work, oM, ni, qddi_out, 0)
     for a in range(ni):
         if not math.isfinite(qddi_out[a]):
             for b in range(ni):

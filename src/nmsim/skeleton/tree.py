@@ -65,7 +65,7 @@ from numba import njit
 
 from nmsim.skeleton.chain import _add_transformed_inertia, _cross, _rot, _rot_t   # each law once
 from nmsim.skeleton.functions import pack_functions
-from nmsim.skeleton.joints import N_JINT, N_JPAR, Joint, joint_calc
+from nmsim.skeleton.joints import JOINT_REVOLUTE, N_JINT, N_JPAR, Joint, joint_calc
 
 __all__ = [
     "N_BODY",
@@ -124,7 +124,8 @@ _INERTIA_RTOL = 1e-12
 # Row i of Tree.body: body i's constants in its child-side frame M_i.
 _E0, _R0 = 0, 9            # placement of joint i's parent-side frame in the parent's M frame: E0 row-major
 _M, _H, _J = 12, 13, 16    # (parent <- F), r0 (m); mass (kg), first moment h = m c (kg m), rotational
-N_BODY = 22                # inertia J about M's origin (kg m^2) as (xx, yy, zz, xy, xz, yz)
+_K1, _K2 = 22, 31          # inertia J about M's origin (kg m^2) as (xx, yy, zz, xy, xz, yz);
+N_BODY = 40                # a revolute joint's E0 [a]x and E0 [a]x^2 (row-major; zero for other joints)
 
 
 class Tree(NamedTuple):
@@ -271,6 +272,11 @@ def build_tree(joints, parent, origin, orientation, mass, com, inertia, gravity,
             r0 = Rc[p].T @ (r0 - child_origin[p])
         body[i, _E0:_E0 + 9] = E0.ravel()
         body[i, _R0:_R0 + 3] = r0
+        body[i, _K1:] = 0.0
+        if joints[i].type == JOINT_REVOLUTE:          # E0 Rot(a, q) = E0 + sin q E0 [a]x + (1 - cos q) E0 [a]x^2
+            A = np.cross(np.eye(3), joints[i].jpar[:3])    # [a]x: row k is e_k x a, so A v = a x v
+            body[i, _K1:_K1 + 9] = (E0 @ A).ravel()
+            body[i, _K2:_K2 + 9] = (E0 @ A @ A).ravel()
         body[i, _M] = mass[i]
         body[i, _H:_H + 3] = mass[i] * c
         body[i, _J:_J + 6] = J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]
@@ -389,6 +395,22 @@ def _kinematics(tree, nb, q, qd, with_c, work, oX, oS, oC):
     for i in range(nb):
         qo = tree.qstart[i]
         o = oX + 12 * i
+        if tree.jtype[i] == JOINT_REVOLUTE:
+            # the revolute joint model (joints._revolute: R_J = Rot(a, q) by Rodrigues, p_J = 0,
+            # S = (a, 0), c_J = 0) composed with E0 through the constants of build_tree
+            sq = math.sin(q[qo])
+            vq = 1.0 - math.cos(q[qo])
+            for k in range(9):
+                work[o + k] = B[i, _E0 + k] + sq * B[i, _K1 + k] + vq * B[i, _K2 + k]
+            work[o + 9], work[o + 10], work[o + 11] = B[i, _R0], B[i, _R0 + 1], B[i, _R0 + 2]
+            s = oS + 6 * qo
+            work[s], work[s + 1], work[s + 2] = tree.jpar[i, 0], tree.jpar[i, 1], tree.jpar[i, 2]
+            work[s + 3] = work[s + 4] = work[s + 5] = 0.0
+            if with_c:
+                c = oC + 6 * i
+                for k in range(6):
+                    work[c + k] = 0.0
+            continue
         if joint_calc(tree.jtype[i], i, tree.qstart[i + 1] - qo, tree.jpar, tree.jint, tree.fn_kinds,
                       tree.fn_offsets, tree.fn_data, q, qd, qo, with_c, work, o, oS + 6 * qo, oC + 6 * i) != 0:
             return TREE_BAD_JOINT

@@ -14,14 +14,14 @@ from nmsim.geometry.paths import path_eval
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.base import Integrator
-from nmsim.skeleton.chain import forward_dynamics
+from nmsim.skeleton.reduction import reduced_forward_dynamics
 
 
 @njit(cache=True, error_model="numpy")
 def plant_rhs(pk, u, x, dx, wk):
     """Right-hand side of the plant state ``x = (q, qd, a, lbar)`` with ``u``
     held: (13), (1) and (10), into ``dx`` (rad/s, rad/s^2, 1/s, 1/s)."""
-    nj = pk.chain.parent.shape[0]
+    nj = pk.red.ni
     nm = pk.mus.shape[0]
     q = x[:nj].copy()
     qd = x[nj:2 * nj].copy()
@@ -33,7 +33,7 @@ def plant_rhs(pk, u, x, dx, wk):
         f = fam.output_force(pk.family[i], L, wk.lmt[i], pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
-    forward_dynamics(pk.chain, q, qd, wk.tau, wk.qdd, wk.chain_ws)
+    reduced_forward_dynamics(pk.tree, pk.red, q, qd, wk.tau, wk.qdd, wk.skeleton_ws)
     for j in range(nj):
         dx[j] = qd[j]
         dx[nj + j] = wk.qdd[j]

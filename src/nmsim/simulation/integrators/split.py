@@ -26,7 +26,7 @@ from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.base import Integrator
 from nmsim.simulation.integrators.fiber import fiber_backward_euler
-from nmsim.skeleton.chain import forward_dynamics
+from nmsim.skeleton.reduction import reduced_forward_dynamics
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -62,7 +62,7 @@ def split_step(pk, u, h, q, qd, a, L, wk):
         f = fam.output_force(pk.family[i], L[i], wk.lmt[i], pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
-    if forward_dynamics(pk.chain, q, qd, wk.tau, wk.qdd, wk.chain_ws) != 0:
+    if reduced_forward_dynamics(pk.tree, pk.red, q, qd, wk.tau, wk.qdd, wk.skeleton_ws) != 0:
         flags |= st.FLAG_NONFINITE
     for j in range(nj):
         qd[j] += h * wk.qdd[j]
