@@ -533,15 +533,12 @@ MALFORMED = [
     ("segment_inertia_five", set_(S0 + ("inertia",), [0.02, 0.006, 0.02, 0.0, 0.0]),
      "segments[0](upper_arm).inertia: must have exactly 6 items, got 5"),
     ("segment_inertia_not_positive_definite", set_(S0 + ("inertia",), [0.02, 0.02, -0.001, 0, 0, 0]),
-     "segments[0](upper_arm).inertia: must be positive definite, got principal moments "
+     "segments[0](upper_arm).inertia: must be positive semi-definite, got principal moments "
      "[-0.001, 0.02, 0.02] kg m^2"),
     ("segment_inertia_products_not_positive_definite",
      set_(S0 + ("inertia",), [0.02, 0.02, 0.02, 0.03, 0.0, 0.0]),
-     "segments[0](upper_arm).inertia: must be positive definite, got principal moments "
+     "segments[0](upper_arm).inertia: must be positive semi-definite, got principal moments "
      "[-0.01, 0.02, 0.05] kg m^2"),
-    ("segment_inertia_triangle", set_(S0 + ("inertia",), [0.001, 0.002, 0.01, 0, 0, 0]),
-     "segments[0](upper_arm).inertia: principal moments must satisfy the triangle inequality "
-     "I1 + I2 >= I3 (no rigid body has others), got [0.001, 0.002, 0.01] kg m^2"),
     ("segment_named_ground", then(set_(S0 + ("name",), "ground"), set_(J0 + ("child",), "ground"),
                                   set_(J1 + ("parent",), "ground")),
      "segments[0].name: 'ground' is the fixed frame's name; choose another segment name"),
@@ -593,8 +590,8 @@ MALFORMED = [
     ("joint_q_rest_string", set_(J1 + ("q_rest",), "pi/4"),
      "joints[1](elbow).q_rest: must be a number, got string 'pi/4'"),
     ("joint_unknown_field", set_(J1 + ("limits",), [0.0, 2.4]),
-     "joints[1](elbow): unknown field 'limits' (expected one of name, parent, child, origin, "
-     "orientation, axis, q_rest, range)"),
+     "joints[1](elbow): unknown field 'limits' (expected one of name, type, parent, child, origin, "
+     "orientation, child_origin, child_orientation, axis, q_rest, range, axes, transform, coordinates)"),
     # muscles
     ("muscle_not_table", set_(M0, 3), "muscles[0]: must be a table, got 3"),
     ("muscle_duplicate_name", set_(("muscles", 7, "name"), "m7_biceps_long"),
@@ -713,6 +710,14 @@ def test_warning_time_constant_in_ms():
                  "(did you give ms?)",)
     assert warnings_of(set_(M0 + ("tau_d",), 0.001)) == (
         f"arm.toml: {m1}.tau_d = 0.001 s is outside the plausible range 5-200 ms",)
+
+
+def test_warning_inertia_breaking_the_triangle_inequality():
+    """Loaded (OpenSim's library has such bodies), with one warning naming the segment."""
+    w = warnings_of(set_(S0 + ("inertia",), [0.001, 0.002, 0.01, 0, 0, 0]))
+    assert w == ("arm.toml: segments[0](upper_arm).inertia: principal moments [0.001, 0.002, 0.01] kg m^2 "
+                 "break the triangle inequality I1 + I2 >= I3 (no rigid body has them; the dynamics use "
+                 "them as given)",)
 
 
 def test_warning_angle_in_degrees():

@@ -59,12 +59,14 @@ import tomli_w
 from pydantic import ValidationError
 
 from nmsim.errors import ModelFileError
-from nmsim.models.model import (GROUND, ConstantPath, Joint, Model, Muscle, PolynomialPath,
-                                   Segment, thaw)
+from nmsim.models.model import (GROUND, ConstantPath, Coordinate, Joint, Model, Muscle, PolynomialPath,
+                                   Segment, TransformAxis, thaw)
 from nmsim.models.plausibility import plausibility_warnings
 from nmsim.models.schema import (FORMAT, ModelSchema1, ModelSchema2, _got,
                                     format_validation_error, problem_message)
 from nmsim.muscle.families import FAMILIES
+from nmsim.skeleton.functions import constant, function_from_dict, function_to_dict, linear
+from nmsim.skeleton.reduction import Coupler
 
 __all__ = ["BUILTIN_MODELS", "builtin_text", "format1_to_format2", "load_model",
            "model_from_dict", "model_from_text", "model_to_dict", "model_to_toml"]
@@ -223,20 +225,49 @@ def model_to_dict(model: Model) -> dict:
         "gravity": floats(model.gravity),
         "segments": [{"name": s.name, "mass": float(s.mass), "com": floats(s.com),
                       "inertia": floats(s.inertia)} for s in model.segments],
-        "joints": [{"name": j.name, "parent": j.parent, "child": j.child,
-                    "origin": floats(j.origin), "orientation": floats(j.orientation),
-                    "axis": floats(j.axis), "q_rest": float(j.q_rest), "range": floats(j.range)}
-                   for j in model.joints],
+        "joints": [_joint_dict(j) for j in model.joints],
         "muscles": [{"name": m.name, "family": m.family,
                      **{k: float(v) for k, v in m.params.items()}, "path": path(m.path)}
                     for m in model.muscles],
     }
-    box = {j.name: floats(b) for j, b in zip(model.joints, model.path_box) if np.all(np.isfinite(b))}
+    if model.couplers:
+        out["couplers"] = [{"dependent": c.dependent, "independent": c.independent,
+                            "function": function_to_dict(c.function), "scale": float(c.scale)}
+                           for c in model.couplers]
+    if model.locked:
+        out["locked"] = {k: float(v) for k, v in model.locked.items()}
+    box = {n: floats(b) for n, b in zip(model.coordinate_names, model.path_box) if np.all(np.isfinite(b))}
     if box:
         out["path_box"] = box
     if model.provenance is not None:
         out["provenance"] = thaw(model.provenance)
     return out
+
+
+def _joint_dict(j: Joint) -> dict:
+    """The ``[[joints]]`` table of ``j``: keys its type takes, and no defaults (a
+    revolute joint's table is the same as before joint types existed)."""
+    def floats(a):
+        return [float(x) for x in a]
+
+    d = {"name": j.name}
+    if j.type != "revolute":
+        d["type"] = j.type
+    d.update({"parent": j.parent, "child": j.child, "origin": floats(j.origin),
+              "orientation": floats(j.orientation)})
+    if np.any(j.child_origin != 0.0) or np.any(j.child_orientation != 0.0):
+        d["child_origin"], d["child_orientation"] = floats(j.child_origin), floats(j.child_orientation)
+    if j.type in ("revolute", "prismatic"):
+        d.update({"axis": floats(j.axis), "q_rest": float(j.q_rest), "range": floats(j.range)})
+        return d
+    if j.type == "universal":
+        d["axes"] = [floats(a) for a in j.axes]
+    if j.type == "custom":
+        d["transform"] = [{"axis": floats(a.axis), **({} if a.coordinate is None else {"coordinate": a.coordinate}),
+                           "function": function_to_dict(a.function)} for a in j.axes]
+    d["coordinates"] = [{"name": c.name, "q_rest": float(c.q_rest), "range": floats(c.range)}
+                        for c in j.coordinates]
+    return d
 
 
 def model_to_toml(model: Model) -> str:
@@ -365,9 +396,10 @@ def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format
         gravity=s.gravity,
         segments=[Segment(name=g.name, mass=float(g.mass), com=g.com, inertia=g.inertia)
                   for g in segments],
-        joints=[Joint(name=j.name, parent=j.parent, child=j.child, origin=j.origin,
-                      orientation=j.orientation, axis=j.axis, q_rest=float(j.q_rest),
-                      range=j.range) for j in s.joints],
+        joints=[_joint(j, origin) for j in s.joints],
+        couplers=[Coupler(c.dependent, c.independent, function_from_dict(c.function), float(c.scale))
+                  for c in s.couplers],
+        locked=dict(s.locked),
         muscles=[Muscle(name=m.name, family=m.family,
                         params={k: float(getattr(m, k)) for k in FAMILIES[m.family].parameters},
                         path=path(m.path)) for m in s.muscles],
@@ -375,11 +407,39 @@ def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format
         path=origin,
         file_format=file_format,
         angle_reference=angle_reference,
-        path_box=[s.path_box.get(j.name, [-math.inf, math.inf]) for j in s.joints],
+        path_box=_box(s),
         provenance=None if s.provenance is None else s.provenance.model_dump(),
     )
     _check_rest_lengths(model, data, origin)
     return model
+
+
+def _joint(j, origin: str) -> Joint:
+    """The :class:`Joint` of a validated ``[[joints]]`` table."""
+    common = dict(name=j.name, parent=j.parent, child=j.child, origin=j.origin, orientation=j.orientation,
+                  type=j.type, child_origin=j.child_origin, child_orientation=j.child_orientation)
+    if j.type in ("revolute", "prismatic"):
+        return Joint(axis=j.axis, q_rest=float(j.q_rest), range=j.range, **common)
+    coords = [Coordinate(c.name, float(c.q_rest), c.range) for c in j.coordinates]
+    axes = ()
+    if j.type == "universal":
+        axes = tuple(j.axes)
+    elif j.type == "custom":
+        axes = tuple(TransformAxis(a.axis, a.coordinate,
+                                   function_from_dict(a.function) if a.function is not None
+                                   else linear(1.0, 0.0) if a.coordinate is not None else constant(0.0))
+                     for a in j.transform)
+    try:
+        return Joint(coordinates=coords, axes=axes, **common)
+    except ValueError as exc:   # the joint model's own checks (collinear axes...)
+        raise ModelFileError(f"{origin}: joints({j.name}): {exc}") from None
+
+
+def _box(s) -> list:
+    """The path box rows of the independent coordinates (+-inf where none is given)."""
+    dependent = set(s.locked) | {c.dependent for c in s.couplers}
+    names = [n for j in s.joints for n in j.coordinate_names() if n not in dependent]
+    return [s.path_box.get(n, [-math.inf, math.inf]) for n in names]
 
 
 def _check_rest_lengths(model: Model, data: dict, origin: str) -> None:
@@ -460,7 +520,7 @@ def _dict_to_toml(d: dict) -> str:
              f"written by nmsim.", "# SI units: kg, m, kg m^2, N, s, rad.",
              *_table({k: d[k] for k in ("format", "name", "gravity")})]
     if d.get("path_box"):
-        lines += ["", "# rad: where the paths are valid (the box they were fitted over)",
+        lines += ["", "# rad or m: where the paths are valid (the box they were fitted over)",
                   "[path_box]", *_table(d["path_box"])]
     if d.get("provenance"):
         prov = d["provenance"]
@@ -469,9 +529,11 @@ def _dict_to_toml(d: dict) -> str:
         for kind in ("glitches", "fits"):
             for item in prov.get(kind, ()):
                 lines += ["", f"[[provenance.{kind}]]", *_table(item)]
-    for kind in ("segments", "joints"):
-        for item in d[kind]:
+    for kind in ("segments", "joints", "couplers"):
+        for item in d.get(kind, ()):
             lines += ["", f"[[{kind}]]", *_table(item)]
+    if d.get("locked"):
+        lines += ["", "# rad or m: coordinates held at these values", "[locked]", *_table(d["locked"])]
     for m in d["muscles"]:
         lines += ["", "[[muscles]]", *_table({k: v for k, v in m.items() if k != "path"}),
                   "", "[muscles.path]", *_table(m["path"])]

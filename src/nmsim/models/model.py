@@ -44,25 +44,135 @@ class Segment:
         object.__setattr__(self, "inertia", _frozen(self.inertia))
 
 
+#: Joint types of a model file (``type`` of a ``[[joints]]`` table), each one
+#: joint model of :mod:`nmsim.skeleton.joints`, and their coordinates' kinds.
+JOINT_TYPES = ("revolute", "prismatic", "universal", "planar", "weld", "free", "custom")
+#: The unit of a coordinate, by kind.
+#: (OpenSim's "Coupled" motion type: a custom joint's coordinate that drives rotations and
+#: translations, such as a knee angle; its value is an angle.)
+COORDINATE_UNITS = {"rotational": "rad", "translational": "m", "coupled": "rad"}
+
+
+@dataclass(frozen=True, eq=False)
+class Coordinate:
+    """One generalized coordinate: ``name``, ``q_rest`` and ``range`` (2,), in
+    rad for a ``"rotational"`` coordinate and m for a ``"translational"`` one
+    (``kind``, set by its joint model)."""
+
+    name: str
+    q_rest: float
+    range: np.ndarray
+    kind: str = "rotational"
+
+    def __post_init__(self):
+        object.__setattr__(self, "range", _frozen(self.range))
+        object.__setattr__(self, "q_rest", float(self.q_rest))
+
+    @property
+    def unit(self) -> str:
+        """``"rad"`` or ``"m"``."""
+        return COORDINATE_UNITS[self.kind]
+
+
+@dataclass(frozen=True, eq=False)
+class TransformAxis:
+    """One axis of a custom joint's SpatialTransform (OpenSim's TransformAxis):
+    a unit ``axis`` (3,), the ``coordinate`` it follows (a name, or None for a
+    constant) and its ``function`` (:class:`nmsim.skeleton.functions.FunctionData`)
+    of that coordinate: rad of rotation (axes 0-2) or m of translation (3-5)."""
+
+    axis: np.ndarray
+    coordinate: object
+    function: object
+
+    def __post_init__(self):
+        object.__setattr__(self, "axis", _frozen(self.axis))
+
+
 @dataclass(frozen=True, eq=False)
 class Joint:
-    """A revolute joint. ``origin`` (3,) m and ``orientation`` (3,) rad
-    (body-fixed X-Y-Z rotations) place the joint frame in the parent's frame;
-    the child segment's frame is the joint frame rotated by ``q`` about
-    ``axis`` (unit, joint frame). ``q_rest`` and ``range`` are in rad."""
+    """A joint: ``origin`` (3,) m and ``orientation`` (3,) rad (body-fixed X-Y-Z
+    rotations) place the joint's parent-side frame in the parent segment's
+    frame, ``child_origin`` and ``child_orientation`` its child-side frame in
+    the child segment's frame (zero: the segment frame is the child-side frame).
+
+    ``type`` (:data:`JOINT_TYPES`) names its joint model
+    (:mod:`nmsim.skeleton.joints`): ``revolute`` (about ``axis``) and
+    ``prismatic`` (along ``axis``) have one coordinate, named ``name`` unless
+    ``coordinates`` names it, with ``q_rest`` and ``range`` (rad or m);
+    ``universal`` (``axes``: two unit vectors) two, ``planar`` (rotation z,
+    translations x, y) three, ``free`` six (X-Y-Z rotations, then translations),
+    ``weld`` none, and ``custom`` (``axes``: six :class:`TransformAxis`, three
+    rotations then three translations) one per coordinate its axes follow.
+    ``coordinates`` is a tuple of :class:`Coordinate` (each one's ``kind`` is
+    set from the joint model)."""
 
     name: str
     parent: str
     child: str
     origin: np.ndarray
     orientation: np.ndarray
-    axis: np.ndarray
-    q_rest: float
-    range: np.ndarray
+    axis: np.ndarray = None
+    q_rest: float = float("nan")
+    range: np.ndarray = None
+    type: str = "revolute"
+    coordinates: tuple = ()
+    axes: tuple = ()
+    child_origin: np.ndarray = None
+    child_orientation: np.ndarray = None
 
     def __post_init__(self):
-        for k in ("origin", "orientation", "axis", "range"):
-            object.__setattr__(self, k, _frozen(getattr(self, k)))
+        for k in ("origin", "orientation", "axis", "range", "child_origin", "child_orientation"):
+            v = getattr(self, k)
+            if v is None and k.startswith("child"):
+                v = np.zeros(3)
+            object.__setattr__(self, k, None if v is None else _frozen(v))
+        if self.type not in JOINT_TYPES:
+            raise ValueError(f"joint {self.name!r}: type must be one of {', '.join(JOINT_TYPES)}, got {self.type!r}")
+        coords = tuple(self.coordinates)
+        if self.type in ("revolute", "prismatic") and not coords:
+            coords = (Coordinate(self.name, self.q_rest, self.range),)
+        kinds = self.joint_model().coordinate_kind
+        if len(kinds) != len(coords):
+            raise ValueError(f"joint {self.name!r}: a {self.type} joint has {len(kinds)} coordinates, "
+                             f"got {len(coords)}")
+        from nmsim.skeleton.joints import COORD_KIND_NAMES
+
+        coords = tuple(Coordinate(c.name, c.q_rest, c.range, COORD_KIND_NAMES[k]) for c, k in zip(coords, kinds))
+        object.__setattr__(self, "coordinates", coords)
+        object.__setattr__(self, "axes", tuple(self.axes))
+        if len(coords) == 1:
+            object.__setattr__(self, "q_rest", coords[0].q_rest)
+            object.__setattr__(self, "range", coords[0].range)
+
+    def joint_model(self):
+        """The :class:`nmsim.skeleton.joints.Joint` of this joint (its X_J(q), S(q), c_J)."""
+        from nmsim.skeleton import joints as jt
+
+        def unit(v):
+            v = np.asarray(v, dtype=float)
+            return v / np.linalg.norm(v)
+
+        if self.type == "revolute":
+            return jt.revolute(unit(self.axis))
+        if self.type == "prismatic":
+            return jt.prismatic(unit(self.axis))
+        if self.type == "universal":
+            return jt.universal(unit(self.axes[0]), unit(self.axes[1]))
+        if self.type == "planar":
+            return jt.planar()
+        if self.type == "weld":
+            return jt.weld()
+        if self.type == "free":
+            return jt.free()
+        names = [c.name for c in self.coordinates]
+        order = list(dict.fromkeys(a.coordinate for a in self.axes if a.coordinate is not None))
+        if names and set(order) != set(names):
+            raise ValueError(f"joint {self.name!r}: its axes follow {order}, its coordinates are {names}")
+        index = {n: k for k, n in enumerate(names or order)}
+        return jt.custom(np.array([a.axis for a in self.axes]),
+                         [-1 if a.coordinate is None else index[a.coordinate] for a in self.axes],
+                         [a.function for a in self.axes])
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,24 +274,66 @@ class Model:
     warnings: tuple = ()
     path_box: np.ndarray = None
     provenance: object = None
+    couplers: tuple = ()
+    locked: object = None
 
     def __post_init__(self):
         object.__setattr__(self, "gravity", _frozen(self.gravity))
-        n = len(tuple(self.joints))
+        object.__setattr__(self, "couplers", tuple(self.couplers))
+        object.__setattr__(self, "locked", MappingProxyType({str(k): float(v)
+                                                             for k, v in dict(self.locked or {}).items()}))
+        object.__setattr__(self, "_cache", {})
+        object.__setattr__(self, "joints", tuple(self.joints))
+        n = len(self.coordinates)
         box = (np.tile([-np.inf, np.inf], (n, 1)) if self.path_box is None
                else np.array(self.path_box, dtype=float).reshape(n, 2))
         object.__setattr__(self, "path_box", _frozen(box))
         if self.provenance is not None:
             object.__setattr__(self, "provenance", _freeze(self.provenance))
         object.__setattr__(self, "warnings", tuple(self.warnings))
-        for k in ("segments", "joints", "muscles"):
+        for k in ("segments", "muscles"):
             object.__setattr__(self, k, tuple(getattr(self, k)))
-        object.__setattr__(self, "_cache", {})
 
     # ------------------------------------------------------------ names, sizes
     @property
+    def all_coordinates(self) -> tuple:
+        """Every :class:`Coordinate` of the joints, in the tree's order (dependent and locked ones included)."""
+        return self._cached("all_coordinates", lambda: tuple(c for j in self.joints for c in j.coordinates))
+
+    @property
+    def coordinates(self) -> tuple:
+        """The independent, unlocked :class:`Coordinate` s: the q of the controller, the QP,
+        the kernel and the outputs, in order."""
+        def build():
+            by_name = {c.name: c for c in self.all_coordinates}
+            return tuple(by_name[n] for n in self.reduction.coordinate_names)
+        return self._cached("coordinates", build)
+
+    @property
+    def coordinate_names(self) -> tuple:
+        """Names of :attr:`coordinates`."""
+        return tuple(c.name for c in self.coordinates)
+
+    @property
+    def coordinate_units(self) -> tuple:
+        """``"rad"`` or ``"m"`` for each of :attr:`coordinates`."""
+        return tuple(c.unit for c in self.coordinates)
+
+    @property
+    def n_coordinates(self) -> int:
+        return len(self.coordinates)
+
+    def full_coordinates(self, q) -> dict:
+        """``{name: value}`` (rad or m) of every coordinate of the model at the
+        independent ``q``: dependent ones by their coupler, locked ones constant."""
+        return self.reduction.full_coordinates(np.asarray(q, dtype=float))
+
+    # "joints" name the coordinates where every joint is a one-coordinate revolute
+    # (the paper's arms); for any model they are the independent coordinates
+    @property
     def n_joints(self) -> int:
-        return len(self.joints)
+        """Number of independent coordinates (:attr:`n_coordinates`)."""
+        return len(self.coordinates)
 
     @property
     def n_muscles(self) -> int:
@@ -189,7 +341,8 @@ class Model:
 
     @property
     def joint_names(self) -> tuple:
-        return tuple(j.name for j in self.joints)
+        """The independent coordinates' names (:attr:`coordinate_names`)."""
+        return self.coordinate_names
 
     @property
     def muscle_names(self) -> tuple:
@@ -205,13 +358,13 @@ class Model:
 
     @property
     def q_rest(self) -> np.ndarray:
-        """Rest posture (rad), (n_joints,)."""
-        return self._cached("q_rest", lambda: _frozen([j.q_rest for j in self.joints]))
+        """Rest posture (rad or m), (n_coordinates,)."""
+        return self._cached("q_rest", lambda: _frozen([c.q_rest for c in self.coordinates]))
 
     @property
     def q_range(self) -> np.ndarray:
-        """Joint ranges (rad), (n_joints, 2)."""
-        return self._cached("q_range", lambda: _frozen([j.range for j in self.joints]))
+        """Coordinate ranges (rad or m), (n_coordinates, 2)."""
+        return self._cached("q_range", lambda: _frozen([c.range for c in self.coordinates]).reshape(-1, 2))
 
     def muscle_param(self, key: str) -> np.ndarray:
         """Parameter ``key`` of every muscle, (n_muscles,) (SI units); a
@@ -252,22 +405,37 @@ class Model:
         return c[key]
 
     @property
-    def chain(self):
-        """The packed skeleton (:class:`nmsim.skeleton.chain.Chain`)."""
+    def tree(self):
+        """The packed skeleton (:class:`nmsim.skeleton.tree.Tree`): each
+        joint's joint model (:meth:`Joint.joint_model`), over every coordinate."""
         def build():
-            from nmsim.skeleton.chain import build_chain
+            from nmsim.skeleton import joints as jt
+            from nmsim.skeleton.tree import build_tree
 
             index = {s.name: i for i, s in enumerate(self.segments)}
-            return build_chain(
+            return build_tree(
+                [j.joint_model() for j in self.joints],
                 parent=np.array([-1 if j.parent == GROUND else index[j.parent] for j in self.joints]),
                 origin=np.array([j.origin for j in self.joints]),
                 orientation=np.array([j.orientation for j in self.joints]),
-                axis=np.array([j.axis for j in self.joints]),
                 mass=np.array([s.mass for s in self.segments]),
                 com=np.array([s.com for s in self.segments]),
                 inertia=np.array([s.inertia for s in self.segments]),
-                gravity=np.array(self.gravity))
-        return self._cached("chain", build)
+                gravity=np.array(self.gravity),
+                child_origin=np.array([j.child_origin for j in self.joints]),
+                child_orientation=np.array([j.child_orientation for j in self.joints]))
+        return self._cached("tree", build)
+
+    @property
+    def reduction(self):
+        """The map from the independent coordinates to the tree's: the
+        couplers and locked coordinates eliminated
+        (:class:`nmsim.skeleton.reduction.ReducedCoordinates`)."""
+        def build():
+            from nmsim.skeleton.reduction import build_reduction
+
+            return build_reduction([c.name for c in self.all_coordinates], self.couplers, dict(self.locked))
+        return self._cached("reduction", build)
 
     @property
     def path_table(self):
@@ -275,12 +443,12 @@ class Model:
         def build():
             from nmsim.geometry.paths import build_path_table
 
-            jidx = {j.name: i for i, j in enumerate(self.joints)}
+            jidx = {n: i for i, n in enumerate(self.coordinate_names)}
             terms = []
             for i, mus in enumerate(self.muscles):
                 p = mus.path
                 if p.type == "constant":
-                    c0 = p.lmt_rest + sum(r * self.joints[jidx[jn]].q_rest for jn, r in p.moment_arms.items())
+                    c0 = p.lmt_rest + sum(r * self.q_rest[jidx[jn]] for jn, r in p.moment_arms.items())
                     terms.append((i, c0, {}))
                     terms += [(i, -r, {jidx[jn]: 1}) for jn, r in p.moment_arms.items() if r != 0.0]
                 else:
@@ -304,15 +472,13 @@ class Model:
     # ------------------------------------------------------------ physics
     def mass_matrix(self, q) -> np.ndarray:
         """Joint-space mass matrix M(q) of (13) (CRBA), kg m^2, (n, n)."""
-        from nmsim.skeleton.chain import mass_matrix
+        from nmsim.skeleton.reduction import mass_matrix
 
-        return mass_matrix(self.chain, np.asarray(q, dtype=float))
+        return mass_matrix(self.tree, self.reduction, np.asarray(q, dtype=float))
 
     def bias_forces(self, q, qdot) -> np.ndarray:
         """``C(q, qdot) qdot + G(q)`` of (13) (RNEA with qdd = 0), N m, (n,)."""
-        from nmsim.skeleton.chain import bias_forces
-
-        return bias_forces(self.chain, np.asarray(q, dtype=float), np.asarray(qdot, dtype=float))
+        return self.inverse_dynamics(q, qdot, np.zeros(self.n_joints))
 
     def gravity_torque(self, q) -> np.ndarray:
         """``G(q)`` of (13), N m, (n,)."""
@@ -320,15 +486,15 @@ class Model:
 
     def inverse_dynamics(self, q, qdot, qddot) -> np.ndarray:
         """Joint torques ``M qdd + C qd + G`` of (13) (RNEA), N m, (n,)."""
-        from nmsim.skeleton.chain import inverse_dynamics
+        from nmsim.skeleton.reduction import inverse_dynamics
 
-        return inverse_dynamics(self.chain, *(np.asarray(v, dtype=float) for v in (q, qdot, qddot)))
+        return inverse_dynamics(self.tree, self.reduction, *(np.asarray(v, dtype=float) for v in (q, qdot, qddot)))
 
     def forward_dynamics(self, q, qdot, tau) -> np.ndarray:
         """Joint accelerations solving (13) for ``tau`` (N m), rad/s^2, (n,)."""
-        from nmsim.skeleton.chain import forward_dynamics_py
+        from nmsim.skeleton.reduction import forward_dynamics_py
 
-        return forward_dynamics_py(self.chain, *(np.asarray(v, dtype=float) for v in (q, qdot, tau)))
+        return forward_dynamics_py(self.tree, self.reduction, *(np.asarray(v, dtype=float) for v in (q, qdot, tau)))
 
     def musculotendon_lengths(self, q) -> np.ndarray:
         """``lmt(q)`` (m), (n_muscles,) or (..., n_muscles): (15) or polynomial."""

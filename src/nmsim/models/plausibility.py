@@ -60,6 +60,8 @@ MAX_FO = 1e4
 MAX_MOMENT_ARM = 0.15
 #: rad, largest plausible |joint angle| (q_rest and range bounds).
 MAX_ANGLE = 2.0 * math.pi
+#: m: the largest plausible translational coordinate (OpenSim's pelvis translations span +-5 m).
+MAX_TRANSLATION = 100.0
 
 #: Sample at most this many coordinates' range corners per polynomial path
 #: (2^k postures); beyond it, each coordinate's ends are sampled separately.
@@ -126,23 +128,51 @@ def _parameter_warnings(model, file) -> list[str]:
                 w = _outside(file, f"{where}.{key}", float(p[key]), unit, rng, ok, units)
                 if w:
                     out.append(w)
-    ang_ok, ang_rng = _abs_le(MAX_ANGLE), "|q| <= 2 pi rad"
-    for j, jt in enumerate(model.joints):
-        where = _item("joints", j, jt.name)
-        w = _outside(file, f"{where}.q_rest", float(jt.q_rest), "rad", ang_rng, ang_ok, _DEG)
+    from nmsim.models.schema import INERTIA_RTOL, principal_moments
+
+    for k, g in enumerate(model.segments):
+        lam, scale = principal_moments(g.inertia)
+        if lam[0] + lam[1] < lam[2] - INERTIA_RTOL * float(np.sum(lam)):
+            out.append(f"{file}: {_item('segments', k, g.name)}.inertia: principal moments "
+                       f"[{', '.join(_num(v) for v in lam * scale)}] kg m^2 break the triangle inequality "
+                       f"I1 + I2 >= I3 (no rigid body has them; the dynamics use them as given)")
+    limits = {"rad": (_abs_le(MAX_ANGLE), "|q| <= 2 pi rad", _DEG),
+              "m": (_abs_le(MAX_TRANSLATION), f"|q| <= {MAX_TRANSLATION:g} m", _CM_MM)}
+    for where, c in _coordinate_items(model):
+        if c.name not in model.coordinate_names:   # coupled or locked: its file range is never used
+            continue
+        ok, rng, units = limits[c.unit]
+        w = _outside(file, f"{where}.q_rest", float(c.q_rest), c.unit, rng, ok, units)
         if w:
             out.append(w)
-        for k, bound in enumerate(jt.range):
-            w = _outside(file, f"{where}.range[{k}]", float(bound), "rad", ang_rng, ang_ok, _DEG)
+        for k, bound in enumerate(c.range):
+            w = _outside(file, f"{where}.range[{k}]", float(bound), c.unit, rng, ok, units)
             if w:
                 out.append(w)
     return out
 
 
+def _coordinate_items(model):
+    """``(where, Coordinate)`` of every coordinate of the file: ``joints[k](name)``
+    for a one-coordinate joint's, ``joints[k](joint).coordinates[m](name)`` otherwise."""
+    for k, jt in enumerate(model.joints):
+        if jt.type in ("revolute", "prismatic"):
+            yield _item("joints", k, jt.name), jt.coordinates[0]
+        else:
+            for m, c in enumerate(jt.coordinates):
+                yield f"{_item('joints', k, jt.name)}.{_item('coordinates', m, c.name)}", c
+
+
+def _coordinate_where(model) -> list:
+    """The file location of each independent coordinate (:attr:`Model.coordinates` order)."""
+    where = {c.name: w for w, c in _coordinate_items(model)}
+    return [where[n] for n in model.coordinate_names]
+
+
 def _bounds(model, c) -> np.ndarray:
     """Joint ``c``'s ``path_box`` where the file gives one, else its range."""
     box = model.path_box[c]
-    return box if np.all(np.isfinite(box)) else model.joints[c].range
+    return box if np.all(np.isfinite(box)) else model.q_range[c]
 
 
 def _sample_postures(model, cols) -> np.ndarray:
@@ -165,7 +195,7 @@ def _sample_postures(model, cols) -> np.ndarray:
 
 
 def _posture(model, q, cols) -> str:
-    return "(" + ", ".join(f"{model.joints[c].name} = {_num(q[c])}" for c in cols) + ")"
+    return "(" + ", ".join(f"{model.coordinate_names[c]} = {_num(q[c])}" for c in cols) + ")"
 
 
 def _path_warnings(model, file) -> tuple[list[str], set[int]]:
@@ -173,7 +203,7 @@ def _path_warnings(model, file) -> tuple[list[str], set[int]]:
     cross no joint (returned as a set of indices)."""
     out: list[str] = []
     idle: set[int] = set()
-    jidx = {j.name: k for k, j in enumerate(model.joints)}
+    jidx = {n: k for k, n in enumerate(model.coordinate_names)}
     r_ok, r_rng = _abs_le(MAX_MOMENT_ARM), f"|r| <= {MAX_MOMENT_ARM:g} m"
     for i, m in enumerate(model.muscles):
         where = _item("muscles", i, m.name)
@@ -203,7 +233,7 @@ def _path_warnings(model, file) -> tuple[list[str], set[int]]:
             k = int(np.argmax(bad)) if bad.any() else int(np.argmax(np.abs(r)))
             if bad.any() or not r_ok(r[k]):
                 hint = "" if bad.any() else _hint(float(r[k]), r_ok, _CM_MM)
-                out.append(f"{file}: {where}.path: the moment arm about {model.joints[c].name!r} "
+                out.append(f"{file}: {where}.path: the moment arm about {model.coordinate_names[c]!r} "
                            f"reaches {_num(r[k])} m at q = {_posture(model, Q[k], cols)} "
                            f"(checked at q_rest and the {corners}), outside the plausible "
                            f"range {r_rng}{hint}")
@@ -218,20 +248,30 @@ def _path_warnings(model, file) -> tuple[list[str], set[int]]:
 
 def _structure_warnings(model, file, idle) -> list[str]:
     out = []
-    for j, jt in enumerate(model.joints):
+    where = _coordinate_where(model)
+    for j, c in enumerate(model.coordinates):
         lo, hi = model.path_box[j]
-        if not lo <= jt.q_rest <= hi:
-            out.append(f"{file}: {_item('joints', j, jt.name)}.q_rest = {_num(jt.q_rest)} rad is "
-                       f"outside path_box [{_num(lo)}, {_num(hi)}] rad, where the paths are valid")
+        if not lo <= c.q_rest <= hi:
+            out.append(f"{file}: {where[j]}.q_rest = {_num(c.q_rest)} {c.unit} is "
+                       f"outside path_box [{_num(lo)}, {_num(hi)}] {c.unit}, where the paths are valid")
     with np.errstate(all="ignore"):
         R0 = np.asarray(model.moment_arms(np.array(model.q_rest, dtype=float)))
-    for j, jt in enumerate(model.joints):
+    crossed = set()
+    for m in model.muscles:
+        crossed |= set(m.path.moment_arms if m.path.type == "constant" else m.path.coordinates)
+    for j, c in enumerate(model.coordinates):
+        if c.name not in crossed:
+            continue
         missing = [d for d, has in (("positive", np.any(R0[j] > 0.0)),
                                     ("negative", np.any(R0[j] < 0.0))) if not has]
         if missing:
             which = " or ".join(missing)
-            out.append(f"{file}: {_item('joints', j, jt.name)}: no muscle can turn it in the "
+            out.append(f"{file}: {where[j]}: no muscle can turn it in the "
                        f"{which} direction at q_rest (no {which} moment arm)")
+    free = [n for n in model.coordinate_names if n not in crossed]
+    if free:
+        out.append(f"{file}: no muscle crosses {', '.join(free)}: their generalized forces must come "
+                   f"from actuators or external loads")
     for i in sorted(idle):
         out.append(f"{file}: {_item('muscles', i, model.muscles[i].name)}: crosses no joint "
                    f"(all its moment arms are zero), so it produces no torque")

@@ -26,8 +26,8 @@ Types are strict, as in format 1 (:mod:`nmsim.models.schema`): a number takes a
 TOML integer or float, never a string or a boolean, never ``nan`` or ``inf``;
 an exponent takes an integer only. Unknown keys are errors, with a did-you-mean.
 
-Checks on one item: ``mass > 0``; inertia positive definite, its principal
-moments satisfying the triangle inequality ``I1 + I2 >= I3``; ``|axis|``
+Checks on one item: ``mass > 0``; inertia positive semi-definite (the triangle
+inequality of its principal moments, ``I1 + I2 >= I3``, is a plausibility warning); ``|axis|``
 within :data:`AXIS_TOL` of 1; ``range`` with ``lo < hi`` and ``q_rest`` inside
 it; a segment not named ``"ground"``; a polynomial with at least one term, one
 exponent per coordinate in each row, one coefficient per row, no repeated
@@ -136,44 +136,166 @@ class SegmentSchema2(BaseModel):
         lam, scale = principal_moments(self.inertia)
         with np.errstate(over="ignore"):
             shown = "[" + ", ".join(_fmt(v) for v in lam * scale) + "] kg m^2"
-        if not lam[0] > 0.0:
-            raise SchemaProblem(("inertia",), f"must be positive definite, got principal "
+        if not lam[0] >= -INERTIA_RTOL * float(np.sum(np.abs(lam))):
+            raise SchemaProblem(("inertia",), f"must be positive semi-definite, got principal "
                                               f"moments {shown}")
-        if lam[0] + lam[1] < lam[2] - INERTIA_RTOL * float(np.sum(lam)):
-            raise SchemaProblem(("inertia",), (
-                f"principal moments must satisfy the triangle inequality I1 + I2 >= I3 "
-                f"(no rigid body has others), got {shown}"))
+        # the triangle inequality I1 + I2 >= I3 of a rigid body is a plausibility warning:
+        # OpenSim's model library has bodies that break it (Leg39's toes, [0, 0, 0.0009] kg m^2)
         return self
 
 
-class JointSchema2(BaseModel):
-    """One revolute joint: its frame in the parent's frame, axis, rest and range."""
+def _check_range(where: tuple, q_rest: float, rng, unit: str) -> None:
+    lo, hi = rng
+    if not lo < hi:
+        raise SchemaProblem(where + ("range",), f"must be [lo, hi] with lo < hi ({unit}), got [{lo!r}, {hi!r}]")
+    if not lo <= q_rest <= hi:
+        raise SchemaProblem(where + ("q_rest",), f"must be within range [{lo!r}, {hi!r}] {unit}, got {q_rest!r}")
+
+
+def _check_unit(where: tuple, v) -> None:
+    norm = math.hypot(*v)
+    if not abs(norm - 1.0) <= AXIS_TOL:
+        raise SchemaProblem(where, f"must be a unit vector (|axis| within {AXIS_TOL:g} of 1), got norm {norm!r}")
+
+
+class CoordinateSchema(BaseModel):
+    """One coordinate of a joint: its name, rest value and range (rad or m, by its joint's model)."""
 
     model_config = _Strict
 
     name: Name
+    q_rest: Finite = Field(description="rad or m, rest posture")
+    range: _vector(2) = Field(description="rad or m, [lo, hi]")
+
+    @model_validator(mode="after")
+    def _checks(self):
+        _check_range((), self.q_rest, self.range, "rad or m")
+        return self
+
+
+class TransformAxisSchema(BaseModel):
+    """One axis of a custom joint's SpatialTransform: a unit ``axis``, the
+    ``coordinate`` it follows (none: a constant) and its ``function`` of it."""
+
+    model_config = _Strict
+
+    axis: Vec3 = Field(description="unit vector")
+    coordinate: Optional[Name] = Field(None, description="the coordinate it follows (none: constant)")
+    function: Optional[dict[str, Any]] = Field(
+        None, description="rad or m of the coordinate (docs/models.md); default linear(1, 0) with a "
+                          "coordinate, constant 0 without")
+
+    @model_validator(mode="after")
+    def _checks(self):
+        from nmsim.errors import ModelFileError
+        from nmsim.skeleton.functions import function_from_dict
+
+        _check_unit(("axis",), self.axis)
+        if self.function is not None:
+            try:
+                fd = function_from_dict(self.function)
+            except ModelFileError as exc:
+                raise SchemaProblem(("function",), str(exc)) from None
+            if self.coordinate is None and fd.kind != 0:
+                raise SchemaProblem(("function",), "an axis without a coordinate must be a constant function")
+        return self
+
+
+#: Coordinates of each joint type (custom: as many as its axes follow).
+JOINT_NQ = {"revolute": 1, "prismatic": 1, "universal": 2, "planar": 3, "weld": 0, "free": 6}
+
+
+class JointSchema2(BaseModel):
+    """One joint: its frames, its type's joint model and its coordinates."""
+
+    model_config = _Strict
+
+    name: Name
+    type: Literal["revolute", "prismatic", "universal", "planar", "weld", "free", "custom"] = Field(
+        "revolute", description="its joint model (docs/models.md)")
     parent: Name = Field(description='"ground" or a segment that an earlier joint moves')
     child: Name = Field(description="the segment this joint moves")
     origin: Vec3 = Field(description="m, the joint frame's origin in the parent's frame")
     orientation: Vec3 = Field(description="rad, body-fixed X-Y-Z rotations of the joint "
                                           "frame in the parent's frame")
-    axis: Vec3 = Field(description="unit vector in the joint frame")
-    q_rest: Finite = Field(description="rad, rest posture")
-    range: _vector(2) = Field(description="rad, [lo, hi]")
+    child_origin: Optional[Vec3] = Field(None, description="m, the joint's child-side frame in the child's frame")
+    child_orientation: Optional[Vec3] = Field(None, description="rad, body-fixed X-Y-Z, the same frame")
+    axis: Optional[Vec3] = Field(None, description="revolute, prismatic: unit vector in the joint frame")
+    q_rest: Optional[Finite] = Field(None, description="revolute, prismatic: rad or m, rest posture")
+    range: Optional[_vector(2)] = Field(None, description="revolute, prismatic: rad or m, [lo, hi]")
+    axes: Optional[list[Vec3]] = Field(None, description="universal: its two unit axes")
+    transform: Optional[list[TransformAxisSchema]] = Field(
+        None, description="custom: three rotations, then three translations")
+    coordinates: Optional[list[CoordinateSchema]] = Field(
+        None, description="the coordinates of a universal, planar, free or custom joint")
 
     @model_validator(mode="after")
     def _checks(self):
-        norm = math.hypot(*self.axis)
-        if not abs(norm - 1.0) <= AXIS_TOL:
-            raise SchemaProblem(("axis",), f"must be a unit vector (|axis| within {AXIS_TOL:g} "
-                                           f"of 1), got norm {norm!r}")
-        lo, hi = self.range
-        if not lo < hi:
-            raise SchemaProblem(("range",), f"must be [lo, hi] with lo < hi (rad), got "
-                                            f"[{lo!r}, {hi!r}]")
-        if not lo <= self.q_rest <= hi:
-            raise SchemaProblem(("q_rest",), f"must be within range [{lo!r}, {hi!r}] rad, "
-                                             f"got {self.q_rest!r}")
+        t = self.type
+        one = t in ("revolute", "prismatic")
+        allowed = {"axis", "q_rest", "range"} if one else {"coordinates"}
+        allowed |= {"axes"} if t == "universal" else {"transform"} if t == "custom" else set()
+        for key in ("axis", "q_rest", "range", "axes", "transform", "coordinates"):
+            if getattr(self, key) is not None and key not in allowed:
+                raise SchemaProblem((key,), f"a {t} joint takes no {key!r} (it takes "
+                                            f"{', '.join(sorted(allowed))})")
+            if getattr(self, key) is None and key in allowed:
+                raise SchemaProblem((key,), "missing required field" + ("" if t == "revolute"
+                                                                        else f" (a {t} joint needs it)"))
+        if one:
+            _check_unit(("axis",), self.axis)
+            _check_range((), self.q_rest, self.range, "rad" if t == "revolute" else "m")
+            return self
+        names = [c.name for c in self.coordinates]
+        for k, n in enumerate(names):
+            if n in names[:k]:
+                raise SchemaProblem(("coordinates", k, "name"), f"duplicate coordinate {n!r}")
+        if t == "universal":
+            if len(self.axes) != 2:
+                raise SchemaProblem(("axes",), f"a universal joint has 2 axes, got {len(self.axes)}")
+            for k, v in enumerate(self.axes):
+                _check_unit(("axes", k), v)
+        if t == "custom":
+            if len(self.transform) != 6:
+                raise SchemaProblem(("transform",), f"must hold 6 axes (3 rotations, then 3 translations), "
+                                                    f"got {len(self.transform)}")
+            followed = [a.coordinate for a in self.transform if a.coordinate is not None]
+            for k, a in enumerate(self.transform):
+                if a.coordinate is not None and a.coordinate not in names:
+                    raise SchemaProblem(("transform", k, "coordinate"), _no_such("coordinate", a.coordinate, names))
+            unused = [n for n in names if n not in followed]
+            if unused or not names:
+                raise SchemaProblem(("coordinates",), f"each coordinate must drive an axis of the transform"
+                                                      + (f"; {', '.join(map(repr, unused))} drives none"
+                                                         if unused else ", and there is none"))
+        elif len(names) != JOINT_NQ[t]:
+            raise SchemaProblem(("coordinates",), f"a {t} joint has {JOINT_NQ[t]} coordinates, got {len(names)}")
+        return self
+
+    def coordinate_names(self) -> list:
+        """Its coordinates' names (a revolute or prismatic joint's is the joint's)."""
+        return [self.name] if self.coordinates is None else [c.name for c in self.coordinates]
+
+
+class CouplerSchema(BaseModel):
+    """A CoordinateCouplerConstraint: ``dependent = scale f(independent)`` (rad or m)."""
+
+    model_config = _Strict
+
+    dependent: Name
+    independent: Name
+    function: dict[str, Any] = Field(description="docs/models.md's function table")
+    scale: Finite = 1.0
+
+    @model_validator(mode="after")
+    def _checks(self):
+        from nmsim.errors import ModelFileError
+        from nmsim.skeleton.functions import function_from_dict
+
+        try:
+            function_from_dict(self.function)
+        except ModelFileError as exc:
+            raise SchemaProblem(("function",), str(exc)) from None
         return self
 
 
@@ -342,8 +464,10 @@ class ModelSchema2(BaseModel):
     segments: list[SegmentSchema2]
     joints: list[JointSchema2]
     muscles: list[Muscle]
+    couplers: list[CouplerSchema] = Field(default_factory=list, description="coupled coordinates")
+    locked: dict[str, Finite] = Field(default_factory=dict, description="rad or m, {coordinate: value}")
     path_box: dict[str, Range] = Field(default_factory=dict,
-                                       description="rad, {joint: [lo, hi]}: where the paths are valid")
+                                       description="rad or m, {coordinate: [lo, hi]}: where the paths are valid")
     provenance: Optional[ProvenanceSchema] = Field(None, description="an imported model's origin")
 
     @model_validator(mode="after")
@@ -388,7 +512,27 @@ class ModelSchema2(BaseModel):
             if s.name not in moved_by:
                 raise SchemaProblem(("segments", i), (
                     "is not the child of any joint (each segment is moved by exactly one joint)"))
-        joints = [j.name for j in self.joints]
+        every = [c for j in self.joints for c in j.coordinate_names()]
+        for k, c in enumerate(every):
+            if c in every[:k]:
+                raise SchemaProblem(("joints",), f"duplicate coordinate name {c!r}")
+        dependent = set(self.locked)
+        for k, name in enumerate(self.locked):
+            if name not in every:
+                raise SchemaProblem(("locked", name), _no_such("coordinate", name, every))
+        for k, c in enumerate(self.couplers):
+            for field in ("dependent", "independent"):
+                if getattr(c, field) not in every:
+                    raise SchemaProblem(("couplers", k, field), _no_such("coordinate", getattr(c, field), every))
+            if c.dependent in dependent:
+                raise SchemaProblem(("couplers", k, "dependent"), f"{c.dependent!r} is coupled twice, or "
+                                                                  f"coupled and locked")
+            dependent.add(c.dependent)
+        for k, c in enumerate(self.couplers):
+            if c.independent in {d.dependent for d in self.couplers}:
+                raise SchemaProblem(("couplers", k, "independent"), f"{c.independent!r} is itself coupled")
+        # the independent coordinates: what paths, boxes and the kernel's q are over
+        joints = [c for c in every if c not in dependent]
         for i, mus in enumerate(self.muscles):
             p = mus.path
             if p.type == "constant":

@@ -494,3 +494,76 @@ def _multiplier_inner(element: ET.Element) -> ET.Element:
     if len(candidates) != 1:
         raise ModelFileError(f"MultiplierFunction: <function> must hold one function, got {len(candidates)}")
     return candidates[0]
+
+
+# --------------------------------------------------------------------------- model files
+
+#: The ``type`` of a function table in a model file, by law code.
+DICT_TYPES = {FN_CONSTANT: "constant", FN_LINEAR: "linear", FN_SIMMSPLINE: "simm_spline",
+              FN_POLYNOMIAL: "polynomial"}
+_DICT_KEYS = {"constant": ("value",), "linear": ("slope", "intercept"), "simm_spline": ("x", "y"),
+              "polynomial": ("coefficients",)}
+
+
+def function_to_dict(fd: FunctionData) -> dict:
+    """The model-file table of ``fd`` (``docs/models.md``): ``{type = "constant", value}``,
+    ``{type = "linear", slope, intercept}``, ``{type = "simm_spline", x, y}`` or
+    ``{type = "polynomial", coefficients}`` (highest order first), with ``scales``
+    (MultiplierFunction layers, innermost first) when there are any. The inverse of
+    :func:`function_from_dict`, number for number.
+
+    >>> function_to_dict(multiplier(linear(2.0, 0.5), 3.0))
+    {'type': 'linear', 'slope': 2.0, 'intercept': 0.5, 'scales': [3.0]}
+    """
+    p = fd.payload
+    if fd.kind == FN_CONSTANT:
+        out = {"type": "constant", "value": float(p[0])}
+    elif fd.kind == FN_LINEAR:
+        out = {"type": "linear", "slope": float(p[0]), "intercept": float(p[1])}
+    elif fd.kind == FN_SIMMSPLINE:
+        n = int(p[0])
+        out = {"type": "simm_spline", "x": p[1:1 + n].tolist(), "y": p[1 + n:1 + 2 * n].tolist()}
+    elif fd.kind == FN_POLYNOMIAL:
+        m = int(p[0])
+        out = {"type": "polynomial", "coefficients": p[1:1 + m].tolist()}
+    else:
+        raise ValueError(f"function_to_dict: unknown law code {fd.kind}")
+    if fd.scales:
+        out["scales"] = list(fd.scales)
+    return out
+
+
+def function_from_dict(d, *, where: str = "") -> FunctionData:
+    """The function of a model-file table (:func:`function_to_dict`'s form). A
+    missing or unknown ``type``, a missing or extra key, or numbers the law
+    refuses raise a one-line :class:`~nmsim.errors.ModelFileError`, ``where``
+    in front of it.
+
+    >>> evaluate(function_from_dict({"type": "simm_spline", "x": [0, 1, 2], "y": [0, 1, 4]}), 1.0)
+    1.0
+    """
+    try:
+        if not isinstance(d, dict):
+            raise ModelFileError(f"expected a table {{type = ...}}, got {type(d).__name__}")
+        kind = d.get("type")
+        if kind not in _DICT_KEYS:
+            raise ModelFileError(f"type: must be one of {', '.join(map(repr, _DICT_KEYS))}, got {kind!r}")
+        keys = _DICT_KEYS[kind]
+        extra = sorted(set(d) - set(keys) - {"type", "scales"})
+        missing = [k for k in keys if k not in d]
+        if extra or missing:
+            raise ModelFileError(f"a {kind} function takes {', '.join(keys)} (and scales), "
+                                 + (f"missing {', '.join(missing)}" if missing else f"not {', '.join(extra)}"))
+        if kind == "constant":
+            fd = constant(d["value"])
+        elif kind == "linear":
+            fd = linear(d["slope"], d["intercept"])
+        elif kind == "simm_spline":
+            fd = simm_spline(d["x"], d["y"])
+        else:
+            fd = polynomial(d["coefficients"])
+        for s in d.get("scales", ()):
+            fd = multiplier(fd, s)
+        return fd
+    except (ModelFileError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{where}{exc}") from None
