@@ -42,11 +42,11 @@ def _tiny(path: Path, joint="pin", muscle="thelen", constraint=False, weld=False
                           b, osim.Vec3(0.0, 0.05, 0.01), osim.Vec3(-0.1, 0.15, 0.05))
     elif joint == "slider":
         j = osim.SliderJoint("hinge", g, osim.Vec3(0), osim.Vec3(0), b, osim.Vec3(0), osim.Vec3(0))
-    else:                                   # a CustomJoint whose coordinate drives two rotations
+    else:       # a CustomJoint whose coordinate drives two rotations, or translation1 alone
         st = osim.SpatialTransform()
         names = osim.ArrayStr()
         names.append("hinge_q")
-        for k, slope in ((0, 1.0), (1, 0.5)):
+        for k, slope in ((3, 1.0),) if joint == "translational" else ((0, 1.0), (1, 0.5)):
             ax = st.updTransformAxis(k)
             ax.setCoordinateNames(names)
             ax.set_function(osim.LinearFunction(slope, 0.0))
@@ -139,12 +139,8 @@ def test_tiny_paths_match_opensim(tmp_path):
 
 
 @pytest.mark.parametrize("variant, message", [
-    ({"joint": "slider"}, "/jointset/hinge: joint type SliderJoint is not supported (only PinJoint, "
-                          "CustomJoint with one rotation, and WeldJoint)"),
-    ({"joint": "coupled"}, "/jointset/hinge: coordinate 'hinge_q' drives 2 transform axes (a coupled "
-                           "joint), not one rotation"),
-    ({"constraint": True}, "/constraintset/constantdistanceconstraint: constraints are not supported "
-                           "(ConstantDistanceConstraint)"),
+    ({"constraint": True}, "constraintset: constraint 'constantdistanceconstraint': ConstantDistanceConstraint "
+                           "is not supported"),
     ({"muscle": "millard"}, "/forceset/flexor: force class Millard2012EquilibriumMuscle is not supported "
                             "(only Thelen2003Muscle, imported as family 'thelen2003')"),
 ])
@@ -158,17 +154,48 @@ def test_refusals_name_the_component(tmp_path, variant, message):
     assert not (tmp_path / "bad.toml").exists()
 
 
-def test_translational_custom_joint_is_refused(tmp_path):
-    text = _tiny(tmp_path / "t.osim", joint="coupled").read_text()
-    # move the coordinate from rotation1/rotation2 to translation1 only
-    text = text.replace("<coordinates>hinge_q</coordinates>", "<coordinates></coordinates>", 2)
-    i = text.index('<TransformAxis name="translation1">')
-    j = text.index("<coordinates></coordinates>", i)
-    text = text[:j] + "<coordinates>hinge_q</coordinates>" + text[j + len("<coordinates></coordinates>"):]
-    (tmp_path / "t.osim").write_text(text)
-    with pytest.raises(OsimImportError, match=r"^/jointset/hinge/translation1: a translational joint "
-                                              r"\(coordinate 'hinge_q'\) is not supported"):
-        import_osim(tmp_path / "t.osim")
+def _check_dynamics(path, m, unit):
+    """The imported one-coordinate model's M and inverse dynamics against OpenSim's."""
+    assert m.coordinate_units == (unit,)
+    rng = np.random.default_rng(2)
+    qs, qds, qdds = rng.uniform(-1, 1, (6, 1)), rng.uniform(-3, 3, (6, 1)), rng.uniform(-20, 20, (6, 1))
+    for (M_ref, tau_ref), q, qd, qdd in zip(_opensim_dynamics(path, qs, qds, qdds), qs, qds, qdds):
+        assert np.abs(m.mass_matrix(q) - M_ref).max() <= 1e-12 * np.abs(M_ref).max()
+        assert np.abs(m.inverse_dynamics(q, qd, qdd) - tau_ref).max() <= 1e-12 * np.abs(tau_ref).max()
+
+
+def test_slider_joint_is_a_prismatic_joint(tmp_path):
+    """A SliderJoint (translation along x, in m) imports as a prismatic joint."""
+    path = _tiny(tmp_path / "slider.osim", joint="slider")
+    m = model_from_dict(import_osim(path, degree=3), origin="slider")
+    assert [j.type for j in m.joints] == ["prismatic"]
+    _check_dynamics(path, m, "m")
+
+
+def test_coupled_custom_joint_is_a_custom_joint(tmp_path):
+    """A CustomJoint whose coordinate drives two rotations imports with its SpatialTransform."""
+    path = _tiny(tmp_path / "coupled.osim", joint="coupled")
+    m = model_from_dict(import_osim(path, degree=3), origin="coupled")
+    assert [j.type for j in m.joints] == ["custom"]
+    _check_dynamics(path, m, "rad")
+
+
+def test_translational_custom_joint_is_in_metres(tmp_path):
+    """A CustomJoint whose coordinate drives translation1 only: a translational coordinate (m)."""
+    path = _tiny(tmp_path / "t.osim", joint="translational")
+    m = model_from_dict(import_osim(path, degree=3), origin="t")
+    assert m.joints[0].coordinates[0].kind == "translational"
+    _check_dynamics(path, m, "m")
+
+
+def test_constant_axis_with_a_function_is_refused(tmp_path):
+    """A transform axis without a coordinate whose function is not a Constant: one line."""
+    text = _tiny(tmp_path / "c.osim", joint="coupled").read_text()
+    (tmp_path / "c.osim").write_text(text.replace("<coordinates>hinge_q</coordinates>", "<coordinates></coordinates>", 1))
+    with pytest.raises(OsimImportError, match=r"^/jointset/hinge/rotation1: a LinearFunction without a coordinate "
+                                              r"is not supported \(an axis that follows no coordinate must be a "
+                                              r"Constant\)$"):
+        import_osim(tmp_path / "c.osim")
 
 
 def test_parse_box_errors():
@@ -228,19 +255,21 @@ def test_missing_file_is_one_line(tmp_path):
         import_osim(tmp_path / "nope.osim")
 
 
-def test_locked_coordinate_is_refused(tmp_path):
-    """A locked coordinate cannot move: refused in one line naming it."""
+def test_locked_coordinate_is_held(tmp_path):
+    """A locked coordinate is held at its default value ([locked]); here it is the only
+    one, so the muscle crosses no free coordinate, which is refused in one line."""
     path = _tiny(tmp_path / "locked.osim")
     text = path.read_text()
     assert text.count("<range>-1 1</range>") == 1
     path.write_text(text.replace("<range>-1 1</range>", "<range>-1 1</range><locked>true</locked>"))
-    with pytest.raises(OsimImportError, match=r"hinge_q: a locked coordinate is not supported$"):
+    with pytest.raises(OsimImportError, match=r"^/forceset/flexor: its path crosses no joint$"):
         import_osim(path)
 
 
-def test_conditional_path_point_is_refused(tmp_path):
-    """A path point that exists only over part of a coordinate's range changes the
-    path's topology with q: refused, naming the point."""
+def test_conditional_path_point_is_read_through_opensims_lengths(tmp_path):
+    """A path point that exists only over part of a coordinate's range: OpenSim's lengths
+    jump where it switches, the samples at the jumps are dropped and listed, and the fit
+    follows OpenSim's path on each side."""
     path = _tiny(tmp_path / "via.osim")
     text = path.read_text()
     via = ('<ConditionalPathPoint name="via"><socket_parent_frame>/bodyset/link</socket_parent_frame>'
@@ -248,9 +277,15 @@ def test_conditional_path_point_is_refused(tmp_path):
            '<range>-0.5 0.5</range></ConditionalPathPoint>')
     i = text.index('<PathPoint name="insertion">')
     path.write_text(text[:i] + via + text[i:])
-    with pytest.raises(OsimImportError, match=r"/via: a ConditionalPathPoint is not supported \(only fixed "
-                                              r"PathPoints\)$"):
-        import_osim(path)
+    d = import_osim(path, box={"hinge_q": (-0.45, 0.45)}, degree=6)
+    m = model_from_dict(d, origin="via")
+    om = osim.Model(str(path))
+    s = om.initSystem()
+    c, mu = om.getCoordinateSet().get(0), om.getMuscles().get(0)
+    for q in np.linspace(-0.45, 0.45, 7):
+        c.setValue(s, float(q), False)
+        om.realizePosition(s)
+        assert m.musculotendon_lengths([q])[0] == pytest.approx(mu.getLength(s), abs=1e-5)
 
 
 def test_default_box_holds_the_default_pose_and_the_usable_range():

@@ -239,69 +239,90 @@ def glitch_summary(glitches) -> list[str]:
 
 # --------------------------------------------------------------------------- topology, skeleton
 
-def _joint_coordinate(osim, j) -> tuple[str, np.ndarray]:
-    """(coordinate name, unit axis in the joint frame) of a revolute joint, or
-    :class:`OsimImportError`."""
+#: OpenSim joint types read, and the model-file type each becomes (CustomJoint: "custom",
+#: or "revolute" when it is one LinearFunction(1, 0) rotation and constant zeros).
+JOINT_TYPES = {"PinJoint": "revolute", "SliderJoint": "prismatic", "PlanarJoint": "planar",
+               "UniversalJoint": "universal", "CustomJoint": "custom", "WeldJoint": "weld"}
+_REFUSED_JOINTS = {"FreeJoint": "its speeds are not the coordinates' derivatives (a quaternion joint)",
+                   "BallJoint": "a quaternion joint", "EllipsoidJoint": "not modelled",
+                   "GimbalJoint": "not modelled", "ScapulothoracicJoint": "not modelled"}
+
+
+def _joint_table(osim, j) -> dict:
+    """The type-specific keys of a joint's ``[[joints]]`` table (``type``,
+    ``axis`` / ``axes`` / ``transform``), or :class:`OsimImportError`."""
+    from nmsim.skeleton.functions import function_to_dict
+    from nmsim.skeleton.opensim_tree import _function
+
     cls, name = j.getConcreteClassName(), j.getAbsolutePathString()
-    if j.numCoordinates() != 1:
-        raise OsimImportError(f"{name}: a {cls} with {j.numCoordinates()} coordinates is not "
-                              f"supported (only one-coordinate revolute joints)")
-    coord = j.get_coordinates(0)
+    if cls in _REFUSED_JOINTS:
+        raise OsimImportError(f"{name}: joint type {cls} is not supported ({_REFUSED_JOINTS[cls]})")
+    if cls not in JOINT_TYPES:
+        raise OsimImportError(f"{name}: joint type {cls} is not supported (supported: "
+                              f"{', '.join(JOINT_TYPES)})")
     if cls == "PinJoint":
-        return coord.getName(), np.array([0.0, 0.0, 1.0])
-    if cls != "CustomJoint":
-        raise OsimImportError(f"{name}: joint type {cls} is not supported (only PinJoint, "
-                              f"CustomJoint with one rotation, and WeldJoint)")
+        return {"type": "revolute", "axis": [0.0, 0.0, 1.0]}
+    if cls == "SliderJoint":
+        return {"type": "prismatic", "axis": [1.0, 0.0, 0.0]}
+    if cls == "UniversalJoint":
+        return {"type": "universal", "axes": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]}
+    if cls in ("PlanarJoint", "WeldJoint"):
+        return {"type": JOINT_TYPES[cls]}
+    names = [j.get_coordinates(i).getName() for i in range(j.numCoordinates())]
     st = osim.CustomJoint.safeDownCast(j).getSpatialTransform()
-    moving = []
+    transform = []
     for k in range(6):
         ta = st.getTransformAxis(k)
-        names = ta.getCoordinateNamesInArray()
-        coords = [names.get(i) for i in range(names.getSize())]
-        f = ta.get_function()
-        if coords:
-            moving.append((k, ta, coords, f))
-        elif f.calcValue(osim.Vector(1, 0.0)) != 0.0:
-            raise OsimImportError(f"{name}/{ta.getName()}: a constant nonzero transform "
-                                  f"({f.calcValue(osim.Vector(1, 0.0))!r}) is not supported")
-    if len(moving) != 1:
-        raise OsimImportError(f"{name}: coordinate {coord.getName()!r} drives "
-                              f"{len(moving)} transform axes (a coupled joint), not one rotation")
-    k, ta, coords, f = moving[0]
-    if k >= 3:
-        raise OsimImportError(f"{name}/{ta.getName()}: a translational joint (coordinate "
-                              f"{coords[0]!r}) is not supported (only revolute joints)")
-    lf = osim.LinearFunction.safeDownCast(f) if f.getConcreteClassName() == "LinearFunction" else None
-    if len(coords) != 1 or lf is None or lf.getSlope() != 1.0 or lf.getIntercept() != 0.0:
-        raise OsimImportError(f"{name}/{ta.getName()}: the rotation must be LinearFunction(1, 0) "
-                              f"of one coordinate (a coupled joint), got {f.getConcreteClassName()} "
-                              f"of {coords}")
-    axis = _vec(ta.getAxis())
-    return coords[0], axis / np.linalg.norm(axis)
+        cn = ta.getCoordinateNamesInArray()
+        if cn.getSize() > 1:
+            raise OsimImportError(f"{name}/{ta.getName()}: a transform axis of {cn.getSize()} coordinates "
+                                  f"is not supported (one at most)")
+        try:
+            fd = _function(ta.get_function())
+        except NotImplementedError as exc:
+            raise OsimImportError(f"{name}/{ta.getName()}: function type {exc} is not supported") from None
+        if not cn.getSize() and fd.kind != 0:
+            raise OsimImportError(f"{name}/{ta.getName()}: a {fd.type_name} without a coordinate is not "
+                                  f"supported (an axis that follows no coordinate must be a Constant)")
+        axis = _vec(ta.getAxis())
+        transform.append({"axis": _clean(axis / np.linalg.norm(axis)),
+                          **({"coordinate": cn.get(0)} if cn.getSize() else {}),
+                          "function": function_to_dict(fd)})
+    moving = [t for t in transform if "coordinate" in t]
+    still = all(t["function"] == {"type": "constant", "value": 0.0} for t in transform if "coordinate" not in t)
+    if (len(names) == 1 and len(moving) == 1 and still and transform.index(moving[0]) < 3
+            and moving[0]["function"] == {"type": "linear", "slope": 1.0, "intercept": 0.0}):
+        return {"type": "revolute", "axis": moving[0]["axis"]}    # one plain rotation: nmsim's revolute joint
+    return {"type": "custom", "transform": transform}
 
 
-def _check_coordinate(osim, c, lo_hi_default):
+def _coordinate(osim, c) -> dict:
+    """The coordinate table ``{name, q_rest, range}`` (rad or m) of an OpenSim coordinate."""
     name = c.getAbsolutePathString()
-    if c.getMotionType() != osim.Coordinate.Rotational:
-        raise OsimImportError(f"{name}: a translational or coupled coordinate is not supported")
-    if c.get_locked():
-        raise OsimImportError(f"{name}: a locked coordinate is not supported")
     if c.get_prescribed():
         raise OsimImportError(f"{name}: a prescribed coordinate is not supported")
-    lo, hi, q0 = lo_hi_default
+    lo, hi, q0 = c.getRangeMin(), c.getRangeMax(), c.getDefaultValue()
     if not lo < hi:
         raise OsimImportError(f"{name}: range [{lo!r}, {hi!r}] must have lo < hi")
     if not lo <= q0 <= hi:
         raise OsimImportError(f"{name}: default value {q0!r} is outside its range [{lo!r}, {hi!r}]")
+    return {"name": c.getName(), "q_rest": float(q0), "range": [float(lo), float(hi)]}
 
 
 def _skeleton(osim, model):
     """Segments, joints (format-2 dicts), the body -> (segment, X_segment_body)
-    map and the joint's coordinate names."""
-    if model.getConstraintSet().getSize():
-        c = model.getConstraintSet().get(0)
-        raise OsimImportError(f"{c.getAbsolutePathString()}: constraints are not supported "
-                              f"({c.getConcreteClassName()})")
+    map, each coordinate's OpenSim path, the couplers (dicts) and the locked
+    coordinates ``{name: value}``."""
+    from nmsim.skeleton.functions import function_to_dict
+    from nmsim.skeleton.opensim_tree import couplers_from_opensim
+
+    try:
+        couplers = [{"dependent": c.dependent, "independent": c.independent,
+                     "function": function_to_dict(c.function), "scale": float(c.scale)}
+                    for c in couplers_from_opensim(model)]
+    except (ValueError, NotImplementedError) as exc:
+        raise OsimImportError(f"constraintset: {exc}") from None
+    locked = {}
     where = {"ground": (GROUND, _IDENTITY)}        # body name -> (segment, X_segment_body)
     mass_parts: dict[str, list] = {}                # segment -> [(mass, com, I3)] in its frame
     segments, joints = {}, []
@@ -319,24 +340,33 @@ def _skeleton(osim, model):
             pseg, X_seg_pbody = where[pbody]
             X_pseg_F = _compose(X_seg_pbody, _transform(pf.findTransformInBaseFrame()))
             X_body_M = _transform(cf.findTransformInBaseFrame())
-            if j.getConcreteClassName() == "WeldJoint":
+            table = _joint_table(osim, j)
+            if table["type"] == "weld":
                 # the child body is rigidly fixed in the parent segment: X_seg_child = X_seg_F X_M_child
                 where[cbody] = (pseg, _compose(X_pseg_F, _inverse(X_body_M)))
             else:
-                cname, axis = _joint_coordinate(osim, j)
-                c = model.getCoordinateSet().get(cname)
-                rng = (c.getRangeMin(), c.getRangeMax(), c.getDefaultValue())
-                _check_coordinate(osim, c, rng)
                 if cbody in segments:
                     raise OsimImportError(f"{j.getAbsolutePathString()}: body {cbody!r} is the "
                                           f"child of two joints (a closed loop)")
+                coords = []
+                for k in range(j.numCoordinates()):
+                    c = j.get_coordinates(k)
+                    coords.append(_coordinate(osim, c))
+                    coordinate_paths[c.getName()] = f"{j.getAbsolutePathString()}/{c.getName()}"
+                    if c.get_locked():
+                        locked[c.getName()] = float(c.getDefaultValue())
                 where[cbody] = (cbody, _inverse(X_body_M))
-                coordinate_paths[cname] = f"{j.getAbsolutePathString()}/{cname}"
                 segments[cbody] = None
-                joints.append({"name": cname, "parent": pseg, "child": cbody,
-                               "origin": _clean(X_pseg_F[1]), "orientation": euler_xyz(X_pseg_F[0]),
-                               "axis": _clean(axis), "q_rest": float(rng[2]),
-                               "range": [float(rng[0]), float(rng[1])]})
+                d = {"name": j.getName(), "type": table["type"], "parent": pseg, "child": cbody,
+                     "origin": _clean(X_pseg_F[1]), "orientation": euler_xyz(X_pseg_F[0])}
+                d.update({k: v for k, v in table.items() if k != "type"})
+                if table["type"] in ("revolute", "prismatic"):   # one coordinate: the joint takes its name
+                    d.update(name=coords[0]["name"], q_rest=coords[0]["q_rest"], range=coords[0]["range"])
+                else:
+                    d["coordinates"] = coords
+                if d["type"] == "revolute":
+                    del d["type"]
+                joints.append(d)
             seg, X = where[cbody]
             b = model.getBodySet().get(cbody)
             inert = b.getInertia()
@@ -359,13 +389,17 @@ def _skeleton(osim, model):
             d = ck - com
             I3 += Ik + mk * (d @ d * np.eye(3) - np.outer(d, d))
         segments[seg] = {"name": seg, "mass": float(m), "com": _clean(com), "inertia": _inertia6(I3)}
-    return list(segments.values()), joints, where, coordinate_paths
+    return list(segments.values()), joints, where, coordinate_paths, couplers, locked
 
 
 # --------------------------------------------------------------------------- muscles
 
-def _muscles(osim, model, where, joints):
-    """The Thelen parameters of each muscle and the joints it crosses."""
+#: Path points read (the lengths are OpenSim's own, sampled: the points' behaviour needs no model).
+PATH_POINTS = ("PathPoint", "ConditionalPathPoint", "MovingPathPoint")
+
+
+def _muscles(osim, model, where, joints, follows):
+    """The Thelen parameters of each muscle and the independent coordinates it crosses."""
     parent = {j["child"]: j for j in joints}
     out = []
     for f in model.getForceSet():
@@ -385,24 +419,47 @@ def _muscles(osim, model, where, joints):
             raise OsimImportError(f"{name}: path class {path.getConcreteClassName()} is not "
                                   f"supported (only GeometryPath)")
         pps = osim.GeometryPath.safeDownCast(path).getPathPointSet()
-        segs = []
+        segs, extra = [], set()
         for k in range(pps.getSize()):
             pp = pps.get(k)
-            if pp.getConcreteClassName() != "PathPoint":
-                raise OsimImportError(f"{pp.getAbsolutePathString()}: a {pp.getConcreteClassName()} "
-                                      f"is not supported (only fixed PathPoints)")
+            kind = pp.getConcreteClassName()
+            if kind not in PATH_POINTS:
+                raise OsimImportError(f"{pp.getAbsolutePathString()}: a {kind} is not supported "
+                                      f"(only {', '.join(PATH_POINTS)})")
             segs.append(where[pp.getParentFrame().findBaseFrame().getName()][0])
+            if kind == "ConditionalPathPoint":   # its condition's coordinate moves it in and out
+                extra.add(osim.ConditionalPathPoint.safeDownCast(pp).getCoordinate().getName())
+            elif kind == "MovingPathPoint":      # its location is a function of coordinates
+                mp = osim.MovingPathPoint.safeDownCast(pp)
+                for get in (mp.getXCoordinate, mp.getYCoordinate, mp.getZCoordinate):
+                    try:
+                        extra.add(get().getName())
+                    except RuntimeError:          # that axis has no coordinate
+                        pass
         params = {k: float(osim.PropertyHelper.getValueDouble(mus.getPropertyByName(k)))
                   for k in Thelen2003.parameters}
-        out.append({"name": mus.getName(), "params": params, "crosses": _crossed(segs, parent)})
+        crosses = _crossed(segs, parent, follows)
+        for c in extra:                           # a dependent coordinate counts as its independent one
+            c = follows.get(c, c)
+            if c is not None and c not in crosses:
+                crosses.append(c)
+        order = [c for j in joints for c in _joint_coordinates(j)]
+        out.append({"name": mus.getName(), "params": params, "crosses": sorted(crosses, key=order.index)})
     if not out:
         raise OsimImportError("forceset: the model has no muscles")
     return out
 
 
-def _crossed(segs, parent) -> list[str]:
-    """Coordinates between the segments (the joints of the smallest subtree that
-    spans them, without its root), in joint order."""
+def _joint_coordinates(j: dict) -> list[str]:
+    """The coordinate names of a ``[[joints]]`` dict."""
+    return [c["name"] for c in j["coordinates"]] if "coordinates" in j else [j["name"]]
+
+
+def _crossed(segs, parent, follows) -> list[str]:
+    """Independent coordinates between the segments: those of the joints of the
+    smallest subtree that spans them, without its root, in the tree's order; a
+    coupled coordinate counts as its independent one (``follows``: dependent ->
+    independent, locked -> None), a locked one not at all."""
     def chain(s):
         out = []
         while s != GROUND:
@@ -412,8 +469,9 @@ def _crossed(segs, parent) -> list[str]:
     chains = [chain(s) for s in segs]
     common = set.intersection(*(set(c) for c in chains)) if chains else set()
     crossed = set().union(*(set(c) for c in chains)) - common
-    order = [j["name"] for j in parent.values()]
-    return [n for n in order if n in crossed]
+    names = {follows.get(c, c) for j in parent.values() if j["name"] in crossed for c in _joint_coordinates(j)}
+    order = [c for j in parent.values() for c in _joint_coordinates(j)]
+    return [c for c in order if c in names]
 
 
 # --------------------------------------------------------------------------- sampling
@@ -428,11 +486,17 @@ def _grid(box, coords):
     return axes
 
 
-def _sample(osim, model, state, group, coords, axes):
-    """L (shape grid, n_muscles) and R (grid, n_coords, n_muscles) over the grid."""
+def _sample(osim, model, state, group, coords, axes, couplers=()):
+    """L (shape grid, n_muscles) and R (grid, n_coords, n_muscles) over the grid
+    of the independent coordinates ``coords``; the others at their defaults, and
+    each coupled coordinate at its coupler's value (``couplers``: dicts)."""
+    from nmsim.skeleton.functions import evaluate, function_from_dict
+
     cs = model.getCoordinateSet()
     for k in range(cs.getSize()):
         cs.get(k).setValue(state, cs.get(k).getDefaultValue(), False)
+    follow = [(cs.get(c["dependent"]), cs.get(c["independent"]), function_from_dict(c["function"]), c["scale"])
+              for c in couplers]
     cobj = [cs.get(c) for c in coords]
     mobj = [model.getMuscles().get(m) for m in group]
     shape = tuple(len(a) for a in axes)
@@ -441,6 +505,8 @@ def _sample(osim, model, state, group, coords, axes):
     for idx in itertools.product(*(range(n) for n in shape)):
         for c, a, i in zip(cobj, axes, idx):
             c.setValue(state, float(a[i]), False)
+        for dep, ind, f, scale in follow:
+            dep.setValue(state, scale * float(evaluate(f, ind.getValue(state))), False)
         model.realizePosition(state)
         for k, mu in enumerate(mobj):
             L[idx + (k,)] = mu.getLength(state)
@@ -565,10 +631,16 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         except RuntimeError as exc:
             raise OsimImportError(f"{os.fspath(source)}: OpenSim cannot load it: "
                                   f"{' '.join(str(exc).split())[:300]}") from None
-        segments, joints, where, coordinate_paths = _skeleton(osim, model)
-        muscles = _muscles(osim, model, where, joints)
-        jnames = [j["name"] for j in joints]
-        fit_box = default_box(joints)
+        segments, joints, where, coordinate_paths, couplers, locked = _skeleton(osim, model)
+        follows = {c: None for c in locked}
+        for c in couplers:
+            follows[c["dependent"]] = None if c["independent"] in locked else c["independent"]
+        coords = [c for j in joints for c in (j["coordinates"] if "coordinates" in j else [j])]
+        independent = [{"name": c["name"], "q_rest": c["q_rest"], "range": c["range"]}
+                       for c in coords if c["name"] not in follows]
+        muscles = _muscles(osim, model, where, joints, follows)
+        jnames = [c["name"] for c in independent]
+        fit_box = default_box(independent)
         for c, rng in (box or {}).items():
             if c not in fit_box:
                 raise OsimImportError(f"box: no coordinate named {c!r} (coordinates: "
@@ -585,7 +657,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         for coords, idx in groups.items():
             axes = _grid(fit_box, coords)
             t1 = time.perf_counter()
-            L, R = _sample(osim, model, state, [muscles[i]["name"] for i in idx], list(coords), axes)
+            L, R = _sample(osim, model, state, [muscles[i]["name"] for i in idx], list(coords), axes, couplers)
             log(f"sampled {', '.join(muscles[i]['name'] for i in idx)} over "
                 f"{' x '.join(f'{c} [{fit_box[c][0]:g}, {fit_box[c][1]:g}] ({len(a)})' for c, a in zip(coords, axes))}"
                 f" in {time.perf_counter() - t1:.1f} s")
@@ -642,6 +714,8 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
             "provenance": provenance,
             "segments": segments,
             "joints": joints,
+            **({"couplers": couplers} if couplers else {}),
+            **({"locked": locked} if locked else {}),
             "muscles": out_muscles,
         }
     finally:

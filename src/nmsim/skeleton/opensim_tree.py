@@ -104,21 +104,13 @@ def tree_from_opensim(model) -> tuple[dict, list[str]]:
     return kw, coordinates
 
 
-def reduction_from_opensim(model, names=None, *, locked=None):
-    """The coupled and locked coordinates of a live ``opensim.Model`` as a
-    :class:`nmsim.skeleton.reduction.ReducedCoordinates` over ``names`` (the tree's
-    coordinate order, :func:`tree_from_opensim`'s by default).
-
-    Each enforced ``CoordinateCouplerConstraint`` (one independent coordinate) is
-    ``q_dep = scale_factor * f(q_ind)``; each coordinate whose ``locked`` property is
-    true is held at its default value, unless ``locked`` (``{name: value}``, rad or m)
-    gives another (or locks more). Raises ValueError on one line for a coupler of
-    several independent coordinates or another enforced constraint type.
-    """
-    from nmsim.skeleton.reduction import Coupler, build_reduction
+def couplers_from_opensim(model) -> list:
+    """Each enforced ``CoordinateCouplerConstraint`` (one independent coordinate) of a
+    live ``opensim.Model`` as a :class:`nmsim.skeleton.reduction.Coupler`:
+    ``q_dep = scale_factor * f(q_ind)``. Raises ValueError on one line for a coupler of
+    several independent coordinates or another enforced constraint type."""
+    from nmsim.skeleton.reduction import Coupler
     osim = _osim()
-    if names is None:
-        names = tree_from_opensim(model)[1]
     couplers = []
     cs = model.getConstraintSet()
     for k in range(cs.getSize()):
@@ -134,6 +126,24 @@ def reduction_from_opensim(model, names=None, *, locked=None):
                              "only one is supported")
         couplers.append(Coupler(cc.getDependentCoordinateName(), ind.get(0), _function(cc.getFunction()),
                                 osim.PropertyHelper.getValueDouble(cc.getPropertyByName("scale_factor"))))
+    return couplers
+
+
+def reduction_from_opensim(model, names=None, *, locked=None):
+    """The coupled and locked coordinates of a live ``opensim.Model`` as a
+    :class:`nmsim.skeleton.reduction.ReducedCoordinates` over ``names`` (the tree's
+    coordinate order, :func:`tree_from_opensim`'s by default).
+
+    Each enforced ``CoordinateCouplerConstraint`` (one independent coordinate) is
+    ``q_dep = scale_factor * f(q_ind)``; each coordinate whose ``locked`` property is
+    true is held at its default value, unless ``locked`` (``{name: value}``, rad or m)
+    gives another (or locks more). Raises ValueError on one line for a coupler of
+    several independent coordinates or another enforced constraint type.
+    """
+    from nmsim.skeleton.reduction import build_reduction
+    if names is None:
+        names = tree_from_opensim(model)[1]
+    couplers = couplers_from_opensim(model)
     held = {}
     coords = model.getCoordinateSet()
     for k in range(coords.getSize()):

@@ -1,0 +1,166 @@
+"""OpenSim's model library through nmsim's importer: the model file's skeleton (any joint,
+coupled and locked coordinates) against OpenSim 4.6 run live.
+
+Each file is imported with ``import_osim`` (paths fitted over a small box, to keep the
+test fast: the path fits are another test's subject), loaded as a :class:`nmsim.Model`, and
+its mass matrix and inverse dynamics in the independent coordinates compared with OpenSim's
+``calcM`` and ``InverseDynamicsSolver`` (forces off, constraints off: the full-coordinate
+quantities) projected through the coupler Jacobian, ``J^T M J`` and ``J^T tau``, at random
+states within the coordinates' ranges. The dependent coordinates are compared with the
+couplers' functions evaluated by OpenSim."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+osim = pytest.importorskip("opensim")
+
+from nmsim.io.osim_import import import_osim  # noqa: E402
+from nmsim.models.loader import model_from_dict, model_to_toml, model_from_text  # noqa: E402
+from nmsim.skeleton import reduction as rd  # noqa: E402
+
+MODELS = Path("/work/shared/opensim/models")
+RTOL = 1e-9
+#: Thelen-muscle files whose skeleton has joint types, couplers or locks beyond revolute joints.
+FILES = ["Leg6Dof9Musc/leg6dof9musc.osim", "Leg39/leg39.osim", "Tug_of_War/Tug_of_War.osim",
+         "Gait2354_Simbody/gait2354_simbody.osim", "Arm26/arm26.osim"]
+
+
+def rel_err(got, ref):
+    return float(np.max(np.abs(np.asarray(got) - ref)) / max(np.max(np.abs(ref)), 1e-300))
+
+
+def _vec(v):
+    return np.array([v.get(i) for i in range(v.size())])
+
+
+def _small_box(path):
+    """A box of +-0.05 (rad or m) around every independent coordinate's default: few path samples."""
+    from nmsim.skeleton.opensim_tree import reduction_from_opensim
+
+    m = osim.Model(str(path))
+    cs = m.getCoordinateSet()
+    return {n: (cs.get(n).getDefaultValue() - 0.05, cs.get(n).getDefaultValue() + 0.05)
+            for n in reduction_from_opensim(m).coordinate_names}
+
+
+@pytest.fixture(scope="module", params=FILES)
+def imported(request):
+    path = MODELS / request.param
+    if not path.is_file():
+        pytest.skip(f"{path} is not on this machine")
+    box = _small_box(path)
+    d = import_osim(path, box={k: v for k, v in box.items()}, degree=2)
+    return path, model_from_dict(d)
+
+
+class OpenSimDynamics:
+    """calcM and the inverse dynamics of an OpenSim model with forces, constraints, locks and
+    clamps off, by coordinate name."""
+
+    def __init__(self, path):
+        osim.Logger.setLevelString("error")
+        model = osim.Model(str(path))
+        for k in range(model.getForceSet().getSize()):
+            model.getForceSet().get(k).set_appliesForce(False)
+        for k in range(model.getConstraintSet().getSize()):
+            model.getConstraintSet().get(k).set_isEnforced(False)
+        cs = model.getCoordinateSet()
+        for k in range(cs.getSize()):
+            cs.get(k).set_clamped(False)
+            cs.get(k).set_locked(False)
+            cs.get(k).set_prescribed(False)
+        self.state = model.initSystem()
+        self.model = model
+        self.names = [cs.get(k).getName() for k in range(cs.getSize())]
+        s = self.state
+        self.uindex = []
+        for n in self.names:
+            s.setU(osim.Vector(s.getNU(), 0.0))
+            cs.get(n).setSpeedValue(s, 1.0)
+            self.uindex.append(int(np.flatnonzero(_vec(s.getU()))[0]))
+        s.setU(osim.Vector(s.getNU(), 0.0))
+
+    def at(self, q, qd, qdd):
+        """(M, tau) in OpenSim's coordinate order at full q, qd, qdd (dicts by name)."""
+        s, cs = self.state, self.model.getCoordinateSet()
+        for n in self.names:
+            cs.get(n).setValue(s, float(q[n]), False)
+            cs.get(n).setSpeedValue(s, float(qd[n]))
+        self.model.realizeVelocity(s)
+        Mo = osim.Matrix()
+        self.model.getMatterSubsystem().calcM(s, Mo)
+        Mo = np.array([[Mo.get(i, j) for j in range(Mo.ncol())] for i in range(Mo.nrow())])
+        Mo = Mo[np.ix_(self.uindex, self.uindex)]
+        udot = osim.Vector(s.getNU(), 0.0)
+        for k, n in zip(self.uindex, self.names):
+            udot.set(k, float(qdd[n]))
+        tau = _vec(osim.InverseDynamicsSolver(self.model).solve(s, udot))[self.uindex]
+        return Mo, tau
+
+
+def test_mass_matrix_and_inverse_dynamics_against_opensim(imported):
+    path, model = imported
+    ref = OpenSimDynamics(path)
+    red = model.reduction
+    full = [c.name for c in model.all_coordinates]
+    assert sorted(full) == sorted(ref.names)
+    P = np.array([[1.0 if a == b else 0.0 for b in full] for a in ref.names])   # ours -> OpenSim's order
+    rng = np.random.default_rng(11)
+    lo, hi = model.q_range[:, 0], model.q_range[:, 1]
+    worst = [0.0, 0.0]
+    for _ in range(3):
+        qi = rng.uniform(np.maximum(lo, -3.0), np.minimum(hi, 3.0))
+        qdi, qddi = rng.uniform(-2, 2, qi.size), rng.uniform(-10, 10, qi.size)
+        if "knee_angle_r" in model.coordinate_names and path.name.startswith("Rajagopal"):
+            qdi[model.coordinate_names.index("knee_angle_r")] = 0.0
+        q, qd = rd.full_state_py(red.reduction, qi, qdi)
+        J, jd = rd.jacobian(red.reduction, qi, qdi)
+        qdd = J @ qddi + jd
+        Mo, tau_o = ref.at(dict(zip(full, q)), dict(zip(full, qd)), dict(zip(full, qdd)))
+        Jo = P @ J                                                   # OpenSim's order
+        worst[0] = max(worst[0], rel_err(model.mass_matrix(qi), Jo.T @ Mo @ Jo))
+        worst[1] = max(worst[1], rel_err(model.inverse_dynamics(qi, qdi, qddi), Jo.T @ tau_o))
+    assert worst[0] < RTOL and worst[1] < RTOL, (path.name, worst)
+
+
+def test_dependent_coordinates_are_the_couplers_functions(imported):
+    path, model = imported
+    if not model.couplers:
+        pytest.skip(f"{path.name} has no coupler")
+    fresh = osim.Model(str(path))
+    cs = fresh.getConstraintSet()
+    rng = np.random.default_rng(3)
+    lo, hi = model.q_range[:, 0], model.q_range[:, 1]
+    for _ in range(10):
+        full = model.full_coordinates(rng.uniform(np.maximum(lo, -3.0), np.minimum(hi, 3.0)))
+        for k in range(cs.getSize()):
+            cc = osim.CoordinateCouplerConstraint.safeDownCast(cs.get(k))
+            x = osim.Vector(1, full[cc.getIndependentCoordinateNames().get(0)])
+            scale = osim.PropertyHelper.getValueDouble(cc.getPropertyByName("scale_factor"))
+            assert abs(scale * cc.getFunction().calcValue(x) - full[cc.getDependentCoordinateName()]) <= 1e-12
+
+
+def test_model_file_round_trip(imported):
+    """The TOML of the imported model reloads to the same model, number for number."""
+    _, model = imported
+    text = model_to_toml(model)
+    again = model_from_text(text)
+    assert model_to_toml(again) == text
+    q = np.asarray(model.q_rest)
+    np.testing.assert_array_equal(again.mass_matrix(q), model.mass_matrix(q))
+
+
+def test_coordinates_carry_their_units(imported):
+    path, model = imported
+    fresh = osim.Model(str(path))
+    cs = fresh.getCoordinateSet()
+    kinds = {cs.get(k).getName(): cs.get(k).getMotionType() for k in range(cs.getSize())}
+    for c in model.coordinates:
+        assert c.unit == ("m" if kinds[c.name] == osim.Coordinate.Translational else "rad"), c.name
+    locked = {cs.get(k).getName() for k in range(cs.getSize()) if cs.get(k).get_locked()}
+    assert locked == set(model.locked)
+    assert not locked & set(model.coordinate_names)
