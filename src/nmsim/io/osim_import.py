@@ -61,6 +61,8 @@ from pathlib import Path
 import numpy as np
 
 from nmsim.errors import NmsimError
+from nmsim.io.path_fit import (DEGREE_SLACK, GLITCH_TOL, MOMENT_ARM_WEIGHT, OpenSimMissingError,  # noqa: F401
+                               _errors, _fit, _opensim)
 from nmsim.models.model import GROUND
 from nmsim.muscle.families.thelen2003 import Thelen2003
 
@@ -68,9 +70,6 @@ __all__ = ["BOX_MARGIN", "DEGREE_SLACK", "GLITCH_TOL", "GRID_STEP", "MAX_DEGREE"
            "OpenSimMissingError", "OsimImportError", "default_box", "glitch_summary", "import_osim",
            "parse_box"]
 
-#: m, a length change between grid neighbours that misses the trapezoid
-#: prediction of OpenSim's own moment arms by more is a wrapping glitch.
-GLITCH_TOL = 1e-3
 #: rad, grid spacing of the path samples (the trapezoid rule's error at this
 #: spacing is far below GLITCH_TOL for smooth paths).
 GRID_STEP = 0.025
@@ -78,11 +77,6 @@ GRID_STEP = 0.025
 MAX_POINTS = 20000
 #: Largest total degree tried for a path polynomial (the file allows exponents <= 10).
 MAX_DEGREE = 8
-#: rad, weight of the moment-arm rows against the length rows: a moment-arm error
-#: of 1 mm counts as a length error of MOMENT_ARM_WEIGHT mm.
-MOMENT_ARM_WEIGHT = 0.2
-#: The automatic degree is the smallest within this factor of the best held-out error.
-DEGREE_SLACK = 1.1
 #: rad, how far the default box reaches past each coordinate's range on both
 #: sides: measured motions stray a little past the nominal ranges (IK noise, the
 #: filter's overshoot; arm26's IK motion starts at r_elbow_flex = -0.00095 rad,
@@ -92,25 +86,11 @@ BOX_MARGIN = GRID_STEP
 #: The one muscle class imported, and its family.
 THELEN_CLASS, THELEN_FAMILY = "Thelen2003Muscle", Thelen2003.name
 
-_INSTALL_HINT = 'pip install "nmsim[opensim]"'
 
 
 class OsimImportError(NmsimError, ValueError):
     """The .osim model holds something the importer cannot represent; the
     one-line message names the component."""
-
-
-class OpenSimMissingError(NmsimError, ImportError):
-    """The ``opensim`` package is not installed."""
-
-
-def _opensim():
-    try:
-        import opensim
-    except ImportError as exc:
-        raise OpenSimMissingError(f"importing an .osim model needs the opensim package "
-                                  f"({exc}): {_INSTALL_HINT}") from None
-    return opensim
 
 
 # --------------------------------------------------------------------------- small helpers
@@ -477,58 +457,6 @@ def _glitches(L, R, axes, coords, muscle, tol):
 
 # --------------------------------------------------------------------------- fitting
 
-def _exponents(n: int, degree: int) -> np.ndarray:
-    rows = [e for e in itertools.product(range(degree + 1), repeat=n) if sum(e) <= degree]
-    rows.sort(key=lambda e: (sum(e), [-x for x in e]))
-    return np.array(rows, dtype=np.int64).reshape(len(rows), n)
-
-
-def _design(q, E):
-    """A (P, T): the monomials at q (P, n); D[j] (P, T): -d/dq_j of them."""
-    A = np.prod(q[:, None, :] ** E[None], axis=-1)
-    D = []
-    for j in range(E.shape[1]):
-        e = E.copy()
-        c = e[:, j].astype(float)
-        e[:, j] = np.maximum(e[:, j] - 1, 0)
-        D.append(-c * np.prod(q[:, None, :] ** e[None], axis=-1))
-    return A, D
-
-
-def _lstsq(q, lmt, r, E, w):
-    A, D = _design(q, E)
-    M = np.vstack([A] + [w * d for d in D])
-    y = np.concatenate([lmt] + [w * r[:, j] for j in range(r.shape[1])])
-    scale = np.max(np.abs(M), axis=0)
-    scale[scale == 0.0] = 1.0
-    c = np.linalg.lstsq(M / scale, y, rcond=None)[0] / scale
-    return c
-
-
-def _errors(q, lmt, r, E, c):
-    A, D = _design(q, E)
-    el = A @ c - lmt
-    er = np.stack([D[j] @ c - r[:, j] for j in range(r.shape[1])], axis=1)
-    return el, er
-
-
-def _fit(q, lmt, r, checker, degree, w, max_degree):
-    """(exponents, coefficients, chosen degree) of one muscle's path."""
-    if degree is None:
-        scores = {}
-        for d in range(1, max_degree + 1):
-            E = _exponents(q.shape[1], d)
-            if len(E) * (1 + q.shape[1]) > 0.5 * (~checker).sum() * (1 + q.shape[1]):
-                break
-            c = _lstsq(q[~checker], lmt[~checker], r[~checker], E, w)
-            el, er = _errors(q[checker], lmt[checker], r[checker], E, c)
-            scores[d] = math.sqrt(np.mean(el ** 2) + w ** 2 * np.mean(er ** 2))
-        best = min(scores.values())
-        degree = min(d for d, s in scores.items() if s <= DEGREE_SLACK * best)
-    E = _exponents(q.shape[1], degree)
-    return E, _lstsq(q, lmt, r, E, w), degree
-
-
 # --------------------------------------------------------------------------- the import
 
 def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=None,
@@ -600,7 +528,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
                 keep = ~bad.ravel()
                 q, lmt = Q[keep], L[..., k].ravel()[keep]
                 r = R[..., k].reshape(-1, len(coords))[keep]
-                E, c, d = _fit(q, lmt, r, checker[keep], degree, moment_arm_weight, max_degree)
+                [(E, c, d, _)] = _fit(q, lmt, r, checker[keep], degree, moment_arm_weight, max_degree)
                 el, er = _errors(q, lmt, r, E, c)
                 paths[i] = {"type": "polynomial", "coordinates": list(coords),
                             "exponents": E.tolist(), "coefficients": [float(x) for x in c]}
