@@ -350,25 +350,29 @@ def _range(c, kind):
 
 
 def _part(lo, hi, q0, fraction):
-    """``fraction`` of [lo, hi] (every one of it if 1), centred on the range as far as
-    the default value ``q0`` allows (it is always inside).
+    """``fraction`` of [lo, hi] (all of it if 1), centred half-way between the default
+    value ``q0`` and the range's centre as far as the range allows, so that it holds
+    the default pose with room on both sides where the range has it.
 
     >>> _part(-2.0, 2.0, 0.0, 0.6), _part(-2.0, 0.2, 0.0, 0.5)
-    ((-1.2, 1.2), (-1.1, 0.0))
+    ((-1.2, 1.2), (-1.0, 0.10000000000000003))
+    >>> [round(math.degrees(x), 1) for x in _part(math.radians(-120), math.radians(10), 0.0, 0.6)]
+    [-68.0, 10.0]
     """
     half = 0.5 * fraction * (hi - lo)
-    centre = min(max(0.5 * (lo + hi), q0 - half), q0 + half)
-    centre = min(max(centre, lo + half), hi - half)
-    a, b = centre - half, centre + half
-    return min(a, q0), max(b, q0)
+    centre = min(max(0.5 * (0.5 * (lo + hi) + q0), lo + half), hi - half)
+    return min(centre - half, q0), max(centre + half, q0)
 
 
 def default_box(osim_model, coords, *, fraction=DEFAULT_FRACTION, margin=BOX_MARGIN,
                 margin_m=BOX_MARGIN_M) -> dict[str, tuple[float, float]]:
     """``{coordinate: (lo, hi)}`` (rad or m) for the coordinates ``coords`` of
     ``osim_model``: ``fraction`` (0-1] of each coordinate's range (a rotational
-    range cut to a turn, pi either side of the default value), centred on the
-    range as far as it can be while holding the default value, widened by
+    range cut to a turn, pi either side of the default value), centred half-way
+    between the default value and the range's centre as far as the range allows
+    (a knee, range -120 to 10 degrees, default 0: -68 to 10, holds
+    gait10dof18musc's walking motion, -69.4 to 4.9, with the margin),
+    widened by
     ``margin`` (rad) or ``margin_m`` (m) on both sides (measured motions stray
     a little past the ranges: :mod:`nmsim.io.osim_import`'s ``BOX_MARGIN``)."""
     if not (isinstance(fraction, (int, float)) and 0.0 < fraction <= 1.0):
@@ -385,7 +389,7 @@ def default_box(osim_model, coords, *, fraction=DEFAULT_FRACTION, margin=BOX_MAR
     return out
 
 
-def box_from_motion(motion_file, coords, margin=MOTION_MARGIN, *, margin_m=MOTION_MARGIN_M) -> dict:
+def box_from_motion(motion_file, coords, margin=MOTION_MARGIN, *, margin_m=MOTION_MARGIN_M, within=None) -> dict:
     """``{coordinate: (lo, hi)}``: the span of each coordinate over the motion
     (an OpenSim ``.mot``/``.sto``, or a CSV; rad or m) widened by ``margin``
     (rad) or ``margin_m`` (m) on both sides, as OpenSim 4.5's
@@ -396,7 +400,12 @@ def box_from_motion(motion_file, coords, margin=MOTION_MARGIN, *, margin_m=MOTIO
     ``inDegrees=yes`` the rotational columns are converted from degrees and the
     others are not, as OpenSim converts them. A column is the coordinate's name
     or ``/jointset/<joint>/<name>/value``; a missing one is a
-    :class:`PathFitError`.
+    :class:`PathFitError`. ``within`` (a box, e.g. the ranges:
+    ``default_box(model, names, fraction=1, margin=0, margin_m=0)``) clips the
+    result, as ``PolynomialPathFitter`` keeps the samples of a clamped
+    coordinate within its range: a model's path need not be smooth past its
+    ranges (gait10dof18musc's gastrocnemius loses a ConditionalPathPoint at a
+    knee angle of 10 degrees, its range's end).
     """
     from nmsim.io.opensim_files import classify_label, read_table
 
@@ -418,7 +427,15 @@ def box_from_motion(motion_file, coords, margin=MOTION_MARGIN, *, margin_m=MOTIO
         if table.in_degrees and kind == "rotational":
             x = np.radians(x)
         m = margin_m if kind == "translational" else margin
-        out[n] = (float(x.min()) - m, float(x.max()) + m)
+        lo, hi = float(x.min()) - m, float(x.max()) + m
+        if within is not None:
+            if n not in within:
+                raise PathFitError(f"within: no range for coordinate {n!r}")
+            lo, hi = max(lo, float(within[n][0])), min(hi, float(within[n][1]))
+            if not lo < hi:
+                raise PathFitError(f"{table.path}: coordinate {n!r} stays outside within's ({within[n][0]!r}, "
+                                   f"{within[n][1]!r})")
+        out[n] = (lo, hi)
     return out
 
 
@@ -439,7 +456,7 @@ def default_samples(d: int) -> int:
     MAX_TERMS), at least 64.
 
     >>> [default_samples(d) for d in range(1, 7)]
-    [64, 128, 512, 1024, 2048, 2048]
+    [64, 256, 1024, 2048, 2048, 2048]
     """
     terms = _n_terms(d, _max_degree(d, MAX_DEGREE))
     return max(64, 1 << int(math.ceil(math.log2(2 * terms))))
