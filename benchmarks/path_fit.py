@@ -15,7 +15,8 @@ Columns: muscles; the most crossed (independent) coordinates of a muscle; OpenSi
 evaluations (design + held-out points, each with its partner); wall time of the whole
 ``fit_muscle_paths`` call (model loaded); worst lmt RMS and worst moment-arm RMS over the
 muscles (mm); the muscles over target. Below each table, every muscle over target with its
-figures.
+figures and why: OpenSim's own jumps at ConditionalPathPoint switches inside the box
+(``conditional_jumps``), a wrap surface, or neither (a smooth path of large curvature).
 
 Run:  python benchmarks/path_fit.py [--fraction F] [--models a.osim,b.osim] [--motion MODEL=MOTION ...]
 (default: leg6dof9musc, gait2392_thelen2003muscle, gait10dof18musc, leg39 and arm26 of
@@ -73,10 +74,17 @@ def run(path, box_kind, fraction, motion=None, log=None):
         r_rms = max(st["r_rms"].values())
         if st["lmt_rms"] > lmt_t or r_rms > r_t:
             worst = max(st["r_rms"], key=st["r_rms"].get)
+            jumps = [j for j in pf.conditional_jumps(model, f.muscle, box, state=state) if j["jump_max"] > 1e-4]
+            why = "; ".join(f"OpenSim's length jumps by up to {j['jump_max'] * 1e3:.1f} mm (RMS "
+                            f"{j['jump_rms'] * 1e3:.1f}) across {j['coordinate']} = {j['at']:g} "
+                            f"({j['point'].rsplit('/', 1)[-1]} switches)" for j in jumps)
+            if opensim.GeometryPath.safeDownCast(ms.get(f.muscle).getPath()).getWrapSet().getSize():
+                why = "; ".join(x for x in (why, "wraps over a surface") if x)
             over.append(f"{f.muscle} ({len(f.coordinates)} coords, degree {f.degree}): lmt RMS "
                         f"{st['lmt_rms'] * 1e3:.3f} mm (max {st['lmt_max'] * 1e3:.2f}), moment arm RMS "
                         f"{r_rms * 1e3:.3f} mm about {worst} (max {max(st['r_max'].values()) * 1e3:.2f}); "
-                        f"glitch points {st['dropped']} + {st['test_dropped']} held out")
+                        f"glitch points {st['dropped']} + {st['test_dropped']} held out"
+                        + (f"; {why}" if why else "; no jump, no wrap: a smooth path the degree cannot follow"))
     evaluations = sum(2 * (len(s.q) + len(s.q_test)) for s in {s.coordinates: s for s in samples}.values())
     row = {"file": str(Path(path).relative_to(path.parents[1])), "box": box_kind if motion is None else
            f"motion {Path(motion).name}", "fraction": fraction if motion is None else None,

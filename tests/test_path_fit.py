@@ -147,6 +147,29 @@ def test_fits_meet_the_targets_against_fresh_opensim_points():
             assert f.box[c][1] - f.box[c][0] >= pf.DEFAULT_FRACTION * (hi_c - lo_c)
 
 
+@_need(LEG6)
+def test_conditional_jumps_are_opensims_own():
+    """psoas_r's ConditionalPathPoint switches off at hip_flexion_r = 0.785398 inside
+    the default box: OpenSim's length jumps there by 0.2 mm (the length change
+    across it less the moment arms' trapezoid); a switch outside the box is not
+    listed."""
+    m, s = _load(LEG6)
+    box = pf.default_box(m, ["hip_flexion_r", "knee_angle_r"])
+    [psoas] = pf.conditional_jumps(m, "psoas_r", box, n=4, state=s)
+    assert psoas["coordinate"] == "hip_flexion_r" and psoas["at"] == pytest.approx(0.785398)
+    cs = m.getCoordinateSet()
+    hip, mu = cs.get("hip_flexion_r"), m.getMuscles().get("psoas_r")
+    side = []
+    for q in (0.785398 - 0.01, 0.785398 + 0.01):
+        hip.setValue(s, q, False)
+        m.realizePosition(s)
+        side.append((mu.getLength(s), mu.computeMomentArm(s, hip)))
+    (l0, r0), (l1, r1) = side
+    assert psoas["jump_max"] == pytest.approx(abs(l1 - l0 + (r0 + r1) * 0.01), abs=2e-5)
+    assert psoas["jump_max"] > 1e-4 and psoas["jump_rms"] == pytest.approx(psoas["jump_max"])
+    assert pf.conditional_jumps(m, "psoas_r", {"hip_flexion_r": (-1.0, 0.7)}, state=s) == []
+
+
 @_need(ARM26)
 def test_wrapping_jumps_are_found_and_left_out():
     """arm26's BIClong jumps between r_shoulder_elev 0.3 and 0.8 (tests/test_osim_import.py):
@@ -183,10 +206,10 @@ def test_box_from_motion_converts_only_rotational_columns():
 def test_default_box_and_bad_input_are_one_line_errors():
     m, s = _load(LEG39)
     box = pf.default_box(m, ["knee_angle_r", "pelvis_tx"], fraction=0.6)
-    lo, hi = box["knee_angle_r"]
-    assert hi - lo == pytest.approx(0.6 * (0.17453293 + 2.0943951) + 2 * pf.BOX_MARGIN, abs=1e-6)
-    assert lo < 0.0 < hi                                       # holds the default value
-    assert box["pelvis_tx"][1] - box["pelvis_tx"][0] == pytest.approx(0.6 * 2 + 2 * pf.BOX_MARGIN_M)
+    lo, hi = box["knee_angle_r"]                            # range -2.0944 to 0.17453, default 0
+    assert hi == pytest.approx(0.17453293, abs=1e-8)            # the range's end: no margin past it
+    assert hi - lo == pytest.approx(0.6 * (0.17453293 + 2.0943951) + pf.BOX_MARGIN, abs=1e-6)
+    assert box["pelvis_tx"] == pytest.approx((-0.6 - pf.BOX_MARGIN_M, 0.6 + pf.BOX_MARGIN_M))
     cases = [
         (lambda: pf.crossed_coordinates(m, s, "nope"), r"^no muscle named 'nope' in .* \(muscles: bifemlh_r, "),
         (lambda: pf.sample_paths(m, ["soleus_r"], ["subtalar_angle_r"]),

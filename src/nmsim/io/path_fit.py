@@ -68,8 +68,8 @@ from nmsim.models.schema import MAX_EXPONENT
 __all__ = ["ASSEMBLY_TOL", "DEFAULT_FRACTION", "DEGREE_SLACK", "GLITCH_TOL", "MAX_DEGREE", "MAX_TERMS",
            "MOMENT_ARM_WEIGHT", "MOMENT_ARM_WEIGHT_M", "MOTION_MARGIN", "MOTION_MARGIN_M", "PAIR_STEP",
            "VALIDATION_FRACTION", "OpenSimMissingError", "PathFit", "PathFitError", "PathSamples",
-           "box_from_motion", "coordinate_kinds", "crossed_coordinates", "default_box", "default_samples",
-           "fit_muscle_paths", "fit_path", "fit_paths", "sample_paths"]
+           "box_from_motion", "conditional_jumps", "coordinate_kinds", "crossed_coordinates", "default_box",
+           "default_samples", "fit_muscle_paths", "fit_path", "fit_paths", "sample_paths"]
 
 #: m, a length that misses the prediction of OpenSim's own moment arm by more
 #: (between grid neighbours in :mod:`nmsim.io.osim_import`, between a sample and
@@ -188,8 +188,8 @@ def _path_elements(osim, mus):
             coords.append(osim.ConditionalPathPoint.safeDownCast(pp).getCoordinate().getName())
         elif cls == "MovingPathPoint":
             mp = osim.MovingPathPoint.safeDownCast(pp)
-            coords += [mp.getXCoordinate().getName(), mp.getYCoordinate().getName(),
-                       mp.getZCoordinate().getName()]
+            coords += [mp.getSocket(f"{x}_coordinate").getConnecteeAsObject().getName() for x in "xyz"
+                       if mp.getSocket(f"{x}_coordinate").isConnected()]
     ws = gp.getWrapSet()
     for k in range(ws.getSize()):
         bodies.append(ws.get(k).getWrapObject().getFrame().findBaseFrame().getName())
@@ -217,14 +217,21 @@ def _joint_chains(osim_model):
     return chain
 
 
-def _structural(osim, osim_model, rc, mus, chain=None) -> tuple[str, ...]:
-    bodies, extra = _path_elements(osim, mus)
-    chain = chain or _joint_chains(osim_model)
-    chains = [set(chain(b)) for b in bodies]
-    moving = set().union(*chains) - set.intersection(*chains) | set(extra)
+def _crossed(osim, osim_model, state, rc, muscles, check) -> dict[str, tuple[str, ...]]:
+    """:func:`crossed_coordinates` of each of ``muscles`` (names)."""
+    chain = _joint_chains(osim_model)
     follows = _independent(rc)
-    crossed = {follows[c] for c in moving} - {None}
-    return tuple(n for n in rc.coordinate_names if n in crossed)
+    out = {}
+    for m in muscles:
+        mus = _muscle(osim_model, m)
+        bodies, extra = _path_elements(osim, mus)
+        chains = [set(chain(b)) for b in bodies]
+        moving = set().union(*chains) - set.intersection(*chains) | set(extra)
+        crossed = {follows[c] for c in moving} - {None}
+        out[m] = tuple(n for n in rc.coordinate_names if n in crossed)
+        if check:
+            _check_crossed(osim_model, state, rc, mus, out[m])
+    return out
 
 
 def crossed_coordinates(osim_model, state, muscle, *, check=True) -> tuple[str, ...]:
@@ -242,15 +249,10 @@ def crossed_coordinates(osim_model, state, muscle, *, check=True) -> tuple[str, 
     With ``check`` (default), every other independent coordinate is moved by
     a small step from its value in ``state`` (dependents following), and a
     length change is a :class:`PathFitError` (a path element this rule does
-    not see); ``state`` is left at its coordinates' values.
+    not see); ``state`` is left as it was found.
     """
-    osim = _opensim()
-    rc = _reduction(osim_model)
-    mus = _muscle(osim_model, muscle)
-    crossed = _structural(osim, osim_model, rc, mus)
-    if check:
-        _check_crossed(osim_model, state, rc, mus, crossed)
-    return crossed
+    name = muscle if isinstance(muscle, str) else muscle.getName()
+    return _crossed(_opensim(), osim_model, state, _reduction(osim_model), [name], check)[name]
 
 
 class _Poser:
@@ -370,11 +372,13 @@ def default_box(osim_model, coords, *, fraction=DEFAULT_FRACTION, margin=BOX_MAR
     ``osim_model``: ``fraction`` (0-1] of each coordinate's range (a rotational
     range cut to a turn, pi either side of the default value), centred half-way
     between the default value and the range's centre as far as the range allows
-    (a knee, range -120 to 10 degrees, default 0: -68 to 10, holds
-    gait10dof18musc's walking motion, -69.4 to 4.9, with the margin),
-    widened by
-    ``margin`` (rad) or ``margin_m`` (m) on both sides (measured motions stray
-    a little past the ranges: :mod:`nmsim.io.osim_import`'s ``BOX_MARGIN``)."""
+    (a knee, range -120 to 10 degrees, default 0: -68 to 10), and widened by
+    ``margin`` (rad) or ``margin_m`` (m) on both sides but never past the range
+    (so a knee's box holds gait10dof18musc's walking motion, -69.4 to 4.9
+    degrees). OpenSim's paths need not be smooth past the ranges: the
+    ConditionalPathPoints of the gastrocnemii and semimembranosus of gait2392,
+    leg39 and gait10dof18musc switch off at the knee's range end (10 degrees),
+    and a box reaching past it costs them 0.5-1 mm RMS (benchmarks/path_fit.py)."""
     if not (isinstance(fraction, (int, float)) and 0.0 < fraction <= 1.0):
         raise PathFitError(f"fraction must be in (0, 1], got {fraction!r}")
     kinds = coordinate_kinds(osim_model)
@@ -383,9 +387,10 @@ def default_box(osim_model, coords, *, fraction=DEFAULT_FRACTION, margin=BOX_MAR
     for n in coords:
         if n not in kinds:
             raise PathFitError(f"box: no coordinate named {n!r} in {osim_model.getName()}")
-        lo, hi = _part(*_range(cs.get(n), kinds[n]), fraction)
+        r_lo, r_hi, q0 = _range(cs.get(n), kinds[n])
+        lo, hi = _part(r_lo, r_hi, q0, fraction)
         m = margin_m if kinds[n] == "translational" else margin
-        out[n] = (lo - m, hi + m)
+        out[n] = (max(lo - m, r_lo), min(hi + m, r_hi))
     return out
 
 
@@ -559,8 +564,7 @@ def sample_paths(osim_model, muscles, coords=None, box=None, n=None, seed=0, *, 
     state = osim_model.initSystem() if state is None else state
     objs = {m: _muscle(osim_model, m) for m in muscles}
     if coords is None:
-        chain = _joint_chains(osim_model)
-        coords = {m: _structural(osim, osim_model, rc, objs[m], chain) for m in muscles}
+        coords = _crossed(osim, osim_model, state, rc, muscles, True)
     elif not isinstance(coords, dict):
         coords = {m: tuple(coords) for m in muscles}
     groups: dict[tuple, list[str]] = {}
@@ -632,6 +636,66 @@ def sample_paths(osim_model, muscles, coords=None, box=None, n=None, seed=0, *, 
     finally:
         poser.restore()
     return [out[m] for m in muscles]
+
+
+def conditional_jumps(osim_model, muscle, box, *, n=64, seed=0, state=None) -> list[dict]:
+    """Where OpenSim's path of ``muscle`` jumps inside ``box``: each
+    ``ConditionalPathPoint`` whose coordinate's switching value (an end of its
+    range) lies inside the box turns on or off across that surface, and the
+    length changes by the point's distance from the straight line there. At
+    ``n`` random points of the surface (the other crossed coordinates uniform in
+    the box, ``seed``) the length and moment arm are taken either side
+    (+-1e-3, rad or m, past OpenSim's tolerance on the range) and the jump is
+    the length change less the trapezoid prediction of the moment arms, ``dL +
+    (R_- + R_+) dq / 2`` (as :data:`GLITCH_TOL`'s check; ``O(dq^3)`` for a
+    smooth path). One dict per switching surface: ``point`` (its path), ``coordinate``, ``at``
+    (rad or m), ``jump_max``, ``jump_rms`` (m). A polynomial cannot follow a
+    jump: near it the fit errs by about half of it."""
+    osim = _opensim()
+    rc = _reduction(osim_model)
+    state = osim_model.initSystem() if state is None else state
+    mus = _muscle(osim_model, muscle)
+    name = mus.getName()
+    coords = _crossed(osim, osim_model, state, rc, [name], False)[name]
+    _check_box(box, coords)
+    follows = _independent(rc)
+    pps = osim.GeometryPath.safeDownCast(mus.getPath()).getPathPointSet()
+    poser = _Poser(osim_model, state, rc)
+    idx = [rc.coordinate_names.index(c) for c in coords]
+    rng = np.random.default_rng(seed)
+    out = []
+    try:
+        for k in range(pps.getSize()):
+            pp = pps.get(k)
+            if pp.getConcreteClassName() != "ConditionalPathPoint":
+                continue
+            cp = osim.ConditionalPathPoint.safeDownCast(pp)
+            c = cp.getCoordinate().getName()
+            if follows.get(c) != c or c not in coords:      # a coupled or locked switch: not a box surface
+                continue
+            j = coords.index(c)
+            for at in (cp.get_range(0), cp.get_range(1)):
+                if not box[c][0] < at < box[c][1]:
+                    continue
+                jumps = []
+                for _ in range(n):
+                    qi = poser.qi0.copy()
+                    for jj, cc in enumerate(coords):
+                        qi[idx[jj]] = rng.uniform(*box[cc])
+                    side = []
+                    for dq in (-1e-3, 1e-3):
+                        qi[idx[j]] = at + dq
+                        poser.pose(qi, idx)
+                        side.append((mus.getLength(state), mus.computeMomentArm(state, poser.coords[
+                            rc.names.index(c)])))
+                    (l0, r0), (l1, r1) = side
+                    jumps.append(abs(l1 - l0 + 0.5 * (r0 + r1) * 2e-3))
+                jumps = np.array(jumps)
+                out.append({"point": pp.getAbsolutePathString(), "coordinate": c, "at": float(at),
+                            "jump_max": float(jumps.max()), "jump_rms": float(np.sqrt(np.mean(jumps ** 2)))})
+    finally:
+        poser.restore()
+    return out
 
 
 def _wraps(osim, mus) -> bool:
@@ -967,15 +1031,11 @@ def fit_muscle_paths(osim_model, muscles=None, box=None, *, n=None, seed=0, degr
     if muscles is None:
         ms = osim_model.getMuscles()
         muscles = [ms.get(i).getName() for i in range(ms.getSize())]
-    osim = _opensim()
-    rc = _reduction(osim_model)
-    chain = _joint_chains(osim_model)
-    coords = {}
-    for m in muscles:
-        mus = _muscle(osim_model, m)
-        coords[m] = _structural(osim, osim_model, rc, mus, chain)
-        _check_crossed(osim_model, state, rc, mus, coords[m])
+    coords = _crossed(_opensim(), osim_model, state, _reduction(osim_model), muscles, True)
     needed = sorted({c for cs in coords.values() for c in cs})
+    for c in box or {}:
+        if c not in needed:
+            raise PathFitError(f"box: no muscle given crosses coordinate {c!r} (they cross {', '.join(needed)})")
     full = default_box(osim_model, needed)
     full.update(box or {})
     samples = sample_paths(osim_model, muscles, coords, full, n, seed, state=state, glitch_tol=glitch_tol,
