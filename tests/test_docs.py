@@ -51,6 +51,7 @@ SKIP = {
     "python -m pytest": "the whole test suite, this test among them",
     "python benchmarks/bench.py": "the benchmark: ~3 min, and its numbers are the point",
     "python benchmarks/model_library.py": "needs OpenSim and its 35-file model library; its numbers are the point",
+    "python benchmarks/path_fit.py": "needs OpenSim and its model library (minutes); its numbers are the point",
     "python -m benchmarks.opensim": "runs OpenSim's CMC and SO side by side (minutes)",
     "python scripts/calibrate.py": "the reproduction's calibration sweeps (tens of minutes)",
     "python scripts/diagnose_tracking.py": "the reproduction's evidence runs (minutes)",
