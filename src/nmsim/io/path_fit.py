@@ -14,11 +14,13 @@ nmsim's :class:`~nmsim.models.model.PolynomialPath` is
    (:func:`nmsim.skeleton.opensim_tree.reduction_from_opensim`): a coordinate
    that follows a ``CoordinateCouplerConstraint`` stands for its independent
    coordinate, a locked one for nothing.
-2. A box per coordinate: :func:`default_box` (part of each coordinate's range)
-   or :func:`box_from_motion` (a motion's span plus a margin, as OpenSim 4.5's
-   ``PolynomialPathFitter`` samples around a trajectory).
-3. :func:`sample_paths`: OpenSim's ``Muscle.getLength`` and
-   ``Muscle.computeMomentArm`` at a space-filling design in the box (a
+2. A box per coordinate: :func:`default_box` (:data:`DEFAULT_FRACTION` of each
+   coordinate's range, never past it) or :func:`box_from_motion` (a motion's
+   span plus a margin, as OpenSim 4.5's ``PolynomialPathFitter`` samples around
+   a trajectory).
+3. :func:`sample_paths`: OpenSim's ``Muscle.getLength`` and moment arms
+   (``Muscle.computeMomentArm``, or the same derivative from lengthening
+   speeds for paths without wrap objects) at a space-filling design in the box (a
    scrambled Sobol sequence, ``scipy.stats.qmc``, plus the box's corners) and
    at independent uniform random points held out for testing. Each state is
    made from the independent coordinates: locked coordinates keep their value,
@@ -35,7 +37,7 @@ nmsim's :class:`~nmsim.models.model.PolynomialPath` is
    OpenSim's moment arm, ``L(q + dq e_j) - L(q) = -R_j(q) dq`` (error
    ``O(dq^2)``, microns at this step), by more than ``glitch_tol``, the point
    is a glitch: left out of the fit and of the test statistics, and listed.
-4. :func:`fit_path`: ``lmt`` as a polynomial of total degree ``<= N``, fitted by
+4. :func:`fit_paths` (:func:`fit_path` for one): ``lmt`` as a polynomial of total degree ``<= N``, fitted by
    weighted least squares jointly to the lengths and the moment arms
    (moment-arm rows weighted by :data:`MOMENT_ARM_WEIGHT` for a rotational
    coordinate, :data:`MOMENT_ARM_WEIGHT_M` for a translational one), in a
@@ -46,6 +48,9 @@ nmsim's :class:`~nmsim.models.model.PolynomialPath` is
    (:data:`VALIDATION_FRACTION`) is within :data:`DEGREE_SLACK` of the best
    degree's; the final fit uses the whole design. Its statistics are measured
    on the held-out random points, which no step of the fit has seen.
+   :func:`conditional_jumps` measures OpenSim's own jumps, which no polynomial
+   follows (``docs/models.md`` lists the muscles of OpenSim's leg models that
+   miss the targets, and why).
 
 Units: each coordinate in its own, rad (OpenSim's ``Coordinate::Rotational``)
 or m (``Translational``: ``pelvis_tx``, a knee translation); ``lmt`` in m; the
