@@ -1,6 +1,9 @@
-"""Skeletal dynamics (13), generalized: any tree of revolute joints in 3-D
-(:mod:`nmsim.skeleton.chain`, Featherstone's CRBA and RNEA). The paper's planar
-closed form is kept as a test oracle (``tests/oracles/two_link.py``)."""
+"""Skeletal dynamics (13), generalized: any tree of joint models in 3-D
+(:mod:`nmsim.skeleton.joints`, :mod:`nmsim.skeleton.tree`: Featherstone's CRBA, RNEA
+and ABA), with coupled and locked coordinates eliminated
+(:mod:`nmsim.skeleton.reduction`); the plant uses these. :mod:`nmsim.skeleton.chain`
+(revolute joints only, the plant of version 0.3) is kept as a reference for the tree's
+tests. The paper's planar closed form is a test oracle (``tests/oracles/two_link.py``)."""
 
 from nmsim.skeleton.chain import (
     CHAIN_BAD_SIZE,

@@ -1,0 +1,94 @@
+"""nmsim.forward on models imported from OpenSim's library against OpenSim 4.6's Manager, run live.
+
+For each file: import it (``import_osim``, default box), start both from the default pose at
+rest with the fibers in equilibrium (OpenSim's ``equilibrateMuscles``), hold every muscle's
+excitation at ``U`` for ``T`` s (OpenSim: a PrescribedController of Constants; activation
+starting at ``U`` as nmsim.forward does), and compare the independent coordinates (rad or m)
+and the tendon forces (% of each muscle's max isometric force) at the end; floating bases
+fall freely. OpenSim integrates with its default error-controlled integrator at accuracy
+1e-8; nmsim with its split step at dt = 1e-4 s.
+
+Run:  python benchmarks/library_forward.py [FILE.osim ...]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+MODELS = Path("/work/shared/opensim/models")
+FILES = ["Leg6Dof9Musc/leg6dof9musc.osim", "Tug_of_War/Tug_of_War.osim", "Arm26/arm26.osim"]
+U, T = 0.3, 0.1
+
+
+def opensim_forward(path):
+    import opensim as osim
+    osim.Logger.setLevelString("error")
+    model = osim.Model(str(path))
+    ctrl = osim.PrescribedController()
+    muscles = model.getMuscles()
+    for k in range(muscles.getSize()):
+        ctrl.addActuator(muscles.get(k))
+        ctrl.prescribeControlForActuator(muscles.get(k).getName(), osim.Constant(U))
+    model.addController(ctrl)
+    state = model.initSystem()
+    for k in range(muscles.getSize()):
+        muscles.get(k).setActivation(state, U)
+    model.equilibrateMuscles(state)
+    t0 = time.perf_counter()
+    manager = osim.Manager(model)
+    manager.setIntegratorAccuracy(1e-8)
+    state.setTime(0.0)
+    manager.initialize(state)
+    state = manager.integrate(T)
+    wall = time.perf_counter() - t0
+    model.realizeDynamics(state)
+    cs = model.getCoordinateSet()
+    q = {cs.get(k).getName(): cs.get(k).getValue(state) for k in range(cs.getSize())}
+    force = {muscles.get(k).getName(): muscles.get(k).getTendonForce(state) for k in range(muscles.getSize())}
+    return q, force, wall
+
+
+def compare(path):
+    import nmsim
+    from nmsim.io.osim_import import import_osim
+    from nmsim.models.loader import model_from_dict
+    t0 = time.perf_counter()
+    m = model_from_dict(import_osim(path))
+    t_import = time.perf_counter() - t0
+    nmsim.forward(m, excitation=U, duration=0.001)            # compile / warm up
+    t0 = time.perf_counter()
+    ds = nmsim.forward(m, excitation=U, duration=T)
+    wall = time.perf_counter() - t0
+    q_ref, f_ref, wall_ref = opensim_forward(path)
+    q = ds.q.isel(time=-1).values
+    dq = {n: abs(float(q[k]) - q_ref[n]) for k, n in enumerate(m.coordinate_names)}
+    f = ds.force.isel(time=-1).values
+    df = {n: abs(float(f[k]) - f_ref[n]) / float(m.fo[k]) for k, n in enumerate(m.muscle_names)}
+    worst_q = max(dq, key=dq.get)
+    worst_f = max(df, key=df.get)
+    units = dict(zip(m.coordinate_names, m.coordinate_units))
+    return {"file": str(path.relative_to(MODELS)), "coordinates": m.n_coordinates, "muscles": m.n_muscles,
+            "import_s": t_import, "dq": dq[worst_q], "dq_at": f"{worst_q} ({units[worst_q]})",
+            "dF": 100 * df[worst_f], "dF_at": worst_f, "nmsim_ms": 1e3 * wall, "opensim_ms": 1e3 * wall_ref,
+            "status": str(ds.attrs["run_status"])}
+
+
+def main(argv=None):
+    files = (argv if argv else FILES)
+    print(f"| file | coordinates | muscles | import (s) | max q error at {T} s | max tendon-force error (% Fmax) "
+          f"| nmsim forward (ms) | OpenSim Manager (ms) | run |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for f in files:
+        p = Path(f) if Path(f).is_file() else MODELS / f
+        r = compare(p)
+        print(f"| {r['file']} | {r['coordinates']} | {r['muscles']} | {r['import_s']:.1f} | {r['dq']:.2e} "
+              f"{r['dq_at']} | {r['dF']:.3f} {r['dF_at']} | {r['nmsim_ms']:.1f} | {r['opensim_ms']:.0f} "
+              f"| {r['status']} |", flush=True)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
