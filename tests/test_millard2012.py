@@ -118,7 +118,7 @@ def compare_state(osim, model, s, mu, p, a, lm, kind):
     check("fiber force along tendon", fm_at * fo, mu.getFiberForceAlongTendon(s), 1e-10 * fo)
     check("tendon force", ft * fo, mu.getTendonForce(s), 1e-10 * fo)
     # the envelope at nmsim's fiber state, interpolated at a, is the fiber force OpenSim reports
-    lo_f, hi_f, pas, act = mm.envelope(Lc2, v, p)
+    lo_f, hi_f, pas, act = mm.envelope(Lc2, v * vmax, p)      # the kernel's v = dL/dt (1/s)
     f_a = 0.0 if clamped else pas + act * mm.clamp_activation(a, p)
     if kind != "rigid" or (fm_at > 0.0 and pas > 0.0):     # the rigid tendon floors the force at 0
         check("envelope at a", f_a * fo, mu.getFiberForceAlongTendon(s), 1e-10 * fo)

@@ -63,8 +63,12 @@ def _tiny(path: Path, joint="pin", muscle="thelen", constraint=False, weld=False
                                   w, osim.Vec3(0.0, 0.01, 0.0), osim.Vec3(0.0, 0.0, 0.25)))
     if muscle == "thelen":
         mus = osim.Thelen2003Muscle("flexor", 300.0, 0.08, 0.12, 0.1)
+    elif muscle == "degroote":
+        mus = osim.DeGrooteFregly2016Muscle()
+        mus.setName("flexor")
     else:
         mus = osim.Millard2012EquilibriumMuscle("flexor", 300.0, 0.08, 0.12, 0.1)
+        mus.set_ignore_tendon_compliance(muscle == "millard_rigid")
     mus.addNewPathPoint("origin", g, osim.Vec3(0.15, 0.45, 0.0))
     mus.addNewPathPoint("insertion", b, osim.Vec3(0.04, -0.15, 0.0))
     m.addForce(mus)
@@ -145,8 +149,11 @@ def test_tiny_paths_match_opensim(tmp_path):
                            "joint), not one rotation"),
     ({"constraint": True}, "/constraintset/constantdistanceconstraint: constraints are not supported "
                            "(ConstantDistanceConstraint)"),
-    ({"muscle": "millard"}, "/forceset/flexor: force class Millard2012EquilibriumMuscle is not supported "
-                            "(only Thelen2003Muscle, imported as family 'thelen2003')"),
+    ({"muscle": "degroote"}, "/forceset/flexor: force class DeGrooteFregly2016Muscle is not supported "
+                             "(only Thelen2003Muscle (family 'thelen2003'), Millard2012EquilibriumMuscle "
+                             "(family 'millard2012'))"),
+    ({"muscle": "millard_rigid"}, "/forceset/flexor: ignore_tendon_compliance = true is not supported "
+                                  "(family 'millard2012' has a compliant tendon and activation dynamics in nmsim)"),
 ])
 def test_refusals_name_the_component(tmp_path, variant, message):
     path = _tiny(tmp_path / "bad.osim", **variant)

@@ -16,7 +16,9 @@ What is imported, and how (OpenSim 4.x API):
    inertia by the parallel-axis theorem; into the ground it is dropped).
    Anything else is refused with :class:`OsimImportError`, one line naming the
    component: other joint types, translational, coupled or locked/prescribed
-   coordinates, constraints, forces that are not ``Thelen2003Muscle``, moving or
+   coordinates, constraints, forces that are not ``Thelen2003Muscle`` or
+   ``Millard2012EquilibriumMuscle``, muscles with a rigid tendon
+   (``ignore_tendon_compliance``) or without activation dynamics, moving or
    conditional path points, paths that are not a ``GeometryPath``.
 2. **Skeleton.** nmsim's segment frame is the joint's child frame (the two
    coincide at q = 0, :mod:`nmsim.skeleton.chain`), so each body's centre of
@@ -24,9 +26,14 @@ What is imported, and how (OpenSim 4.x API):
    frame expressed in the parent segment's frame (origin and body-fixed X-Y-Z
    angles); the axis is normalized. Joint names are the coordinate names,
    ``q_rest`` the default value, ``range`` the coordinate range.
-3. **Muscles.** Every property of the ``thelen2003`` family
-   (:class:`nmsim.muscle.families.thelen2003.Thelen2003`, OpenSim's names) is
-   read from the muscle, defaults included, and written to the file.
+3. **Muscles.** A ``Thelen2003Muscle`` becomes family ``thelen2003``
+   (:class:`nmsim.muscle.families.thelen2003.Thelen2003`), a
+   ``Millard2012EquilibriumMuscle`` family ``millard2012``
+   (:class:`nmsim.muscle.families.millard2012.Millard2012`): every property of
+   the family (OpenSim's names; millard2012's curve properties as
+   ``<curve class>_<property>``) is read from the muscle, defaults included, and
+   written to the file (an optional curve property that OpenSim leaves empty, to
+   fit it, is left out, and fitted the same way by nmsim).
 4. **Paths.** For each set of crossed coordinates (the joints between the bodies
    of a muscle's path points), OpenSim's ``Muscle.getLength`` and
    ``Muscle.computeMomentArm`` are sampled on a grid over the box (default:
@@ -60,8 +67,12 @@ from pathlib import Path
 
 import numpy as np
 
-from nmsim.errors import NmsimError
+from nmsim.errors import ModelFileError, NmsimError
 from nmsim.models.model import GROUND
+from nmsim.muscle.families import FAMILIES
+from nmsim.muscle.families import millard2012 as _millard
+from nmsim.muscle.families.millard2012 import Millard2012
+from nmsim.muscle.families.millard_curves import CURVE_DEFAULTS
 from nmsim.muscle.families.thelen2003 import Thelen2003
 
 __all__ = ["BOX_MARGIN", "DEGREE_SLACK", "GLITCH_TOL", "GRID_STEP", "MAX_DEGREE", "MOMENT_ARM_WEIGHT",
@@ -89,8 +100,10 @@ DEGREE_SLACK = 1.1
 #: below its range's 0), and a run that starts there must not be flagged
 #: path_extrapolated. One grid step (1.4 deg).
 BOX_MARGIN = GRID_STEP
-#: The one muscle class imported, and its family.
+#: The muscle classes imported, and their families.
 THELEN_CLASS, THELEN_FAMILY = "Thelen2003Muscle", Thelen2003.name
+MILLARD_CLASS, MILLARD_FAMILY = "Millard2012EquilibriumMuscle", Millard2012.name
+MUSCLE_CLASSES = {THELEN_CLASS: THELEN_FAMILY, MILLARD_CLASS: MILLARD_FAMILY}
 
 _INSTALL_HINT = 'pip install "nmsim[opensim]"'
 
@@ -364,20 +377,45 @@ def _skeleton(osim, model):
 
 # --------------------------------------------------------------------------- muscles
 
+def _muscle_params(osim, mus, cls) -> dict:
+    """The family parameters of an OpenSim muscle of class ``cls`` (a key of
+    :data:`MUSCLE_CLASSES`), OpenSim's property names, defaults included:
+    thelen2003's scalars; millard2012's scalars and its four curves' properties
+    (``<curve class>_<property>``, :func:`nmsim.muscle.families.millard2012.curve_key`),
+    an optional curve property left empty in OpenSim (fitted by it) left out."""
+    def value(obj, name):
+        prop = obj.getPropertyByName(name)
+        return float(osim.PropertyHelper.getValueDouble(prop)) if prop.size() > 0 else None
+
+    family = FAMILIES[MUSCLE_CLASSES[cls]]
+    if cls == THELEN_CLASS:
+        return {k: value(mus, k) for k in family.parameters}
+    mus = osim.Millard2012EquilibriumMuscle.safeDownCast(mus)
+    out = {k: value(mus, k) for k in family.parameters if k.split("_")[0] not in _millard.CURVES}
+    for kind in _millard.CURVES:
+        curve = getattr(mus, f"get{kind}")()
+        for prop in CURVE_DEFAULTS[kind]:
+            v = value(curve, prop)
+            if v is not None:
+                out[_millard.curve_key(kind, prop)] = v
+    return out
+
+
 def _muscles(osim, model, where, joints):
-    """The Thelen parameters of each muscle and the joints it crosses."""
+    """The family (:data:`MUSCLE_CLASSES`), parameters and crossed joints of each muscle."""
     parent = {j["child"]: j for j in joints}
     out = []
     for f in model.getForceSet():
         name, cls = f.getAbsolutePathString(), f.getConcreteClassName()
-        if cls != THELEN_CLASS:
+        if cls not in MUSCLE_CLASSES:
             raise OsimImportError(f"{name}: force class {cls} is not supported (only "
-                                  f"{THELEN_CLASS}, imported as family {THELEN_FAMILY!r})")
-        mus = osim.Thelen2003Muscle.safeDownCast(f)
+                                  + ", ".join(f"{c} (family {fam!r})" for c, fam in MUSCLE_CLASSES.items()) + ")")
+        family = MUSCLE_CLASSES[cls]
+        mus = osim.Muscle.safeDownCast(f)
         for flag in ("ignore_tendon_compliance", "ignore_activation_dynamics"):
             if mus.getPropertyByName(flag).toString() == "true":
                 raise OsimImportError(f"{name}: {flag} = true is not supported (family "
-                                      f"{THELEN_FAMILY!r} has a compliant tendon and activation dynamics)")
+                                      f"{family!r} has a compliant tendon and activation dynamics in nmsim)")
         if not mus.get_appliesForce():
             raise OsimImportError(f"{name}: appliesForce = false (a disabled muscle) is not supported")
         path = mus.getPath()
@@ -392,9 +430,13 @@ def _muscles(osim, model, where, joints):
                 raise OsimImportError(f"{pp.getAbsolutePathString()}: a {pp.getConcreteClassName()} "
                                       f"is not supported (only fixed PathPoints)")
             segs.append(where[pp.getParentFrame().findBaseFrame().getName()][0])
-        params = {k: float(osim.PropertyHelper.getValueDouble(mus.getPropertyByName(k)))
-                  for k in Thelen2003.parameters}
-        out.append({"name": mus.getName(), "params": params, "crosses": _crossed(segs, parent)})
+        params = _muscle_params(osim, mus, cls)
+        try:   # the family's own checks (millard2012: OpenSim's curve checks), one line naming the muscle
+            FAMILIES[family].packed_row(params, mus.getName())
+        except ModelFileError as exc:
+            raise OsimImportError(f"{name}: {exc}") from None
+        out.append({"name": mus.getName(), "family": family, "params": params,
+                    "crosses": _crossed(segs, parent)})
     if not out:
         raise OsimImportError("forceset: the model has no muscles")
     return out
@@ -615,7 +657,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
                     + ", ".join(f"{cn} {v * 1e3:.3f} mm" for cn, v in fits[-1]["r_max"].items())
                     + (f", {(~keep).sum()} glitch samples dropped" if (~keep).any() else ""))
         for i, m in enumerate(muscles):
-            out_muscles.append({"name": m["name"], "family": THELEN_FAMILY, **m["params"],
+            out_muscles.append({"name": m["name"], "family": m["family"], **m["params"],
                                 "path": paths[i]})
         order = {m["name"]: k for k, m in enumerate(muscles)}
         fits.sort(key=lambda f: order[f["muscle"]])

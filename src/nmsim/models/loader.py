@@ -64,7 +64,7 @@ from nmsim.models.model import (GROUND, ConstantPath, Joint, Model, Muscle, Poly
 from nmsim.models.plausibility import plausibility_warnings
 from nmsim.models.schema import (FORMAT, ModelSchema1, ModelSchema2, _got,
                                     format_validation_error, problem_message)
-from nmsim.muscle.families import FAMILIES
+from nmsim.muscle.families import FAMILIES, MuscleFamily
 
 __all__ = ["BUILTIN_MODELS", "builtin_text", "format1_to_format2", "load_model",
            "model_from_dict", "model_from_text", "model_to_dict", "model_to_toml"]
@@ -369,7 +369,8 @@ def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format
                       orientation=j.orientation, axis=j.axis, q_rest=float(j.q_rest),
                       range=j.range) for j in s.joints],
         muscles=[Muscle(name=m.name, family=m.family,
-                        params={k: float(getattr(m, k)) for k in FAMILIES[m.family].parameters},
+                        params={k: float(getattr(m, k)) for k in FAMILIES[m.family].parameters
+                                if getattr(m, k) is not None},     # an optional parameter left out
                         path=path(m.path)) for m in s.muscles],
         source=source,
         path=origin,
@@ -379,7 +380,20 @@ def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format
         provenance=None if s.provenance is None else s.provenance.model_dump(),
     )
     _check_rest_lengths(model, data, origin)
+    _check_derived_rows(model, origin)
     return model
+
+
+def _check_derived_rows(model: Model, origin: str) -> None:
+    """A family that derives its kernel row from the parameters (millard2012's
+    curves) checks them there, as OpenSim does: its one-line error, at load time."""
+    for m in model.muscles:
+        cls = FAMILIES[m.family]
+        if cls.packed_row.__func__ is not MuscleFamily.packed_row.__func__:
+            try:
+                cls.packed_row(m.params, m.name)
+            except ModelFileError as exc:
+                raise ModelFileError(f"{origin}: {exc}") from None
 
 
 def _check_rest_lengths(model: Model, data: dict, origin: str) -> None:

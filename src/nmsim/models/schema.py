@@ -16,7 +16,7 @@ the arrays of tables ``[[segments]]``, ``[[joints]]`` and ``[[muscles]]``:
 - muscle: ``name``, ``family`` (a key of
   :data:`nmsim.muscle.families.FAMILIES`), that family's parameters (its
   ``parameters``: a :class:`~nmsim.muscle.families.Parameter` whose ``default`` is
-  None is required, ``positive`` means > 0), and a ``[muscles.path]`` table,
+  None is required unless it is ``optional``, ``positive`` means > 0), and a ``[muscles.path]`` table,
   either ``type = "constant"`` with ``moment_arms = {joint = r, ...}`` (m) and
   ``lmt_rest`` (m), or ``type = "polynomial"`` with ``coordinates`` (joint
   names), ``exponents`` (one row of non-negative integers per term, one per
@@ -245,7 +245,10 @@ def muscle_schema(family: str) -> type[BaseModel]:
         typ = Positive if p.positive else Finite
         if p.above is not None:
             typ = Annotated[typ, Field(gt=p.above)]
-        default = ... if p.default is None else float(p.default)
+        if p.optional:        # may be absent: None, and the muscle's params then lack it
+            typ, default = Optional[typ], None
+        else:
+            default = ... if p.default is None else float(p.default)
         fields[key] = (typ, Field(default, description=f"{p.unit}, {p.description}"))
     return create_model(f"Muscle_{family}", __base__=_MuscleBase,
                         __doc__=f"A muscle of family {family!r} ({cls.citation}).", **fields)

@@ -3,8 +3,9 @@
 - :class:`PackedModel`: one immutable model as a NamedTuple of arrays: the
   skeleton (:class:`nmsim.skeleton.chain.Chain`), the paths
   (:class:`nmsim.geometry.paths.PathTable`), the muscle table (one row of
-  family parameters per muscle, columns in the family's parameter order,
-  padded with zeros to the longest family's row), the family code of each
+  family parameters per muscle, :meth:`MuscleFamily.packed_row
+  <nmsim.muscle.families.base.MuscleFamily.packed_row>`, padded with zeros to
+  the longest row of the model's own muscles), the family code of each
   muscle (:data:`nmsim.muscle.families.dispatch.FAMILY_CODES`) and the box of
   joint angles where the paths are valid.
 - :class:`PackedSettings`: the run options the kernel needs.
@@ -27,13 +28,13 @@ from nmsim.control.force_sharing.qp import qp_work_size
 from nmsim.control.inner_loop import INNER_MODE_CODES
 from nmsim.io.limits import ALWAYS_RECORDED, OUTPUT_DTYPES, OUTPUT_SHAPES, output_bytes  # noqa: F401
 from nmsim.muscle.families import FAMILIES
-from nmsim.muscle.families.dispatch import FAMILY_CODES, N_PARAMS_MAX
+from nmsim.muscle.families.dispatch import FAMILY_CODES
 from nmsim.skeleton.chain import workspace_size
 
 
 class PackedModel(NamedTuple):
     """``chain`` (skeleton), ``paths`` (lmt(q), R(q)), ``mus`` (n_muscles x
-    N_PARAMS_MAX float64, SI units), ``family`` (n_muscles int64 family codes),
+    the model's widest row, float64, SI units), ``family`` (n_muscles int64 family codes),
     ``path_box`` (n_joints x 2, rad: the paths' validity box, +-inf if none)."""
 
     chain: object
@@ -115,9 +116,12 @@ def pack_model(model) -> PackedModel:
         if unknown:
             raise NotImplementedError(f"the compiled kernel has no laws for the muscle family "
                                       f"{', '.join(map(repr, unknown))} (it knows {', '.join(FAMILY_CODES)})")
-        mus = np.zeros((model.n_muscles, N_PARAMS_MAX))
-        for i, m in enumerate(model.muscles):
-            row = [m.params[k] for k in FAMILIES[m.family].parameters]
+        # each family's row from the muscle's parameters; the table is as wide as the
+        # model's widest row (a rengifo2010 model keeps its 6 columns, a millard2012
+        # muscle brings its 3,656)
+        rows = [FAMILIES[m.family].packed_row(m.params, m.name) for m in model.muscles]
+        mus = np.zeros((model.n_muscles, max(len(r) for r in rows)))
+        for i, row in enumerate(rows):
             mus[i, :len(row)] = row
         family = np.array([FAMILY_CODES.index(m.family) for m in model.muscles], dtype=np.int64)
         box = np.ascontiguousarray(model.path_box, dtype=float)    # +-inf where the model gives none

@@ -11,18 +11,24 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
+
 
 class Parameter(NamedTuple):
     """One family parameter: ``unit`` (SI), ``description``, ``default`` (None:
     required in the model file), and validity: ``positive`` (> 0) or any
     finite, and ``above`` (a value it must exceed, e.g. Thelen's ``Flen > 1``,
-    where its law divides by ``Flen - 1``; None: no such bound)."""
+    where its law divides by ``Flen - 1``; None: no such bound). ``optional``:
+    the key may be absent from a model file (``default`` is then None and the
+    family's row builder decides, e.g. millard2012's fitted curve properties),
+    and the muscle's ``params`` then lacks it."""
 
     unit: str
     description: str
     default: float | None = None
     positive: bool = True
     above: float | None = None
+    optional: bool = False
 
 
 class MuscleFamily:
@@ -32,7 +38,10 @@ class MuscleFamily:
     2. ``parameters``: ``{name: Parameter}`` in the order of the packed
        per-muscle parameter row (column ``k`` of the kernel's muscle table).
     3. compiled scalar laws (``@njit``), all normalized by ``fo`` where forces
-       appear, named in each family module's docstring.
+       appear, named in each family module's docstring;
+    4. :meth:`packed_row`: the muscle's row of the kernel's muscle table from
+       its ``params`` (by default the parameters themselves, in order; a family
+       may derive a longer row, as millard2012's Bézier curves).
     """
 
     name = "abstract"
@@ -42,3 +51,9 @@ class MuscleFamily:
     @classmethod
     def parameter_names(cls) -> tuple:
         return tuple(cls.parameters)
+
+    @classmethod
+    def packed_row(cls, params: dict, name: str = "(unnamed)") -> np.ndarray:
+        """The kernel row of the muscle ``name`` (float64): ``params[k]`` for
+        each parameter k, in :attr:`parameters` order."""
+        return np.array([params[k] for k in cls.parameters], dtype=float)

@@ -2,10 +2,14 @@
 
 The compiled kernel holds one family code per muscle (``PackedModel.family``,
 an index of :data:`FAMILY_CODES`) next to its parameter row ``p`` (padded to
-the longest family's row). Each function here takes that code first and calls
+the longest row among the model's muscles: the table's width is the model's,
+:func:`nmsim.simulation.data.pack_model`). Each function here takes that code first and calls
 the law of the muscle's family, so the kernel is written once for every family
 and a model may mix families. The laws themselves are in the family modules
-(:mod:`~nmsim.muscle.families.rengifo2010`, :mod:`~nmsim.muscle.families.thelen2003`);
+(:mod:`~nmsim.muscle.families.rengifo2010`, :mod:`~nmsim.muscle.families.thelen2003`,
+:mod:`~nmsim.muscle.families.millard2012`; millard2012's activation laws are
+thelen2003's, the same OpenSim MuscleFirstOrderActivationDynamicModel on the
+same columns);
 nothing here computes anything. Units and equations: see each family's function
 of the same name. A code that names no family gets NaN from every law (the run
 stops on a non-finite state), never another family's law;
@@ -20,17 +24,18 @@ from __future__ import annotations
 
 from numba import njit
 
+from nmsim.muscle.families import millard2012 as _ml
 from nmsim.muscle.families import rengifo2010 as _rg
 from nmsim.muscle.families import thelen2003 as _th
 
 #: Family names in code order: ``PackedModel.family[i]`` indexes this tuple.
-FAMILY_CODES = (_rg.Rengifo2010.name, _th.Thelen2003.name)
-RENGIFO2010, THELEN2003 = (FAMILY_CODES.index(m.name) for m in (_rg.Rengifo2010, _th.Thelen2003))
+FAMILY_CODES = (_rg.Rengifo2010.name, _th.Thelen2003.name, _ml.Millard2012.name)
+RENGIFO2010, THELEN2003, MILLARD2012 = (FAMILY_CODES.index(m.name) for m in
+                                        (_rg.Rengifo2010, _th.Thelen2003, _ml.Millard2012))
 #: The shared columns of every family's parameter row.
 FO, LO, LS = _rg.FO, _rg.LO, _rg.LS
-assert (FO, LO, LS) == (_th.FO, _th.LO, _th.LS), "families must share the fo, lo, ls columns"
-#: Width of the packed muscle table (the longest family's row).
-N_PARAMS_MAX = max(_rg.N_PARAMS, _th.N_PARAMS)
+assert (FO, LO, LS) == (_th.FO, _th.LO, _th.LS) == (_ml.FO, _ml.LO, _ml.LS), \
+    "families must share the fo, lo, ls columns"
 
 _KW = dict(inline="always", cache=True, error_model="numpy")
 #: What every law returns for a family code it does not know: NaN, which the
@@ -45,6 +50,8 @@ def tendon_length(fam, lmt, L, p):
         return _th.tendon_length(lmt, L, p)
     if fam == RENGIFO2010:
         return _rg.tendon_length(lmt, L, p)
+    if fam == MILLARD2012:
+        return _ml.tendon_length(lmt, L, p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 
@@ -55,6 +62,8 @@ def tendon_length_for_force(fam, ft, p):
         return _th.tendon_length_for_force(ft, p)
     if fam == RENGIFO2010:
         return _rg.tendon_length_for_force(ft, p)
+    if fam == MILLARD2012:
+        return _ml.tendon_length_for_force(ft, p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 
@@ -65,6 +74,8 @@ def fiber_length_for_tendon(fam, lmt, lt, p):
         return _th.fiber_length_for_tendon(lmt, lt, p)
     if fam == RENGIFO2010:
         return _rg.fiber_length_for_tendon(lmt, lt, p)
+    if fam == MILLARD2012:
+        return _ml.fiber_length_for_tendon(lmt, lt, p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 
@@ -75,6 +86,8 @@ def output_force(fam, L, lmt, p):
         return _th.output_force(L, lmt, p)
     if fam == RENGIFO2010:
         return _rg.output_force(L, lmt, p)
+    if fam == MILLARD2012:
+        return _ml.output_force(L, lmt, p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 
@@ -85,6 +98,8 @@ def fiber_velocity(fam, L, a, lmt, p):
         return _th.fiber_velocity(L, a, lmt, p)
     if fam == RENGIFO2010:
         return _rg.fiber_velocity(L, a, lmt, p)
+    if fam == MILLARD2012:
+        return _ml.fiber_velocity(L, a, lmt, p)
     return (_NAN, _NAN)   # an unknown family code: no law, never a substitute
 
 
@@ -95,6 +110,8 @@ def velocity_bounds(fam, a, p):
         return _th.velocity_bounds(a, p)
     if fam == RENGIFO2010:
         return _rg.velocity_bounds(a, p)
+    if fam == MILLARD2012:
+        return _ml.velocity_bounds(a, p)
     return (_NAN, _NAN)   # an unknown family code: no law, never a substitute
 
 
@@ -105,6 +122,8 @@ def envelope(fam, L, v, p):
         return _th.envelope(L, v, p)
     if fam == RENGIFO2010:
         return _rg.envelope(L, v, p)
+    if fam == MILLARD2012:
+        return _ml.envelope(L, v, p)
     return (_NAN, _NAN, _NAN, _NAN)   # an unknown family code: no law, never a substitute
 
 
@@ -115,6 +134,8 @@ def activation_for_velocity(fam, L, v, ft, p):
         return _th.activation_for_velocity(L, v, ft, p)
     if fam == RENGIFO2010:
         return _rg.activation_for_velocity(L, v, ft, p)
+    if fam == MILLARD2012:
+        return _ml.activation_for_velocity(L, v, ft, p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 
@@ -125,6 +146,8 @@ def wanted_velocity(fam, L, lmt, lmt_dot, ft_rate, p):
         return _th.wanted_velocity(L, lmt, lmt_dot, ft_rate, p)
     if fam == RENGIFO2010:
         return _rg.wanted_velocity(L, lmt, lmt_dot, ft_rate, p)
+    if fam == MILLARD2012:
+        return _ml.wanted_velocity(L, lmt, lmt_dot, ft_rate, p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 
@@ -135,6 +158,8 @@ def activation_rate(fam, u, a, p):
         return _th.activation_rate(u, a, p)
     if fam == RENGIFO2010:
         return _rg.activation_rate(u, a, p)
+    if fam == MILLARD2012:   # the same activation model, on the same columns
+        return _th.activation_rate(u, a, p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 
@@ -145,6 +170,8 @@ def activation_step(fam, u, a, h, p):
         return _th.activation_step(u, a, h, p)
     if fam == RENGIFO2010:
         return _rg.activation_step(u, a, h, p)
+    if fam == MILLARD2012:   # the same activation model, on the same columns
+        return _th.activation_step(u, a, h, p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 
@@ -155,6 +182,8 @@ def excitation_for_activation(fam, a_target, a, dt, p):
         return _th.excitation_for_activation(a_target, a, dt, p)
     if fam == RENGIFO2010:
         return _rg.excitation_for_activation(a_target, a, dt, p)
+    if fam == MILLARD2012:   # the same activation model, on the same columns
+        return _th.excitation_for_activation(a_target, a, dt, p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 
@@ -165,6 +194,8 @@ def equilibrium_fiber_length(fam, a, lmt, p):
         return _th.equilibrium_fiber_length(a, lmt, p)
     if fam == RENGIFO2010:
         return _rg.equilibrium_fiber_length(a, lmt, p)
+    if fam == MILLARD2012:
+        return _ml.equilibrium_fiber_length(a, lmt, p)
     return (_NAN, False)   # an unknown family code: no law, never a substitute
 
 
@@ -175,6 +206,8 @@ def a_min(fam, p):
         return _th.a_min(p)
     if fam == RENGIFO2010:
         return _rg.a_min(p)
+    if fam == MILLARD2012:
+        return _ml.a_min(p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 
@@ -186,6 +219,8 @@ def rigid_tendon_state(fam, lmt, lmt_dot, p):
         return _th.rigid_tendon_state(lmt, lmt_dot, p)
     if fam == RENGIFO2010:
         return _rg.rigid_tendon_state(lmt, lmt_dot, p)
+    if fam == MILLARD2012:
+        return _ml.rigid_tendon_state(lmt, lmt_dot, p)
     return (_NAN, _NAN, _NAN, _NAN)   # an unknown family code: no law, never a substitute
 
 
@@ -200,6 +235,8 @@ def fiber_curvature_s(fam):
         return _th.FIBER_CURVATURE_S
     if fam == RENGIFO2010:
         return _rg.FIBER_CURVATURE_S
+    if fam == MILLARD2012:
+        return _ml.FIBER_CURVATURE_S
     return _NAN
 
 
@@ -211,4 +248,6 @@ def valid_ranges(fam, p):
         return _th.valid_ranges(p)
     if fam == RENGIFO2010:
         return _rg.valid_ranges(p)
+    if fam == MILLARD2012:
+        return _ml.valid_ranges(p)
     return (_NAN, _NAN, _NAN)   # an unknown family code: no law, never a substitute

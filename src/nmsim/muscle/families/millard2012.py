@@ -7,13 +7,25 @@ with OpenSim 4.6's implementation choices (``Millard2012EquilibriumMuscle``,
 The curves are :mod:`nmsim.muscle.families.millard_curves` (OpenSim's quintic
 Bézier curves, evaluated by :func:`~nmsim.muscle.families.millard_curves.bezier_curve_eval`).
 
-Standalone laws; the family is not yet registered in ``dispatch.py`` (no kernel use).
+The family ``millard2012`` of model files (:class:`Millard2012`), registered in
+:mod:`nmsim.muscle.families.dispatch`: its model-file parameters are OpenSim's
+property names (:attr:`Millard2012.parameters`), the packed kernel row is
+derived from them at pack time (:func:`row_from_params`).
 
-Notation: ``L = lm/lo`` (normalized fiber length, lm the fiber itself, not along
-the tendon); ``v = (dlm/dt)/(lo vmax)``, OpenSim's *normalized* fiber velocity
-(dimensionless, -1 = shortening at vmax; NB: thelen2003's v is dL/dt in 1/s);
-forces normalized by ``fo``. Lengths passed in metres are named ``lmt`` (the
-path length) and ``lt`` (tendon).
+Two notations, each function saying which it takes:
+
+- OpenSim's (the functions that mirror OpenSim's own, :func:`fiber_state`,
+  :func:`damped_fiber_velocity`, :func:`undamped_fiber_velocity`):
+  ``v = (dlm/dt)/(lo vmax)``, OpenSim's *normalized* fiber velocity
+  (dimensionless, -1 = shortening at vmax);
+- the kernel's (the contract of :mod:`~nmsim.muscle.families.dispatch`:
+  :func:`fiber_velocity`, :func:`envelope`, :func:`activation_for_velocity`,
+  :func:`wanted_velocity`, :func:`rigid_tendon_state`, ...): ``v = dL/dt``
+  in 1/s, as thelen2003's, i.e. ``vmax`` times OpenSim's normalized velocity.
+
+Everywhere ``L = lm/lo`` (normalized fiber length, lm the fiber itself, not
+along the tendon) and forces are normalized by ``fo``. Lengths passed in metres
+are named ``lmt`` (the path length) and ``lt`` (tendon).
 
 Laws (Millard et al. 2013 equation numbers; OpenSim's function in brackets):
 
@@ -31,14 +43,17 @@ Laws (Millard et al. 2013 equation numbers; OpenSim's function in brackets):
   ``L < Lmin`` or ``L = Lmin`` and ``v <= 0`` [isFiberStateClamped];
 - first-order activation ``da/dt = (u - a)/tau``, ``tau = tau_act (0.5 + 1.5 a)``
   up, ``tau_deact/(0.5 + 1.5 a)`` down (Millard et al. 2013 eq 1, from Thelen 2003)
-  [MuscleFirstOrderActivationDynamicModel::calcDerivative].
+  [MuscleFirstOrderActivationDynamicModel::calcDerivative]: the same model as
+  thelen2003's, whose compiled laws this family calls (same columns, asserted).
 
 Packed row (float64, length :data:`ROW_LENGTH`): the :data:`SCALARS` (in that
 order; the column indices below are derived from it), then the five packed
-curves of :func:`~nmsim.muscle.families.millard_curves.curves_from_xml` at
+curves of :func:`~nmsim.muscle.families.millard_curves.curves_from_properties` at
 :data:`CURVE_BASE` (their offsets within the row: :data:`OFF_FAL`, ...). Built
-by :func:`row_from_xml`. Functions compiled with ``error_model="numpy"``:
-nothing raises inside; failures are flags.
+by :func:`row_from_params` (from a model file's parameters) or
+:func:`row_from_xml` (from an .osim element, through the same code). Functions
+compiled with ``error_model="numpy"``: nothing raises inside; failures are
+flags, or NaN in the kernel's laws (the run then stops on a non-finite state).
 """
 
 from __future__ import annotations
@@ -48,11 +63,17 @@ import math
 import numpy as np
 from numba import njit
 
-from nmsim.muscle.families.millard_curves import (MIN_NONZERO_DAMPING, SIGNIFICANT_REAL, SIMTK_EPS,
-                                                  bezier_curve_eval, curves_from_xml)
+from nmsim.errors import ModelFileError
+from nmsim.muscle.families import thelen2003 as _th
+from nmsim.muscle.families.base import MuscleFamily, Parameter
+from nmsim.muscle.families.millard_curves import (CURVE_DEFAULTS, MIN_NONZERO_DAMPING, SIGNIFICANT_REAL,
+                                                  SIMTK_EPS, bezier_curve_eval, curve_inverse, curve_limits,
+                                                  curve_properties_from_xml, curves_from_properties)
 
 #: The scalar head of the packed row, in order: (name, unit, meaning). Derived
 #: entries (marked "derived") are computed at pack time with OpenSim's arithmetic.
+#: The activation columns (5, 6, 15) are thelen2003's: both families integrate
+#: OpenSim's MuscleFirstOrderActivationDynamicModel with thelen2003's laws.
 SCALARS = (
     ("max_isometric_force", "N", "fo"),
     ("optimal_fiber_length", "m", "lo"),
@@ -61,7 +82,6 @@ SCALARS = (
     ("max_contraction_velocity", "lo/s", "vmax"),
     ("activation_time_constant", "s", "tau_act (OpenSim default 0.01)"),
     ("deactivation_time_constant", "s", "tau_deact (default 0.04)"),
-    ("minimum_activation", "-", "a_min (default 0.01)"),
     ("maximum_pennation_angle", "rad", "default acos(0.1)"),
     ("fiber_damping", "-", "beta, set to 0 below 0.001 (the undamped model)"),
     ("ignore_tendon_compliance", "0/1", "rigid tendon"),
@@ -70,6 +90,7 @@ SCALARS = (
     ("max_sin_pennation", "-", "derived: sin(maximum_pennation_angle)"),
     ("pennation_min_fiber_length", "m", "derived: h/sin(max pennation), or 0.01 lo"),
     ("pennation_min_fiber_length_along_tendon", "m", "derived: the above times cos(max pennation)"),
+    ("minimum_activation", "-", "a_min (default 0.01)"),
     ("min_fiber_length", "m", "derived: the muscle's clamp, max(SignificantReal, Lmin_active lo, the above)"),
 )
 _NAMES = [s[0] for s in SCALARS]
@@ -80,6 +101,8 @@ _NAMES = [s[0] for s in SCALARS]
     "minimum_activation", "maximum_pennation_angle", "fiber_damping", "ignore_tendon_compliance",
     "ignore_activation_dynamics", "parallelogram_height", "max_sin_pennation",
     "pennation_min_fiber_length", "pennation_min_fiber_length_along_tendon", "min_fiber_length"))
+assert (TAU_ACT, TAU_DEACT, A_MIN) == (_th.TAU_ACT, _th.TAU_DEACT, _th.A_MIN_P), \
+    "millard2012 calls thelen2003's activation laws: the activation columns must be the same"
 CURVE_BASE = len(SCALARS)
 #: offsets in the row of the five curves (segment counts 5, 4, 4, 2, 2 are fixed
 #: by OpenSim's factory, so every muscle's row has the same length)
@@ -94,34 +117,163 @@ DAMPED_TOL: float = 1e-10
 _KW = dict(cache=True, error_model="numpy")
 
 
+# ---------------------------------------------------------------- the family's model-file parameters
+#: The curve elements whose properties are parameters, in order (OpenSim's class names).
+CURVES = ("ActiveForceLengthCurve", "ForceVelocityCurve", "FiberForceLengthCurve", "TendonForceLengthCurve")
+
+
+def curve_key(kind: str, prop: str) -> str:
+    """The model-file key of the property ``prop`` of OpenSim's curve element
+    ``kind``: ``"<kind>_<prop>"``, e.g. ``TendonForceLengthCurve_strain_at_one_norm_force``
+    (flat, since the fiber and the tendon curves share property names).
+
+    >>> curve_key("TendonForceLengthCurve", "curviness")
+    'TendonForceLengthCurve_curviness'
+    """
+    return f"{kind}_{prop}"
+
+
+def _curve_parameters() -> dict:
+    out = {}
+    for kind in CURVES:
+        for prop, default in CURVE_DEFAULTS[kind].items():
+            out[curve_key(kind, prop)] = Parameter(
+                "-", f"{kind}/{prop} (OpenSim's property; dimensionless)" + (
+                    "; optional: absent, OpenSim's fitted value (all of the curve's optional "
+                    "properties are given, or none)" if default is None else ""),
+                default, positive=False, optional=default is None)
+    return out
+
+
+class Millard2012(MuscleFamily):
+    """Millard et al. (2013) with OpenSim 4.6's choices
+    (``Millard2012EquilibriumMuscle``). The parameters carry OpenSim's property
+    names and defaults; the curves' properties are ``<curve class>_<property>``
+    (:func:`curve_key`). The first three are the contract's shared columns (fo,
+    lo, ls). The packed row is not these parameters but
+    :func:`row_from_params` of them (the Bézier control points of the curves).
+
+    >>> Millard2012.parameter_names()[:3]
+    ('max_isometric_force', 'optimal_fiber_length', 'tendon_slack_length')
+    >>> Millard2012.parameters["TendonForceLengthCurve_strain_at_one_norm_force"].default
+    0.049
+    """
+
+    name = "millard2012"
+    citation = ("Millard M, Uchida T, Seth A, Delp SL (2013) J Biomech Eng 135(2):021005; as implemented "
+                "by OpenSim 4.6 Millard2012EquilibriumMuscle")
+    parameters = {
+        "max_isometric_force": Parameter("N", "maximal isometric force fo"),
+        "optimal_fiber_length": Parameter("m", "optimal fiber length lo"),
+        "tendon_slack_length": Parameter("m", "tendon slack length ls"),
+        "pennation_angle_at_optimal": Parameter("rad", "pennation angle at the optimal fiber length", 0.0,
+                                                positive=False),
+        "max_contraction_velocity": Parameter("lo/s", "maximal contraction velocity vmax", 10.0),
+        "activation_time_constant": Parameter("s", "activation time constant", 0.01),
+        "deactivation_time_constant": Parameter("s", "deactivation time constant", 0.04),
+        "minimum_activation": Parameter("-", "minimal activation (at least 0.01 for the undamped model)", 0.01,
+                                        positive=False),
+        "maximum_pennation_angle": Parameter("rad", "maximal pennation angle (sets a minimal fiber length)",
+                                             math.acos(0.1)),
+        "fiber_damping": Parameter("-", "fiber damping beta (/fo per lo vmax; below 0.001: the undamped "
+                                        "model, Millard et al. 2013 eq 6 instead of eq 8)", 0.1, positive=False),
+        **_curve_parameters(),
+    }
+
+    @classmethod
+    def packed_row(cls, params: dict, name: str = "(unnamed)") -> np.ndarray:
+        """The kernel row of the muscle ``name``: :func:`row_from_params`."""
+        return row_from_params(params, name)
+
+
 # ---------------------------------------------------------------- packing
-def _text(el, name, default):
+#: OpenSim 4.6's defaults of the three properties a model file must give (an
+#: .osim element may leave them out).
+_OPENSIM_SHARED_DEFAULTS = dict(max_isometric_force=1000.0, optimal_fiber_length=0.1, tendon_slack_length=0.2)
+#: The muscle's switches, read by :func:`row_from_params` but no family parameter
+#: (the kernel has no rigid tendon and always integrates the activation).
+FLAGS = ("ignore_tendon_compliance", "ignore_activation_dynamics")
+
+
+def _text(el, name):
     child = el.find(name)
     if child is None or not (child.text or "").strip():
-        return default
+        return None
     return child.text.strip()
 
 
-def row_from_xml(muscle_element) -> np.ndarray:
-    """The packed row of a ``Millard2012EquilibriumMuscle`` element (an
-    ``xml.etree.ElementTree.Element``): its properties (absent: OpenSim 4.6's
-    defaults), adjusted as extendFinalizeFromProperties adjusts them (fiber
-    damping below 0.001 becomes 0), and its curves (:func:`curves_from_xml`).
+def params_from_xml(muscle_element) -> dict:
+    """The parameters (:attr:`Millard2012.parameters`' keys, and :data:`FLAGS`
+    as 0/1) that a ``Millard2012EquilibriumMuscle`` element (an
+    ``xml.etree.ElementTree.Element``) gives: its properties, absent ones at
+    OpenSim 4.6's defaults, the curves' optional properties absent where the
+    file leaves them empty (:func:`~nmsim.muscle.families.millard_curves.curve_properties_from_xml`).
+    A value that is not a number is one :class:`~nmsim.errors.ModelFileError` line."""
+    name = muscle_element.get("name") or "(unnamed)"
+    out = {}
+    for key, par in Millard2012.parameters.items():
+        if key.split("_")[0] in CURVES:
+            continue
+        text = _text(muscle_element, key)
+        try:
+            out[key] = float(text) if text is not None else (
+                par.default if par.default is not None else _OPENSIM_SHARED_DEFAULTS[key])
+        except ValueError:
+            raise ModelFileError(f"muscle {name!r}: {key} must be a number, got {text!r}") from None
+    for flag in FLAGS:
+        out[flag] = float((_text(muscle_element, flag) or "false").lower() == "true")
+    props = curve_properties_from_xml(muscle_element)
+    for kind in CURVES:
+        for prop, value in props[kind].items():
+            if value is not None:
+                out[curve_key(kind, prop)] = value
+    return out
 
-    >>> import xml.etree.ElementTree as ET
-    >>> p = row_from_xml(ET.fromstring('<Millard2012EquilibriumMuscle name="m"/>'))   # all defaults
+
+def row_from_params(params: dict, name: str = "(unnamed)") -> np.ndarray:
+    """The packed row of a muscle from its parameters (a dict with
+    :attr:`Millard2012.parameters`' keys; absent ones take the family's
+    defaults, optional curve properties absent are OpenSim's fitted values; and
+    optionally :data:`FLAGS`, 0 or 1, default 0), adjusted as
+    Millard2012EquilibriumMuscle::extendFinalizeFromProperties adjusts them
+    (fiber damping below 0.001 becomes 0; the curves' adjustments of
+    :func:`~nmsim.muscle.families.millard_curves.muscle_curve_properties`), with
+    OpenSim's checks (one :class:`~nmsim.errors.ModelFileError` line naming
+    the muscle ``name``, e.g. the undamped model's ``minimum_activation >= 0.01``).
+
+    >>> p = row_from_params(dict(max_isometric_force=1000.0, optimal_fiber_length=0.1,
+    ...                          tendon_slack_length=0.2))
     >>> p.shape == (ROW_LENGTH,), round(min_fiber_length(p), 4)      # the active curve's minimum
     (True, 0.4441)
     >>> v, fv, fm_at, ft, clamped, ok = fiber_state(1.0, 1.0, 0.1 + 0.2 * 1.049, 0.0, p)
     >>> round(ft, 6), ok, clamped      # tendon at its strain of one fo: the fiber lengthens
     (1.0, True, False)
     """
-    c = curves_from_xml(muscle_element)
-    f = lambda name, d: float(_text(muscle_element, name, d))  # noqa: E731
-    b = lambda name: _text(muscle_element, name, "false").lower() == "true"  # noqa: E731
-    fo, lo, ls = f("max_isometric_force", 1000.0), f("optimal_fiber_length", 0.1), f("tendon_slack_length", 0.2)
-    phi_o = f("pennation_angle_at_optimal", 0.0)
-    max_pen = f("maximum_pennation_angle", math.acos(0.1))
+    pars = Millard2012.parameters
+    where = f"muscle {name!r}"
+    unknown = sorted(set(params) - set(pars) - set(FLAGS))
+    if unknown:
+        raise ModelFileError(f"{where}: unknown millard2012 parameter {unknown[0]!r}")
+
+    def value(key):
+        v = params.get(key)
+        if v is None:
+            v = pars[key].default
+        if v is None:
+            raise ModelFileError(f"{where}: {key} is required (family millard2012)")
+        return float(v)
+
+    rigid = bool(params.get("ignore_tendon_compliance", 0.0))
+    props = {kind: {prop: params.get(curve_key(kind, prop), default)
+                    for prop, default in CURVE_DEFAULTS[kind].items()} for kind in CURVES}
+    props["muscle"] = dict(fiber_damping=value("fiber_damping"), ignore_tendon_compliance=rigid)
+    c = curves_from_properties(props, name)
+    fo, lo, ls = value("max_isometric_force"), value("optimal_fiber_length"), value("tendon_slack_length")
+    phi_o, max_pen, a_min = value("pennation_angle_at_optimal"), value("maximum_pennation_angle"), \
+        value("minimum_activation")
+    if not rigid and not c.use_fiber_damping and not a_min >= 0.01:
+        raise ModelFileError(f"{where}: minimum_activation = {a_min!r} must be >= 0.01 for the undamped model "
+                             f"with an elastic tendon (OpenSim's check: eq 6 divides by the activation)")
     # MuscleFixedWidthPennationModel::extendFinalizeFromProperties
     h = lo * math.sin(phi_o)
     max_sin = math.sin(max_pen)
@@ -130,12 +282,12 @@ def row_from_xml(muscle_element) -> np.ndarray:
     lmin = max(SIGNIFICANT_REAL, max(c.active_force_length.properties["min_norm_active_fiber_length"] * lo,
                                      pen_lmin))
     vals = dict(max_isometric_force=fo, optimal_fiber_length=lo, tendon_slack_length=ls,
-                pennation_angle_at_optimal=phi_o, max_contraction_velocity=f("max_contraction_velocity", 10.0),
-                activation_time_constant=f("activation_time_constant", 0.01),
-                deactivation_time_constant=f("deactivation_time_constant", 0.04),
-                minimum_activation=f("minimum_activation", 0.01), maximum_pennation_angle=max_pen,
-                fiber_damping=c.fiber_damping, ignore_tendon_compliance=float(c.ignore_tendon_compliance),
-                ignore_activation_dynamics=float(b("ignore_activation_dynamics")),
+                pennation_angle_at_optimal=phi_o, max_contraction_velocity=value("max_contraction_velocity"),
+                activation_time_constant=value("activation_time_constant"),
+                deactivation_time_constant=value("deactivation_time_constant"),
+                minimum_activation=a_min, maximum_pennation_angle=max_pen,
+                fiber_damping=c.fiber_damping, ignore_tendon_compliance=float(rigid),
+                ignore_activation_dynamics=float(bool(params.get("ignore_activation_dynamics", 0.0))),
                 parallelogram_height=h, max_sin_pennation=max_sin, pennation_min_fiber_length=pen_lmin,
                 pennation_min_fiber_length_along_tendon=pen_lmin_at, min_fiber_length=lmin)
     assert tuple(c.offsets) == tuple(o - CURVE_BASE for o in (OFF_FAL, OFF_FV, OFF_FVINV, OFF_FPE, OFF_FSE))
@@ -143,6 +295,20 @@ def row_from_xml(muscle_element) -> np.ndarray:
     row[:CURVE_BASE] = [vals[k] for k in _NAMES]
     row[CURVE_BASE:] = c.data
     return row
+
+
+def row_from_xml(muscle_element) -> np.ndarray:
+    """The packed row of a ``Millard2012EquilibriumMuscle`` element (an
+    ``xml.etree.ElementTree.Element``): :func:`row_from_params` of
+    :func:`params_from_xml` (absent properties: OpenSim 4.6's defaults).
+
+    >>> import xml.etree.ElementTree as ET
+    >>> p = row_from_xml(ET.fromstring('<Millard2012EquilibriumMuscle name="m"/>'))   # all defaults
+    >>> p.shape == (ROW_LENGTH,), round(min_fiber_length(p), 4)
+    (True, 0.4441)
+    """
+    name = muscle_element.get("name") or "(unnamed)"
+    return row_from_params(params_from_xml(muscle_element), name)
 
 
 # ---------------------------------------------------------------- fixed-width pennation
@@ -180,17 +346,46 @@ def geometry(L, lmt, p):
 
 
 @njit(inline="always", **_KW)
-def rigid_fiber_length(lmt, p):
-    """Normalized fiber length with an inextensible tendon (lt = ls):
-    MuscleFixedWidthPennationModel::calcFiberLength, ``sqrt(h^2 + (lmt - ls)^2)``
-    when ``lmt - ls`` reaches the pennation model's minimum along the tendon, else
-    that model's minimum fiber length; then clampFiberLength."""
-    at = lmt - p[LS]
+def _geometry_slopes(L, lmt, p):
+    """:func:`geometry` and its slopes in L: ``(Lc, cos phi, lt (m), d(lm cos phi)/dL
+    (m), d(cos phi)/dL, above)``. Above the clamp (``above``: ``L lo > lmin``, where
+    the fixed width gives ``phi = asin(h/lm) < maximum_pennation_angle``),
+    ``d cos(phi)/dL = s^2/(L cos phi)`` with ``s = sin(phi)`` and
+    ``d(lm cos phi)/dL = lo (cos phi + L d cos(phi)/dL) = lo/cos(phi)``; below
+    it both are 0 (the fiber is held at lmin)."""
+    Lc, phi, c, _, lt = geometry(L, lmt, p)
+    if not L * p[LO] > p[LMIN]:
+        return Lc, c, lt, 0.0, 0.0, False
+    s = math.sin(phi)
+    dc = s * s / (Lc * c) if phi > 0.0 else 0.0
+    return Lc, c, lt, p[LO] * (c + Lc * dc), dc, True
+
+
+@njit(inline="always", **_KW)
+def fiber_length_for_tendon(lmt, lt, p):
+    """Normalized fiber length that leaves ``lt`` (m) of ``lmt`` (m) to the
+    tendon: MuscleFixedWidthPennationModel::calcFiberLength, ``sqrt(h^2 + (lmt -
+    lt)^2)`` when ``lmt - lt`` reaches the pennation model's minimum along the
+    tendon, else that model's minimum fiber length; then clampFiberLength (/lo)."""
+    at = lmt - lt
     if at >= p[PEN_LMIN_AT]:
         lm = math.sqrt(p[HEIGHT] * p[HEIGHT] + at * at)
     else:
         lm = p[PEN_LMIN]
     return max(lm, p[LMIN]) / p[LO]
+
+
+@njit(inline="always", **_KW)
+def rigid_fiber_length(lmt, p):
+    """Normalized fiber length with an inextensible tendon (lt = ls):
+    :func:`fiber_length_for_tendon` at ``lt = ls``."""
+    return fiber_length_for_tendon(lmt, p[LS], p)
+
+
+@njit(inline="always", **_KW)
+def tendon_length(lmt, L, p):
+    """Tendon length (m): ``lmt - lm cos(phi)`` at the clamped fiber (calcTendonLength)."""
+    return geometry(L, lmt, p)[4]
 
 
 # ---------------------------------------------------------------- curves
@@ -214,8 +409,58 @@ def clamp_activation(a, p):
     return min(max(a, p[A_MIN]), 1.0)
 
 
-# ---------------------------------------------------------------- fiber velocity
+@njit(inline="always", **_KW)
+def output_force(L, lmt, p):
+    """Tendon force (N) = fo fse(lt/ls) (getTendonForce), also when the fiber is clamped."""
+    return p[FO] * tendon_force_multiplier(tendon_length(lmt, L, p), p)[0]
+
+
 @njit(**_KW)
+def tendon_length_for_force(ft, p):
+    """The tendon length (m) carrying ``ft`` (/fo): ``ls x`` with ``fse(x) = ft``
+    (the TendonForceLengthCurve inverted,
+    :func:`~nmsim.muscle.families.millard_curves.curve_inverse`); ``ls`` for
+    ``ft <= 0`` (the slack end)."""
+    return p[LS] * curve_inverse(p, OFF_FSE, ft)
+
+
+# ---------------------------------------------------------------- fiber velocity
+@njit(inline="always", **_KW)
+def _damped_residual(v, a, fal, fpe, fse, c, p):
+    """Eq (8)'s residual as calcDampedNormFiberVelocity computes it, at the normalized
+    velocity v: ``(err, d err/dv, fv, dfv/dv)``, ``err = fo (a fal fv(v) + fpe + beta v)
+    cos(phi) - fo fse`` (N)."""
+    fo = p[FO]
+    beta = p[BETA]
+    fv, dfv, _ = bezier_curve_eval(p, OFF_FV, v)
+    fm = fo * (a * fal * fv) + (fo * fpe + fo * beta * v)
+    return fm * c - fse * fo, fo * (a * fal * dfv + beta) * c, fv, dfv
+
+
+@njit(**_KW)
+def _damped_newton(a, fal, fpe, fse, c, p):
+    """:func:`damped_fiber_velocity`, also returning ``dfv/dv`` at the result:
+    ``(v, fv, dfv/dv, err, converged)``."""
+    fo = p[FO]
+    tol = max(DAMPED_TOL * fo, SIGNIFICANT_REAL * 100.0)
+    fv = (fse / max(c, 0.01) - fpe) / (max(a, 0.01) * max(fal, 0.01))
+    v = bezier_curve_eval(p, OFF_FVINV, fv)[0]
+    v = min(max(v, -1.0), 1.0)
+    err = 1.0e10
+    dfv = 0.0
+    it = 0
+    while abs(err) > tol and it < DAMPED_MAX_ITER:
+        err, derr, fv, dfv = _damped_residual(v, a, fal, fpe, fse, c, p)
+        if abs(err) > tol and abs(derr) > SIGNIFICANT_REAL:
+            v = v + (-err / derr)
+        it += 1
+    ok = abs(err) <= tol
+    if not ok:
+        v = -1.0
+    return v, fv, dfv, err, ok
+
+
+@njit(inline="always", **_KW)
 def damped_fiber_velocity(a, fal, fpe, fse, c, p):
     """The damped equilibrium (Millard et al. 2013 eq 8) solved for the
     normalized fiber velocity v, as OpenSim 4.6's calcDampedNormFiberVelocity:
@@ -226,25 +471,7 @@ def damped_fiber_velocity(a, fal, fpe, fse, c, p):
     the last evaluated (OpenSim then throws; here it is the flag). OpenSim's
     random perturbation when the slope vanishes (|d err/dv| < SignificantReal,
     impossible for beta >= 0.001 and cos(phi) > 1e-13) is replaced by no step."""
-    fo = p[FO]
-    beta = p[BETA]
-    tol = max(DAMPED_TOL * fo, SIGNIFICANT_REAL * 100.0)
-    fv = (fse / max(c, 0.01) - fpe) / (max(a, 0.01) * max(fal, 0.01))
-    v = bezier_curve_eval(p, OFF_FVINV, fv)[0]
-    v = min(max(v, -1.0), 1.0)
-    err = 1.0e10
-    it = 0
-    while abs(err) > tol and it < DAMPED_MAX_ITER:
-        fv, dfv, _ = bezier_curve_eval(p, OFF_FV, v)
-        fm = fo * (a * fal * fv) + (fo * fpe + fo * beta * v)
-        err = fm * c - fse * fo
-        derr = fo * (a * fal * dfv + beta) * c
-        if abs(err) > tol and abs(derr) > SIGNIFICANT_REAL:
-            v = v + (-err / derr)
-        it += 1
-    ok = abs(err) <= tol
-    if not ok:
-        v = -1.0
+    v, fv, _, err, ok = _damped_newton(a, fal, fpe, fse, c, p)
     return v, fv, err, ok
 
 
@@ -252,13 +479,72 @@ def damped_fiber_velocity(a, fal, fpe, fse, c, p):
 def undamped_fiber_velocity(a, fal, fpe, fse, c, p):
     """Millard et al. 2013 eq 6 (elastic tendon, no damping), OpenSim's
     calcUndampedFiberForceVelocityMultiplier and the ForceVelocityInverseCurve:
-    ``fv = (fse/cos(phi) - fpe)/(a fal)``, ``v = fvInv(fv)``. Returns ``(v, fv, ok)``;
-    ok is False where OpenSim's checks throw (cos(phi), a or fal not above
+    ``fv = (fse/cos(phi) - fpe)/(a fal)``, ``v = fvInv(fv)``. Returns ``(v, fv, ok,
+    dv/dfv)``; ok is False where OpenSim's checks throw (cos(phi), a or fal not above
     SignificantReal), and then v, fv are NaN."""
     if not (c > SIGNIFICANT_REAL and a > SIGNIFICANT_REAL and fal > SIGNIFICANT_REAL):
-        return math.nan, math.nan, False
+        return math.nan, math.nan, False, math.nan
     fv = (fse / c - fpe) / (a * fal)
-    return bezier_curve_eval(p, OFF_FVINV, fv)[0], fv, True
+    v, dv, _ = bezier_curve_eval(p, OFF_FVINV, fv)
+    return v, fv, True, dv
+
+
+@njit(inline="always", **_KW)
+def _elastic_velocity(L, a, lmt, p):
+    """The fiber velocity of an elastic tendon (calcFiberVelocityInfo) and its
+    slope in L at fixed a (clamped here to [minimum_activation, 1]) and lmt (m):
+    ``(v, dv/dL, fv, fal, fpe, fse, cos phi, clamped, converged)``, v normalized
+    (OpenSim's). Damped (beta >= 0.001), eq (8): OpenSim's Newton
+    (:func:`damped_fiber_velocity`), then the implicit-function slope of
+    ``G(v, L) = (a fal fv(v) + fpe + beta v) cos(phi) - fse``:
+    ``dv/dL = -(dG/dL)/(dG/dv)``, ``dG/dv = (a fal fv'(v) + beta) cos(phi)``,
+    ``dG/dL = (a fal' fv + fpe') cos(phi) + (a fal fv + fpe + beta v) dcos(phi)/dL
+    - fse' d(lt/ls)/dL``. Undamped, eq (6): ``v = fvInv(fv)``, ``fv = (fse/cos(phi)
+    - fpe)/(a fal)``, ``dv/dL = fvInv'(fv) dfv/dL``. The tendon stretches by
+    ``d(lt/ls)/dL = -d(lm cos phi)/dL / ls`` (:func:`_geometry_slopes`). Clamped
+    (isFiberStateClamped: at lmin and not lengthening): v = 0, fv = 1; the slope is 0
+    at or below lmin."""
+    a = clamp_activation(a, p)
+    Lc, c, lt, dat, dc, above = _geometry_slopes(L, lmt, p)
+    fal, dfal, _ = bezier_curve_eval(p, OFF_FAL, Lc)
+    fpe, dfpe, _ = bezier_curve_eval(p, OFF_FPE, Lc)
+    fse, dfse_x = tendon_force_multiplier(lt, p)
+    dfse = -dfse_x * dat / p[LS]
+    if p[BETA] >= MIN_NONZERO_DAMPING:
+        v, fv, dfv, _, ok = _damped_newton(a, fal, fpe, fse, c, p)
+        dG_dv = (a * fal * dfv + p[BETA]) * c
+        dG_dL = (a * dfal * fv + dfpe) * c + (a * fal * fv + fpe + p[BETA] * v) * dc - dfse
+        dv = -dG_dL / dG_dv
+    else:
+        v, fv, ok, dv_dfv = undamped_fiber_velocity(a, fal, fpe, fse, c, p)
+        dfv = (dfse / c - fse * dc / (c * c) - dfpe - fv * a * dfal) / (a * fal)
+        dv = dv_dfv * dfv
+    clamped = not above and v <= 0.0
+    if clamped:
+        return 0.0, 0.0, 1.0, fal, fpe, fse, c, True, ok
+    return v, (dv if above else 0.0), fv, fal, fpe, fse, c, False, ok
+
+
+@njit(inline="always", **_KW)
+def _rigid_fiber(lmt, lmt_dot, p):
+    """The fiber of an inextensible tendon (calcMuscleLengthInfo,
+    calcFiberVelocityInfo with ignore_tendon_compliance): ``(L, cos phi, fal, fpe,
+    v, fv, clamped)``, L = :func:`rigid_fiber_length`, v normalized: ``cos(phi)
+    lmt_dot/(lo vmax)`` (calcFiberVelocity with a tendon velocity of 0), or 0
+    with fv = 1 while the tendon is buckled (shorter than ls - SignificantReal);
+    clamped as isFiberStateClamped (then v = 0, fv = 1)."""
+    L = rigid_fiber_length(lmt, p)
+    Lc, _, c, _, lt = geometry(L, lmt, p)
+    fal, fpe = fiber_force_length(Lc, p)
+    if lt < p[LS] - SIGNIFICANT_REAL:
+        v, fv = 0.0, 1.0
+    else:
+        v = c * lmt_dot / (p[LO] * p[VMAX])
+        fv = bezier_curve_eval(p, OFF_FV, v)[0]
+    clamped = L * p[LO] <= p[LMIN] and v <= 0.0
+    if clamped:
+        v, fv = 0.0, 1.0
+    return L, c, fal, fpe, v, fv, clamped
 
 
 @njit(**_KW)
@@ -277,33 +563,14 @@ def fiber_state(L, a, lmt, lmt_dot, p):
     damped Newton not converged, or the undamped singularity checks)."""
     a = clamp_activation(a, p)
     rigid = p[RIGID] != 0.0
-    if rigid:
-        L = rigid_fiber_length(lmt, p)
-    Lc, _, c, _, lt = geometry(L, lmt, p)
-    lm = max(L * p[LO], p[LMIN])
-    fal, fpe = fiber_force_length(Lc, p)
-    ok = True
     fse = 0.0
+    ok = True
     if rigid:
-        if lt < p[LS] - SIGNIFICANT_REAL:
-            v, fv = 0.0, 1.0
-        else:
-            # calcFiberVelocity(cos, lmt_dot, 0) = cos(phi) (lmt_dot - 0)
-            v = c * lmt_dot / (p[LO] * p[VMAX])
-            fv = bezier_curve_eval(p, OFF_FV, v)[0]
+        _, c, fal, fpe, v, fv, clamped = _rigid_fiber(lmt, lmt_dot, p)
     else:
-        fse, _ = tendon_force_multiplier(lt, p)
-        if p[BETA] >= MIN_NONZERO_DAMPING:
-            v, fv, _, ok = damped_fiber_velocity(a, fal, fpe, fse, c, p)
-        else:
-            v, fv, ok = undamped_fiber_velocity(a, fal, fpe, fse, c, p)
-    # isFiberStateClamped on the clamped length (so ``lm < lmin`` never holds)
-    dlce = v * p[LO] * p[VMAX]
-    clamped = (lm <= p[LMIN] and dlce <= 0.0) or lm < p[LMIN]
+        v, _, fv, fal, fpe, fse, c, clamped, ok = _elastic_velocity(L, a, lmt, p)
     fm_at = 0.0
-    if clamped:
-        v, fv = 0.0, 1.0
-    else:
+    if not clamped:
         fm = a * fal * fv + fpe + p[BETA] * v
         if rigid and fm < 0.0:
             fm = 0.0
@@ -311,14 +578,155 @@ def fiber_state(L, a, lmt, lmt_dot, p):
     return v, fv, fm_at, (fm_at if rigid else fse), clamped, ok
 
 
+# ---------------------------------------------------------------- the kernel's contract: v = dL/dt (1/s)
+@njit(inline="always", **_KW)
+def fiber_velocity(L, a, lmt, p):
+    """Fiber velocity ``(v, dv/dL)`` in 1/s: OpenSim's getFiberVelocity / lo
+    (``vmax`` times the normalized velocity of :func:`_elastic_velocity`: eq (8)
+    damped, eq (6) undamped) at activation a (clamped to [minimum_activation, 1]),
+    normalized fiber length L and musculotendon length lmt (m); dv/dL at fixed a
+    and lmt, analytic (the implicit-function derivative of eq (8) when damped).
+    0 (and slope 0) when the fiber state is clamped. NaN where OpenSim throws
+    (the damped Newton did not converge; the undamped model's cos(phi), a or fal
+    at most SignificantReal): the kernel stops on the non-finite state."""
+    v, dv, _, _, _, _, _, _, ok = _elastic_velocity(L, a, lmt, p)
+    if not ok:
+        return math.nan, math.nan
+    return p[VMAX] * v, p[VMAX] * dv
+
+
+#: velocity_bounds: the bracket covers the fiber states whose force ``fse/cos(phi) -
+#: fpe`` (/fo) lies in ``[-X_BELOW, fmax + X_ABOVE]`` (fmax the eccentric plateau).
+X_BELOW: float = 10.0
+X_ABOVE: float = 10.0
+
+
+@njit(inline="always", **_KW)
+def velocity_bounds(a, p):
+    """A bracket ``(v_lo, v_hi)`` (1/s) for a backward-Euler solve of the fiber
+    velocity at activation a. With F = ``fse/cos(phi) - fpe`` (/fo) and fmax =
+    max_eccentric_velocity_force_multiplier:
+
+    - damped (eq 8, ``a fal fv(v) + beta v = F`` with ``0 <= a fal fv <= fmax``,
+      the damped model's fv being flat beyond |v| = 1): ``vmax (-(X_BELOW +
+      fmax)/beta, (X_ABOVE + fmax)/beta)`` holds every state with F in
+      ``[-X_BELOW, X_ABOVE]``, whatever a (+-114 vmax with OpenSim's defaults);
+    - undamped (eq 6, ``v = fvInv(F/(a fal))``): ``vmax (fvInv(-X_BELOW),
+      fvInv(fmax + X_ABOVE))``, the inverse curve's end lines (-81 and +75 vmax
+      with OpenSim's defaults), holding every state with ``F/(a fal)`` in
+      ``[-X_BELOW, fmax + X_ABOVE]``.
+
+    Clamped fibers (v = 0) are inside. A state outside moves outside, and a
+    solve restricted to the bracket returns the end it hits (flagged by the caller)."""
+    fmax = curve_limits(p, OFF_FV)[3]
+    if p[BETA] >= MIN_NONZERO_DAMPING:
+        return -p[VMAX] * (X_BELOW + fmax) / p[BETA], p[VMAX] * (X_ABOVE + fmax) / p[BETA]
+    return (p[VMAX] * bezier_curve_eval(p, OFF_FVINV, -X_BELOW)[0],
+            p[VMAX] * bezier_curve_eval(p, OFF_FVINV, fmax + X_ABOVE)[0])
+
+
+@njit(**_KW)
+def envelope(L, v, p):
+    """Tendon-direction fiber forces / fo at the fiber state (L, v), v = dL/dt in
+    1/s (the normalized ``vn = v/vmax`` enters the curves): ``(fbar_min, fbar_max,
+    fbar_passive, fbar_active)`` = ``((a_min fal fv(vn) + fpe + beta vn) cos(phi),
+    (fal fv(vn) + fpe + beta vn) cos(phi), (fpe + beta vn) cos(phi), fbar_max -
+    fbar_passive)`` (eqs 6/8's fiber force, linear in a; a_min =
+    minimum_activation). A clamped fiber state (isFiberStateClamped: at the
+    minimum length, not lengthening) carries nothing: all 0. With a rigid tendon
+    the fiber force is floored at 0, as calcMuscleDynamicsInfo does. With ``fv <
+    0`` (the undamped model's curve below vn = -1), fbar_min can exceed fbar_max."""
+    vn = v / p[VMAX]
+    lm = max(L * p[LO], p[LMIN])
+    if lm <= p[LMIN] and vn <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    Lc = lm / p[LO]
+    c = math.cos(pennation_angle_m(lm, p))
+    fal, fpe = fiber_force_length(Lc, p)
+    fv = bezier_curve_eval(p, OFF_FV, vn)[0]
+    pas = fpe + p[BETA] * vn
+    f_lo = p[A_MIN] * fal * fv + pas
+    f_hi = fal * fv + pas
+    if p[RIGID] != 0.0:
+        f_lo, f_hi, pas = max(f_lo, 0.0), max(f_hi, 0.0), max(pas, 0.0)
+    return f_lo * c, f_hi * c, pas * c, (f_hi - pas) * c
+
+
+#: Smallest |fal fv| used as a divisor by activation_for_velocity (fv = 0 below
+#: vn = -1 in the damped model), and smallest cos(phi).
+_DEN_FLOOR: float = 1e-300
+_COS_FLOOR: float = 1e-12
+
+
+@njit(**_KW)
+def activation_for_velocity(L, v, ft, p):
+    """The activation a (unclipped) at which :func:`fiber_velocity` gives ``v``
+    (1/s) when the tendon carries ``ft`` (/fo), in closed form at the normalized
+    ``vn = v/vmax``, with ``F = ft/cos(phi) - fpe``:
+
+    - damped, eq (8) solved for a: ``a = (F - beta vn)/(fal fv(vn))``;
+    - undamped, eq (6): ``a = F/(fal fv*)`` with ``fvInv(fv*) = vn`` (the
+      inverse curve inverted, :func:`~nmsim.muscle.families.millard_curves.curve_inverse`).
+
+    Both are linear in 1/a or a, so the root is unique where the divisor is not
+    0; ``|fal fv| < 1e-300`` is floored there (sign kept: a huge a, which the
+    caller clips). The clamp at Lmin is ignored."""
+    Lc, _, c, _, _ = geometry(L, 0.0, p)
+    fal, fpe = fiber_force_length(Lc, p)
+    vn = v / p[VMAX]
+    F = ft / max(c, _COS_FLOOR) - fpe
+    if p[BETA] >= MIN_NONZERO_DAMPING:
+        fv = bezier_curve_eval(p, OFF_FV, vn)[0]
+        F -= p[BETA] * vn
+    else:
+        fv = curve_inverse(p, OFF_FVINV, vn)
+    den = fal * fv
+    if abs(den) < _DEN_FLOOR:
+        den = math.copysign(_DEN_FLOOR, den)
+    return F / den
+
+
+@njit(inline="always", **_KW)
+def tendon_slack_stiffness(p):
+    """The tendon stiffness floor of :func:`wanted_velocity`, d fse/d(lt/ls) at the
+    toe's foot ``1 + (x_toe - 1)/10`` (dimensionless; x_toe = the curve's end of
+    the toe, where createTendonForceLengthCurve puts its foot point): the tendon
+    curve starts with slope 0 at lt = ls, where the wanted velocity would divide by 0."""
+    x_toe = curve_limits(p, OFF_FSE)[1]
+    return bezier_curve_eval(p, OFF_FSE, 1.0 + 0.1 * (x_toe - 1.0))[1]
+
+
+@njit(inline="always", **_KW)
+def wanted_velocity(L, lmt, lmt_dot, ft_rate, p):
+    """The fiber velocity v (1/s) that makes the tendon force change at
+    ``ft_rate`` (N/s) while the musculotendon lengthens at ``lmt_dot`` (m/s):
+    ``v = cos(phi) (lmt_dot - ft_rate/k_t)/lo`` from ``d lt/dt = lmt_dot -
+    (lo/cos(phi)) v`` (fixed width) and the tendon stiffness ``k_t = fo
+    fse'(lt/ls)/ls`` (N/m), the slope floored at :func:`tendon_slack_stiffness`
+    (the curve's own slope beyond the toe's foot, where the slope increases; a
+    slack or barely taut tendon uses the foot's). At L <= Lmin the geometry of
+    Lmin is used."""
+    _, _, c, _, lt = geometry(L, lmt, p)
+    k = max(tendon_force_multiplier(lt, p)[1], tendon_slack_stiffness(p))
+    return c * (lmt_dot - ft_rate * p[LS] / (p[FO] * k)) / p[LO]
+
+
 # ---------------------------------------------------------------- activation dynamics
+@njit(inline="always", **_KW)
+def a_min(p):
+    """minimum_activation (dimensionless): the floor of activation and excitation."""
+    return p[A_MIN]
+
+
 @njit(inline="always", **_KW)
 def activation_rate(u, a, p):
     """da/dt (1/s), MuscleFirstOrderActivationDynamicModel::calcDerivative as
     Millard2012EquilibriumMuscle::getActivationDerivative calls it: 0 with
     ignore_activation_dynamics; else a clamped to [minimum_activation, 1],
     ``tau = tau_act (0.5 + 1.5 a)`` if ``u > a``, else ``tau_deact/(0.5 + 1.5 a)``,
-    ``(u - a)/tau`` (u, the excitation, not clamped: OpenSim's min_control does that)."""
+    ``(u - a)/tau`` (u, the excitation, not clamped: OpenSim's min_control does that).
+    The kernel's activation laws are thelen2003's (the same model, with u clamped
+    to [minimum_activation, 1], the muscle's control bounds)."""
     if p[NO_ACT_DYN] != 0.0:
         return 0.0
     a = clamp_activation(a, p)
@@ -329,27 +737,89 @@ def activation_rate(u, a, p):
     return (u - a) / tau
 
 
-# ---------------------------------------------------------------- force envelope
-@njit(**_KW)
-def envelope(L, v, p):
-    """Tendon-direction fiber forces / fo at the fiber state (L, v) (v normalized,
-    as in :func:`fiber_state`): ``(fbar_min, fbar_max, fbar_passive, fbar_active)``
-    = ``((a_min fal fv(v) + fpe + beta v) cos(phi), (fal fv(v) + fpe + beta v) cos(phi),
-    (fpe + beta v) cos(phi), fbar_max - fbar_passive)``, the force-velocity curve
-    taken forward (the damped model's fv; a_min = minimum_activation). A clamped
-    fiber state (isFiberStateClamped: at the minimum length, not lengthening)
-    carries nothing: all 0. With a rigid tendon
-    the fiber force is floored at 0, as calcMuscleDynamicsInfo does."""
-    lm = max(L * p[LO], p[LMIN])
-    if lm <= p[LMIN] and v <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0
-    Lc = lm / p[LO]
-    c = math.cos(pennation_angle_m(lm, p))
+# ---------------------------------------------------------------- static equilibrium
+#: equilibrium_fiber_length: samples of the scan from the slack end (quadratic spacing).
+EQ_SCAN: int = 64
+
+
+@njit(inline="always", **_KW)
+def _equilibrium_residual(a, lmt, L, p):
+    """Tendon force minus the fiber force along the tendon at rest, / fo: v = 0
+    in eq (8) or (6) (fv(0) = 1, no damping force): ``fse - (a fal + fpe) cos(phi)``."""
+    Lc, _, c, _, lt = geometry(L, lmt, p)
     fal, fpe = fiber_force_length(Lc, p)
-    fv = bezier_curve_eval(p, OFF_FV, v)[0]
-    pas = fpe + p[BETA] * v
-    f_lo = p[A_MIN] * fal * fv + pas
-    f_hi = fal * fv + pas
-    if p[RIGID] != 0.0:
-        f_lo, f_hi, pas = max(f_lo, 0.0), max(f_hi, 0.0), max(pas, 0.0)
-    return f_lo * c, f_hi * c, pas * c, (f_hi - pas) * c
+    return tendon_force_multiplier(lt, p)[0] - (a * fal + fpe) * c
+
+
+@njit(**_KW)
+def equilibrium_fiber_length(a, lmt, p):
+    """Static equilibrium at v = 0 (OpenSim's computeInitialFiberEquilibrium,
+    estimateMuscleFiberState with a static solution): ``(L, has_root)`` with
+    ``fse(lt(L)/ls) = (a fal(L) + fpe(L)) cos(phi(L))``, a clamped to
+    [minimum_activation, 1]. The residual is negative at the slack end ``L_s =``
+    :func:`fiber_length_for_tendon` ``(lmt, ls)`` (tendon force 0); a scan from
+    L_s down to Lmin (EQ_SCAN points, denser near L_s, where the toe can make
+    several roots) finds the first point with a positive residual, then
+    bisection to the last bit: the longest-fiber root, as thelen2003's.
+    ``(L_s, False)`` when no sample is positive (e.g. a slack musculotendon:
+    then L_s = Lmin)."""
+    a = clamp_activation(a, p)
+    lmin = min_fiber_length(p)
+    hi = fiber_length_for_tendon(lmt, p[LS], p)
+    top = hi
+    lo_ = hi
+    found = False
+    for i in range(1, EQ_SCAN + 1):
+        t = i / EQ_SCAN
+        L = top - (top - lmin) * t * t
+        if _equilibrium_residual(a, lmt, L, p) > 0.0:
+            lo_ = L
+            found = True
+            break
+        hi = L
+    if not found:
+        return top, False
+    for _ in range(200):
+        mid = 0.5 * (lo_ + hi)
+        if mid <= min(lo_, hi) or mid >= max(lo_, hi):
+            break
+        if _equilibrium_residual(a, lmt, mid, p) > 0.0:
+            lo_ = mid
+        else:
+            hi = mid
+    return 0.5 * (lo_ + hi), True
+
+
+# ---------------------------------------------------------------- rigid tendon (static optimization)
+@njit(inline="always", **_KW)
+def rigid_tendon_state(lmt, lmt_dot, p):
+    """The fiber with an inextensible tendon (``lt = ls``): ``(L, v, fbar_passive,
+    fbar_active)``, v = dL/dt in 1/s, forces / fo along the tendon, from
+    :func:`_rigid_fiber` (OpenSim's ignore_tendon_compliance state):
+    ``fbar_passive = (fpe + beta vn) cos(phi)`` (elastic and damping, vn =
+    v/vmax), ``fbar_active = fal fv(vn) cos(phi)`` (eq 8's active force at a =
+    1, OpenSim's Muscle::calcInextensibleTendonActiveFiberForce per unit
+    activation). All 0 (v = 0) when the fiber state is clamped. The static
+    optimization's force is ``fo (fbar_passive + a fbar_active)``, not floored
+    at 0 (OpenSim floors the rigid tendon's fiber force in calcMuscleDynamicsInfo)."""
+    L, c, fal, fpe, v, fv, clamped = _rigid_fiber(lmt, lmt_dot, p)
+    if clamped:
+        return L, 0.0, 0.0, 0.0
+    return L, p[VMAX] * v, (fpe + p[BETA] * v) * c, fal * fv * c
+
+
+#: Curvature factor of the fiber solve's landing-point stop (s), see
+#: :func:`nmsim.muscle.families.dispatch.fiber_curvature_s`.
+FIBER_CURVATURE_S = 1000.0
+
+#: Tendon strain taken as rupture (a stop): OpenSim checks none; nmsim applies the
+#: physiological limit of any tendon, the same as the other families'.
+TENDON_RUPTURE_STRAIN: float = _th.TENDON_RUPTURE_STRAIN
+
+
+@njit(inline="always", **_KW)
+def valid_ranges(p):
+    """``(L_lo, L_hi, lt_rupture)``: the fiber range OpenSim enforces (from
+    :func:`min_fiber_length`, where it clamps the fiber, to +inf; lo) and the
+    tendon length taken as rupture, ``(1 + TENDON_RUPTURE_STRAIN) ls`` (m)."""
+    return min_fiber_length(p), math.inf, (1.0 + TENDON_RUPTURE_STRAIN) * p[LS]

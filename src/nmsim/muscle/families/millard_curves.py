@@ -95,7 +95,8 @@ from numba import njit
 from nmsim.errors import ModelFileError, OptionValueError
 
 __all__ = ["HEADER", "SEGMENT", "BezierCurve", "MillardCurves", "active_force_length_curve",
-           "bezier_curve_eval", "curve_properties_from_xml", "curves_from_xml", "fiber_force_length_curve",
+           "bezier_curve_eval", "curve_inverse", "curve_limits", "curve_properties_from_xml",
+           "curves_from_properties", "curves_from_xml", "fiber_force_length_curve",
            "force_velocity_curve", "force_velocity_inverse_curve", "muscle_curve_properties", "pack",
            "solve_u", "tendon_force_length_curve"]
 
@@ -192,20 +193,29 @@ def solve_u(data, k, x):
         it += 1
     if abs(f) <= UTOL:
         return u
-    lo, hi = 0.0, 1.0                       # the fallback, where OpenSim throws
+    return _bracketed_u(data, k, x, u, f, dxu)     # the fallback, where OpenSim throws
+
+
+@njit(inline="always", **_KW)
+def _bracketed_u(data, k, target, u, f, df):
+    """u in [0, 1] with ``B(u) = target`` for the quintic at ``data[k:k+6]``
+    (increasing in u), from ``u`` with ``f = B(u) - target`` and ``df = B'(u)``:
+    Newton steps kept inside the bracket (bisection when a step leaves it),
+    until ``|f| <= UTOL``, to one ulp, or MAX_ITER steps."""
+    lo, hi = 0.0, 1.0
     for _ in range(MAX_ITER):
         if f < 0.0:
             lo = u
         else:
             hi = u
-        un = u - f / dxu if dxu > 0.0 else -1.0
+        un = u - f / df if df > 0.0 else -1.0
         if not (lo < un < hi):
             un = 0.5 * (lo + hi)
         if un == u or not (lo < un < hi):
             break
         u = un
-        xu, dxu, _ = _bezier(data, k, u)
-        f = xu - x
+        bu, df, _ = _bezier(data, k, u)
+        f = bu - target
         if abs(f) <= UTOL:
             break
     return u
@@ -245,6 +255,46 @@ def bezier_curve_eval(data, off, x):
     y, dy, ddy = _bezier(data, k + 6, u)
     dydx = dy / dx
     return y, dydx, (ddy - dydx * ddx) / (dx * dx)
+
+
+@njit(inline="always", **_KW)
+def curve_limits(data, off):
+    """``(x_lo, x_hi, y_lo, y_hi)`` of the packed curve at ``data[off:]``: the
+    ends of its Bézier part (beyond them, the end lines)."""
+    return data[off + _XLO], data[off + _XHI], data[off + _YLO], data[off + _YHI]
+
+
+@njit(**_KW)
+def curve_inverse(data, off, y):
+    """The x with ``curve(x) = y`` for an increasing packed curve (its y control
+    points nondecreasing: the tendon, force-velocity and inverse force-velocity
+    curves): below ``y_lo`` or above ``y_hi`` the end line inverted (its end x
+    where that line is flat); inside, the segment whose ``[y_0, y_5)`` holds y
+    (the last one also its end), u with ``y(u) = y`` by the bracketed Newton of
+    :func:`solve_u`'s fallback from the linear guess ``(y - y_0)/(y_5 - y_0)``
+    (to ``|y(u) - y| <= UTOL``), then ``x(u)``. NaN gives NaN."""
+    n = int(data[off + _N])
+    xlo, xhi, ylo, yhi = curve_limits(data, off)
+    if y <= ylo:
+        d = data[off + _DLO]
+        return xlo + (y - ylo) / d if d > 0.0 else xlo
+    if y >= yhi:
+        d = data[off + _DHI]
+        return xhi + (y - yhi) / d if d > 0.0 else xhi
+    if not y < yhi:
+        return math.nan
+    k = off + HEADER + SEGMENT * (n - 1)
+    for s in range(n):
+        ks = off + HEADER + SEGMENT * s
+        if data[ks + 6] <= y < data[ks + 11]:
+            k = ks
+            break
+    y0, y5 = data[k + 6], data[k + 11]
+    u = min(max((y - y0) / (y5 - y0), 0.0), 1.0) if y5 > y0 else 0.5
+    bu, dbu, _ = _bezier(data, k + 6, u)
+    if abs(bu - y) > UTOL:
+        u = _bracketed_u(data, k + 6, y, u, bu - y, dbu)
+    return _bezier(data, k, u)[0]
 
 
 @njit(**_KW)
@@ -884,8 +934,19 @@ def curves_from_xml(muscle_element) -> MillardCurves:
     0.0
     """
     name = _muscle_name(muscle_element)
+    return curves_from_properties(curve_properties_from_xml(muscle_element), name)
+
+
+def curves_from_properties(properties: dict, name: str = "(unnamed)") -> MillardCurves:
+    """The packed curves of a Millard2012EquilibriumMuscle named ``name`` from
+    its properties as written (the dict of :func:`curve_properties_from_xml`:
+    one dict per curve element, and ``"muscle"``), adjusted
+    (:func:`muscle_curve_properties`), built and checked as OpenSim does; the
+    second half of :func:`curves_from_xml`, shared with
+    :func:`nmsim.muscle.families.millard2012.row_from_params`. Errors are one
+    :class:`~nmsim.errors.ModelFileError` line naming the muscle and the curve."""
     where = f"muscle {name!r}"
-    p = muscle_curve_properties(curve_properties_from_xml(muscle_element), where)
+    p = muscle_curve_properties(properties, where)
     builders = (("ActiveForceLengthCurve", _active_force_length), ("ForceVelocityCurve", _force_velocity),
                 ("ForceVelocityInverseCurve", _force_velocity_inverse),
                 ("FiberForceLengthCurve", _fiber_force_length), ("TendonForceLengthCurve", _tendon_force_length))
