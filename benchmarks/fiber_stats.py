@@ -4,7 +4,8 @@ of :mod:`nmsim.simulation.integrators.fiber` (docs/performance.md).
 
 1. A child process runs the (21) and (27) paper runs (5 s, 5 substeps per
    control step: 150,000 solves each) and an open-loop arm26 run of the
-   thelen2003 family (:data:`CASES`) with numba's JIT disabled and records the
+   thelen2003 family, and the same arm26 with millard2012 muscles (:data:`CASES`),
+   with numba's JIT disabled and records the
    inputs ``(L0, a, lmt, h, p, v_guess)`` and result of every fiber solve.
 2. The parent replays each solve with the solver's own iteration
    (``fiber_newton``, which counts the evaluations of the fiber velocity), for three
@@ -15,7 +16,7 @@ of :mod:`nmsim.simulation.integrators.fiber` (docs/performance.md).
    the steps above 1e-9, measures the ratio ``error / (|dv/dL| s^2)`` that
    each family's FIBER_CURVATURE_S bounds.
 
-Run:  python benchmarks/fiber_stats.py          (about 2 min)
+Run:  python benchmarks/fiber_stats.py [CASE ...]   (about 3 min; CASE: keys of CASES, default all)
 """
 
 from __future__ import annotations
@@ -32,11 +33,20 @@ import numpy as np
 #: The runs replayed: the (21) and (27) paper runs (rengifo2010 family, 5 substeps of
 #: 0.2 ms), and an open-loop arm26 run (thelen2003 family, steps of 0.1 ms) under
 #: excitations that sweep [0.05, 0.95] at 2 Hz, out of phase between muscles.
-CASES = {"(21)": "rengifo2010", "(27)": "rengifo2010", "arm26 forward": "arm26"}
+CASES = {"(21)": "rengifo2010", "(27)": "rengifo2010", "arm26 forward": "arm26",
+         "arm26 millard2012 forward": "arm26_millard"}
 #: An error above this (relative) is measurable: 64 eps, well above the roundoff of L.
 _MEASURABLE = 64 * 2.0**-52
 #: The family of each case's model (its muscles are all of one family).
-_FAMILY = {"rengifo2010": "rengifo2010", "arm26": "thelen2003"}
+_FAMILY = {"rengifo2010": "rengifo2010", "arm26": "thelen2003", "arm26_millard": "millard2012"}
+#: arm26 with its muscles as millard2012 (OpenSim's defaults: damped) with the
+#: Thelen muscles' fo, lo, ls, pennation and vmax, as tests/test_millard_family.py's arm26 variant
+_ARM26_MILLARD = (
+    'from nmsim.models.loader import model_from_dict, model_to_dict; d = model_to_dict(nmsim.load_model("arm26")); '
+    'keep = ("name", "path", "max_isometric_force", "optimal_fiber_length", "tendon_slack_length", '
+    '"pennation_angle_at_optimal", "max_contraction_velocity"); '
+    'd["muscles"] = [dict({k: m[k] for k in keep}, family="millard2012") for m in d["muscles"]]; '
+    'd.pop("provenance", None); arm26_millard = model_from_dict(d)')
 
 
 def _curvature_s(model_name):
@@ -51,22 +61,25 @@ _RUN = {
     "(27)": 'nmsim.simulate("rengifo2010", criterion=27, duration=5.0)',
     "arm26 forward": ('nmsim.forward("arm26", duration=0.5, q0=[0.0, 1.0], excitation=lambda t: '
                       '0.5 + 0.45 * np.sin(2 * np.pi * 2.0 * t + np.arange(6)))'),
+    "arm26 millard2012 forward": (_ARM26_MILLARD + '; nmsim.forward(arm26_millard, duration=0.5, q0=[0.0, 1.0], '
+                                  'excitation=lambda t: 0.5 + 0.45 * np.sin(2 * np.pi * 2.0 * t + np.arange(6)))'),
 }
 _CHILD = r"""
 import pickle, sys
 import numpy as np
 import nmsim
 from nmsim.simulation.integrators import fiber, split
-rec = []
+rec, rows = [], {}
 orig = fiber.fiber_backward_euler
 def recording(family, L0, a, lmt, h, p, v_guess):
     out = orig(family, L0, a, lmt, h, p, v_guess)
-    rec.append((family, L0, a, lmt, h, v_guess, out[0], tuple(p)))   # [5] unused: the guess given
+    k = rows.setdefault(p.tobytes(), len(rows))     # each distinct row once (millard2012's are 3,656 long)
+    rec.append((family, L0, a, lmt, h, v_guess, out[0], k))   # [5] unused: the guess given
     return out
 split.fiber_backward_euler = recording
-eval(sys.argv[1])
+exec(sys.argv[1])
 with open(sys.argv[2], "wb") as fh:
-    pickle.dump(rec, fh)
+    pickle.dump((rec, [np.frombuffer(b) for b in rows]), fh)
 """
 
 
@@ -81,9 +94,9 @@ def _solver():
     from nmsim.simulation.integrators.fiber import fiber_newton
 
     @njit
-    def replay(fams, L0s, As, lmts, hs, v1, P, landing_rtol, predictor, nm):
+    def replay(fams, L0s, As, lmts, hs, v1, P, row, landing_rtol, predictor, nm):
         """Solve every recorded step again; ``v1[k]``: the fiber velocity of the
-        same muscle's previous step (NaN for the first)."""
+        same muscle's previous step (NaN for the first); ``P[row[k]]`` its parameter row."""
         N = L0s.shape[0]
         out, ns = np.empty(N), np.empty(N, np.int64)
         firsts, dvs = np.empty(N), np.empty(N)
@@ -91,7 +104,7 @@ def _solver():
             vg = v1[k]
             if predictor and k >= nm and not math.isnan(vg) and not math.isnan(v1[k - nm]):
                 vg = 2.0 * vg - v1[k - nm]      # the linear predictor of split.velocity_predictor
-            out[k], _, ns[k], firsts[k], dvs[k] = fiber_newton(fams[k], L0s[k], As[k], lmts[k], hs[k], P[k], vg,
+            out[k], _, ns[k], firsts[k], dvs[k] = fiber_newton(fams[k], L0s[k], As[k], lmts[k], hs[k], P[row[k]], vg,
                                                                landing_rtol)
         return out, ns, firsts, dvs
 
@@ -109,33 +122,34 @@ def main() -> int:
     print("|---|---|---|---|---|---|---|")
     ratios = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for crit, model in CASES.items():
-            nm = nmsim.load_model(model).n_muscles
+        for crit in sys.argv[1:] or CASES:        # the cases named on the command line, else all
+            model = CASES[crit]
+            nm = nmsim.load_model(model.removesuffix("_millard")).n_muscles
             path = os.path.join(tmp, "rec.pkl")
             record(crit, path)
             with open(path, "rb") as fh:
-                rec = pickle.load(fh)
+                rec, rows = pickle.load(fh)
             cols = list(zip(*rec))
             fams = np.array(cols[0], dtype=np.int64)
             L0s, As, lmts, hs = (np.array(c, dtype=float) for c in cols[1:5])
             res = np.array(cols[6], dtype=float)
-            P = np.array(cols[7], dtype=float)
+            P, row = np.array(rows, dtype=float), np.array(cols[7], dtype=np.int64)
             v1 = np.full(res.size, np.nan)         # each solve's previous step of the same muscle, 1/s
             v1[nm:] = (res[:-nm] - L0s[:-nm]) / hs[:-nm]
             # the reference: the warm start of nmsim <= 0.2 (the last velocity), the 1e-12 step rule
-            ref, *_ = replay(fams, L0s, As, lmts, hs, v1, P, 0.0, False, nm)
+            ref, *_ = replay(fams, L0s, As, lmts, hs, v1, P, row, 0.0, False, nm)
             for label, pred, rule, tol in (("last velocity", False, "step 1e-12", 0.0),
                                            ("linear predictor", True, "step 1e-12", 0.0),
                                            ("linear predictor", True, "step 1e-12 or landing 1e-14",
                                             FIBER_LANDING_RTOL)):
-                out, ns, first, _ = replay(fams, L0s, As, lmts, hs, v1, P, tol, pred, nm)
+                out, ns, first, _ = replay(fams, L0s, As, lmts, hs, v1, P, row, tol, pred, nm)
                 hist = np.bincount(np.minimum(ns, 3), minlength=4)[1:]
                 diff = float(np.max(np.abs(out - ref) / np.abs(ref)))
                 rel = first[first > 0] / np.abs(ref[first > 0])
                 print(f"| {crit} | {label} | {rule} | {ns.mean():.3f} | {' / '.join(str(int(x)) for x in hist)} | "
                       f"{np.median(rel):.1e} | {diff:.1e} |")
             # the curvature factor: stop after the first step whatever its size, against the converged root
-            out, ns, first, dv1 = replay(fams, L0s, As, lmts, hs, v1, P, math.inf, False, nm)
+            out, ns, first, dv1 = replay(fams, L0s, As, lmts, hs, v1, P, row, math.inf, False, nm)
             big = first > 1e-9 * np.abs(ref)
             err = np.abs(out - ref)[big]
             ratio = err / (np.maximum(np.abs(dv1[big]), 1.0) * first[big] ** 2)

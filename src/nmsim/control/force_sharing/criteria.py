@@ -280,7 +280,8 @@ class ActivationSquared(Criterion):
     envelope (12).
 
     Exact where the force is linear in the activation at the fiber's
-    velocity: always for rengifo2010 ((12): fv depends on v alone) and for a
+    velocity: always for rengifo2010 ((12): fv depends on v alone), for
+    millard2012 (``a fal fv(v) + fpe + beta v``, Millard et al. 2013 eq 8) and for a
     rigid tendon (static optimization at the motion's velocity), but for the
     thelen2003 family only at ``v = 0``: Thelen's force-velocity law scales the
     velocity by ``0.25 + 0.75 a``, so away from isometry ``f(a)`` is not linear

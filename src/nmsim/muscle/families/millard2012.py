@@ -64,6 +64,7 @@ import numpy as np
 from numba import njit
 
 from nmsim.errors import ModelFileError
+from nmsim.muscle.families import equilibrium as _eq
 from nmsim.muscle.families import thelen2003 as _th
 from nmsim.muscle.families.base import MuscleFamily, Parameter
 from nmsim.muscle.families.millard_curves import (CURVE_DEFAULTS, MIN_NONZERO_DAMPING, SIGNIFICANT_REAL,
@@ -163,11 +164,9 @@ class Millard2012(MuscleFamily):
     citation = ("Millard M, Uchida T, Seth A, Delp SL (2013) J Biomech Eng 135(2):021005; as implemented "
                 "by OpenSim 4.6 Millard2012EquilibriumMuscle")
     parameters = {
-        "max_isometric_force": Parameter("N", "maximal isometric force fo"),
-        "optimal_fiber_length": Parameter("m", "optimal fiber length lo"),
-        "tendon_slack_length": Parameter("m", "tendon slack length ls"),
-        "pennation_angle_at_optimal": Parameter("rad", "pennation angle at the optimal fiber length", 0.0,
-                                                positive=False),
+        # OpenSim's shared Muscle properties, declared once (thelen2003's)
+        **{k: _th.Thelen2003.parameters[k] for k in ("max_isometric_force", "optimal_fiber_length",
+                                                     "tendon_slack_length", "pennation_angle_at_optimal")},
         "max_contraction_velocity": Parameter("lo/s", "maximal contraction velocity vmax", 10.0),
         "activation_time_constant": Parameter("s", "activation time constant", 0.01),
         "deactivation_time_constant": Parameter("s", "deactivation time constant", 0.04),
@@ -738,10 +737,6 @@ def activation_rate(u, a, p):
 
 
 # ---------------------------------------------------------------- static equilibrium
-#: equilibrium_fiber_length: samples of the scan from the slack end (quadratic spacing).
-EQ_SCAN: int = 64
-
-
 @njit(inline="always", **_KW)
 def _equilibrium_residual(a, lmt, L, p):
     """Tendon force minus the fiber force along the tendon at rest, / fo: v = 0
@@ -757,37 +752,13 @@ def equilibrium_fiber_length(a, lmt, p):
     estimateMuscleFiberState with a static solution): ``(L, has_root)`` with
     ``fse(lt(L)/ls) = (a fal(L) + fpe(L)) cos(phi(L))``, a clamped to
     [minimum_activation, 1]. The residual is negative at the slack end ``L_s =``
-    :func:`fiber_length_for_tendon` ``(lmt, ls)`` (tendon force 0); a scan from
-    L_s down to Lmin (EQ_SCAN points, denser near L_s, where the toe can make
-    several roots) finds the first point with a positive residual, then
-    bisection to the last bit: the longest-fiber root, as thelen2003's.
+    :func:`fiber_length_for_tendon` ``(lmt, ls)`` (tendon force 0); the longest
+    root below it, by the scan from L_s down to Lmin and bisection that
+    thelen2003 uses (:func:`nmsim.muscle.families.equilibrium.longest_root`).
     ``(L_s, False)`` when no sample is positive (e.g. a slack musculotendon:
     then L_s = Lmin)."""
-    a = clamp_activation(a, p)
-    lmin = min_fiber_length(p)
-    hi = fiber_length_for_tendon(lmt, p[LS], p)
-    top = hi
-    lo_ = hi
-    found = False
-    for i in range(1, EQ_SCAN + 1):
-        t = i / EQ_SCAN
-        L = top - (top - lmin) * t * t
-        if _equilibrium_residual(a, lmt, L, p) > 0.0:
-            lo_ = L
-            found = True
-            break
-        hi = L
-    if not found:
-        return top, False
-    for _ in range(200):
-        mid = 0.5 * (lo_ + hi)
-        if mid <= min(lo_, hi) or mid >= max(lo_, hi):
-            break
-        if _equilibrium_residual(a, lmt, mid, p) > 0.0:
-            lo_ = mid
-        else:
-            hi = mid
-    return 0.5 * (lo_ + hi), True
+    from_slack = fiber_length_for_tendon(lmt, p[LS], p)
+    return _eq.longest_root(_eq.MILLARD2012, clamp_activation(a, p), lmt, from_slack, min_fiber_length(p), p)
 
 
 # ---------------------------------------------------------------- rigid tendon (static optimization)
@@ -809,8 +780,13 @@ def rigid_tendon_state(lmt, lmt_dot, p):
 
 
 #: Curvature factor of the fiber solve's landing-point stop (s), see
-#: :func:`nmsim.muscle.families.dispatch.fiber_curvature_s`.
-FIBER_CURVATURE_S = 1000.0
+#: :func:`nmsim.muscle.families.dispatch.fiber_curvature_s`: measured at most 0.25 s
+#: ``|dv/dL|`` over the 29,954 solves (first step > 1e-9) of an arm26 forward run with
+#: millard2012 muscles (damped, OpenSim's defaults) under excitations sweeping [0.05, 0.95]
+#: (``benchmarks/fiber_stats.py "arm26 millard2012 forward"``, 2026-12-20; 0.07 s over the
+#: 17,567 whose error is above roundoff): the Bézier curves are smooth, unlike Thelen's
+#: extrapolated force-velocity inverse (337 s). 1 s keeps a margin of 4.
+FIBER_CURVATURE_S = 1.0
 
 #: Tendon strain taken as rupture (a stop): OpenSim checks none; nmsim applies the
 #: physiological limit of any tendon, the same as the other families'.

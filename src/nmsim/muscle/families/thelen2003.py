@@ -639,10 +639,6 @@ def excitation_for_activation(a_target, a, dt, p):
 
 
 # ---------------------------------------------------------------- static equilibrium
-#: equilibrium_fiber_length: samples of the scan from the slack end (quadratic spacing).
-EQ_SCAN: int = 64
-
-
 @njit(inline="always", **_KW)
 def _equilibrium_residual(a, lmt, L, p):
     """Tendon force minus the fiber force along the tendon at v = 0 (fv(0) = 1), / fo."""
@@ -663,7 +659,8 @@ def equilibrium_fiber_length(a, lmt, p):
     sin(phi_o)^2)`` (tendon force 0, fal > 0). A scan from L_s down to Lmin
     (EQ_SCAN points, denser near L_s, where a compliant toe can make several
     roots) finds the first point with a positive residual, then bisection to
-    the last bit: the longest-fiber root (OpenSim's own Newton starts near the
+    the last bit (:func:`nmsim.muscle.families.equilibrium.longest_root`,
+    shared with millard2012): the longest-fiber root (OpenSim's own Newton starts near the
     slack end, at tendon strain 0.01). ``(L_s, False)`` when no sample is
     positive (``(Lmin, False)`` when even Lmin leaves the tendon slack)."""
     a = _clamp_activation(a, p)
@@ -674,29 +671,7 @@ def equilibrium_fiber_length(a, lmt, p):
     _, _, cmin, _, _ = _geometry(lmin, p)
     if d <= lmin * cmin:
         return lmin, False
-    hi = max(math.sqrt(d * d + hn * hn), lmin)
-    lo_ = hi
-    found = False
-    for i in range(1, EQ_SCAN + 1):
-        t = i / EQ_SCAN
-        L = hi - (hi - lmin) * t * t
-        r = _equilibrium_residual(a, lmt, L, p)
-        if r > 0.0:
-            lo_ = L
-            found = True
-            break
-        hi = L
-    if not found:
-        return max(math.sqrt(d * d + hn * hn), lmin), False
-    for _ in range(200):
-        mid = 0.5 * (lo_ + hi)
-        if mid <= min(lo_, hi) or mid >= max(lo_, hi):
-            break
-        if _equilibrium_residual(a, lmt, mid, p) > 0.0:
-            lo_ = mid
-        else:
-            hi = mid
-    return 0.5 * (lo_ + hi), True
+    return _eq.longest_root(_eq.THELEN2003, a, lmt, max(math.sqrt(d * d + hn * hn), lmin), lmin, p)
 
 
 @njit(inline="always", **_KW)
@@ -762,3 +737,7 @@ def valid_ranges(p):
     where it clamps the fiber, to :data:`FIBER_MAX`; lo) and the tendon length
     taken as rupture, ``(1 + TENDON_RUPTURE_STRAIN) ls`` (m)."""
     return min_fiber_length(p), FIBER_MAX, (1.0 + TENDON_RUPTURE_STRAIN) * p[LS]
+
+
+# the equilibrium search shared with millard2012 (it imports this module: looked up at compile time)
+from nmsim.muscle.families import equilibrium as _eq  # noqa: E402
