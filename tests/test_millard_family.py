@@ -154,7 +154,8 @@ def test_dispatch_laws_against_opensim(osim, elastic):
 def test_equilibrium_against_opensim(osim, elastic):
     """equilibrium_fiber_length against OpenSim's computeInitialFiberEquilibrium
     (a static solution: v = 0, OpenSim's tolerance 1e-8 fo on the force balance):
-    the fiber lengths to 1e-8 relative, and the fiber is then at rest."""
+    the fiber lengths to 1e-8 relative, or to twice OpenSim's own residual over
+    the residual's slope where that is larger, and the fiber is then at rest."""
     kind, model, s, rows = elastic
     rng = np.random.default_rng(7)
     n = n_failed = 0
@@ -175,7 +176,14 @@ def test_equilibrium_against_opensim(osim, elastic):
             L, ok = fam.equilibrium_fiber_length(M, a, lmt, p)
             if not ok:        # a slack musculotendon: OpenSim's fiber at its clamp or the slack end
                 continue
-            check("equilibrium fiber length", L * p[mm.LO], mu.getFiberLength(s), 1e-14)
+            # OpenSim stops its Newton at a force error of 1e-8 fo: its fiber length is off the root by
+            # up to that residual over the residual's slope; nmsim's bisection goes to the last bit
+            Los = mu.getFiberLength(s) / p[mm.LO]
+            ac = mm.clamp_activation(a, p)
+            r_os = mm._equilibrium_residual(ac, lmt, Los, p)
+            assert abs(r_os) <= 1.01e-8             # OpenSim's own tolerance, seen by nmsim's residual
+            slope = (mm._equilibrium_residual(ac, lmt, L + 1e-7, p) - mm._equilibrium_residual(ac, lmt, L - 1e-7, p)) / 2e-7
+            check("equilibrium fiber length", L, Los, 1e-14, rtol=max(RTOL, 2.0 * abs(r_os / slope) / Los))
             assert abs(fam.fiber_velocity(M, L, a, lmt, p)[0]) <= 1e-9 * p[mm.VMAX]
             n += 1
     assert n >= 40, (n, n_failed)
