@@ -600,10 +600,11 @@ MALFORMED = [
     ("muscle_duplicate_name", set_(("muscles", 7, "name"), "m7_biceps_long"),
      "muscles[7].name: duplicate name 'm7_biceps_long' (also muscles[6])"),
     ("muscle_family_unknown", set_(M0 + ("family",), "hill1938"),
-     f"{m1}.family: must be one of 'rengifo2010', 'thelen2003' (the muscle families of nmsim.muscle.families), "
+     f"{m1}.family: must be one of 'rengifo2010', 'thelen2003', 'millard2012' (the muscle families of "
+     "nmsim.muscle.families), "
      "got string 'hill1938'"),
     ("muscle_family_missing", del_(M0 + ("family",)),
-     f"{m1}.family: missing required field (one of 'rengifo2010', 'thelen2003')"),
+     f"{m1}.family: missing required field (one of 'rengifo2010', 'thelen2003', 'millard2012')"),
     ("muscle_parameter_missing", del_(M2 + ("fo",)), f"{m3}.fo: missing required field"),
     ("muscle_parameter_misspelled", then(set_(M5 + ("kt",), 37.5), del_(M5 + ("Kt",))),
      f"{m6}: unknown field 'kt' (did you mean 'Kt'?) (and 1 more problem)"),
