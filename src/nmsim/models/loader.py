@@ -64,7 +64,7 @@ from nmsim.models.model import (GROUND, ConstantPath, Coordinate, Joint, Model, 
 from nmsim.models.plausibility import plausibility_warnings
 from nmsim.models.schema import (FORMAT, ModelSchema1, ModelSchema2, _got,
                                     format_validation_error, problem_message)
-from nmsim.muscle.families import FAMILIES
+from nmsim.muscle.families import FAMILIES, MuscleFamily
 from nmsim.skeleton.functions import constant, function_from_dict, function_to_dict, linear
 from nmsim.skeleton.reduction import Coupler
 
@@ -401,7 +401,8 @@ def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format
                   for c in s.couplers],
         locked=dict(s.locked),
         muscles=[Muscle(name=m.name, family=m.family,
-                        params={k: float(getattr(m, k)) for k in FAMILIES[m.family].parameters},
+                        params={k: float(getattr(m, k)) for k in FAMILIES[m.family].parameters
+                                if getattr(m, k) is not None},     # an optional parameter left out
                         path=path(m.path)) for m in s.muscles],
         source=source,
         path=origin,
@@ -411,6 +412,7 @@ def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format
         provenance=None if s.provenance is None else s.provenance.model_dump(),
     )
     _check_rest_lengths(model, data, origin)
+    _check_derived_rows(model, origin)
     return model
 
 
@@ -440,6 +442,18 @@ def _box(s) -> list:
     dependent = set(s.locked) | {c.dependent for c in s.couplers}
     names = [n for j in s.joints for n in j.coordinate_names() if n not in dependent]
     return [s.path_box.get(n, [-math.inf, math.inf]) for n in names]
+
+
+def _check_derived_rows(model: Model, origin: str) -> None:
+    """A family that derives its kernel row from the parameters (millard2012's
+    curves) checks them there, as OpenSim does: its one-line error, at load time."""
+    for m in model.muscles:
+        cls = FAMILIES[m.family]
+        if cls.packed_row.__func__ is not MuscleFamily.packed_row.__func__:
+            try:
+                cls.packed_row(m.params, m.name)
+            except ModelFileError as exc:
+                raise ModelFileError(f"{origin}: {exc}") from None
 
 
 def _check_rest_lengths(model: Model, data: dict, origin: str) -> None:
