@@ -19,37 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from oracles.opensim_forward import opensim_forward  # noqa: E402
+
 MODELS = Path("/work/shared/opensim/models")
 FILES = ["Leg6Dof9Musc/leg6dof9musc.osim", "Tug_of_War/Tug_of_War.osim", "Arm26/arm26.osim"]
 U, T = 0.3, 0.1
-
-
-def opensim_forward(path):
-    import opensim as osim
-    osim.Logger.setLevelString("error")
-    model = osim.Model(str(path))
-    ctrl = osim.PrescribedController()
-    muscles = model.getMuscles()
-    for k in range(muscles.getSize()):
-        ctrl.addActuator(muscles.get(k))
-        ctrl.prescribeControlForActuator(muscles.get(k).getName(), osim.Constant(U))
-    model.addController(ctrl)
-    state = model.initSystem()
-    for k in range(muscles.getSize()):
-        muscles.get(k).setActivation(state, U)
-    model.equilibrateMuscles(state)
-    t0 = time.perf_counter()
-    manager = osim.Manager(model)
-    manager.setIntegratorAccuracy(1e-8)
-    state.setTime(0.0)
-    manager.initialize(state)
-    state = manager.integrate(T)
-    wall = time.perf_counter() - t0
-    model.realizeDynamics(state)
-    cs = model.getCoordinateSet()
-    q = {cs.get(k).getName(): cs.get(k).getValue(state) for k in range(cs.getSize())}
-    force = {muscles.get(k).getName(): muscles.get(k).getTendonForce(state) for k in range(muscles.getSize())}
-    return q, force, wall
 
 
 def compare(path):
@@ -63,7 +38,7 @@ def compare(path):
     t0 = time.perf_counter()
     ds = nmsim.forward(m, excitation=U, duration=T)
     wall = time.perf_counter() - t0
-    q_ref, f_ref, wall_ref = opensim_forward(path)
+    q_ref, f_ref, wall_ref = opensim_forward(path, U, T)
     q = ds.q.isel(time=-1).values
     dq = {n: abs(float(q[k]) - q_ref[n]) for k, n in enumerate(m.coordinate_names)}
     f = ds.force.isel(time=-1).values

@@ -164,3 +164,33 @@ def test_coordinates_carry_their_units(imported):
     locked = {cs.get(k).getName() for k in range(cs.getSize()) if cs.get(k).get_locked()}
     assert locked == set(model.locked)
     assert not locked & set(model.coordinate_names)
+
+
+def test_leg6dof9musc_paths_and_forward_run_against_opensim():
+    """Imported with the default sampler (nmsim.io.path_fit over 60 % of each range): every
+    path within the issue's figures on held-out points (lmt RMS <= 0.5 mm, moment-arm RMS
+    <= 2 mm), and a 0.1-s forward run at constant excitation 0.3 from the default pose (the
+    pelvis falling freely) that ends within 0.01 rad or m of OpenSim's Manager on every
+    coordinate and within 2 % of Fmax on every tendon force."""
+    import nmsim
+    from oracles.opensim_forward import opensim_forward
+
+    path = MODELS / "Leg6Dof9Musc/leg6dof9musc.osim"
+    if not path.is_file():
+        pytest.skip(f"{path} is not on this machine")
+    d = import_osim(path)
+    assert d["provenance"]["sampler"] == "sobol"
+    for f in d["provenance"]["fits"]:
+        assert f["lmt_rms"] <= 0.5e-3 and max(f["r_rms"].values()) <= 2e-3, f
+    m = model_from_dict(d)
+    ds = nmsim.forward(m, excitation=0.3, duration=0.1)
+    assert str(ds.attrs["run_status"]) == "completed"
+    q_ref, f_ref, _ = opensim_forward(path, 0.3, 0.1)
+    q, f = ds.q.isel(time=-1).values, ds.force.isel(time=-1).values
+    dq = [abs(float(q[k]) - q_ref[n]) for k, n in enumerate(m.coordinate_names)]
+    dF = [abs(float(f[k]) - f_ref[n]) / float(m.fo[k]) for k, n in enumerate(m.muscle_names)]
+    assert max(dq) <= 0.01 and max(dF) <= 0.02, (dq, dF)
+    # the comparison can fail: the pelvis has fallen, and a run 10 ms shorter is far off
+    assert q_ref["pelvis_ty"] < m.q_rest[m.coordinate_names.index("pelvis_ty")] - 0.04
+    short = nmsim.forward(m, excitation=0.3, duration=0.09).q.isel(time=-1).values
+    assert max(abs(float(short[k]) - q_ref[n]) for k, n in enumerate(m.coordinate_names)) > 0.01

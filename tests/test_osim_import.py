@@ -124,7 +124,7 @@ def test_tiny_pin_and_weld_dynamics_match_opensim(tmp_path):
 
 def test_tiny_paths_match_opensim(tmp_path):
     path = _tiny(tmp_path / "tiny.osim")
-    d = import_osim(path, degree=8)
+    d = import_osim(path, degree=8, sampler="grid")
     m = model_from_dict(d, origin="tiny")
     om = osim.Model(str(path))
     s = om.initSystem()
@@ -221,7 +221,8 @@ def test_arm26_import_reproduces_the_builtin(tmp_path):
     shutil.copy(ARM26, tmp_path / "arm26.osim")
     out = tmp_path / "arm26.toml"
     res = CliRunner().invoke(cli, ["model", "import-osim", str(tmp_path / "arm26.osim"), "-o", str(out),
-                                   "--box", "r_shoulder_elev=-0.95:0.5", "--box", "r_elbow_flex=-0.02:2.45"])
+                                   "--box", "r_shoulder_elev=-0.95:0.5", "--box", "r_elbow_flex=-0.02:2.45",
+                                   "--sampler", "grid"])
     assert res.exit_code == 0, res.output
     new, ref = load_model(str(out)), load_model("arm26")
     dn, dr = model_to_dict(new), model_to_dict(ref)
@@ -246,7 +247,8 @@ def test_arm26_import_reproduces_the_builtin(tmp_path):
 def test_arm26_import_lists_glitches_outside_the_builtin_box():
     """Up to q_shoulder = 0.8 OpenSim's BIClong and TRIlong paths jump (reference-4.6
     README): the jumps are found, listed and left out of the fit."""
-    d = import_osim(ARM26, box={"r_shoulder_elev": (0.3, 0.8), "r_elbow_flex": (0.0, 0.5)}, degree=3)
+    d = import_osim(ARM26, box={"r_shoulder_elev": (0.3, 0.8), "r_elbow_flex": (0.0, 0.5)}, degree=3,
+                    sampler="grid")
     jumps = {(g["muscle"], g["coordinate"], tuple(round(x, 3) for x in g["between"]))
              for g in d["provenance"]["glitches"]}
     assert ("BIClong", "r_shoulder_elev", (0.525, 0.55)) in jumps
@@ -336,7 +338,8 @@ def test_import_cli_says_one_line_per_muscle_about_path_jumps(tmp_path):
     one per muscle with the count and the worst jump."""
     out = tmp_path / "a.toml"
     res = CliRunner().invoke(cli, ["model", "import-osim", str(ARM26), "-o", str(out), "--degree", "3",
-                                   "--box", "r_shoulder_elev=0.3:0.8", "--box", "r_elbow_flex=0:0.5"])
+                                   "--box", "r_shoulder_elev=0.3:0.8", "--box", "r_elbow_flex=0:0.5",
+                                   "--sampler", "grid"])
     assert res.exit_code == 0, res.output
     jumps = [ln for ln in res.output.splitlines() if "path jumps" in ln]
     glitches = load_model(str(out)).provenance["glitches"]

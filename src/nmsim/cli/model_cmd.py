@@ -55,19 +55,23 @@ def show_cmd(name: str, fmt: str):
 @click.option("-o", "--output", "output", required=True, metavar="MODEL.toml",
               type=click.Path(dir_okay=False), help="The format-2 model file to write.")
 @click.option("--box", "box", multiple=True, metavar="COORD=LO:HI",
-              help="Fit the paths over LO..HI rad for coordinate COORD (repeatable; default: "
-                   "the coordinate range, 0.025 rad wider on both sides). The box is written to "
-                   "the file's [path_box].")
+              help="Fit the paths over LO..HI (rad or m) for coordinate COORD (repeatable; default: "
+                   "sobol 60 % of each range, grid the range 0.025 rad wider on both sides). The box "
+                   "is written to the file's [path_box].")
 @click.option("--degree", type=click.IntRange(1, 10), default=None,
               help="Total degree of every path polynomial (default: per muscle, by held-out error).")
 @click.option("--name", default=None, help="The model's name (default: the .osim model's name).")
-def import_osim_cmd(osim_file: str, output: str, box: tuple, degree: int | None, name: str | None):
+@click.option("--sampler", type=click.Choice(["sobol", "grid"]), default="sobol", show_default=True,
+              help="How OpenSim's paths are sampled: a space-filling design with held-out errors "
+                   "(any number of crossed coordinates), or a regular 0.025-rad grid (the built-in arm26's).")
+def import_osim_cmd(osim_file: str, output: str, box: tuple, degree: int | None, name: str | None,
+                    sampler: str):
     """Import the OpenSim model MODEL.osim as a format-2 model file: revolute
     joints, Thelen2003 muscles, paths fitted to OpenSim's lengths and moment arms."""
     from nmsim.io.osim_import import glitch_summary, import_osim, parse_box
     from nmsim.models.loader import model_from_dict
 
-    d = import_osim(osim_file, box=parse_box(box), degree=degree, name=name, log=click.echo)
+    d = import_osim(osim_file, box=parse_box(box), degree=degree, name=name, log=click.echo, sampler=sampler)
     for line in glitch_summary(d["provenance"]["glitches"]):
         click.echo(f"nmsim: warning: {line}", err=True)
     model = model_from_dict(d, origin=output)
@@ -79,7 +83,8 @@ def import_osim_cmd(osim_file: str, output: str, box: tuple, degree: int | None,
             f.write(text)
     except OSError as exc:
         raise OutputPathError(f"{output}: cannot write: {exc.strerror or exc}") from None
-    click.echo(f"wrote {output}: {model.n_joints} joints, {model.n_muscles} muscles")
+    click.echo(f"wrote {output}: {len(model.joints)} joints, {model.n_coordinates} coordinates, "
+               f"{model.n_muscles} muscles")
 
 
 @model_group.command("check")

@@ -568,7 +568,7 @@ def _glitches(L, R, axes, coords, muscle, tol):
 # --------------------------------------------------------------------------- the import
 
 def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=None,
-                moment_arm_weight=MOMENT_ARM_WEIGHT, max_degree=MAX_DEGREE, log=None) -> dict:
+                moment_arm_weight=MOMENT_ARM_WEIGHT, max_degree=MAX_DEGREE, log=None, sampler="sobol") -> dict:
     """The format-2 dict of the OpenSim model file ``source`` (module docstring).
 
     ``box``: ``{coordinate: (lo, hi)}`` (rad) where the paths are sampled and
@@ -577,9 +577,16 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
     ``max_degree``); ``glitch_tol`` (m): the glitch threshold;
     ``moment_arm_weight`` (rad): the weight of moment-arm rows; ``name``: the
     model's name (default: OpenSim's); ``log``: a callable taking one line of
-    progress. Raises :class:`OsimImportError` (one line, naming the
-    component) or :class:`OpenSimMissingError`.
+    progress; ``sampler``: ``"sobol"`` (default: :func:`nmsim.io.path_fit.fit_muscle_paths`,
+    the crossed coordinates found through the tree and checked numerically, a
+    space-filling design over the box, its default :func:`nmsim.io.path_fit.default_box`,
+    60 % of each range, errors measured on held-out points) or ``"grid"`` (the
+    regular grid of :data:`GRID_STEP` over :func:`default_box`, errors on the
+    samples; the built-in arm26 was made so). Raises :class:`OsimImportError` (one
+    line, naming the component) or :class:`OpenSimMissingError`.
     """
+    if sampler not in ("sobol", "grid"):
+        raise OsimImportError(f"sampler must be 'sobol' or 'grid', got {sampler!r}")
     osim = _opensim()
     src = Path(source)
     try:
@@ -618,44 +625,77 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
             fit_box[c] = (float(rng[0]), float(rng[1]))
         g = _vec(model.getGravity())
         out_muscles, glitches, fits, used = [], [], [], set()
-        groups: dict[tuple, list[int]] = {}
-        for i, m in enumerate(muscles):
+        paths = {}
+        for m in muscles:
             if not m["crosses"]:
                 raise OsimImportError(f"/forceset/{m['name']}: its path crosses no joint")
-            groups.setdefault(tuple(m["crosses"]), []).append(i)
-        paths = {}
-        for coords, idx in groups.items():
-            axes = _grid(fit_box, coords)
+        if sampler == "sobol":
+            from nmsim.io.path_fit import PathFitError, fit_muscle_paths
+
+            def progress(done, total, message):
+                if done == total:
+                    log(message)
             t1 = time.perf_counter()
-            L, R = _sample(osim, model, state, [muscles[i]["name"] for i in idx], list(coords), axes, couplers)
-            log(f"sampled {', '.join(muscles[i]['name'] for i in idx)} over "
-                f"{' x '.join(f'{c} [{fit_box[c][0]:g}, {fit_box[c][1]:g}] ({len(a)})' for c, a in zip(coords, axes))}"
-                f" in {time.perf_counter() - t1:.1f} s")
-            used.update(coords)
-            grids = np.meshgrid(*axes, indexing="ij")
-            Q = np.stack([gq.ravel() for gq in grids], axis=1)
-            checker = (sum(np.meshgrid(*(np.arange(len(a)) for a in axes), indexing="ij")).ravel() % 2) == 1
-            for k, i in enumerate(idx):
-                mname = muscles[i]["name"]
-                bad, found = _glitches(L[..., k], R[..., k], axes, list(coords), mname, glitch_tol)
-                glitches += found
-                keep = ~bad.ravel()
-                q, lmt = Q[keep], L[..., k].ravel()[keep]
-                r = R[..., k].reshape(-1, len(coords))[keep]
-                [(E, c, d, _)] = _fit(q, lmt, r, checker[keep], degree, moment_arm_weight, max_degree)
-                el, er = _errors(q, lmt, r, E, c)
-                paths[i] = {"type": "polynomial", "coordinates": list(coords),
-                            "exponents": E.tolist(), "coefficients": [float(x) for x in c]}
-                fits.append({"muscle": mname, "degree": int(d), "samples": int(keep.sum()),
-                             "dropped": int((~keep).sum()),
-                             "lmt_max": float(np.max(np.abs(el))),
-                             "lmt_rms": float(np.sqrt(np.mean(el ** 2))),
-                             "r_max": {cn: float(np.max(np.abs(er[:, j]))) for j, cn in enumerate(coords)},
-                             "r_rms": {cn: float(np.sqrt(np.mean(er[:, j] ** 2)))
-                                       for j, cn in enumerate(coords)}})
-                log(f"  {mname}: degree {d}, lmt max {fits[-1]['lmt_max'] * 1e3:.3f} mm, r max "
-                    + ", ".join(f"{cn} {v * 1e3:.3f} mm" for cn, v in fits[-1]["r_max"].items())
-                    + (f", {(~keep).sum()} glitch samples dropped" if (~keep).any() else ""))
+            try:
+                crossed = {c for m in muscles for c in m["crosses"]}   # a box over no path is not used
+                pfits, samples = fit_muscle_paths(model, [m["name"] for m in muscles],
+                                                  box={c: v for c, v in (box or {}).items() if c in crossed},
+                                                  degree=degree, max_degree=max_degree, state=state,
+                                                  glitch_tol=glitch_tol, progress=progress)
+            except PathFitError as exc:
+                raise OsimImportError(str(exc)) from None
+            for i, (f, smp) in enumerate(zip(pfits, samples)):
+                paths[i] = f.as_dict()
+                used.update(f.coordinates)
+                fit_box.update({c: tuple(map(float, smp.box[c])) for c in f.coordinates})
+                glitches += [{k: g[k] for k in ("muscle", "coordinate", "between", "at", "mismatch")}
+                             for g in smp.glitches]
+                st = f.stats
+                fits.append({"muscle": f.muscle, "degree": int(f.degree), "samples": int(st["samples"]),
+                             "dropped": int(st["dropped"]), "lmt_max": st["lmt_max"], "lmt_rms": st["lmt_rms"],
+                             "r_max": dict(st["r_max"]), "r_rms": dict(st["r_rms"])})
+                log(f"  {f.muscle}: degree {f.degree} over {', '.join(f.coordinates)}, held-out lmt RMS "
+                    f"{st['lmt_rms'] * 1e3:.3f} mm, R RMS "
+                    + ", ".join(f"{cn} {v * 1e3:.3f} mm" for cn, v in st["r_rms"].items()))
+            log(f"sampled and fitted {len(pfits)} paths in {time.perf_counter() - t1:.1f} s")
+        else:
+            groups: dict[tuple, list[int]] = {}
+            for i, m in enumerate(muscles):
+                if not m["crosses"]:
+                    raise OsimImportError(f"/forceset/{m['name']}: its path crosses no joint")
+                groups.setdefault(tuple(m["crosses"]), []).append(i)
+            for coords, idx in groups.items():
+                axes = _grid(fit_box, coords)
+                t1 = time.perf_counter()
+                L, R = _sample(osim, model, state, [muscles[i]["name"] for i in idx], list(coords), axes, couplers)
+                log(f"sampled {', '.join(muscles[i]['name'] for i in idx)} over "
+                    f"{' x '.join(f'{c} [{fit_box[c][0]:g}, {fit_box[c][1]:g}] ({len(a)})' for c, a in zip(coords, axes))}"
+                    f" in {time.perf_counter() - t1:.1f} s")
+                used.update(coords)
+                grids = np.meshgrid(*axes, indexing="ij")
+                Q = np.stack([gq.ravel() for gq in grids], axis=1)
+                checker = (sum(np.meshgrid(*(np.arange(len(a)) for a in axes), indexing="ij")).ravel() % 2) == 1
+                for k, i in enumerate(idx):
+                    mname = muscles[i]["name"]
+                    bad, found = _glitches(L[..., k], R[..., k], axes, list(coords), mname, glitch_tol)
+                    glitches += found
+                    keep = ~bad.ravel()
+                    q, lmt = Q[keep], L[..., k].ravel()[keep]
+                    r = R[..., k].reshape(-1, len(coords))[keep]
+                    [(E, c, d, _)] = _fit(q, lmt, r, checker[keep], degree, moment_arm_weight, max_degree)
+                    el, er = _errors(q, lmt, r, E, c)
+                    paths[i] = {"type": "polynomial", "coordinates": list(coords),
+                                "exponents": E.tolist(), "coefficients": [float(x) for x in c]}
+                    fits.append({"muscle": mname, "degree": int(d), "samples": int(keep.sum()),
+                                 "dropped": int((~keep).sum()),
+                                 "lmt_max": float(np.max(np.abs(el))),
+                                 "lmt_rms": float(np.sqrt(np.mean(el ** 2))),
+                                 "r_max": {cn: float(np.max(np.abs(er[:, j]))) for j, cn in enumerate(coords)},
+                                 "r_rms": {cn: float(np.sqrt(np.mean(er[:, j] ** 2)))
+                                           for j, cn in enumerate(coords)}})
+                    log(f"  {mname}: degree {d}, lmt max {fits[-1]['lmt_max'] * 1e3:.3f} mm, r max "
+                        + ", ".join(f"{cn} {v * 1e3:.3f} mm" for cn, v in fits[-1]["r_max"].items())
+                        + (f", {(~keep).sum()} glitch samples dropped" if (~keep).any() else ""))
         for i, m in enumerate(muscles):
             out_muscles.append({"name": m["name"], "family": m["family"], **m["params"],
                                 "path": paths[i]})
@@ -666,7 +706,8 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
             "source_sha256": hashlib.sha256(raw).hexdigest(),
             "opensim_version": str(osim.GetVersionAndDate()),
             "importer": "nmsim.io.osim_import",
-            "grid_step": GRID_STEP,
+            "sampler": sampler,
+            **({"grid_step": GRID_STEP} if sampler == "grid" else {}),
             "glitch_tol": float(glitch_tol),
             "moment_arm_weight": float(moment_arm_weight),
             "degree_rule": "fixed" if degree is not None else "held-out",

@@ -409,7 +409,7 @@ def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format
         file_format=file_format,
         angle_reference=angle_reference,
         path_box=_box(s),
-        provenance=None if s.provenance is None else s.provenance.model_dump(),
+        provenance=None if s.provenance is None else s.provenance.model_dump(exclude_none=True),
     )
     _check_rest_lengths(model, data, origin)
     _check_derived_rows(model, origin)

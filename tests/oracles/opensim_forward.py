@@ -1,0 +1,37 @@
+"""OpenSim 4.6's own forward run of a model file (its Manager), for comparisons with nmsim.forward."""
+
+from __future__ import annotations
+
+import time
+
+
+def opensim_forward(path, U, T):
+    """The model at ``path`` from its default pose at rest, every muscle's excitation held at
+    ``U`` (a PrescribedController of Constants; activations starting at ``U``, the fibers in
+    equilibrium: ``equilibrateMuscles``), integrated for ``T`` s by a Manager at accuracy
+    1e-8: ``({coordinate: value at T}, {muscle: tendon force at T}, wall seconds)``."""
+    import opensim as osim
+    osim.Logger.setLevelString("error")
+    model = osim.Model(str(path))
+    ctrl = osim.PrescribedController()
+    muscles = model.getMuscles()
+    for k in range(muscles.getSize()):
+        ctrl.addActuator(muscles.get(k))
+        ctrl.prescribeControlForActuator(muscles.get(k).getName(), osim.Constant(U))
+    model.addController(ctrl)
+    state = model.initSystem()
+    for k in range(muscles.getSize()):
+        muscles.get(k).setActivation(state, U)
+    model.equilibrateMuscles(state)
+    t0 = time.perf_counter()
+    manager = osim.Manager(model)
+    manager.setIntegratorAccuracy(1e-8)
+    state.setTime(0.0)
+    manager.initialize(state)
+    state = manager.integrate(T)
+    wall = time.perf_counter() - t0
+    model.realizeDynamics(state)
+    cs = model.getCoordinateSet()
+    q = {cs.get(k).getName(): cs.get(k).getValue(state) for k in range(cs.getSize())}
+    force = {muscles.get(k).getName(): muscles.get(k).getTendonForce(state) for k in range(muscles.getSize())}
+    return q, force, wall
