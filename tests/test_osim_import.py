@@ -115,11 +115,7 @@ def test_tiny_pin_and_weld_dynamics_match_opensim(tmp_path):
     path = _tiny(tmp_path / "tiny.osim", weld=True)
     m = model_from_dict(import_osim(path), origin="tiny")
     assert m.segment_names == ("link",) and m.joint_names == ("hinge_q",)
-    rng = np.random.default_rng(1)
-    qs, qds, qdds = rng.uniform(-1, 1, (10, 1)), rng.uniform(-3, 3, (10, 1)), rng.uniform(-20, 20, (10, 1))
-    for (M_ref, tau_ref), q, qd, qdd in zip(_opensim_dynamics(path, qs, qds, qdds), qs, qds, qdds):
-        assert np.abs(m.mass_matrix(q) - M_ref).max() <= 1e-12 * np.abs(M_ref).max()
-        assert np.abs(m.inverse_dynamics(q, qd, qdd) - tau_ref).max() <= 1e-12 * np.abs(tau_ref).max()
+    _check_dynamics(path, m, "rad", n=10)
 
 
 def test_tiny_paths_match_opensim(tmp_path):
@@ -161,11 +157,11 @@ def test_refusals_name_the_component(tmp_path, variant, message):
     assert not (tmp_path / "bad.toml").exists()
 
 
-def _check_dynamics(path, m, unit):
-    """The imported one-coordinate model's M and inverse dynamics against OpenSim's."""
+def _check_dynamics(path, m, unit, n=6):
+    """The imported one-coordinate model's M and inverse dynamics against OpenSim's at n states."""
     assert m.coordinate_units == (unit,)
     rng = np.random.default_rng(2)
-    qs, qds, qdds = rng.uniform(-1, 1, (6, 1)), rng.uniform(-3, 3, (6, 1)), rng.uniform(-20, 20, (6, 1))
+    qs, qds, qdds = rng.uniform(-1, 1, (n, 1)), rng.uniform(-3, 3, (n, 1)), rng.uniform(-20, 20, (n, 1))
     for (M_ref, tau_ref), q, qd, qdd in zip(_opensim_dynamics(path, qs, qds, qdds), qs, qds, qdds):
         assert np.abs(m.mass_matrix(q) - M_ref).max() <= 1e-12 * np.abs(M_ref).max()
         assert np.abs(m.inverse_dynamics(q, qd, qdd) - tau_ref).max() <= 1e-12 * np.abs(tau_ref).max()
