@@ -143,28 +143,29 @@ def test_pinocchio_frames_follow_our_convention():
 
 @pytest.fixture(scope="module", params=("hanging", "horizontal"))
 def arm(request):
-    """The paper's arm: the closed-form oracle's parameters and the chain that
-    the model loader builds from the format-1 file (its conversion mapping)."""
+    """The paper's arm: the closed-form oracle's parameters and the model the
+    loader builds from the format-1 file (its conversion mapping; the plant's
+    dynamics are the joint tree's, nmsim.skeleton.reduction)."""
     from nmsim.models.loader import builtin_text, model_from_text
 
     text = builtin_text("rengifo2010").replace('angle_reference = "hanging"',
                                                f'angle_reference = "{request.param}"')
-    return sk.planar_arm(angle_reference=request.param), model_from_text(text).chain, None
+    return sk.planar_arm(angle_reference=request.param), model_from_text(text), None
 
 
 def test_two_link_closed_form(arm):
-    model, chain, _ = arm
+    model, plant, _ = arm
     rng = np.random.default_rng(11)
     for _ in range(200):
         q, qd = rng.uniform(-np.pi, np.pi, 2), rng.uniform(-6.0, 6.0, 2)
         tau = rng.uniform(-40.0, 40.0, 2)
         M_ref = sk.mass_matrix(model, q)
         b_ref = sk.coriolis(model, q, qd) + sk.gravity_torque(model, q)
-        assert rel_err(ch.mass_matrix(chain, q), M_ref) < 1e-12
-        assert rel_err(ch.bias_forces(chain, q, qd), b_ref) < 1e-12
-        assert rel_err(ch.forward_dynamics_py(chain, q, qd, tau), sk.forward_dynamics(model, q, qd, tau)) < 1e-12
+        assert rel_err(plant.mass_matrix(q), M_ref) < 1e-12
+        assert rel_err(plant.bias_forces(q, qd), b_ref) < 1e-12
+        assert rel_err(plant.forward_dynamics(q, qd, tau), sk.forward_dynamics(model, q, qd, tau)) < 1e-12
         qdd = rng.uniform(-50.0, 50.0, 2)
-        assert rel_err(ch.inverse_dynamics(chain, q, qd, qdd), sk.inverse_dynamics(model, q, qd, qdd)) < 1e-12
+        assert rel_err(plant.inverse_dynamics(q, qd, qdd), sk.inverse_dynamics(model, q, qd, qdd)) < 1e-12
 
 
 # --------------------------------------------------------------------------- properties
