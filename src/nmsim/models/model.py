@@ -4,8 +4,9 @@ A :class:`Model` is built only by :func:`nmsim.models.load_model` (from a TOML
 model file of format 1 or 2, or the text or dict of one), after validation.
 Arrays are read-only and in SI units: kg, m, kg m^2, N, s, rad.
 
-Layout (format 2, see ``docs/models.md``): a tree of one-degree-of-freedom
-revolute joints; joint ``i`` moves segment ``i`` (``segments[i]`` is
+Layout (format 2, see ``docs/models.md``): a tree of joints of any type
+(:data:`JOINT_TYPES`, 0 to 6 coordinates each, coupled and locked coordinates
+eliminated); joint ``i`` moves segment ``i`` (``segments[i]`` is
 ``joints[i].child``), and joints are listed from the root outwards (a joint's
 parent segment is the child of an earlier joint, or the ground). Each muscle
 has a ``family`` (its musculotendon laws, :mod:`nmsim.muscle.families`), the
@@ -239,7 +240,7 @@ def thaw(x):
 
 @dataclass(frozen=True, eq=False)
 class Model:
-    """A musculoskeletal model: a revolute tree with muscles.
+    """A musculoskeletal model: a tree of joints with muscles.
 
     - ``name``; ``gravity`` (3,) m/s^2 in the ground frame;
     - ``segments``, ``joints``, ``muscles``: tuples of :class:`Segment`,
