@@ -462,7 +462,7 @@ def rows_A(rng, m, n, structure):
     h = (n + 1) // 2
     B = rng.normal(size=(m, h)) * scale
     A = np.hstack([B, -B * rng.uniform(0.5, 2.0, h)])[:, :n]
-    return A[:, rng.permutation(n)]
+    return np.ascontiguousarray(A[:, rng.permutation(n)])   # C, as the kernel passes it (an F copy would compile the QP again)
 
 
 def rows_instance(rng, m, kind, structure="dense", inf_frac=0.3):

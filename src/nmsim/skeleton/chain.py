@@ -262,7 +262,7 @@ def make_workspace(chain: Chain) -> np.ndarray:
 # nothing (numba refuses to compile an allocation then), and the incref/decref
 # of the Chain's arrays at every call cost a third of a 2-joint
 # forward_dynamics (measured: 0.31 -> 0.22 us). No fastmath: it gained < 3 %.
-# The helpers are inlined into the kernels (``inline="always"``).
+# Only the smallest helpers are inlined (``_INLINE``): docs/performance.md, "Compile time".
 _JIT = dict(cache=True, error_model="numpy", _nrt=False)
 _INLINE = dict(_JIT, inline="always")
 
@@ -293,7 +293,7 @@ def _rot_t(w, o, x, y, z):
 
 # --------------------------------------------------------------------------- passes
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _joint_rotations(P, n, q, work):
     """``R_i = E0_i Rot(a_i, q_i) = E0 + sin q K1 + (1 - cos q) K2`` (Rodrigues) into work[9i:9i+9]."""
     for i in range(n):
@@ -304,7 +304,7 @@ def _joint_rotations(P, n, q, work):
             work[o + k] = P[i, _E0 + k] + s * P[i, _K1 + k] + vc * P[i, _K2 + k]
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _rnea_pass(P, parent, g, n, qd, qdd, with_qdd, out, o_out, work):
     """Featherstone (2008) Table 5.1 with the base accelerating at -g; rotations already in work.
 
@@ -383,7 +383,7 @@ def _rnea_pass(P, parent, g, n, qd, qdd, with_qdd, out, o_out, work):
             work[k + 5] += fz
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _add_transformed_inertia(work, o, rx, ry, rz, kc, kp):
     """Add the composite inertia at work[kc:kc+10] (child frame; R at work[o:o+9],
     origin r in the parent frame) to the one at work[kp:kp+10] (parent frame).
@@ -420,7 +420,7 @@ def _add_transformed_inertia(work, o, rx, ry, rz, kc, kp):
     work[kp + 9] += R10 * a2x + R11 * a2y + R12 * a2z - (uy * rz + ry * uz) - m * ry * rz
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _crba_pass(P, parent, n, work):
     """Featherstone (2008) Table 6.2; rotations already in work; M (kg m^2) into work[37n:37n+n^2].
 
@@ -459,7 +459,7 @@ def _crba_pass(P, parent, n, work):
             _add_transformed_inertia(work, 9 * i, P[i, _R0], P[i, _R0 + 1], P[i, _R0 + 2], k, oI + 10 * p)
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _cholesky_solve(work, oM, ob, n, x):
     """Solve ``M x = b`` by Cholesky, ``M = L L^T`` with L over M's lower triangle in work
     (its diagonal holding ``1 / L_jj``).
@@ -502,7 +502,7 @@ def _cholesky_solve(work, oM, ob, n, x):
     return CHAIN_OK
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _fill_nan(x, n):
     for i in range(min(n, x.shape[0])):
         x[i] = np.nan

@@ -233,7 +233,7 @@ def _weld(out, oX):
     _put_transform(out, oX, _IDENTITY, 0.0, 0.0, 0.0)
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _revolute(jpar, i, q, qo, with_c, out, oX, oS, oc):
     """Revolute about the unit axis a (F = M coordinates on the axis): R = Rot(a, q) (q rad),
     p = 0, S = (a, 0), c_J = 0 (Featherstone 2008, Table 4.1)."""
@@ -244,7 +244,7 @@ def _revolute(jpar, i, q, qo, with_c, out, oX, oS, oc):
         _put6(out, oc, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _prismatic(jpar, i, q, qo, with_c, out, oX, oS, oc):
     """Prismatic along the unit axis a: R = 1, p = q a (q m), S = (0, a), c_J = 0
     (Featherstone 2008, Table 4.1)."""
@@ -256,7 +256,7 @@ def _prismatic(jpar, i, q, qo, with_c, out, oX, oS, oc):
         _put6(out, oc, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _universal(jpar, i, q, qd, qo, with_c, out, oX, oS, oc):
     """Universal (OpenSim UniversalJoint, a1 = x, a2 = y): R = Rot(a1, q0) Rot(a2, q1) (rad),
     p = 0; S = [(R2^T a1, 0), (a2, 0)]; c_J = (qd0 qd1 (R2^T a1) x a2, 0)."""
@@ -273,7 +273,7 @@ def _universal(jpar, i, q, qd, qo, with_c, out, oX, oS, oc):
         _put6(out, oc, r * cx, r * cy, r * cz, 0.0, 0.0, 0.0)
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _planar(q, qd, qo, with_c, out, oX, oS, oc):
     """Planar (OpenSim PlanarJoint, Simbody's Planar): coordinates (rz rad, tx m, ty m);
     R = Rot(z, rz), p = (tx, ty, 0) in F. S = [(z, 0), (0, R^T x), (0, R^T y)];
@@ -291,7 +291,7 @@ def _planar(q, qd, qo, with_c, out, oX, oS, oc):
         _put6(out, oc, 0.0, 0.0, 0.0, vy * w, -vx * w, 0.0)
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _axis_value(jtype, jpar, jint, i, k, fk, fo, fd, q, qo):
     """(f, f', f'') of transform axis k (0-2 rotations, 3-5 translations) of a free or
     custom joint: rad or m, per unit of its coordinate and per unit squared."""
@@ -304,7 +304,7 @@ def _axis_value(jtype, jpar, jint, i, k, fk, fo, fd, q, qo):
     return fn_eval(fk[g], fd, fo[g], q[qo + j])
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _rate(jint, i, k, df, ddf, qd, qo):
     """(f' qd_j, f'' qd_j^2) of transform axis k driven by coordinate j; zeros without one."""
     j = jint[i, _COORD + k]
@@ -314,7 +314,7 @@ def _rate(jint, i, k, df, ddf, qd, qo):
     return df * u, ddf * u * u
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _spatial_transform(jtype, jpar, jint, i, nq, fk, fo, fd, q, qd, qo, with_c, out, oX, oS, oc):
     """Free and custom joints (OpenSim's SpatialTransform): the module docstring's formulas.
 
@@ -383,7 +383,7 @@ def _spatial_transform(jtype, jpar, jint, i, nq, fk, fo, fd, q, qd, qo, with_c, 
         out[oc + 3 + k] = s3 * u1[k] + s4 * u2[k] + s5 * u3[k] + vw[k]
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def joint_calc(jtype, i, nq, jpar, jint, fk, fo, fd, q, qd, qo, with_c, out, oX, oS, oc):
     """Joint i's ``X_J(q)``, ``S(q)`` and, if ``with_c``, ``c_J = (dS/dt) qd``, into ``out``.
 

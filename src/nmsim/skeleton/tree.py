@@ -289,7 +289,8 @@ def build_tree(joints, parent, origin, orientation, mass, com, inertia, gravity,
 # --------------------------------------------------------------------------- compile options
 #
 # As in chain.py: no reference counting (the kernels allocate nothing, numba refuses
-# to compile an allocation then); the helpers are inlined into the kernels.
+# to compile an allocation then). Only the smallest helpers are inlined (``_INLINE``); the passes are
+# real calls, compiled once: docs/performance.md, "Compile time".
 _JIT = dict(cache=True, error_model="numpy", _nrt=False)
 _INLINE = dict(_JIT, inline="always")
 
@@ -386,7 +387,7 @@ def _fill_nan(x, n):
 
 # --------------------------------------------------------------------------- passes
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _kinematics(tree, nb, q, qd, with_c, work, oX, oS, oC):
     """Each joint's X_J, S and (if with_c) c_J from its joint model; then body i's
     transform from its parent, ``R = E0 R_J``, ``r = r0 + E0 p_J``, into work[oX+12i:].
@@ -426,7 +427,7 @@ def _kinematics(tree, nb, q, qd, with_c, work, oX, oS, oC):
     return TREE_OK
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _rnea_pass(tree, nb, qd, qdd, with_qdd, out, o_out, work, oX, oS, oC, oV, oA, oF):
     """Featherstone (2008) Table 5.1 with the base accelerating at -g; joints already evaluated.
 
@@ -504,7 +505,7 @@ def _dot6(work, a, b):
             + work[a + 3] * work[b + 3] + work[a + 4] * work[b + 4] + work[a + 5] * work[b + 5])
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _crba_pass(tree, nb, nv, work, oX, oS, oI, oM, oT):
     """Featherstone (2008) Table 6.2; joints already evaluated; M (kg m^2, kg m or kg)
     into work[oM:oM+nv^2], row-major.
@@ -599,7 +600,7 @@ def _chol_solve(work, o, n, x, ox):
         x[ox + i] = s * work[o + i * n + i]
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _add_articulated_inertia(work, o, kc, kt, kp):
     """``I_p += X^T I X`` for the symmetric 6 x 6 I = [[A, B], [B^T, C]] at work[kc:kc+36]
     (row-major, child frame; X at work[o:o+12]), into work[kp:kp+36]. Blockwise, with
@@ -641,7 +642,7 @@ def _add_articulated_inertia(work, o, kc, kt, kp):
             work[kp + 6 * (3 + r) + 3 + c] += work[kC + 3 * r + c]
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _aba_pass(tree, nb, qd, tau, qdd, work, oX, oS, oC, oV, oA, oT, oIA, oPA, oU, oD, ou):
     """Featherstone (2008) Table 7.1 (articulated-body algorithm) with multi-coordinate
     joints (D = S^T U is nq x nq); joints already evaluated (with c_J). Returns a status;

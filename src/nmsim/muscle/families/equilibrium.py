@@ -23,7 +23,7 @@ THELEN2003, MILLARD2012 = 0, 1
 EQ_SCAN: int = 64
 
 
-@njit(inline="always", cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _residual(kind, a, lmt, L, p):
     if kind == MILLARD2012:
         return _ml._equilibrium_residual(a, lmt, L, p)

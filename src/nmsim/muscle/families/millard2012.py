@@ -311,7 +311,7 @@ def row_from_xml(muscle_element) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- fixed-width pennation
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def min_fiber_length(p):
     """The muscle's minimum fiber length / lo (dimensionless): ``max(SignificantReal,
     min_norm_active_fiber_length lo, h/sin(maximum_pennation_angle))/lo``
@@ -319,7 +319,7 @@ def min_fiber_length(p):
     return p[LMIN] / p[LO]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def pennation_angle_m(lm, p):
     """Pennation angle (rad) at fiber length ``lm`` (m), MuscleFixedWidthPennationModel::
     calcPennationAngle: 0 if phi_o <= SimTK::Eps; ``asin(h/lm)`` while lm is above the
@@ -332,7 +332,7 @@ def pennation_angle_m(lm, p):
     return p[MAX_PENNATION]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def geometry(L, lmt, p):
     """Length state (calcMuscleLengthInfo, elastic tendon): ``(Lc, phi, cos phi,
     lm cos phi (m), lt (m))`` with the clamped fiber ``Lc = max(L lo, lmin)/lo``
@@ -344,7 +344,7 @@ def geometry(L, lmt, p):
     return lm / p[LO], phi, c, at, lmt - at
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _geometry_slopes(L, lmt, p):
     """:func:`geometry` and its slopes in L: ``(Lc, cos phi, lt (m), d(lm cos phi)/dL
     (m), d(cos phi)/dL, above)``. Above the clamp (``above``: ``L lo > lmin``, where
@@ -360,7 +360,7 @@ def _geometry_slopes(L, lmt, p):
     return Lc, c, lt, p[LO] * (c + Lc * dc), dc, True
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def fiber_length_for_tendon(lmt, lt, p):
     """Normalized fiber length that leaves ``lt`` (m) of ``lmt`` (m) to the
     tendon: MuscleFixedWidthPennationModel::calcFiberLength, ``sqrt(h^2 + (lmt -
@@ -374,21 +374,21 @@ def fiber_length_for_tendon(lmt, lt, p):
     return max(lm, p[LMIN]) / p[LO]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def rigid_fiber_length(lmt, p):
     """Normalized fiber length with an inextensible tendon (lt = ls):
     :func:`fiber_length_for_tendon` at ``lt = ls``."""
     return fiber_length_for_tendon(lmt, p[LS], p)
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_length(lmt, L, p):
     """Tendon length (m): ``lmt - lm cos(phi)`` at the clamped fiber (calcTendonLength)."""
     return geometry(L, lmt, p)[4]
 
 
 # ---------------------------------------------------------------- curves
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_force_multiplier(lt, p):
     """``(fse, dfse/d(lt/ls))`` (dimensionless) at tendon length lt (m): the
     TendonForceLengthCurve at ``lt/ls`` (calcFiberVelocityInfo)."""
@@ -396,19 +396,19 @@ def tendon_force_multiplier(lt, p):
     return y, dy
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def fiber_force_length(Lc, p):
     """``(fal, fpe)`` at the clamped normalized fiber length (calcMuscleLengthInfo)."""
     return bezier_curve_eval(p, OFF_FAL, Lc)[0], bezier_curve_eval(p, OFF_FPE, Lc)[0]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def clamp_activation(a, p):
     """MuscleFirstOrderActivationDynamicModel::clampActivation: a in [minimum_activation, 1]."""
     return min(max(a, p[A_MIN]), 1.0)
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def output_force(L, lmt, p):
     """Tendon force (N) = fo fse(lt/ls) (getTendonForce), also when the fiber is clamped."""
     return p[FO] * tendon_force_multiplier(tendon_length(lmt, L, p), p)[0]
@@ -424,7 +424,7 @@ def tendon_length_for_force(ft, p):
 
 
 # ---------------------------------------------------------------- fiber velocity
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _damped_residual(v, a, fal, fpe, fse, c, p):
     """Eq (8)'s residual as calcDampedNormFiberVelocity computes it, at the normalized
     velocity v: ``(err, d err/dv, fv, dfv/dv)``, ``err = fo (a fal fv(v) + fpe + beta v)
@@ -459,7 +459,7 @@ def _damped_newton(a, fal, fpe, fse, c, p):
     return v, fv, dfv, err, ok
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def damped_fiber_velocity(a, fal, fpe, fse, c, p):
     """The damped equilibrium (Millard et al. 2013 eq 8) solved for the
     normalized fiber velocity v, as OpenSim 4.6's calcDampedNormFiberVelocity:
@@ -474,7 +474,7 @@ def damped_fiber_velocity(a, fal, fpe, fse, c, p):
     return v, fv, err, ok
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def undamped_fiber_velocity(a, fal, fpe, fse, c, p):
     """Millard et al. 2013 eq 6 (elastic tendon, no damping), OpenSim's
     calcUndampedFiberForceVelocityMultiplier and the ForceVelocityInverseCurve:
@@ -488,7 +488,7 @@ def undamped_fiber_velocity(a, fal, fpe, fse, c, p):
     return v, fv, True, dv
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _elastic_velocity(L, a, lmt, p):
     """The fiber velocity of an elastic tendon (calcFiberVelocityInfo) and its
     slope in L at fixed a (clamped here to [minimum_activation, 1]) and lmt (m):
@@ -524,7 +524,7 @@ def _elastic_velocity(L, a, lmt, p):
     return v, (dv if above else 0.0), fv, fal, fpe, fse, c, False, ok
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _rigid_fiber(lmt, lmt_dot, p):
     """The fiber of an inextensible tendon (calcMuscleLengthInfo,
     calcFiberVelocityInfo with ignore_tendon_compliance): ``(L, cos phi, fal, fpe,
@@ -578,7 +578,7 @@ def fiber_state(L, a, lmt, lmt_dot, p):
 
 
 # ---------------------------------------------------------------- the kernel's contract: v = dL/dt (1/s)
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def fiber_velocity(L, a, lmt, p):
     """Fiber velocity ``(v, dv/dL)`` in 1/s: OpenSim's getFiberVelocity / lo
     (``vmax`` times the normalized velocity of :func:`_elastic_velocity`: eq (8)
@@ -600,7 +600,7 @@ X_BELOW: float = 10.0
 X_ABOVE: float = 10.0
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def velocity_bounds(a, p):
     """A bracket ``(v_lo, v_hi)`` (1/s) for a backward-Euler solve of the fiber
     velocity at activation a. With F = ``fse/cos(phi) - fpe`` (/fo) and fmax =
@@ -685,7 +685,7 @@ def activation_for_velocity(L, v, ft, p):
     return F / den
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_slack_stiffness(p):
     """The tendon stiffness floor of :func:`wanted_velocity`, d fse/d(lt/ls) at the
     toe's foot ``1 + (x_toe - 1)/10`` (dimensionless; x_toe = the curve's end of
@@ -695,7 +695,7 @@ def tendon_slack_stiffness(p):
     return bezier_curve_eval(p, OFF_FSE, 1.0 + 0.1 * (x_toe - 1.0))[1]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def wanted_velocity(L, lmt, lmt_dot, ft_rate, p):
     """The fiber velocity v (1/s) that makes the tendon force change at
     ``ft_rate`` (N/s) while the musculotendon lengthens at ``lmt_dot`` (m/s):
@@ -711,13 +711,13 @@ def wanted_velocity(L, lmt, lmt_dot, ft_rate, p):
 
 
 # ---------------------------------------------------------------- activation dynamics
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def a_min(p):
     """minimum_activation (dimensionless): the floor of activation and excitation."""
     return p[A_MIN]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def activation_rate(u, a, p):
     """da/dt (1/s), MuscleFirstOrderActivationDynamicModel::calcDerivative as
     Millard2012EquilibriumMuscle::getActivationDerivative calls it: 0 with
@@ -737,7 +737,7 @@ def activation_rate(u, a, p):
 
 
 # ---------------------------------------------------------------- static equilibrium
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _equilibrium_residual(a, lmt, L, p):
     """Tendon force minus the fiber force along the tendon at rest, / fo: v = 0
     in eq (8) or (6) (fv(0) = 1, no damping force): ``fse - (a fal + fpe) cos(phi)``."""
@@ -762,7 +762,7 @@ def equilibrium_fiber_length(a, lmt, p):
 
 
 # ---------------------------------------------------------------- rigid tendon (static optimization)
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def rigid_tendon_state(lmt, lmt_dot, p):
     """The fiber with an inextensible tendon (``lt = ls``): ``(L, v, fbar_passive,
     fbar_active)``, v = dL/dt in 1/s, forces / fo along the tendon, from
@@ -793,7 +793,7 @@ FIBER_CURVATURE_S = 1.0
 TENDON_RUPTURE_STRAIN: float = _th.TENDON_RUPTURE_STRAIN
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def valid_ranges(p):
     """``(L_lo, L_hi, lt_rupture)``: the fiber range OpenSim enforces (from
     :func:`min_fiber_length`, where it clamps the fiber, to +inf; lo) and the

@@ -132,7 +132,7 @@ _KW = dict(cache=True, error_model="numpy")
 
 
 # ---------------------------------------------------------------- compiled evaluation
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _bezier(p, k, u):
     """A quintic Bézier polynomial and its first two u-derivatives at ``u``, from
     the 6 control points ``p[k:k+6]``, in Bernstein form:
@@ -150,7 +150,7 @@ def _bezier(p, k, u):
     return b, db, ddb
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _spline_guess(data, k, x):
     """OpenSim's first guess of u: the natural cubic spline through the segment's
     N_SPLINE samples ``(x(u_i), u_i)``, ``u_i = i/(N_SPLINE - 1)``, knots at
@@ -196,7 +196,7 @@ def solve_u(data, k, x):
     return _bracketed_u(data, k, x, u, f, dxu)     # the fallback, where OpenSim throws
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _bracketed_u(data, k, target, u, f, df):
     """u in [0, 1] with ``B(u) = target`` for the quintic at ``data[k:k+6]``
     (increasing in u), from ``u`` with ``f = B(u) - target`` and ``df = B'(u)``:
@@ -257,7 +257,7 @@ def bezier_curve_eval(data, off, x):
     return y, dydx, (ddy - dydx * ddx) / (dx * dx)
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def curve_limits(data, off):
     """``(x_lo, x_hi, y_lo, y_hi)`` of the packed curve at ``data[off:]``: the
     ends of its Bézier part (beyond them, the end lines)."""

@@ -101,7 +101,7 @@ N_PARAMS = len(Rengifo2010.parameters)
 
 
 # ---------------------------------------------------------------- curves (4), (5), (8)
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def curves(L):
     """fl (4), fp and their slopes at ``L``: ``(fl, fp, dfl/dL, dfp/dL)``,
     normalized by fo (dimensionless). One exp for the four values; the
@@ -128,7 +128,7 @@ def fp(L):
     return curves(L)[1]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def fv(v):
     """Force-velocity relation (5), dimensionless; ``v`` in 1/s. Saturated to
     FV_MIN below V_MIN and exactly FV_MAX at and above V_MAX."""
@@ -139,7 +139,7 @@ def fv(v):
     return 2.0 / (1.0 + math.exp(-FV_SLOPE * v))
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def gcd(f):
     """Inverse force-velocity relation (8): ``(vbar, d vbar/d f)``, 1/s.
     ``-(1/6) ln(2/f - 1)`` on ``[FV_MIN, FV_MAX]``, V_MIN below (also f <= 0),
@@ -152,7 +152,7 @@ def gcd(f):
 
 
 # ---------------------------------------------------------------- tendon (2), contraction (9)-(11)
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_force(lt, p):
     """Tendon force (2) / fo and its slope ``d(ft/fo)/d lt`` (1/m): linear
     above slack, zero below (a slack tendon carries no force). ``lt`` in m."""
@@ -162,39 +162,39 @@ def tendon_force(lt, p):
     return 0.0, 0.0
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_stiffness(lt, p):
     """Slope of (2) in N/m, ``Kt fo / ls``: the taut branch's, also used when
     slack so the inner loop (feedback linearization of (11)) stays defined."""
     return p[KT] * p[FO] / p[LS]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_length_for_force(ft, p):
     """Inverse of (2) on its taut branch: the tendon length (m) carrying
     ``ft`` (/fo, >= 0): ``ls (1 + ft/Kt)``."""
     return p[LS] * (1.0 + ft / p[KT])
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_length(lmt, L, p):
     """Tendon length ``lt = lmt - L lo`` (m), zero pennation (Fig. 2)."""
     return lmt - L * p[LO]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def fiber_length_for_tendon(lmt, lt, p):
     """Inverse of :func:`tendon_length` in L: ``(lmt - lt)/lo`` (zero pennation)."""
     return (lmt - lt) / p[LO]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def output_force(L, lmt, p):
     """Output force (11) in N: ``fo Kt (lmt - L lo - ls)/ls``, 0 when slack."""
     return p[FO] * tendon_force(lmt - L * p[LO], p)[0]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _fv_star_terms(L, a, lmt, p):
     """(9) and the terms of its slope: ``(fv*, a, a fl, dft/dlt, dfl/dL,
     dfp/dL)`` with ``a`` floored at A_MIN and ``a fl`` at 1e-300."""
@@ -208,7 +208,7 @@ def _fv_star_terms(L, a, lmt, p):
     return (ft - fp_) / den, a, den, dft_dlt, dfl, dfp
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def fv_star(L, a, lmt, p):
     """The argument of (8) from the fiber equilibrium (7), equation (9):
     ``fv* = (ft(lmt - L lo) - fp(L)) / (a fl(L))`` (dimensionless, forces /
@@ -217,7 +217,7 @@ def fv_star(L, a, lmt, p):
     return _fv_star_terms(L, a, lmt, p)[0]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def fiber_velocity(L, a, lmt, p):
     """Contraction dynamics (10) with (8)-(9): ``(dL/dt, d(dL/dt)/dL)``, 1/s.
 
@@ -234,7 +234,7 @@ def fiber_velocity(L, a, lmt, p):
     return v, dv_df * df
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def envelope_curves(L, v):
     """Normalized force envelope (12) at ``(L, v)``: ``(fbar_min, fbar_max,
     fp, fl fv)`` = ``(fp + a_min fl fv, fp + fl fv, fp, fl fv)``."""
@@ -243,14 +243,14 @@ def envelope_curves(L, v):
     return fp_ + A_MIN * act, fp_ + act, fp_, act
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def envelope(L, v, p):
     """The family contract's envelope: (12) at ``(L, v)`` (:func:`envelope_curves`;
     the curves of (12) carry no per-muscle parameter)."""
     return envelope_curves(L, v)
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def activation_for_velocity(L, v, ft, p):
     """The activation that makes (9) give ``v`` at tendon force ``ft`` (/fo):
     ``a = (ft - fp) / (fl fv(v))`` (the middle branch of (8) inverted);
@@ -262,7 +262,7 @@ def activation_for_velocity(L, v, ft, p):
     return (ft - fp_) / act
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def wanted_velocity(L, lmt, lmt_dot, ft_rate, p):
     """The fiber velocity (1/s) that makes the tendon force (11) change at
     ``ft_rate`` N/s while ``lmt`` changes at ``lmt_dot`` m/s: differentiating
@@ -272,21 +272,21 @@ def wanted_velocity(L, lmt, lmt_dot, ft_rate, p):
     return (lmt_dot - ft_rate / tendon_stiffness(lmt - L * p[LO], p)) / p[LO]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def velocity_bounds(a, p):
     """Bracket of (10) for a backward-Euler solve: ``gcd`` (8) is saturated to
     ``[V_MIN, V_MAX]`` (1/s) whatever the state."""
     return V_MIN, V_MAX
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def a_min(p):
     """Minimal activation of (9), A_MIN (the same for every muscle)."""
     return A_MIN
 
 
 # ---------------------------------------------------------------- activation (1)
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def activation_rate(u, a, p):
     """Activation dynamics (1): ``da/dt = (u - a)/tau`` (1/s), ``tau = tau_a``
     if ``u >= a`` else ``tau_d``."""
@@ -294,7 +294,7 @@ def activation_rate(u, a, p):
     return (u - a) / tau
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def activation_step(u, a, h, p):
     """Exact solution of (1) over ``h`` s with ``u`` held: ``u + (a - u)
     exp(-h/tau)`` (the branch cannot change within the step: a moves
@@ -303,7 +303,7 @@ def activation_step(u, a, h, p):
     return u + (a - u) * math.exp(-h / tau)
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def excitation_for_activation(a_target, a, dt, p):
     """The constant excitation that takes (1) from ``a`` to ``a_target`` in
     ``dt`` s: ``(a_target - a e)/(1 - e)``, ``e = exp(-dt/tau)``, clipped to
@@ -340,7 +340,7 @@ def equilibrium_fiber_length(a, lmt, p):
 
 
 # ---------------------------------------------------------------- rigid tendon (static optimization)
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def rigid_tendon_state(lmt, lmt_dot, p):
     """The fiber with an inextensible tendon (``lt = ls`` in (2), zero
     pennation): ``(L, v, fbar_passive, fbar_active)`` = ``((lmt - ls)/lo,
@@ -352,7 +352,7 @@ def rigid_tendon_state(lmt, lmt_dot, p):
     return L, v, fp_, fl_ * fv(v)
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def valid_ranges(p):
     """The family's validity limits: ``(L_lo, L_hi, lt_rupture)``, the fiber
     range of the fitted curves (:data:`FIBER_RANGE`, lo) and the tendon length

@@ -127,7 +127,7 @@ _KW = dict(cache=True, error_model="numpy")
 
 
 # ---------------------------------------------------------------- tendon: eq (4), OpenSim calcfse
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_toe(p):
     """OpenSim's tendon constants from FmaxTendonStrain e0 (calcfse): ``(eToe,
     klin)``, the strain where the toe ends ``99 e0 e^3/(166 e^3 - 67)`` and the
@@ -138,7 +138,7 @@ def tendon_toe(p):
     return etoe, (1.0 - FTOE) / (e0 - etoe)
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_force_strain(x, p):
     """Tendon force-strain curve (Thelen 2003 eq 4, OpenSim calcfse and
     calcDfseDtlN): ``(ft/fo, d(ft/fo)/dx)`` at strain ``x = lt/ls - 1``;
@@ -154,7 +154,7 @@ def tendon_force_strain(x, p):
     return 0.0, 0.0
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_force(lt, p):
     """Tendon force / fo and its slope ``d(ft/fo)/d lt`` (1/m) at tendon length
     ``lt`` (m): eq (4) at strain ``lt/ls - 1``; ``(0, 0)`` when slack."""
@@ -163,7 +163,7 @@ def tendon_force(lt, p):
     return f, df / ls
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_slack_stiffness(p):
     """d(ft/fo)/d lt (1/m) at strain 0+: the toe's slope where it starts,
     ``FTOE KTOE/((exp(KTOE) - 1) eToe ls)``; the floor of wanted_velocity."""
@@ -171,7 +171,7 @@ def tendon_slack_stiffness(p):
     return FTOE * KTOE / ((_E3 - 1.0) * etoe * p[LS])
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_length_for_force(ft, p):
     """Inverse of eq (4): the tendon length (m) carrying ``ft`` (/fo);
     ``ls`` for ``ft <= 0`` (the slack end), ``ls (1 + eToe ln(1 + ft (e^3 - 1)/FTOE)/3)``
@@ -187,7 +187,7 @@ def tendon_length_for_force(ft, p):
 
 
 # ---------------------------------------------------------------- fiber curves: eqs (2)-(3)
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def active_force_length(L, p):
     """Active force-length (Thelen 2003 eq 3, OpenSim calcfal / calcDfalDlceN):
     ``(fal, dfal/dL)``, ``fal = exp(-(L - 1)^2/KshapeActive)`` (Gaussian, 1 at L = 1)."""
@@ -197,7 +197,7 @@ def active_force_length(L, p):
     return f, -2.0 * d / k * f
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def passive_force_length(L, p):
     """Passive force-length (Thelen 2003 eq 2, OpenSim calcfpe / calcDfpeDlceN):
     ``(fpe, dfpe/dL)``, ``(exp(kpe (L - 1)/e0) - 1)/(exp(kpe) - 1)`` for L > 1
@@ -213,7 +213,7 @@ def passive_force_length(L, p):
 
 
 # ---------------------------------------------------------------- fixed-width pennation
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def min_fiber_length(p):
     """Minimum fiber length / lo (MuscleFixedWidthPennationModel):
     ``sin(pennation_angle_at_optimal)/sin(maximum_pennation_angle)``, or 0.01
@@ -223,7 +223,7 @@ def min_fiber_length(p):
     return _LMIN_NO_PENNATION
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _geometry(L, p):
     """Clamped fiber and its pennation: ``(Lc, phi, cos phi, d(Lc cos phi)/dL,
     d(cos phi)/dL)``. ``Lc = max(L, Lmin)`` (clampFiberLength); phi =
@@ -250,7 +250,7 @@ def _geometry(L, p):
     return Lc, phi, math.cos(phi), 0.0, 0.0
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def pennation_angle(L, p):
     """Pennation angle (rad) of the fixed-width (constant-height parallelogram)
     model at the clamped fiber length: ``asin(sin(phi_o)/L)``, at most
@@ -258,7 +258,7 @@ def pennation_angle(L, p):
     return _geometry(L, p)[1]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def tendon_length(lmt, L, p):
     """Tendon length (m): ``lmt - lo Lc cos(phi)`` with the clamped fiber
     length Lc (fixed-width pennation, calcTendonLength)."""
@@ -266,7 +266,7 @@ def tendon_length(lmt, L, p):
     return lmt - p[LO] * Lc * c
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def output_force(L, lmt, p):
     """Tendon force (N) = fo ft(lt): what OpenSim's getTendonForce (and the
     actuation) reports, also when the fiber is clamped."""
@@ -274,7 +274,7 @@ def output_force(L, lmt, p):
 
 
 # ---------------------------------------------------------------- force-velocity: eqs (6)-(7)
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _eccentric(p):
     """The constants of the eccentric branch, eq (7), and of its linear
     extrapolation: ``(kb, x0, g0, g1)`` with ``kb = (2 + 2/Af)/(Flen - 1)``
@@ -289,7 +289,7 @@ def _eccentric(p):
     return kb, x0, (x0 - 1.0) / b0, kb * (flen - 1.0) / (b0 * b0)
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _fv_core(x, p):
     """Thelen's velocity law as OpenSim computes it (calcdlceN /
     calcDdlceDaFalFv), divided by ``0.25 + 0.75 a``: ``(g, dg/dx)`` with
@@ -319,7 +319,7 @@ def _fv_core(x, p):
     return g0 + g1 * (x - x0), g1
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _fv_core_inverse(z, p):
     """x with ``_fv_core(x) = z``: each branch inverted in closed form (the
     law is linear-fractional in x on each of its four branches)."""
@@ -335,13 +335,13 @@ def _fv_core_inverse(z, p):
     return x0 + (z - g0) / g1
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _clamp_activation(a, p):
     """OpenSim's clampActivation: a in [minimum_activation, 1]."""
     return min(max(a, p[A_MIN_P]), 1.0)
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _velocity_state(L, a, lmt, p):
     """Thelen2003Muscle::calcFiberVelocityInfo at (a, L, lmt): ``(v, dv/dL, fv,
     clamped)`` with v = dlceN vmax (1/s). ``Fm = ft/cos(phi) - fpe`` and
@@ -372,7 +372,7 @@ def _velocity_state(L, a, lmt, p):
     return v, vmax * s * dg * dx, x, False
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def fiber_velocity(L, a, lmt, p):
     """Fiber velocity ``(v, dv/dL)`` in 1/s (Thelen 2003 eqs 6-7 inverted for
     the velocity, OpenSim calcdlceN): OpenSim's getFiberVelocity / lo at
@@ -383,14 +383,14 @@ def fiber_velocity(L, a, lmt, p):
     return v, dv
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def force_velocity_multiplier(L, a, lmt, p):
     """OpenSim's getForceVelocityMultiplier: ``fv = (ft/cos(phi) - fpe)/(a fal)``
     (dimensionless; any sign on the extrapolation branches), 1 when clamped."""
     return _velocity_state(L, a, lmt, p)[2]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def velocity_bounds(a, p):
     """A bracket ``(vlo, vhi)`` (1/s) for a backward-Euler solve of the fiber
     ODE at activation a (clamped as in fiber_velocity): the velocities of
@@ -412,7 +412,7 @@ def velocity_bounds(a, p):
     return p[VMAX] * s * glo, p[VMAX] * s * ghi
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def envelope(L, v, p):
     """Tendon-direction forces / fo that the fiber carries at ``(L, v)``:
     ``(fbar_min, fbar_max, fbar_passive, fbar_active)`` = ``((a_min fal
@@ -435,7 +435,7 @@ def envelope(L, v, p):
     return (a_lo * fal * x_lo + fpe) * c, f_max, f_pas, f_max - f_pas
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _branch_roots(alpha, beta, gamma, delta, F, f, y):
     """Both roots in a of ``y (gamma F + delta a f) = (0.25 + 0.75 a)(alpha F
     + beta a f)``: one branch ``g = (alpha x + beta)/(gamma x + delta)`` of the
@@ -501,7 +501,7 @@ def activation_for_velocity(L, v, ft, p):
     return r1 if d1 <= d2 else r2
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def wanted_velocity(L, lmt, lmt_dot, ft_rate, p):
     """The fiber velocity v (1/s) that makes the tendon force change at
     ``ft_rate`` (N/s) while the musculotendon lengthens at ``lmt_dot`` (m/s),
@@ -520,13 +520,13 @@ def wanted_velocity(L, lmt, lmt_dot, ft_rate, p):
 
 
 # ---------------------------------------------------------------- activation dynamics
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def a_min(p):
     """minimum_activation (dimensionless): the floor of activation and excitation."""
     return p[A_MIN_P]
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def activation_rate(u, a, p):
     """da/dt (1/s), MuscleFirstOrderActivationDynamicModel::calcDerivative:
     ``(u - a)/tau`` with a clamped to [a_min, 1], ``tau = tau_act (0.5 + 1.5 a)``
@@ -575,7 +575,7 @@ def activation_step(u, a, h, p):
     return u + c * r / (1.0 - 1.5 * r)
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _time_to_reach(u, a, a1, p):
     """Time (s) activation_rate needs to take a to a1 with u held, and its
     derivative in u: the separable integral of Thelen's eq (1). Rising
@@ -639,7 +639,7 @@ def excitation_for_activation(a_target, a, dt, p):
 
 
 # ---------------------------------------------------------------- static equilibrium
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def _equilibrium_residual(a, lmt, L, p):
     """Tendon force minus the fiber force along the tendon at v = 0 (fv(0) = 1), / fo."""
     Lc, _, c, _, _ = _geometry(L, p)
@@ -674,7 +674,7 @@ def equilibrium_fiber_length(a, lmt, p):
     return _eq.longest_root(_eq.THELEN2003, a, lmt, max(math.sqrt(d * d + hn * hn), lmin), lmin, p)
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def fiber_length_for_tendon(lmt, lt, p):
     """Inverse of :func:`tendon_length` in L (/lo) for fixed-width pennation:
     the fiber's projection ``lmt - lt`` (m) and its constant height
@@ -686,7 +686,7 @@ def fiber_length_for_tendon(lmt, lt, p):
 
 
 # ---------------------------------------------------------------- rigid tendon (static optimization)
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def rigid_tendon_state(lmt, lmt_dot, p):
     """The fiber with an inextensible tendon (``lt = ls``), as OpenSim 4.6's
     Static Optimization sees a Thelen2003Muscle
@@ -730,7 +730,7 @@ def rigid_tendon_state(lmt, lmt_dot, p):
 FIBER_CURVATURE_S = 1000.0
 
 
-@njit(inline="always", **_KW)
+@njit(**_KW)
 def valid_ranges(p):
     """The family's validity limits: ``(L_lo, L_hi, lt_rupture)``: the fiber
     range OpenSim's Thelen2003Muscle enforces (from :func:`min_fiber_length`,
