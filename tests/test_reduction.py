@@ -130,6 +130,25 @@ def test_reduced_dynamics_are_the_projected_full_dynamics():
         assert rel_err(rd.forward_dynamics_py(tree, red, qi, qdi, tau_i), qddi) < 1e-11
 
 
+def test_identity_shortcut_equals_the_mapped_path():
+    """A reduction with no coupler and no lock is flagged ``identity`` and calls the tree's
+    own kernels; the same map with the flag cleared goes through the map and J^T, and both
+    give the same M, tau and qdd (to roundoff) on the synthetic tree's 7 coordinates."""
+    tree, _ = _synthetic()
+    red = rd.build_reduction(["rz", "tx", "ty", "hip", "knee", "slide", "ankle"]).reduction
+    assert red.identity
+    assert not _synthetic()[1].reduction.identity
+    mapped = red._replace(identity=False)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        q, qd, qdd = rng.uniform(-1.5, 1.5, 7), rng.uniform(-2, 2, 7), rng.uniform(-5, 5, 7)
+        for f, args in ((rd.mass_matrix, (q,)), (rd.inverse_dynamics, (q, qd, qdd)),
+                        (rd.forward_dynamics_py, (q, qd, qdd))):
+            fast, ref = f(tree, red, *args), f(tree, mapped, *args)
+            assert rel_err(fast, ref) < 1e-13, f.__name__
+        assert rel_err(rd.mass_matrix(tree, red, q), tr.mass_matrix(tree, q)) == 0.0
+
+
 def test_status_and_errors():
     tree, red = _synthetic()
     r = red.reduction

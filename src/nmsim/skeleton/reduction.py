@@ -66,6 +66,7 @@ class Reduction(NamedTuple):
     fn_offsets: np.ndarray  #: int64 (n + 1,)
     fn_data: np.ndarray     #: float64: the records
     ni: int                 #: number of independent coordinates
+    identity: bool          #: every coordinate independent, in order (q = q_i): the tree's own kernels serve
 
 
 @dataclass(frozen=True)
@@ -149,7 +150,8 @@ def build_reduction(names, couplers=(), locked=None) -> ReducedCoordinates:
     index[coupled] = index[follows[coupled]]
     kinds, offsets, data = fn.pack_functions(funcs)
     red = Reduction(_frozen(role, np.int64), _frozen(index, np.int64), _frozen(value, np.float64),
-                    _frozen(kinds, np.int64), _frozen(offsets, np.int64), _frozen(data, np.float64), int(free.size))
+                    _frozen(kinds, np.int64), _frozen(offsets, np.int64), _frozen(data, np.float64), int(free.size),
+                    bool(free.size == n))
     return ReducedCoordinates(names, tuple(names[k] for k in free), red)
 
 
@@ -264,6 +266,8 @@ def reduced_mass_matrix(tree, red, qi, M_out, work):
             for b in range(M_out.shape[1]):
                 M_out[a, b] = np.nan
         return tr.TREE_BAD_SIZE
+    if red.identity:     # q = q_i, J = 1: M itself
+        return tr.crba(tree, qi, M_out, work)
     n, oq, oqd, oJ, oJd, ov, oM = _offsets(tree)
     q, qd = work[oq:oq + n], work[oqd:oqd + n]
     _map(red, qi, qi, q, qd, work[oJ:oJ + n], work[oJd:oJd + n])
@@ -293,6 +297,8 @@ def reduced_inverse_dynamics(tree, red, qi, qdi, qddi, tau_out, work):
         for a in range(tau_out.shape[0]):
             tau_out[a] = np.nan
         return tr.TREE_BAD_SIZE
+    if red.identity:     # q = q_i, J = 1: the tree's RNEA itself
+        return tr.rnea(tree, qi, qdi, qddi, tau_out, work)
     n, oq, oqd, oJ, oJd, ov, oM = _offsets(tree)
     q, qd, qdd, tau = work[oq:oq + n], work[oqd:oqd + n], work[oJd:oJd + n], work[oM:oM + n]
     _map(red, qi, qdi, q, qd, work[oJ:oJ + n], qdd)
@@ -327,6 +333,8 @@ def reduced_forward_dynamics(tree, red, qi, qdi, taui, qddi_out, work):
         for a in range(qddi_out.shape[0]):
             qddi_out[a] = np.nan
         return tr.TREE_BAD_SIZE
+    if red.identity:     # q = q_i, J = 1, Jdot = 0: the tree's forward dynamics itself
+        return tr.forward_dynamics(tree, qi, qdi, taui, qddi_out, work)
     n, oq, oqd, oJ, oJd, ov, oM = _offsets(tree)
     nb = tree.parent.shape[0]
     q, qd, jdqd, tau = work[oq:oq + n], work[oqd:oqd + n], work[oJd:oJd + n], work[ov:ov + n]
