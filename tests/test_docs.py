@@ -164,6 +164,11 @@ def run_toml(text: str, where: str) -> None:
         i = max(range(len(base["muscles"])), key=lambda k: len(names & _crossed(base["muscles"][k])))
         base["muscles"][i]["path"] = path
         model_from_dict(base, where)
+    elif set(d) in ({"forces"}, {"actuators"}):                        # force elements, actuators
+        [kind] = d
+        base = _base_model_dict({f["coordinate"] for f in d[kind]})
+        base[kind] = d[kind]
+        model_from_dict(base, where)
     elif set(d) == {"path_box"}:
         base = _base_model_dict(set(d["path_box"]))
         base["path_box"] = d["path_box"]

@@ -164,6 +164,12 @@ def test_coordinates_carry_their_units(imported):
     locked = {cs.get(k).getName() for k in range(cs.getSize()) if cs.get(k).get_locked()}
     assert locked == set(model.locked)
     assert not locked & set(model.coordinate_names)
+    # the kernel's runaway limits follow the unit: 4 pi rad and 200 rad/s, or 100 m and 50 m/s
+    from nmsim.simulation.data import pack_model
+    from nmsim.simulation.settings import QD_LIMIT, QD_LIMIT_M, Q_LIMIT, Q_LIMIT_M
+
+    for c, row in zip(model.coordinates, pack_model(model).runaway):
+        assert tuple(row) == ((Q_LIMIT_M, QD_LIMIT_M) if c.unit == "m" else (Q_LIMIT, QD_LIMIT)), c.name
 
 
 def test_leg6dof9musc_paths_and_forward_run_against_opensim():

@@ -7,8 +7,10 @@ OpenSim 4.6's ``StaticOptimization`` analysis with ``use_muscle_physiology``:
    (:class:`~nmsim.control.trajectory.MeasuredTrajectory`: pad, 3rd order
    Butterworth forward and backward at ``cutoff_hz``), and their analytic
    derivatives ``q, qdot, qddot``;
-2. inverse dynamics ``torque_des = M(q) qddot + C(q, qdot) qdot + G(q)``
-   (:func:`nmsim.skeleton.reduction.reduced_inverse_dynamics`);
+2. inverse dynamics ``torque_des = M(q) qddot + C(q, qdot) qdot + G(q) - tau_e(q, qdot)``
+   (:func:`nmsim.skeleton.reduction.reduced_inverse_dynamics`; ``tau_e`` the model's
+   passive elements, :mod:`nmsim.skeleton.forces`, as OpenSim's SO counts the model's
+   non-muscle forces): what the muscles must give;
 3. each muscle with its tendon held rigid (``lt = ls``), the law
    :func:`nmsim.muscle.families.dispatch.rigid_tendon_state`: fiber length from
    ``lmt - ls`` with the family's pennation, fiber velocity from ``dlmt/dt =
@@ -18,6 +20,9 @@ OpenSim 4.6's ``StaticOptimization`` analysis with ``use_muscle_physiology``:
    ``fal fv cos(phi)``). OpenSim overrides each muscle's whole actuation with
    ``a fo fbar_active``, so it leaves the passive force out; so does
    ``passive_force=False`` (the default), ``True`` adds it;
+   the model's ideal actuators (:class:`nmsim.skeleton.forces.Actuator`) join the QP
+   with the control squared as their term and their control bounds, as in OpenSim's SO,
+   and their forces are the result's ``actuator_force``;
 4. the criterion's QP (:mod:`nmsim.control.force_sharing`) in ``x = f/fo``
    under ``R diag(fo) x = torque_des`` and the muscles' force limits
    ``a in [a_min, 1]``: the criterion's own bounds are clipped into
@@ -32,8 +37,8 @@ from the activations of the first.
 
 A torque the muscles cannot produce never aborts the run: the QP returns the
 closest achievable torque (then the criterion on it), ``qp_status`` is 1, and
-``torque_residual = torque_des - torque`` says which joint lacks how much
-(a reserve actuator would have to supply it).
+``torque_residual = torque_des - torque - the actuators' torque`` says which
+joint lacks how much (a reserve actuator would have to supply it).
 
 The per-frame loop is compiled (:func:`so_kernel`): no Python per frame.
 
@@ -66,6 +71,7 @@ from nmsim.io.dataset import VARIABLE_META
 from nmsim.models.builtin import motion_path
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
+from nmsim.skeleton.forces import A_FORCE, add_generalized_forces, fill_actuator_terms
 from nmsim.skeleton.reduction import reduced_inverse_dynamics, reduction_workspace_size
 from nmsim.skeleton.tree import TREE_OK
 
@@ -88,7 +94,7 @@ ACTIVE_FLOOR = cr.WIDTH_FLOOR
 _SO_LONG_NAMES = {
     "q": "joint angle, filtered",
     "qdot": "joint angular velocity, filtered",
-    "torque_des": "joint torque by inverse dynamics M qddot + C qdot + G",
+    "torque_des": "joint torque by inverse dynamics M qddot + C qdot + G, less the passive elements'",
     "torque": "joint torque R F produced by the muscle forces",
     "activation": "muscle activation a in [a_min, 1]",
     "force": "musculotendon force fo (fbar_passive + a fbar_active), rigid tendon",
@@ -104,7 +110,7 @@ _SO_LONG_NAMES = {
 _SO_OWN = {
     "qddot": (("time", "joint"), "rad/s^2", "joint angular acceleration, filtered"),
     "torque_residual": (("time", "joint"), "N m",
-                        "torque_des - torque: what the muscles cannot produce (0 when feasible)"),
+                        "torque_des - torque - the actuators' torque: what the muscles (and actuators) cannot produce (0 when feasible)"),
     "moment_arm": (("time", "joint", "muscle"), "m", "moment-arm matrix R = -dlmt/dq"),
 }
 #: (dims, units, long name) of the result's variables, in the result's order.
@@ -122,13 +128,13 @@ class SOWork(NamedTuple):
     lmt: np.ndarray      # (m,) m
     lmt_dot: np.ndarray  # (m,) m/s
     R: np.ndarray        # (n, m) m
-    A: np.ndarray        # (n, m) R diag(fo), N m
+    A: np.ndarray        # (n, m + n_act) R diag(fo), then the actuators' optimal forces; N m or N
     state: np.ndarray    # (m, N_STATE) criterion input
     w: np.ndarray
     c: np.ndarray
     lb: np.ndarray
     ub: np.ndarray
-    x: np.ndarray        # (m,) QP solution f/fo
+    x: np.ndarray        # (m + n_act,) QP solution: f/fo, then the actuators' controls
     a_prev: np.ndarray   # (m,) the previous frame's activation
     tau: np.ndarray      # (n,) N m
     skeleton_ws: np.ndarray
@@ -150,14 +156,15 @@ class SOOutputs(NamedTuple):
     fiber_velocity_norm: np.ndarray
     lmt: np.ndarray
     moment_arm: np.ndarray
+    actuator_force: np.ndarray
     qp_status: np.ndarray
     step_flags: np.ndarray
 
 
-def allocate_outputs(n_frames, n_joints, n_muscles) -> SOOutputs:
-    shapes = {"j": (n_joints,), "m": (n_muscles,), "jm": (n_joints, n_muscles), "": ()}
+def allocate_outputs(n_frames, n_joints, n_muscles, n_actuators=0) -> SOOutputs:
+    shapes = {"j": (n_joints,), "m": (n_muscles,), "jm": (n_joints, n_muscles), "": (), "a": (n_actuators,)}
     kinds = {"torque_des": "j", "torque": "j", "torque_residual": "j", "moment_arm": "jm",
-             "qp_status": "", "step_flags": ""}
+             "qp_status": "", "step_flags": "", "actuator_force": "a"}
     return SOOutputs(*(np.empty((n_frames,) + shapes[kinds.get(name, "m")], dtype=_INT.get(name, float))
                        for name in SOOutputs._fields))
 
@@ -167,11 +174,12 @@ def make_so_work(pk):
     """An :class:`SOWork` for the packed model ``pk``."""
     n = pk.red.ni
     m = pk.mus.shape[0]
+    v = m + pk.actuators.shape[0]     # the QP's variables: muscles, then actuators
     deg = pk.paths.max_degree[0]
-    return SOWork(np.empty(m), np.empty(m), np.empty((n, m)), np.empty((n, m)), np.empty((m, cr.N_STATE)),
-                  np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(n),
+    return SOWork(np.empty(m), np.empty(m), np.empty((n, m)), np.zeros((n, v)), np.empty((m, cr.N_STATE)),
+                  np.empty(v), np.empty(v), np.empty(v), np.empty(v), np.zeros(v), np.empty(m), np.empty(n),
                   np.empty(reduction_workspace_size(pk.tree.parent.shape[0], pk.tree.qstart[-1])),
-                  np.empty(qp_work_size(m, n)), np.empty(n * (deg + 1)))
+                  np.empty(qp_work_size(v, n)), np.empty(n * (deg + 1)))
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -185,6 +193,7 @@ def so_frame(pk, crit, crit_params, passive, q, qd, qdd, wk):
     flags = 0
     if reduced_inverse_dynamics(pk.tree, pk.red, q, qd, qdd, wk.tau, wk.skeleton_ws) != TREE_OK:
         flags |= st.FLAG_NONFINITE
+    add_generalized_forces(pk.forces, q, qd, -1.0, wk.tau)   # the muscles' share: less the passive elements'
     path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)
     for j in range(nj):
         if not (math.isfinite(q[j]) and math.isfinite(qd[j]) and math.isfinite(qdd[j])):
@@ -211,13 +220,14 @@ def so_frame(pk, crit, crit_params, passive, q, qd, qdd, wk):
             flags |= st.FLAG_ENVELOPE_CLAMPED
         for j in range(nj):
             wk.A[j, i] = wk.R[j, i] * p[fam.FO]
-    crit(crit_params, wk.state, wk.w, wk.c, wk.lb, wk.ub)
+    crit(crit_params, wk.state, wk.w[:nm], wk.c[:nm], wk.lb[:nm], wk.ub[:nm])
     for i in range(nm):
         # the criterion's bounds clipped into the muscle's force limits (monotone: lb <= ub stays)
         lo = wk.state[i, cr.FBAR_MIN]
         hi = wk.state[i, cr.FBAR_MAX]
         wk.lb[i] = min(max(wk.lb[i], lo), hi)
         wk.ub[i] = min(max(wk.ub[i], lo), hi)
+    fill_actuator_terms(pk.actuators, nm, wk.w, wk.c, wk.lb, wk.ub, wk.A)   # the actuators': control^2, bounds
     status, _ = qp_solve(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)
     return status, flags
 
@@ -271,9 +281,14 @@ def so_kernel(pk, crits, crit_params, passive, q, qd, qdd, out):
             for i in range(nm):
                 tq += wk.A[j, i] * wk.x[i]
                 out.moment_arm[k, j, i] = wk.R[j, i]
+            ta = 0.0
+            for a in range(pk.actuators.shape[0]):
+                ta += wk.A[j, nm + a] * wk.x[nm + a]
             out.torque_des[k, j] = wk.tau[j]
             out.torque[k, j] = tq
-            out.torque_residual[k, j] = wk.tau[j] - tq
+            out.torque_residual[k, j] = wk.tau[j] - tq - ta
+        for a in range(pk.actuators.shape[0]):
+            out.actuator_force[k, a] = wk.x[nm + a] * pk.actuators[a, A_FORCE]
     return 0
 
 
@@ -350,7 +365,7 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
     times = _frames(np.asarray(tr.time, dtype=float), t_start, t_end)
     q, qd, qdd = (np.ascontiguousarray(v, dtype=float) for v in tr.evaluate(times))
     pk = pack_model(m)
-    out = allocate_outputs(times.size, m.n_joints, m.n_muscles)
+    out = allocate_outputs(times.size, m.n_joints, m.n_muscles, m.n_actuators)
     t1 = _time.perf_counter()
     so_kernel(pk, _criterion_list(crit), np.ascontiguousarray(crit.params(), dtype=float), passive_force,
               q, qd, qdd, out)
@@ -361,6 +376,11 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
                  for name, (dims, units, long_name) in SO_VARIABLES.items()}
     coords = {"time": ("time", times, {"units": "s", "long_name": "time", "axis": "T"}),
               "joint": ("joint", list(m.joint_names)), "muscle": ("muscle", list(m.muscle_names))}
+    if m.n_actuators:   # reserves and residuals: each one's force per frame, named as in the model
+        coords["actuator"] = ("actuator", list(m.actuator_names))
+        data_vars["actuator_force"] = (("time", "actuator"), out.actuator_force,
+                                       {"units": "N m or N", "long_name": "ideal actuator's generalized force, "
+                                                                         "optimal force x control"})
     ds = xr.Dataset(data_vars, coords=coords)
     status = out.qp_status
     short = np.abs(out.torque_residual) > RESIDUAL_TOL

@@ -52,6 +52,9 @@ VARIABLE_META = {
     "qp_status": (("time",), "1", "force-sharing QP status: 0 optimal, 1 infeasible -> closest achievable torque then criterion, 2 iteration cap, 3 bad input, -1 not run"),
     "step_flags": (("time",), "1", "bitmask of events at this tick, see nmsim.simulation.status"),
 }
+#: The ideal actuators' variable, in a result only when the model has actuators.
+ACTUATOR_META = (("time", "actuator"), "N m or N",
+                 "ideal actuator's generalized force, optimal force x control from the force-sharing QP")
 
 
 # ---------------------------------------------------------------- CF attributes
@@ -180,6 +183,10 @@ def records_to_dataset(model, settings, rec, *, wall_time=None) -> xr.Dataset:
         "joint": ("joint", list(model.joint_names)),
         "muscle": ("muscle", list(model.muscle_names)),
     }
+    if model.n_actuators:
+        dims, units, long_name = ACTUATOR_META
+        data_vars["actuator_force"] = (dims, np.asarray(rec["actuator_force"]), {"units": units, "long_name": long_name})
+        coords["actuator"] = ("actuator", list(model.actuator_names))
     ds = xr.Dataset(data_vars, coords=coords)
     tally = rec["tally"]   # counts over every tick, saved or not
     n_fallback = int(tally[codes.TALLY_QP + codes.QP_INFEASIBLE_FALLBACK])

@@ -34,13 +34,13 @@ __all__ = ["available_memory", "check_output_size", "estimate_run_bytes", "memor
 #: Environment variable overriding the default limit (half the available memory).
 ENV_LIMIT = "NMSIM_MEMORY_LIMIT"
 #: Every per-tick result variable and its shape per kept tick: "" scalar, "j" joints,
-#: "m" muscles, "jm" both. The one table of the result variables: the kernel's
+#: "m" muscles, "jm" both, "a" ideal actuators. The one table of the result variables: the kernel's
 #: outputs (:mod:`nmsim.simulation.data`) are allocated from it and sized by it.
 OUTPUT_SHAPES = {
     "time": "", "q": "j", "qdot": "j", "q_des": "j", "qdot_des": "j", "torque_des": "j", "torque": "j",
     "force_des": "m", "force": "m", "force_min": "m", "force_max": "m", "activation": "m",
     "excitation": "m", "fiber_length_norm": "m", "fiber_velocity_norm": "m", "lmt": "m",
-    "moment_arm": "jm", "qp_status": "", "step_flags": "",
+    "moment_arm": "jm", "actuator_force": "a", "qp_status": "", "step_flags": "",
 }
 #: Their dtypes (float64 unless named).
 OUTPUT_DTYPES = {"qp_status": "int8", "step_flags": "int32"}
@@ -52,7 +52,7 @@ ALWAYS_RECORDED = ("time", "qp_status", "step_flags")
 TRAJECTORY_FACTOR = 2
 
 
-def output_bytes(n_runs, n_save, n_joints, n_muscles, keep=None) -> int:
+def output_bytes(n_runs, n_save, n_joints, n_muscles, keep=None, n_actuators=0) -> int:
     """Bytes of the outputs of ``n_runs`` runs of ``n_save`` kept ticks: every
     variable of :data:`OUTPUT_SHAPES`, or those of ``keep`` (and
     :data:`ALWAYS_RECORDED`), as :func:`nmsim.simulation.data.allocate_outputs`
@@ -63,7 +63,7 @@ def output_bytes(n_runs, n_save, n_joints, n_muscles, keep=None) -> int:
     """
     import numpy as np
 
-    per = {"": 1, "j": n_joints, "m": n_muscles, "jm": n_joints * n_muscles}
+    per = {"": 1, "j": n_joints, "m": n_muscles, "jm": n_joints * n_muscles, "a": n_actuators}
     return int(sum(int(n_runs) * int(n_save) * per[kind] * np.dtype(OUTPUT_DTYPES.get(name, "float64")).itemsize
                    for name, kind in OUTPUT_SHAPES.items()
                    if keep is None or name in keep or name in ALWAYS_RECORDED))

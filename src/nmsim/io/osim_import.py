@@ -8,20 +8,22 @@ import runs (``pip install "nmsim[opensim]"``).
 
 What is imported, and how (OpenSim 4.x API):
 
-1. **Topology.** A tree of one-coordinate revolute joints: a ``PinJoint``
-   (rotation about z of its parent frame) or a ``CustomJoint`` whose
-   ``SpatialTransform`` has exactly one axis with a coordinate, a rotation with
-   ``LinearFunction(1, 0)``, and every other axis ``Constant(0)``. A
-   ``WeldJoint`` merges its child body into the parent (mass, centre of mass and
-   inertia by the parallel-axis theorem; into the ground it is dropped).
-   Anything else is refused with :class:`OsimImportError`, one line naming the
-   component: other joint types, translational, coupled or locked/prescribed
-   coordinates, constraints, forces that are not ``Thelen2003Muscle`` or
-   ``Millard2012EquilibriumMuscle``, muscles with a rigid tendon
-   (``ignore_tendon_compliance``) or without activation dynamics, moving or
-   conditional path points, paths that are not a ``GeometryPath``.
+1. **Topology.** Any tree of ``PinJoint``, ``SliderJoint``, ``UniversalJoint``,
+   ``PlanarJoint``, ``CustomJoint`` (a ``revolute`` joint when it is one plain
+   rotation, else a ``custom`` joint with its whole SpatialTransform, functions as
+   :mod:`nmsim.skeleton.functions` tables) and ``WeldJoint`` (the child body merged
+   into the parent: mass, centre of mass and inertia by the parallel-axis theorem;
+   into the ground it is dropped). CoordinateCouplerConstraints become
+   ``[[couplers]]``, locked coordinates ``[locked]``, CoordinateLimitForces and
+   SpringGeneralizedForces ``[[forces]]`` (SI; OpenSim's per-degree properties
+   converted). Anything else is refused with :class:`OsimImportError`, one line
+   naming the component: FreeJoint and BallJoint, other constraints, prescribed
+   coordinates, other forces (actuators, contact, other muscle classes), muscles
+   with a rigid tendon (``ignore_tendon_compliance``) or without activation
+   dynamics, paths that are not a ``GeometryPath``. Conditional and moving path
+   points are read through OpenSim's own lengths; their coordinates count as crossed.
 2. **Skeleton.** nmsim's segment frame is the joint's child frame (the two
-   coincide at q = 0, :mod:`nmsim.skeleton.chain`), so each body's centre of
+   coincide at q = 0, :mod:`nmsim.skeleton.tree`), so each body's centre of
    mass and inertia are re-expressed in it; each joint frame is the parent
    frame expressed in the parent segment's frame (origin and body-fixed X-Y-Z
    angles); the axis is normalized. Joint names are the coordinate names,
@@ -34,23 +36,17 @@ What is imported, and how (OpenSim 4.x API):
    ``<curve class>_<property>``) is read from the muscle, defaults included, and
    written to the file (an optional curve property that OpenSim leaves empty, to
    fit it, is left out, and fitted the same way by nmsim).
-4. **Paths.** For each set of crossed coordinates (the joints between the bodies
-   of a muscle's path points), OpenSim's ``Muscle.getLength`` and
-   ``Muscle.computeMomentArm`` are sampled on a grid over the box (default:
-   :func:`default_box`, the coordinate ranges widened by :data:`BOX_MARGIN`)
-   with the other coordinates at their defaults. OpenSim's
-   wrapping paths jump: between grid neighbours the length change is compared
-   with the trapezoid prediction of OpenSim's moment arms,
-   ``dl = -(r_a + r_b)/2 dq``; a miss above ``glitch_tol`` (1 mm) drops both
-   points from that muscle's fit and is listed in ``[[provenance.glitches]]``.
-   ``lmt(q)`` is a polynomial of total degree ``<= N`` in the crossed
-   coordinates, fitted by weighted least squares jointly to the lengths and the
-   moment arms (``R = -d lmt/dq``; moment-arm rows weighted by
-   :data:`MOMENT_ARM_WEIGHT`). ``N`` is ``degree`` or, by default, the smallest
-   degree whose held-out error (fit on one colour of the grid's checkerboard,
-   tested on the other) is within :data:`DEGREE_SLACK` of the best degree's;
-   the final fit uses every sample. Residuals (max and RMS of lmt and of each
-   moment arm, over the samples kept) go to ``[[provenance.fits]]``.
+4. **Paths.** By default (``sampler="sobol"``) :func:`nmsim.io.path_fit.fit_muscle_paths`:
+   each muscle's crossed independent coordinates (through the tree and the
+   couplers), a space-filling design over the box (default: 60 % of each range),
+   OpenSim's ``Muscle.getLength`` and ``computeMomentArm`` sampled there, and
+   ``lmt(q)`` a polynomial fitted jointly to lengths and moment arms, its degree
+   chosen on held-out points (docs/models.md). ``sampler="grid"`` is 0.2's
+   method: a grid over the box widened by :data:`BOX_MARGIN`, glitches of
+   OpenSim's wrapping paths (a length change that misses the trapezoid prediction
+   of the moment arms by more than ``glitch_tol``) dropped and listed in
+   ``[[provenance.glitches]]``, the degree chosen on the grid's checkerboard.
+   Residuals go to ``[[provenance.fits]]``.
 5. **Provenance.** ``[provenance]`` records the source file and its sha256, the
    OpenSim version and the fit settings; ``[path_box]`` the box where the paths
    are valid.
@@ -98,6 +94,10 @@ BOX_MARGIN = GRID_STEP
 THELEN_CLASS, THELEN_FAMILY = "Thelen2003Muscle", Thelen2003.name
 MILLARD_CLASS, MILLARD_FAMILY = "Millard2012EquilibriumMuscle", Millard2012.name
 MUSCLE_CLASSES = {THELEN_CLASS: THELEN_FAMILY, MILLARD_CLASS: MILLARD_FAMILY}
+#: Passive generalized-force elements imported as ``[[forces]]`` (:mod:`nmsim.skeleton.forces`).
+FORCE_CLASSES = ("CoordinateLimitForce", "SpringGeneralizedForce")
+#: Ideal actuators imported as ``[[actuators]]``.
+ACTUATOR_CLASSES = ("CoordinateActuator",)
 
 
 
@@ -415,15 +415,72 @@ def _muscle_params(osim, mus, cls) -> dict:
     return out
 
 
+def _force_elements(osim, model, follows) -> list[dict]:
+    """The ``[[forces]]`` tables (SI; :mod:`nmsim.skeleton.forces`) of the model's
+    CoordinateLimitForces and SpringGeneralizedForces. OpenSim gives a rotational
+    coordinate's limits, transition and stiffnesses per degree; they are converted."""
+    out = []
+    for f in model.getForceSet():
+        name, cls = f.getAbsolutePathString(), f.getConcreteClassName()
+        if cls not in FORCE_CLASSES:
+            continue
+        if not f.get_appliesForce():
+            raise OsimImportError(f"{name}: appliesForce = false (a disabled force) is not supported")
+        e = getattr(osim, cls).safeDownCast(f)     # CoordinateLimitForce or SpringGeneralizedForce
+        coord = e.get_coordinate()
+        if coord in follows:
+            raise OsimImportError(f"{name}: its coordinate {coord!r} is coupled or locked (a force element acts "
+                                  f"on an independent coordinate in nmsim)")
+        rotational = model.getCoordinateSet().get(coord).getMotionType() == osim.Coordinate.Rotational
+        w = math.pi / 180.0 if rotational else 1.0     # OpenSim's degrees -> rad
+        if cls == "CoordinateLimitForce":
+            params = {"upper_stiffness": e.getUpperStiffness() / w, "upper_limit": e.getUpperLimit() * w,
+                      "lower_stiffness": e.getLowerStiffness() / w, "lower_limit": e.getLowerLimit() * w,
+                      "damping": e.getDamping() / w, "transition": e.getTransition() * w}
+            kind = "coordinate_limit"
+        else:   # SpringGeneralizedForce: SI already
+            params = {"stiffness": e.getStiffness(), "rest_value": e.getRestLength(), "viscosity": e.getViscosity()}
+            kind = "spring"
+        out.append({"name": f.getName(), "type": kind, "coordinate": coord,
+                    **{k: float(v) for k, v in params.items()}})
+    return out
+
+
+def _actuators(osim, model, follows) -> list[dict]:
+    """The ``[[actuators]]`` tables of the model's CoordinateActuators: optimal force (N m
+    or N per unit control) and control bounds (OpenSim's defaults: unbounded)."""
+    out = []
+    for f in model.getForceSet():
+        name, cls = f.getAbsolutePathString(), f.getConcreteClassName()
+        if cls not in ACTUATOR_CLASSES:
+            continue
+        if not f.get_appliesForce():
+            raise OsimImportError(f"{name}: appliesForce = false (a disabled actuator) is not supported")
+        a = osim.CoordinateActuator.safeDownCast(f)
+        coord = a.get_coordinate()
+        if coord in follows:
+            raise OsimImportError(f"{name}: its coordinate {coord!r} is coupled or locked (an actuator acts on "
+                                  f"an independent coordinate in nmsim)")
+        lo, hi = float(a.getMinControl()), float(a.getMaxControl())
+        if not lo < hi:
+            raise OsimImportError(f"{name}: control bounds [{lo!r}, {hi!r}] must have min < max")
+        out.append({"name": f.getName(), "type": "coordinate", "coordinate": coord,
+                    "optimal_force": float(a.getOptimalForce()), "min_control": lo, "max_control": hi})
+    return out
+
+
 def _muscles(osim, model, where, joints, follows):
     """The family (:data:`MUSCLE_CLASSES`), parameters and crossed independent coordinates of each muscle."""
     parent = {j["child"]: j for j in joints}
     out = []
     for f in model.getForceSet():
         name, cls = f.getAbsolutePathString(), f.getConcreteClassName()
+        if cls in FORCE_CLASSES or cls in ACTUATOR_CLASSES:
+            continue      # a passive element or an actuator: _force_elements, _actuators
         if cls not in MUSCLE_CLASSES:
             raise OsimImportError(f"{name}: force class {cls} is not supported (only "
-                                  + ", ".join(f"{c} (family {fam!r})" for c, fam in MUSCLE_CLASSES.items()) + ")")
+                                  + ", ".join(f"{c} (family {fam!r})" for c, fam in MUSCLE_CLASSES.items())
+                                  + ", " + ", ".join(FORCE_CLASSES + ACTUATOR_CLASSES) + ")")
         family = MUSCLE_CLASSES[cls]
         mus = osim.Muscle.safeDownCast(f)
         for flag in ("ignore_tendon_compliance", "ignore_activation_dynamics"):
@@ -468,7 +525,7 @@ def _muscles(osim, model, where, joints, follows):
         out.append({"name": mus.getName(), "family": family, "params": params,
                     "crosses": sorted(crosses, key=order.index)})
     if not out:
-        raise OsimImportError("forceset: the model has no muscles")
+        raise OsimImportError("forceset: the model has no muscles (nmsim's models have at least one)")
     return out
 
 
@@ -616,6 +673,8 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         independent = [{"name": c["name"], "q_rest": c["q_rest"], "range": c["range"]}
                        for c in coords if c["name"] not in follows]
         muscles = _muscles(osim, model, where, joints, follows)
+        forces = _force_elements(osim, model, follows)
+        actuators = _actuators(osim, model, follows)
         jnames = [c["name"] for c in independent]
         fit_box = default_box(independent)
         for c, rng in (box or {}).items():
@@ -727,6 +786,8 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
             "joints": joints,
             **({"couplers": couplers} if couplers else {}),
             **({"locked": locked} if locked else {}),
+            **({"forces": forces} if forces else {}),
+            **({"actuators": actuators} if actuators else {}),
             "muscles": out_muscles,
         }
     finally:

@@ -66,6 +66,7 @@ from nmsim.models.schema import (FORMAT, ModelSchema1, ModelSchema2, _got,
                                     format_validation_error, problem_message)
 from nmsim.muscle.families import FAMILIES, MuscleFamily
 from nmsim.skeleton.functions import constant, function_from_dict, function_to_dict, linear
+from nmsim.skeleton.forces import FORCE_PARAMETERS, Actuator, GeneralizedForce
 from nmsim.skeleton.reduction import Coupler
 
 __all__ = ["BUILTIN_MODELS", "builtin_text", "format1_to_format2", "load_model",
@@ -195,6 +196,12 @@ def format1_to_format2(d: dict, origin: str = "<dict>") -> dict:
     return _convert_format1(_validate1(d, origin))
 
 
+def actuator_dict(a) -> dict:
+    """The ``[[actuators]]`` table of an :class:`~nmsim.skeleton.forces.Actuator`."""
+    return {"name": a.name, "type": a.type, "coordinate": a.coordinate, "optimal_force": float(a.optimal_force),
+            "min_control": float(a.min_control), "max_control": float(a.max_control)}
+
+
 def model_to_dict(model: Model) -> dict:
     """The format-2 dict form of ``model`` (plain Python floats, ints, strings,
     lists and dicts, ``"format": 2`` included), accepted back by
@@ -236,6 +243,11 @@ def model_to_dict(model: Model) -> dict:
                            for c in model.couplers]
     if model.locked:
         out["locked"] = {k: float(v) for k, v in model.locked.items()}
+    if model.actuators:
+        out["actuators"] = [actuator_dict(a) for a in model.actuators]
+    if model.forces:
+        out["forces"] = [{"name": f.name, "type": f.type, "coordinate": f.coordinate,
+                          **{k: float(v) for k, v in f.params.items()}} for f in model.forces]
     box = {n: floats(b) for n, b in zip(model.coordinate_names, model.path_box) if np.all(np.isfinite(b))}
     if box:
         out["path_box"] = box
@@ -400,6 +412,10 @@ def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format
         couplers=[Coupler(c.dependent, c.independent, function_from_dict(c.function), float(c.scale))
                   for c in s.couplers],
         locked=dict(s.locked),
+        forces=[GeneralizedForce(f.name, f.type, f.coordinate,
+                                 {k: float(getattr(f, k)) for k in FORCE_PARAMETERS[f.type]}) for f in s.forces],
+        actuators=[Actuator(a.name, a.coordinate, float(a.optimal_force), float(a.min_control),
+                            float(a.max_control)) for a in s.actuators],
         muscles=[Muscle(name=m.name, family=m.family,
                         params={k: float(getattr(m, k)) for k in FAMILIES[m.family].parameters
                                 if getattr(m, k) is not None},     # an optional parameter left out
@@ -543,7 +559,7 @@ def _dict_to_toml(d: dict) -> str:
         for kind in ("glitches", "fits"):
             for item in prov.get(kind, ()):
                 lines += ["", f"[[provenance.{kind}]]", *_table(item)]
-    for kind in ("segments", "joints", "couplers"):
+    for kind in ("segments", "joints", "couplers", "forces", "actuators"):
         for item in d.get(kind, ()):
             lines += ["", f"[[{kind}]]", *_table(item)]
     if d.get("locked"):

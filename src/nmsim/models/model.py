@@ -253,6 +253,11 @@ class Model:
     - ``path_box`` (n_joints, 2) rad: per joint, the ``[lo, hi]`` where the paths
       are valid (a file's ``[path_box]``, e.g. the box an imported model's
       polynomials were fitted over); ``-inf, +inf`` for a joint not listed;
+    - ``couplers``, ``locked``: coupled coordinates (:class:`nmsim.skeleton.reduction.Coupler`)
+      and ``{name: value}`` of locked ones; ``forces``: the passive generalized-force
+      elements (:class:`nmsim.skeleton.forces.GeneralizedForce`, the file's ``[[forces]]``);
+      ``actuators``: ideal actuators (:class:`nmsim.skeleton.forces.Actuator`, ``[[actuators]]``),
+      which the force-sharing QP uses next to the muscles;
     - ``provenance``: a read-only mapping, the file's ``[provenance]`` table
       (an imported model's source, its sha256, the fit settings and residuals),
       or None.
@@ -277,10 +282,14 @@ class Model:
     provenance: object = None
     couplers: tuple = ()
     locked: object = None
+    forces: tuple = ()
+    actuators: tuple = ()
 
     def __post_init__(self):
         object.__setattr__(self, "gravity", _frozen(self.gravity))
         object.__setattr__(self, "couplers", tuple(self.couplers))
+        object.__setattr__(self, "forces", tuple(self.forces))
+        object.__setattr__(self, "actuators", tuple(self.actuators))
         object.__setattr__(self, "locked", MappingProxyType({str(k): float(v)
                                                              for k, v in dict(self.locked or {}).items()}))
         object.__setattr__(self, "_cache", {})
@@ -324,6 +333,15 @@ class Model:
     def n_coordinates(self) -> int:
         return len(self.coordinates)
 
+    def generalized_forces(self, q, qdot) -> np.ndarray:
+        """The passive elements' generalized forces (:attr:`forces`, :mod:`nmsim.skeleton.forces`)
+        at the independent ``q`` (rad or m) and ``qdot`` (rad/s or m/s): (n_coordinates,), N m or N."""
+        from nmsim.skeleton.forces import generalized_forces
+
+        n = self.n_coordinates
+        q, qd = np.asarray(q, dtype=float).reshape(n), np.asarray(qdot, dtype=float).reshape(n)
+        return generalized_forces(self.forces, self.coordinate_names, q, qd)
+
     def full_coordinates(self, q) -> dict:
         """``{name: value}`` (rad or m) of every coordinate of the model at the
         independent ``q``: dependent ones by their coupler, locked ones constant."""
@@ -335,6 +353,15 @@ class Model:
     def n_joints(self) -> int:
         """Number of independent coordinates (:attr:`n_coordinates`)."""
         return len(self.coordinates)
+
+    @property
+    def actuator_names(self) -> tuple:
+        """Names of :attr:`actuators`, in order (the result's ``actuator`` dimension)."""
+        return tuple(a.name for a in self.actuators)
+
+    @property
+    def n_actuators(self) -> int:
+        return len(self.actuators)
 
     @property
     def n_muscles(self) -> int:
@@ -520,7 +547,9 @@ class Model:
         segment; ``inertia`` 6 values (or one isotropic moment), for all or per
         segment; ``name`` and ``gravity``
         (3 numbers) replace the top-level keys; ``path_box`` (``{joint: (lo,
-        hi)}`` in rad, merged into the model's box; ``None`` removes it). ``source`` is regenerated, so
+        hi)}`` in rad, merged into the model's box; ``None`` removes it); ``forces`` (a list of
+        :class:`nmsim.skeleton.forces.GeneralizedForce` or their tables; ``None`` removes them), ``actuators``
+        likewise (:class:`nmsim.skeleton.forces.Actuator`). ``source`` is regenerated, so
         the copy still round-trips to TOML (format 2).
 
         >>> from nmsim import load_model
@@ -528,7 +557,7 @@ class Model:
         >>> float(m.Kt[0])
         30.0
         """
-        from nmsim.models.loader import model_from_dict, model_to_dict
+        from nmsim.models.loader import actuator_dict, model_from_dict, model_to_dict
 
         d = model_to_dict(self)
         params = {k for mus in self.muscles for k in mus.params}
@@ -562,6 +591,17 @@ class Model:
                 vals = np.broadcast_to(np.asarray(value, dtype=float), (self.n_joints,))
                 for jnt, v in zip(d["joints"], vals):
                     jnt["q_rest"] = float(v)
+            elif key == "forces":     # GeneralizedForce elements (or their tables); None removes them
+                items = [] if value is None else list(value)
+                d["forces"] = [{"name": f.name, "type": f.type, "coordinate": f.coordinate, **dict(f.params)}
+                               if hasattr(f, "params") else dict(f) for f in items]
+                if not d["forces"]:
+                    d.pop("forces")
+            elif key == "actuators":  # Actuator elements (or their tables); None removes them
+                d["actuators"] = [actuator_dict(a) if hasattr(a, "optimal_force") else dict(a)
+                                  for a in ([] if value is None else list(value))]
+                if not d["actuators"]:
+                    d.pop("actuators")
             elif key == "path_box":   # {joint: (lo, hi)} (rad); None removes the box
                 if value is None:
                     d.pop("path_box", None)
@@ -574,5 +614,5 @@ class Model:
                     d["path_box"] = box
             else:
                 raise TypeError(f"Model.replace() got an unexpected field {key!r} (allowed: name, gravity, "
-                                f"mass, inertia, q_rest, lmt_rest, path_box, {', '.join(sorted(params))})")
+                                f"mass, inertia, q_rest, lmt_rest, path_box, forces, actuators, {', '.join(sorted(params))})")
         return model_from_dict(d, origin=f"{self.path} (modified)")

@@ -453,6 +453,67 @@ def _did_you_mean(name: str, known: list[str], kind: str) -> str:
     return f" ({kind}: {', '.join(map(repr, known))})" if known else ""
 
 
+class CoordinateLimitSchema(BaseModel):
+    """OpenSim's CoordinateLimitForce on one coordinate (:mod:`nmsim.skeleton.forces`), SI units:
+    on a translational coordinate read m for rad and N for N m."""
+
+    model_config = _Strict
+
+    name: Name
+    type: Literal["coordinate_limit"]
+    coordinate: Name
+    upper_stiffness: NonNegative = Field(description="N m/rad")
+    upper_limit: Finite = Field(description="rad")
+    lower_stiffness: NonNegative = Field(description="N m/rad")
+    lower_limit: Finite = Field(description="rad")
+    damping: NonNegative = Field(description="N m s/rad")
+    transition: Positive = Field(description="rad")
+
+    @model_validator(mode="after")
+    def _checks(self):
+        if self.lower_limit > self.upper_limit:
+            raise SchemaProblem(("lower_limit",), f"{self.lower_limit!r} is above upper_limit {self.upper_limit!r}")
+        return self
+
+
+class SpringForceSchema(BaseModel):
+    """OpenSim's SpringGeneralizedForce on one coordinate, ``-k (q - q_0) - c qd`` (SI)."""
+
+    model_config = _Strict
+
+    name: Name
+    type: Literal["spring"]
+    coordinate: Name
+    stiffness: Finite = Field(description="N m/rad")
+    rest_value: Finite = Field(description="rad")
+    viscosity: Finite = Field(description="N m s/rad")
+
+
+class ActuatorSchema(BaseModel):
+    """OpenSim's CoordinateActuator: ``optimal_force x control`` on one coordinate (N m or N),
+    the control in ``[min_control, max_control]`` (``-inf``/``inf`` allowed)."""
+
+    model_config = _Strict
+
+    name: Name
+    type: Literal["coordinate"] = "coordinate"
+    coordinate: Name
+    optimal_force: Positive = Field(description="N m or N per unit control")
+    min_control: float = Field(-math.inf, description="dimensionless")
+    max_control: float = Field(math.inf, description="dimensionless")
+
+    @model_validator(mode="after")
+    def _checks(self):
+        lo, hi = self.min_control, self.max_control
+        if math.isnan(lo) or math.isnan(hi) or not lo < hi or lo == math.inf or hi == -math.inf:
+            raise SchemaProblem(("min_control",), f"need min_control < max_control, got [{lo!r}, {hi!r}]")
+        return self
+
+
+ForceElement = Annotated[Union[CoordinateLimitSchema, SpringForceSchema], Field(discriminator="type")]
+_FORCE_TYPES = tuple(t.model_fields["type"].annotation.__args__[0] for t in (CoordinateLimitSchema, SpringForceSchema))
+
+
 def _no_such(kind: str, name: str, known: list[str]) -> str:
     return f"no {kind} named {name!r}{_did_you_mean(name, known, kind + 's')}"
 
@@ -470,6 +531,8 @@ class ModelSchema2(BaseModel):
     muscles: list[Muscle]
     couplers: list[CouplerSchema] = Field(default_factory=list, description="coupled coordinates")
     locked: dict[str, Finite] = Field(default_factory=dict, description="rad or m, {coordinate: value}")
+    forces: list[ForceElement] = Field(default_factory=list, description="passive generalized-force elements")
+    actuators: list[ActuatorSchema] = Field(default_factory=list, description="ideal actuators")
     path_box: dict[str, Range] = Field(default_factory=dict,
                                        description="rad or m, {coordinate: [lo, hi]}: where the paths are valid")
     provenance: Optional[ProvenanceSchema] = Field(None, description="an imported model's origin")
@@ -537,6 +600,16 @@ class ModelSchema2(BaseModel):
                 raise SchemaProblem(("couplers", k, "independent"), f"{c.independent!r} is itself coupled")
         # the independent coordinates: what paths, boxes and the kernel's q are over
         joints = [c for c in every if c not in dependent]
+        for kind in ("forces", "actuators"):
+            _check_unique(getattr(self, kind), kind)
+            for k, f in enumerate(getattr(self, kind)):
+                if f.coordinate not in joints:
+                    why = (f"it is coupled or locked ({kind} act on an independent coordinate)"
+                           if f.coordinate in every else _no_such("coordinate", f.coordinate, joints))
+                    raise SchemaProblem((kind, k, "coordinate"), f"{f.coordinate!r}: {why}")
+        clash = set(m.name for m in self.muscles) & set(a.name for a in self.actuators)
+        if clash:
+            raise SchemaProblem(("actuators",), f"{sorted(clash)[0]!r} is also a muscle's name")
         for i, mus in enumerate(self.muscles):
             p = mus.path
             if p.type == "constant":
@@ -634,15 +707,17 @@ def _describe2(err: dict) -> tuple[tuple, str]:
     typ, inp, ctx = err["type"], err.get("input"), err.get("ctx") or {}
     if typ == "extra_forbidden":
         return _unknown_field(loc, family, ptype)
-    if typ == "union_tag_not_found":
-        key = "family" if loc and loc[-1] != "path" else "type"
-        allowed = ", ".join(map(repr, _MUSCLES if key == "family" else _PATHS))
-        return loc + (key,), f"missing required field (one of {allowed})"
-    if typ == "union_tag_invalid":
-        key = "family" if loc and loc[-1] != "path" else "type"
-        allowed = ", ".join(map(repr, _MUSCLES if key == "family" else _PATHS))
+    if typ in ("union_tag_not_found", "union_tag_invalid"):
+        if loc and loc[0] == "forces":
+            key, tags, what = "type", _FORCE_TYPES, "force element types of nmsim.skeleton.forces"
+        elif loc and loc[-1] == "path":
+            key, tags, what = "type", _PATHS, "path types"
+        else:
+            key, tags, what = "family", _MUSCLES, "muscle families of nmsim.muscle.families"
+        allowed = ", ".join(map(repr, tags))
+        if typ == "union_tag_not_found":
+            return loc + (key,), f"missing required field (one of {allowed})"
         got = inp.get(key) if isinstance(inp, dict) else inp
-        what = "muscle families of nmsim.muscle.families" if key == "family" else "path types"
         return loc + (key,), f"must be one of {allowed} (the {what}), got {_got(got)}"
     if typ in ("too_short", "too_long"):
         lo, hi = ctx.get("min_length"), ctx.get("max_length")

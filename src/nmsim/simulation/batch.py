@@ -32,7 +32,7 @@ from numba.typed import List
 from nmsim import __version__
 from nmsim.control.force_sharing.criteria import CRITERION_TYPE
 from nmsim.control.trajectory import PaperTrajectory, default_trajectory
-from nmsim.io.dataset import VARIABLE_META, annotate
+from nmsim.io.dataset import ACTUATOR_META, VARIABLE_META, annotate
 from nmsim.io.limits import check_output_size
 from nmsim.models.loader import load_model
 from nmsim.models.model import Model
@@ -235,6 +235,10 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
     nm = m0.n_muscles
     n = s0.n_steps
     dtc = s0.dt_control
+    for i, m in enumerate(models):
+        if m.actuator_names != m0.actuator_names:
+            raise ValueError(f"runs[{i}]: all runs must have the same actuators (model {m.name!r} has "
+                             f"{list(m.actuator_names)}, runs[0] {list(m0.actuator_names)})")
     for i, s in enumerate(settings):  # duration and control_rate are common; double-check
         if s.n_steps != n or s.dt_control != dtc:
             raise ValueError(f"runs[{i}]: all runs must share duration and control_rate")
@@ -282,7 +286,7 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
     # ---- stacked outputs: the kept grid plus one row for an off-grid stop tick
     n_grid = n // int(save_every) + 1
     n_rows = n_grid + 1
-    out = allocate_outputs(n_runs, n_rows, nj, nm, keep=recorded)
+    out = allocate_outputs(n_runs, n_rows, nj, nm, keep=recorded, n_actuators=m0.n_actuators)
     result = np.zeros((n_runs, 3), dtype=np.int64)
     tally = np.zeros((n_runs, st.N_TALLY), dtype=np.int64)
 
@@ -343,6 +347,10 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
             data_vars[name] = (("run",) + dims, rec[name][:, :n_grid], {"units": units, "long_name": long_name})
     if keep is None or "moment_arm" in keep:
         data_vars["moment_arm"] = _moment_arm_var(models, rec["moment_arm"][:, :n_grid])
+    if m0.n_actuators and rec["actuator_force"].shape[1] > 0:
+        dims, units, long_name = ACTUATOR_META
+        data_vars["actuator_force"] = (("run",) + dims, rec["actuator_force"][:, :n_grid],
+                                       {"units": units, "long_name": long_name})
     data_vars["run_settings"] = (("run",), np.array([s.to_json() for s in settings]),
                                  {"long_name": "settings of each run (JSON, as attrs['settings'] of simulate)"})
     coords = {
@@ -350,6 +358,7 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
         "time": ("time", grid_time, {"units": "s"}),
         "joint": ("joint", list(m0.joint_names)),
         "muscle": ("muscle", list(m0.muscle_names)),
+        **({"actuator": ("actuator", list(m0.actuator_names))} if m0.n_actuators else {}),
         "criterion": ("run", np.array([s.criterion.equation or s.criterion.name for s in settings]),
                       {"long_name": "force-sharing criterion (the paper's equation number, or its name)"}),
         "alpha": ("run", np.array([s.criterion.alpha for s in settings], dtype=float),

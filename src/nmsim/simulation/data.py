@@ -31,6 +31,8 @@ from nmsim.control.inner_loop import INNER_MODE_CODES
 from nmsim.io.limits import ALWAYS_RECORDED, OUTPUT_DTYPES, OUTPUT_SHAPES, output_bytes  # noqa: F401
 from nmsim.muscle.families import FAMILIES
 from nmsim.muscle.families.dispatch import FAMILY_CODES
+from nmsim.simulation.settings import runaway_limits
+from nmsim.skeleton.forces import pack_actuators, pack_forces
 from nmsim.skeleton.reduction import reduction_workspace_size
 
 
@@ -38,7 +40,11 @@ class PackedModel(NamedTuple):
     """``tree`` and ``red`` (the skeleton in its independent coordinates q, the
     kernel's coordinates), ``paths`` (lmt(q), R(q)), ``mus`` (n_muscles x the
     model's widest row, float64, SI units), ``family`` (n_muscles int64 family codes),
-    ``path_box`` (n_joints x 2, rad or m: the paths' validity box, +-inf if none)."""
+    ``path_box`` (n_joints x 2, rad or m: the paths' validity box, +-inf if none),
+    ``forces`` (the generalized-force elements, :func:`nmsim.skeleton.forces.pack_forces`;
+    no rows if the model has none), ``runaway`` (n_joints x 2: the ``|q|``, ``|qd|``
+    limits of each coordinate by its unit, :func:`nmsim.simulation.settings.runaway_limits`),
+    ``actuators`` (the ideal actuators, :func:`nmsim.skeleton.forces.pack_actuators`)."""
 
     tree: object
     red: object
@@ -46,6 +52,9 @@ class PackedModel(NamedTuple):
     mus: np.ndarray
     family: np.ndarray
     path_box: np.ndarray
+    forces: np.ndarray
+    runaway: np.ndarray
+    actuators: np.ndarray
 
 
 #: Scalar run options, in the order of :attr:`PackedSettings.scalars`.
@@ -85,6 +94,7 @@ class Outputs(NamedTuple):
     fiber_velocity_norm: np.ndarray
     lmt: np.ndarray
     moment_arm: np.ndarray
+    actuator_force: np.ndarray
     qp_status: np.ndarray
     step_flags: np.ndarray
 
@@ -101,12 +111,12 @@ def recorded_variables(models, variables=None):
     return None if variables is None else set(variables)
 
 
-def allocate_outputs(n_runs, n_save, n_joints, n_muscles, keep=None) -> Outputs:
+def allocate_outputs(n_runs, n_save, n_joints, n_muscles, keep=None, n_actuators=0) -> Outputs:
     """Uninitialised :class:`Outputs` for ``n_runs`` runs of ``n_save`` kept
     ticks; with ``keep`` (names of :data:`OUTPUT_SHAPES`), the other variables
     get no rows and the kernel does not record them (:data:`ALWAYS_RECORDED`
     always are). Their size is :func:`output_bytes` of the same arguments."""
-    dims = {"": (), "j": (n_joints,), "m": (n_muscles,), "jm": (n_joints, n_muscles)}
+    dims = {"": (), "j": (n_joints,), "m": (n_muscles,), "jm": (n_joints, n_muscles), "a": (n_actuators,)}
     rows = {name: n_save if keep is None or name in keep or name in ALWAYS_RECORDED else 0
             for name in OUTPUT_SHAPES}
     return Outputs(*(np.empty((n_runs, rows[name]) + dims[kind], dtype=OUTPUT_DTYPES.get(name, float))
@@ -129,7 +139,10 @@ def pack_model(model) -> PackedModel:
             mus[i, :len(row)] = row
         family = np.array([FAMILY_CODES.index(m.family) for m in model.muscles], dtype=np.int64)
         box = np.ascontiguousarray(model.path_box, dtype=float)    # +-inf where the model gives none
-        return PackedModel(model.tree, model.reduction.reduction, model.path_table, mus, family, box)
+        forces = pack_forces(model.forces, model.coordinate_names)
+        return PackedModel(model.tree, model.reduction.reduction, model.path_table, mus, family, box, forces,
+                           runaway_limits(model.coordinate_units),
+                           pack_actuators(model.actuators, model.coordinate_names))
     return model._cached("packed", build)
 
 
@@ -149,7 +162,7 @@ class Work(NamedTuple):
     lmt: np.ndarray       # (m,) m
     lmt_dot: np.ndarray   # (m,) m/s
     R: np.ndarray         # (n, m) m
-    A: np.ndarray         # (n, m) R diag(fo), N m
+    A: np.ndarray         # (n, m + n_act) R diag(fo), then the actuators' optimal forces; N m or N
     ft: np.ndarray        # (m,) N
     vb: np.ndarray        # (m,) 1/s
     state: np.ndarray     # (m, N_STATE) criterion input
@@ -157,7 +170,7 @@ class Work(NamedTuple):
     c: np.ndarray
     lb: np.ndarray
     ub: np.ndarray
-    x: np.ndarray         # (m,) QP solution, f/fo
+    x: np.ndarray         # (m + n_act,) QP solution: f/fo of the muscles, then the actuators' controls
     fdes: np.ndarray      # (m,) N
     u: np.ndarray         # (m,) excitation
     torque_des: np.ndarray  # (n,) N m
@@ -169,6 +182,8 @@ class Work(NamedTuple):
     skeleton_ws: np.ndarray   # the reduced dynamics' (nmsim.skeleton.reduction)
     qp_ws: np.ndarray
     path_ws: np.ndarray
+    act_u: np.ndarray     # (n_act,) the actuators' controls, held over the control step (0 in open loop)
+    act_f: np.ndarray     # (n_act,) their generalized forces, N m or N
 
 
 @njit(cache=True)
@@ -176,11 +191,13 @@ def make_work(pk):
     """A :class:`Work` for the packed model ``pk``."""
     n = pk.red.ni
     m = pk.mus.shape[0]
+    na = pk.actuators.shape[0]
+    v = m + na                 # the QP's variables: muscles, then actuators
     deg = pk.paths.max_degree[0]
     vguess = np.full(m, np.nan)
     vprev = np.full(m, np.nan)
-    return Work(np.empty(m), np.empty(m), np.empty((n, m)), np.empty((n, m)), np.empty(m), np.empty(m),
-                np.empty((m, N_STATE)), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m),
+    return Work(np.empty(m), np.empty(m), np.empty((n, m)), np.zeros((n, v)), np.empty(m), np.empty(m),
+                np.empty((m, N_STATE)), np.empty(v), np.empty(v), np.empty(v), np.empty(v), np.zeros(v),
                 np.empty(m), np.empty(m), np.empty(n), np.empty(n), np.empty(n), np.empty(n), vguess, vprev,
                 np.empty(reduction_workspace_size(pk.tree.parent.shape[0], pk.tree.qstart[-1])),
-                np.empty(qp_work_size(m, n)), np.empty(n * (deg + 1)))
+                np.empty(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros(na), np.zeros(na))

@@ -106,8 +106,8 @@ def forward_kernel(pk, U, h, save_every, q0, qd0, a0, L0, out_t, out_j, out_m, o
     wk = make_work(pk)
     q, qd, a, L = q0.copy(), qd0.copy(), a0.copy(), L0.copy()
     n = U.shape[0]
-    n_saved = 0
-    carry = 0
+    n_saved = np.int64(0)   # not the literal 0: numba would compile the tick for it too
+    carry = np.int64(0)
     for k in range(n + 1):
         # split_step leaves the paths current after the first step
         n_saved, carry, stop = _observe(pk, U, h, save_every, k, q, qd, a, L, wk, k > 0, carry, n_saved,
@@ -293,6 +293,9 @@ def forward(model="arm26", *, excitation, duration, q0=None, qdot0=None, excitat
     if no_root:
         warnings.append(f"no static equilibrium at t = 0 for {', '.join(no_root)}: fibers start with the tendon "
                         "at slack length")
+    if m.n_actuators:   # open loop prescribes the muscles' excitations only
+        warnings.append(f"the model's ideal actuators ({', '.join(m.actuator_names)}) are idle (control 0) in a "
+                        "forward run")
     ds.attrs.update({"Conventions": CONVENTIONS, "title": f"nmsim open-loop forward run, model {m.name}",
                      "source": f"nmsim {__version__}", "nmsim_version": __version__, "model": m.source,
                      "model_name": m.name, "run_status": status, "run_warnings": json.dumps(warnings),

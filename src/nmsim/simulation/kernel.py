@@ -6,7 +6,8 @@ One control step of ``dt_control`` seconds (:func:`control_tick`):
    (11), fiber velocities (10), envelope (12); check the state
    (:mod:`nmsim.simulation.status`);
 2. outer loop (17)-(18) -> ``Gamma_d``; the criterion's compiled terms and
-   the exact QP -> ``F_d``;
+   the exact QP -> ``F_d``, whose torque is ``Gamma_d`` less the model's passive
+   elements' (:mod:`nmsim.skeleton.forces`; none in the paper's models);
 3. inner loop -> excitation ``u``, held for the step (sample and hold);
 
 then ``substeps`` steps of the integrator
@@ -33,7 +34,7 @@ from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import data as dt
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.split import split_step
-from nmsim.simulation.settings import QD_LIMIT, Q_LIMIT
+from nmsim.skeleton.forces import A_FORCE, add_generalized_forces, fill_actuator_terms
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -61,7 +62,7 @@ def measure(pk, q, qd, a, L, wk, paths_current=False):
         return st.FLAG_NONFINITE
     flags = 0
     for j in range(nj):
-        if abs(q[j]) > Q_LIMIT or abs(qd[j]) > QD_LIMIT:
+        if abs(q[j]) > pk.runaway[j, 0] or abs(qd[j]) > pk.runaway[j, 1]:   # by the coordinate's unit
             flags |= st.FLAG_RUNAWAY
         if q[j] < pk.path_box[j, 0] or q[j] > pk.path_box[j, 1]:
             flags |= st.FLAG_PATH_EXTRAPOLATED
@@ -102,8 +103,16 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
             flags |= st.FLAG_ENVELOPE_CLAMPED
         for j in range(nj):
             wk.A[j, i] = wk.R[j, i] * p[fam.FO]
-    crit(ps.crit_params, wk.state, wk.w, wk.c, wk.lb, wk.ub)
-    status, _ = qp_solve(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.torque_des, wk.x, wk.qp_ws)
+    crit(ps.crit_params, wk.state, wk.w[:nm], wk.c[:nm], wk.lb[:nm], wk.ub[:nm])
+    fill_actuator_terms(pk.actuators, nm, wk.w, wk.c, wk.lb, wk.ub, wk.A)   # the actuators' terms and columns
+    # the muscles' and actuators' share: the outer loop's torque less the passive elements' (wk.tau is free here)
+    for j in range(nj):
+        wk.tau[j] = wk.torque_des[j]
+    add_generalized_forces(pk.forces, q, qd, -1.0, wk.tau)
+    status, _ = qp_solve(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)
+    for k in range(pk.actuators.shape[0]):      # held over the step, like the excitations
+        wk.act_u[k] = wk.x[nm + k]
+        wk.act_f[k] = wk.x[nm + k] * pk.actuators[k, A_FORCE]
     mode = int(sc[dt.INNER_MODE])
     for i in range(nm):
         p = pk.mus[i]
@@ -146,6 +155,7 @@ def record(out, r, j, t, q, qd, a, L, q_des, qd_des, wk, qp_status, flags, stopp
     _keep(out.force, r, j, wk.ft, stopped)
     _keep(out.excitation, r, j, wk.u, stopped)
     _keep(out.fiber_velocity_norm, r, j, wk.vb, stopped)
+    _keep(out.actuator_force, r, j, wk.act_f, stopped)
     if out.torque.shape[1] > 0:
         for k in range(nj):
             tau = 0.0
@@ -226,8 +236,8 @@ def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out, t
     n_steps = qdes.shape[0] - 1
     for i in range(L.shape[0]):
         wk.state[i, cr.FO] = pk.mus[i, fam.FO]
-    n_saved = 0
-    carry = 0
+    n_saved = np.int64(0)   # not the literal 0: numba would compile the tick for it too
+    carry = np.int64(0)
     pending = np.array([0, st.QP_NOT_RUN], dtype=np.int64)
     for k in range(n_steps + 1):
         n_saved, flags, stop = loop_tick(pk, ps, crits, r, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved,

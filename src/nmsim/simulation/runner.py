@@ -100,7 +100,7 @@ def run_single(model, settings):
     pk, ps = pack_model(model), pack_settings(settings)
     times, qdes, qddes, qdddes = trajectory_samples(settings)
     out = allocate_outputs(1, n_saved_max(settings), model.n_joints, model.n_muscles,
-                           keep=recorded_variables([model]))
+                           keep=recorded_variables([model]), n_actuators=model.n_actuators)
     crits = criterion_list([settings.criterion])
     tally = np.zeros(st.N_TALLY, dtype=np.int64)
     if integ.compiled:

@@ -37,9 +37,19 @@ SUBSTEPS_DEFAULT = 5
 SAVE_EVERY_DEFAULT = 1
 #: Integrator of the built-in runs (:mod:`nmsim.simulation.integrators`).
 INTEGRATOR_DEFAULT = "split"
-#: Runaway limits: a run stops when |q| or |qd| exceeds these (rad, rad/s).
+#: Runaway limits: a run stops when |q| or |qd| of a rotational coordinate exceeds these (rad, rad/s)
 Q_LIMIT = 4.0 * math.pi
 QD_LIMIT = 200.0
+#: ... and of a translational one these (m, m/s: the plausibility checks' largest translation, and
+#: a speed no body part of a person reaches)
+Q_LIMIT_M = 100.0
+QD_LIMIT_M = 50.0
+
+
+def runaway_limits(units) -> np.ndarray:
+    """(n, 2) float64, ``[|q| limit, |qd| limit]`` per coordinate of ``units`` ("rad" or "m")."""
+    return np.array([[Q_LIMIT_M, QD_LIMIT_M] if u == "m" else [Q_LIMIT, QD_LIMIT] for u in units],
+                    dtype=np.float64).reshape(len(units), 2)
 
 
 def _positive(name, value):

@@ -14,13 +14,14 @@ from nmsim.geometry.paths import path_eval
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.base import Integrator
+from nmsim.skeleton.forces import add_actuator_forces, add_generalized_forces
 from nmsim.skeleton.reduction import reduced_forward_dynamics
 
 
 @njit(cache=True, error_model="numpy")
 def plant_rhs(pk, u, x, dx, wk):
     """Right-hand side of the plant state ``x = (q, qd, a, lbar)`` with ``u``
-    held: (13), (1) and (10), into ``dx`` (rad/s, rad/s^2, 1/s, 1/s)."""
+    held: (13) with the muscles' and the passive elements' generalized forces, (1) and (10), into ``dx`` (rad/s, rad/s^2, 1/s, 1/s)."""
     nj = pk.red.ni
     nm = pk.mus.shape[0]
     q = x[:nj].copy()
@@ -33,6 +34,8 @@ def plant_rhs(pk, u, x, dx, wk):
         f = fam.output_force(pk.family[i], L, wk.lmt[i], pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
+    add_generalized_forces(pk.forces, q, qd, 1.0, wk.tau)   # the passive elements
+    add_actuator_forces(pk.actuators, wk.act_u, wk.tau)      # the ideal actuators, controls held
     reduced_forward_dynamics(pk.tree, pk.red, q, qd, wk.tau, wk.qdd, wk.skeleton_ws)
     for j in range(nj):
         dx[j] = qd[j]

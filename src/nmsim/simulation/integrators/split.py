@@ -4,7 +4,9 @@ One step of ``h`` seconds with the excitation ``u`` held:
 
 1. activation (1), solved exactly (it is linear on each branch);
 2. skeleton (13), semi-implicit Euler with the tendon forces (11) at the
-   current fiber lengths: ``qd += h qdd(q, qd, R(q) F)``, then ``q += h qd``;
+   current fiber lengths and the model's passive elements
+   (:mod:`nmsim.skeleton.forces`): ``qd += h qdd(q, qd, R(q) F + tau_e(q, qd))``,
+   then ``q += h qd``;
 3. fibers (10), backward Euler at the new ``a`` and ``lmt(q)``, each muscle's
    scalar equation by safeguarded Newton
    (:func:`~nmsim.simulation.integrators.fiber.fiber_backward_euler`), warm
@@ -26,6 +28,7 @@ from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.base import Integrator
 from nmsim.simulation.integrators.fiber import fiber_backward_euler
+from nmsim.skeleton.forces import add_actuator_forces, add_generalized_forces
 from nmsim.skeleton.reduction import reduced_forward_dynamics
 
 
@@ -62,6 +65,8 @@ def split_step(pk, u, h, q, qd, a, L, wk):
         f = fam.output_force(pk.family[i], L[i], wk.lmt[i], pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
+    add_generalized_forces(pk.forces, q, qd, 1.0, wk.tau)   # the passive elements
+    add_actuator_forces(pk.actuators, wk.act_u, wk.tau)      # the ideal actuators, controls held
     if reduced_forward_dynamics(pk.tree, pk.red, q, qd, wk.tau, wk.qdd, wk.skeleton_ws) != 0:
         flags |= st.FLAG_NONFINITE
     for j in range(nj):
