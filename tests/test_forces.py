@@ -5,6 +5,7 @@ motion they change, and the controllers' and static optimization's share of the 
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ from nmsim.skeleton import forces as fe
 
 osim = pytest.importorskip("opensim")
 
-MODELS = Path(__file__).resolve().parents[2] / "shared" / "opensim" / "models"
+MODELS = Path(os.environ.get("NMSIM_OPENSIM_MODELS", "/work/shared/opensim/models"))
 SPRING_MODEL = MODELS / "Gait10dof18musc" / "subject01_metabolics_spring.osim"
 ARM26 = MODELS / "Arm26" / "arm26.osim"
 

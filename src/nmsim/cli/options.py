@@ -195,7 +195,7 @@ def interrupt_writes_nothing(ctx, out):
 #: What a run command compiles on its first call: (module, function, what, about how long on 2 cores),
 #: the times those of the README (benchmarks/bench.py (f), fresh venvs).
 COMPILED = {
-    "closed loop": ("simulation/kernel", "closed_loop_kernel", "the closed-loop kernel", "2-3 min"),
+    "closed loop": ("simulation/kernel", "closed_loop_kernel", "the closed-loop kernel", "2-4 min"),
     "forward": ("simulation/forward", "forward_kernel", "the forward-run kernel", "about 1-3 min"),
 }
 
