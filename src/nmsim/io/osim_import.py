@@ -16,9 +16,10 @@ What is imported, and how (OpenSim 4.x API):
    into the ground it is dropped). CoordinateCouplerConstraints become
    ``[[couplers]]``, locked coordinates ``[locked]``, CoordinateLimitForces and
    SpringGeneralizedForces ``[[forces]]`` (SI; OpenSim's per-degree properties
-   converted). Anything else is refused with :class:`OsimImportError`, one line
-   naming the component: FreeJoint and BallJoint, other constraints, prescribed
-   coordinates, other forces (actuators, contact, other muscle classes), muscles
+   converted), CoordinateActuators ``[[actuators]]``. Anything else is refused with
+   :class:`OsimImportError`, one line naming the component: FreeJoint and BallJoint,
+   other constraints, prescribed coordinates, a model without muscles, other forces
+   (torque, point and path actuators, path springs, contact, other muscle classes), muscles
    with a rigid tendon (``ignore_tendon_compliance``) or without activation
    dynamics, paths that are not a ``GeometryPath``. Conditional and moving path
    points are read through OpenSim's own lengths; their coordinates count as crossed.
