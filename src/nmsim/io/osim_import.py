@@ -416,22 +416,31 @@ def _muscle_params(osim, mus, cls) -> dict:
     return out
 
 
+def _coordinate_elements(osim, model, follows, classes, what):
+    """``(name, class, element downcast, coordinate)`` of each ForceSet entry of ``classes``
+    (one-coordinate elements); a disabled one, or one on a coupled or locked coordinate, is
+    refused in one line (``what``: "force element", "actuator")."""
+    a_what = ("an " if what[0] in "aeiou" else "a ") + what
+    for f in model.getForceSet():
+        name, cls = f.getAbsolutePathString(), f.getConcreteClassName()
+        if cls not in classes:
+            continue
+        if not f.get_appliesForce():
+            raise OsimImportError(f"{name}: appliesForce = false (a disabled {what}) is not supported")
+        e = getattr(osim, cls).safeDownCast(f)
+        coord = e.get_coordinate()
+        if coord in follows:
+            raise OsimImportError(f"{name}: its coordinate {coord!r} is coupled or locked ({a_what} acts on an "
+                                  f"independent coordinate in nmsim)")
+        yield f.getName(), cls, e, coord
+
+
 def _force_elements(osim, model, follows) -> list[dict]:
     """The ``[[forces]]`` tables (SI; :mod:`nmsim.skeleton.forces`) of the model's
     CoordinateLimitForces and SpringGeneralizedForces. OpenSim gives a rotational
     coordinate's limits, transition and stiffnesses per degree; they are converted."""
     out = []
-    for f in model.getForceSet():
-        name, cls = f.getAbsolutePathString(), f.getConcreteClassName()
-        if cls not in FORCE_CLASSES:
-            continue
-        if not f.get_appliesForce():
-            raise OsimImportError(f"{name}: appliesForce = false (a disabled force) is not supported")
-        e = getattr(osim, cls).safeDownCast(f)     # CoordinateLimitForce or SpringGeneralizedForce
-        coord = e.get_coordinate()
-        if coord in follows:
-            raise OsimImportError(f"{name}: its coordinate {coord!r} is coupled or locked (a force element acts "
-                                  f"on an independent coordinate in nmsim)")
+    for name, cls, e, coord in _coordinate_elements(osim, model, follows, FORCE_CLASSES, "force element"):
         rotational = model.getCoordinateSet().get(coord).getMotionType() == osim.Coordinate.Rotational
         w = math.pi / 180.0 if rotational else 1.0     # OpenSim's degrees -> rad
         if cls == "CoordinateLimitForce":
@@ -442,8 +451,7 @@ def _force_elements(osim, model, follows) -> list[dict]:
         else:   # SpringGeneralizedForce: SI already
             params = {"stiffness": e.getStiffness(), "rest_value": e.getRestLength(), "viscosity": e.getViscosity()}
             kind = "spring"
-        out.append({"name": f.getName(), "type": kind, "coordinate": coord,
-                    **{k: float(v) for k, v in params.items()}})
+        out.append({"name": name, "type": kind, "coordinate": coord, **{k: float(v) for k, v in params.items()}})
     return out
 
 
@@ -451,21 +459,11 @@ def _actuators(osim, model, follows) -> list[dict]:
     """The ``[[actuators]]`` tables of the model's CoordinateActuators: optimal force (N m
     or N per unit control) and control bounds (OpenSim's defaults: unbounded)."""
     out = []
-    for f in model.getForceSet():
-        name, cls = f.getAbsolutePathString(), f.getConcreteClassName()
-        if cls not in ACTUATOR_CLASSES:
-            continue
-        if not f.get_appliesForce():
-            raise OsimImportError(f"{name}: appliesForce = false (a disabled actuator) is not supported")
-        a = osim.CoordinateActuator.safeDownCast(f)
-        coord = a.get_coordinate()
-        if coord in follows:
-            raise OsimImportError(f"{name}: its coordinate {coord!r} is coupled or locked (an actuator acts on "
-                                  f"an independent coordinate in nmsim)")
+    for name, _, a, coord in _coordinate_elements(osim, model, follows, ACTUATOR_CLASSES, "actuator"):
         lo, hi = float(a.getMinControl()), float(a.getMaxControl())
         if not lo < hi:
-            raise OsimImportError(f"{name}: control bounds [{lo!r}, {hi!r}] must have min < max")
-        out.append({"name": f.getName(), "type": "coordinate", "coordinate": coord,
+            raise OsimImportError(f"/forceset/{name}: control bounds [{lo!r}, {hi!r}] must have min < max")
+        out.append({"name": name, "type": "coordinate", "coordinate": coord,
                     "optimal_force": float(a.getOptimalForce()), "min_control": lo, "max_control": hi})
     return out
 

@@ -470,9 +470,14 @@ class CoordinateLimitSchema(BaseModel):
     transition: Positive = Field(description="rad")
 
     @model_validator(mode="after")
-    def _checks(self):
-        if self.lower_limit > self.upper_limit:
-            raise SchemaProblem(("lower_limit",), f"{self.lower_limit!r} is above upper_limit {self.upper_limit!r}")
+    def _checks(self):   # the element's own checks (nmsim.skeleton.forces.GeneralizedForce), one line
+        from nmsim.skeleton.forces import FORCE_PARAMETERS, GeneralizedForce
+
+        try:
+            GeneralizedForce(self.name, self.type, self.coordinate,
+                             {k: getattr(self, k) for k in FORCE_PARAMETERS[self.type]})
+        except ValueError as exc:
+            raise SchemaProblem(("lower_limit",), str(exc)) from None
         return self
 
 
@@ -503,10 +508,13 @@ class ActuatorSchema(BaseModel):
     max_control: float = Field(math.inf, description="dimensionless")
 
     @model_validator(mode="after")
-    def _checks(self):
-        lo, hi = self.min_control, self.max_control
-        if math.isnan(lo) or math.isnan(hi) or not lo < hi or lo == math.inf or hi == -math.inf:
-            raise SchemaProblem(("min_control",), f"need min_control < max_control, got [{lo!r}, {hi!r}]")
+    def _checks(self):   # the element's own checks (nmsim.skeleton.forces.Actuator), one line
+        from nmsim.skeleton.forces import Actuator
+
+        try:
+            Actuator(self.name, self.coordinate, self.optimal_force, self.min_control, self.max_control, self.type)
+        except ValueError as exc:
+            raise SchemaProblem(("min_control",), str(exc)) from None
         return self
 
 

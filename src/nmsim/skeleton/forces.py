@@ -126,36 +126,33 @@ class Actuator:
 A_COORD, A_FORCE, A_MIN, A_MAX = range(4)
 
 
-def pack_actuators(actuators, coordinate_names) -> np.ndarray:
-    """The (n_actuators, 4) float64 table (read-only) of ``actuators`` over the independent
-    coordinates: ``[index, optimal_force, min_control, max_control]``. ValueError (one
-    line) for an actuator on a coordinate that is not one of them."""
-    names = list(coordinate_names)
-    rows = []
-    for a in actuators:
-        if a.coordinate not in names:
-            raise ValueError(f"actuator {a.name!r}: coordinate {a.coordinate!r} is not an independent coordinate "
-                             f"of the model ({', '.join(names)})")
-        rows.append([names.index(a.coordinate), a.optimal_force, a.min_control, a.max_control])
-    table = np.array(rows, dtype=np.float64).reshape(len(rows), 4)
-    table.setflags(write=False)
-    return table
-
-
-def pack_forces(forces, coordinate_names) -> np.ndarray:
-    """The (n_forces, :data:`N_COLUMNS`) float64 table of ``forces`` over the independent
-    coordinates ``coordinate_names`` (read-only). ValueError (one line) for a force on a
+def _pack(items, coordinate_names, what, width, row) -> np.ndarray:
+    """The read-only (len(items), width) float64 table of ``row(item, index)``, index the
+    item's coordinate among ``coordinate_names``; ValueError (one line) for an item on a
     coordinate that is not one of them (dependent, locked or unknown)."""
     names = list(coordinate_names)
     rows = []
-    for f in forces:
-        if f.coordinate not in names:
-            raise ValueError(f"force {f.name!r}: coordinate {f.coordinate!r} is not an independent coordinate "
+    for it in items:
+        if it.coordinate not in names:
+            raise ValueError(f"{what} {it.name!r}: coordinate {it.coordinate!r} is not an independent coordinate "
                              f"of the model ({', '.join(names)})")
-        rows.append(f.row(names.index(f.coordinate)))
-    table = np.array(rows, dtype=np.float64).reshape(len(rows), N_COLUMNS)
+        rows.append(row(it, names.index(it.coordinate)))
+    table = np.array(rows, dtype=np.float64).reshape(len(rows), width)
     table.setflags(write=False)
     return table
+
+
+def pack_actuators(actuators, coordinate_names) -> np.ndarray:
+    """The (n_actuators, 4) table of ``actuators``: ``[index, optimal_force, min_control,
+    max_control]`` (:func:`_pack`)."""
+    return _pack(actuators, coordinate_names, "actuator", 4,
+                 lambda a, k: [k, a.optimal_force, a.min_control, a.max_control])
+
+
+def pack_forces(forces, coordinate_names) -> np.ndarray:
+    """The (n_forces, :data:`N_COLUMNS`) table of ``forces`` (:func:`_pack`, rows
+    :meth:`GeneralizedForce.row`)."""
+    return _pack(forces, coordinate_names, "force", N_COLUMNS, lambda f, k: f.row(k))
 
 
 # --------------------------------------------------------------------------- compiled laws
