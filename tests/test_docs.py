@@ -43,6 +43,11 @@ LANGS = ("python", "toml", "bash", "text")
 #: they come from), where this machine keeps them; NMSIM_ARM26_DIR overrides.
 ARM26_DIR = Path(os.environ.get("NMSIM_ARM26_DIR", "/work/shared/opensim/arm26"))
 ARM26_FILES = ("arm26.osim", "arm26_InverseKinematics.mot", "std_arm26_CMC_states.sto")
+#: OpenSim's Gait10dof18musc pipeline (docs/walking.md), where this machine keeps it; NMSIM_OPENSIM_GAIT
+#: overrides. The pages name its files by their bare names.
+GAIT_DIR = Path(os.environ.get("NMSIM_OPENSIM_GAIT", "/work/shared/opensim/gait10dof18musc"))
+GAIT_FILES = ("subject01.osim", "IK/subject01_walk_IK.mot", "ExperimentalData/subject01_walk_grf.xml",
+              "ExperimentalData/subject01_walk_grf.mot", "gait10dof_Reserve_Actuators.xml")
 
 #: Commands not run, by the start of the command (after continuations are
 #: joined), with the reason. Keep it short: a command that can run in a test runs.
@@ -125,6 +130,12 @@ def _fixtures(folder: Path) -> set[str]:
         import opensim  # noqa: F401
     except ImportError:
         missing.add("import-osim")
+    for rel in GAIT_FILES:
+        src = GAIT_DIR / rel
+        if src.is_file():
+            shutil.copy(src, folder / src.name)
+        else:
+            missing.add(src.name)
     for name in ("SPEC.toml", "spec.toml"):
         (folder / name).write_text(example_spec(), encoding="utf-8")
     return missing
@@ -137,15 +148,16 @@ def run_python(text: str, where: str, ns: dict) -> None:
         exec(compile(text, where, "exec"), ns)
 
 
-def _base_model_dict(names: set[str]) -> dict:
-    """The format-2 dict of the first built-in model that has the joints ``names``."""
+def _base_model_dict(names: set[str], segments: set[str] = frozenset()) -> dict:
+    """The format-2 dict of the first built-in model that has the joints ``names`` and the
+    segments ``segments``."""
     from nmsim.models.loader import load_model, model_to_dict
 
     for ref in ("rengifo2010", "arm3", "arm26"):
         d = model_to_dict(load_model(ref))
-        if names <= {j["name"] for j in d["joints"]}:
+        if names <= {j["name"] for j in d["joints"]} and segments <= {s["name"] for s in d["segments"]}:
             return d
-    raise AssertionError(f"no built-in model has the joints {sorted(names)}")
+    raise AssertionError(f"no built-in model has the joints {sorted(names)} and the segments {sorted(segments)}")
 
 
 def run_toml(text: str, where: str) -> None:
@@ -164,9 +176,10 @@ def run_toml(text: str, where: str) -> None:
         i = max(range(len(base["muscles"])), key=lambda k: len(names & _crossed(base["muscles"][k])))
         base["muscles"][i]["path"] = path
         model_from_dict(base, where)
-    elif set(d) in ({"forces"}, {"actuators"}):                        # force elements, actuators
+    elif set(d) in ({"forces"}, {"actuators"}, {"frames"}):            # force elements, actuators, frames
         [kind] = d
-        base = _base_model_dict({f["coordinate"] for f in d[kind]})
+        bodies = {f[k] for f in d[kind] for k in ("body", "body_b", "segment") if k in f} - {"ground"}
+        base = _base_model_dict({f["coordinate"] for f in d[kind] if "coordinate" in f}, bodies)
         base[kind] = d[kind]
         model_from_dict(base, where)
     elif set(d) == {"path_box"}:

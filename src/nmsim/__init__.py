@@ -30,6 +30,8 @@ _LAZY = {
     "forward": "nmsim.simulation.forward",
     "static_optimization": "nmsim.analysis.static_optimization",
     "track": "nmsim.analysis.track",
+    "inverse_dynamics": "nmsim.analysis.inverse_dynamics",
+    "read_external_loads": "nmsim.io.external_loads",
     "summarize": "nmsim.analysis.summary",
     "write_netcdf": "nmsim.io.dataset",
     "read_netcdf": "nmsim.io.dataset",

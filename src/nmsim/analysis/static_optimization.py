@@ -140,6 +140,7 @@ class SOWork(NamedTuple):
     skeleton_ws: np.ndarray
     qp_ws: np.ndarray
     path_ws: np.ndarray
+    act_cols: np.ndarray  # (n_act, n) each actuator's generalized forces at unit control and q
 
 
 class SOOutputs(NamedTuple):
@@ -179,12 +180,13 @@ def make_so_work(pk):
     return SOWork(np.empty(m), np.empty(m), np.empty((n, m)), np.zeros((n, v)), np.empty((m, cr.N_STATE)),
                   np.empty(v), np.empty(v), np.empty(v), np.empty(v), np.zeros(v), np.empty(m), np.empty(n),
                   np.empty(reduction_workspace_size(pk.tree.parent.shape[0], pk.tree.qstart[-1])),
-                  np.empty(qp_work_size(v, n)), np.empty(n * (deg + 1)))
+                  np.empty(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros((pk.actuators.shape[0], n)))
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def so_frame(pk, crit, crit_params, passive, q, qd, qdd, wk):
-    """One frame: inverse dynamics into ``wk.tau``, paths, the rigid-tendon
+def so_frame(pk, crit, crit_params, passive, q, qd, qdd, ext, wk):
+    """One frame: inverse dynamics less the external loads' generalized forces ``ext``
+    (N m or N) into ``wk.tau``, paths, the rigid-tendon
     state table (``activation`` column from ``wk.a_prev``), the criterion's
     terms clipped into the force limits, and the QP into ``wk.x``. Returns
     ``(qp_status, flags)``."""
@@ -194,6 +196,8 @@ def so_frame(pk, crit, crit_params, passive, q, qd, qdd, wk):
     if reduced_inverse_dynamics(pk.tree, pk.red, q, qd, qdd, wk.tau, wk.skeleton_ws) != TREE_OK:
         flags |= st.FLAG_NONFINITE
     add_generalized_forces(pk.forces, q, qd, -1.0, wk.tau)   # the muscles' share: less the passive elements'
+    for j in range(nj):                                        # and the external loads'
+        wk.tau[j] -= ext[j]
     path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)
     for j in range(nj):
         if not (math.isfinite(q[j]) and math.isfinite(qd[j]) and math.isfinite(qdd[j])):
@@ -227,7 +231,8 @@ def so_frame(pk, crit, crit_params, passive, q, qd, qdd, wk):
         hi = wk.state[i, cr.FBAR_MAX]
         wk.lb[i] = min(max(wk.lb[i], lo), hi)
         wk.ub[i] = min(max(wk.ub[i], lo), hi)
-    fill_actuator_terms(pk.actuators, nm, wk.w, wk.c, wk.lb, wk.ub, wk.A)   # the actuators': control^2, bounds
+    fill_actuator_terms(pk.tree, pk.red, pk.actuators, q, nm, wk.w, wk.c, wk.lb, wk.ub, wk.A,   # the actuators':
+                        wk.act_cols, wk.skeleton_ws)                                       # control^2, bounds
     status, _ = qp_solve(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)
     return status, flags
 
@@ -244,9 +249,10 @@ def _activation_of(pk, i, xi, row):
 
 
 @njit(cache=True, error_model="numpy")
-def so_kernel(pk, crits, crit_params, passive, q, qd, qdd, out):
+def so_kernel(pk, crits, crit_params, passive, q, qd, qdd, ext, out):
     """Static optimization of every frame ``k`` of ``q, qd, qdd`` (n_frames x
-    n_joints; rad, rad/s, rad/s^2) with criterion ``crits[0]`` (a numba typed
+    n_joints; rad, rad/s, rad/s^2), the external loads' generalized forces ``ext``
+    (n_frames x n_joints, N m or N; zeros without loads) with criterion ``crits[0]`` (a numba typed
     list holding one first-class terms function) and its ``crit_params``;
     ``passive`` adds the passive fiber force. Writes row ``k`` of every array
     of ``out`` (:class:`SOOutputs`)."""
@@ -257,11 +263,11 @@ def so_kernel(pk, crits, crit_params, passive, q, qd, qdd, out):
     for i in range(nm):
         wk.a_prev[i] = fam.a_min(pk.family[i], pk.mus[i])
     for k in range(q.shape[0]):
-        status, flags = so_frame(pk, crit, crit_params, passive, q[k], qd[k], qdd[k], wk)
+        status, flags = so_frame(pk, crit, crit_params, passive, q[k], qd[k], qdd[k], ext[k], wk)
         if k == 0:   # the first frame has no previous one: solve again from its own activations
             for i in range(nm):
                 wk.a_prev[i] = _activation_of(pk, i, wk.x[i], wk.state[i])
-            status, flags = so_frame(pk, crit, crit_params, passive, q[k], qd[k], qdd[k], wk)
+            status, flags = so_frame(pk, crit, crit_params, passive, q[k], qd[k], qdd[k], ext[k], wk)
         out.qp_status[k] = status
         out.step_flags[k] = flags
         for i in range(nm):
@@ -308,7 +314,8 @@ def _frames(times, t_start, t_end):
 
 
 def static_optimization(model, motion, *, criterion="activation-squared", alpha=None, cutoff_hz=6.0,
-                        t_start=None, t_end=None, passive_force=False, allow_out_of_range=False):
+                        t_start=None, t_end=None, passive_force=False, allow_out_of_range=False,
+                        external_loads=None, actuators=None):
     """Static optimization of ``motion`` on ``model``: per frame, the
     activations and forces that produce the inverse-dynamics torques and
     minimize the criterion (see the module docstring for the method).
@@ -334,6 +341,13 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
     allow_out_of_range : use a motion far outside the model's joint ranges
         (refused by default: most likely degrees read as radians,
         :func:`nmsim.analysis.motion.check_motion_range`).
+    external_loads : an OpenSim ExternalLoads XML file or an
+        :class:`~nmsim.io.external_loads.ExternalLoads` (ground reactions): their
+        generalized forces are taken off the inverse-dynamics torque (as in
+        :func:`nmsim.inverse_dynamics`).
+    actuators : reserve and residual actuators added to the model for this run: an
+        OpenSim actuator-set file (:func:`nmsim.io.actuator_set.read_actuator_set`) or
+        a list of :class:`~nmsim.skeleton.forces.Actuator`.
 
     Returns an :class:`xarray.Dataset` with dims ``time``, ``joint``,
     ``muscle`` and the variables of :data:`SO_VARIABLES`; attrs record the
@@ -353,8 +367,11 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
     from nmsim.models import Model, load_model
     from nmsim.simulation.data import pack_model
 
+    from nmsim.analysis.inverse_dynamics import _loads, with_actuators
+
     t0 = _time.perf_counter()
-    m = model if isinstance(model, Model) else load_model(model)
+    m = with_actuators(model if isinstance(model, Model) else load_model(model), actuators)
+    loads = _loads(external_loads, m)
     crit = cr.get_criterion(criterion, alpha=alpha)
     t_start = time_arg("t_start", t_start)
     t_end = time_arg("t_end", t_end)
@@ -364,11 +381,12 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
     tr, motion_file = load_motion(motion, m, cutoff_hz, keep_measured=True, allow_out_of_range=allow_out_of_range)
     times = _frames(np.asarray(tr.time, dtype=float), t_start, t_end)
     q, qd, qdd = (np.ascontiguousarray(v, dtype=float) for v in tr.evaluate(times))
+    ext = np.zeros_like(q) if loads is None else loads.generalized_forces_at(m, times, q)
     pk = pack_model(m)
     out = allocate_outputs(times.size, m.n_joints, m.n_muscles, m.n_actuators)
     t1 = _time.perf_counter()
     so_kernel(pk, _criterion_list(crit), np.ascontiguousarray(crit.params(), dtype=float), passive_force,
-              q, qd, qdd, out)
+              q, qd, qdd, ext, out)
     t2 = _time.perf_counter()
 
     values = dict(out._asdict(), q=q, qdot=qd, qddot=qdd)
@@ -413,6 +431,7 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
         "model": m.source,
         "model_name": m.name,
         "motion_file": motion_file,
+        "external_loads_file": "" if loads is None else loads.source,
         "cutoff_hz": float(getattr(tr, "cutoff_hz", None) or 0.0),
         "passive_force": int(passive_force),
         "t_start": float(times[0]),

@@ -109,7 +109,7 @@ def _span(times, t_start, t_end, control_rate):
 
 def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEFAULT_HZ, t_start=None,
           t_end=None, kp=TRACK_GAINS["kp"], kd=TRACK_GAINS["kd"], kf=TRACK_GAINS["kf"], allow_out_of_range=False,
-          **simulate_options):
+          external_loads=None, actuators=None, **simulate_options):
     """Track the measured ``motion`` on ``model`` with the closed loop (see the
     module docstring) and return :func:`nmsim.simulate`'s Dataset.
 
@@ -132,6 +132,12 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
     allow_out_of_range : track a motion far outside the model's joint ranges
         (refused by default: most likely degrees read as radians,
         :func:`nmsim.analysis.motion.check_motion_range`).
+    external_loads : an OpenSim ExternalLoads XML file or an
+        :class:`~nmsim.io.external_loads.ExternalLoads` on the motion's clock (ground
+        reactions): they act on the plant and the controller knows them, as in CMC.
+    actuators : reserves and residuals added for this run (an OpenSim actuator-set
+        file or a list of :class:`~nmsim.skeleton.forces.Actuator`); their forces are
+        the result's ``actuator_force`` (``time``, ``actuator``).
     simulate_options : passed to :func:`nmsim.simulate`: ``alpha``,
         ``inner_loop`` (default ``"inverse-activation"``), ``start`` (default
         ``"trajectory"``), ``control_rate``, ``substeps`` (default 2: h = 0.5 ms,
@@ -153,7 +159,10 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
         if name not in SIMULATE_OPTIONS:
             raise OptionTypeError(f"track() got an unexpected keyword argument {name!r}; "
                                   f"it passes on {', '.join(SIMULATE_OPTIONS)}")
-    m = model if isinstance(model, Model) else load_model(model)
+    from nmsim.analysis.inverse_dynamics import _loads, with_actuators
+
+    m = with_actuators(model if isinstance(model, Model) else load_model(model), actuators)
+    loads = _loads(external_loads, m)
     t_start, t_end = time_arg("t_start", t_start), time_arg("t_end", t_end)
     options = {"inner_loop": TRACK_INNER_LOOP, "start": TRACK_START, "substeps": TRACK_SUBSTEPS,
                **simulate_options}
@@ -164,7 +173,7 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
     lo, hi, n_steps = _span(np.asarray(tr.time, dtype=float), t_start, t_end, float(rate))
     desired = ShiftedTrajectory(tr, lo) if lo != 0.0 else tr
     ds = api.simulate(m, criterion=criterion, trajectory=desired, duration=n_steps / float(rate),
-                      kp=kp, kd=kd, kf=kf, **options)
+                      kp=kp, kd=kd, kf=kf, external_loads=None if loads is None else loads.shifted(lo), **options)
     err = np.asarray(ds.q.values - ds.q_des.values, dtype=float)
     joints = [str(j) for j in ds.joint.values]
     ds.attrs.update({

@@ -103,7 +103,31 @@ OPTIONS = {
     "sto": (("--sto", "sto"), dict(default=None, metavar="PREFIX",
                                    help="Also write OpenSim storage files PREFIX_*.sto.")),
     "force": (("--force",), dict(is_flag=True, help="Overwrite existing output files (regular files only).")),
+    "external_loads": (("--external-loads",), dict(type=_FILE, default=None, metavar="FILE.xml",
+                                                   help="OpenSim ExternalLoads file (its data file next to it): "
+                                                        "ground reactions and other measured loads.")),
+    "actuators": (("--actuators",), dict(type=_FILE, default=None, metavar="FILE.xml",
+                                         help="OpenSim actuator set (CoordinateActuator, PointActuator, "
+                                              "TorqueActuator): reserves and residuals added for this run.")),
 }
+
+
+def run_extras(model, external_loads, actuators, option_names=()):
+    """``(model with the --actuators added, ExternalLoads or None)``: the files read and
+    checked against the model, a bad file the user's one-line error."""
+    from nmsim.analysis.inverse_dynamics import with_actuators
+    from nmsim.cli.main import user_input
+    from nmsim.io.external_loads import read_external_loads
+
+    if actuators is not None:
+        with user_input("--actuators: ", options=option_names):
+            model = with_actuators(model, actuators)
+    loads = None
+    if external_loads is not None:
+        with user_input("--external-loads: ", options=option_names):
+            loads = read_external_loads(external_loads)
+            loads.check_model(model)
+    return model, loads
 
 
 def options(*names, **overrides):

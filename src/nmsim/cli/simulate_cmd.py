@@ -76,7 +76,7 @@ def load_checked_model(source, *, strict: bool):
 
 
 @cli.command("simulate", cls=OneLineCommand,
-             short_help="Run one closed-loop simulation and write it to a NetCDF file.")
+             short_help="Run one closed-loop simulation into a NetCDF file.")
 @click.option("--list-criteria", is_flag=True, is_eager=True, expose_value=False, callback=_list_criteria,
               help="List the force-sharing criteria, one line each, and exit.")
 @options("model", "criterion", "alpha", model={"default": "rengifo2010"},

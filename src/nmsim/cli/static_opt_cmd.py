@@ -20,7 +20,7 @@ from nmsim.cli.options import interrupt_writes_nothing, motion_command_inputs, o
 
 #: Exit status of a run with infeasible frames (the result files are still written).
 EXIT_INFEASIBLE = 1
-_OPTION_NAMES = ("t_start", "t_end", "cutoff", "alpha", "criterion", "motion")
+_OPTION_NAMES = ("t_start", "t_end", "cutoff", "alpha", "criterion", "motion", "external_loads", "actuators")
 
 
 @cli.command("static-opt", cls=OneLineCommand,
@@ -31,11 +31,11 @@ _OPTION_NAMES = ("t_start", "t_end", "cutoff", "alpha", "criterion", "motion")
          criterion={"help": "Criterion: activation-squared (OpenSim's sum a^2), 20, 21, 25, 27 or a name."})
 @click.option("--passive-force", is_flag=True,
               help="Add the passive fiber force to the muscle forces (OpenSim's SO leaves it out).")
-@options("allow_out_of_range", "strict", "out", "sto", "force",
+@options("external_loads", "actuators", "allow_out_of_range", "strict", "out", "sto", "force",
          sto={"help": "Also write PREFIX_activation.sto and PREFIX_force.sto (OpenSim storage files)."})
 @click.pass_context
-def static_opt_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, passive_force, allow_out_of_range,
-                   strict, out, sto, force):
+def static_opt_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, passive_force, external_loads,
+                   actuators, allow_out_of_range, strict, out, sto, force):
     """Static optimization of FILE (OpenSim's StaticOptimization with
     use_muscle_physiology): per frame, inverse dynamics, rigid-tendon force
     limits and the criterion's QP. Writes FILE.nc (and the .sto files with
@@ -46,13 +46,16 @@ def static_opt_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end,
     m, hz = motion_command_inputs(targets=[out, *sto_files.values()], force=force, model=model,   # (1), (2)
                                   strict=strict, criterion=criterion, alpha=alpha, motion=motion, cutoff=cutoff,
                                   option_names=_OPTION_NAMES)
+    from nmsim.cli.options import run_extras
     from nmsim.io.dataset import write_netcdf
+
+    m, loads = run_extras(m, external_loads, actuators, _OPTION_NAMES)
 
     with interrupt_writes_nothing(ctx, out):
         with option_errors(options=_OPTION_NAMES):   # its checks raise Option*Error; anything else is a bug
             ds = so.static_optimization(m, motion, criterion=criterion, alpha=alpha, cutoff_hz=hz,   # (3)
                                         t_start=t_start, t_end=t_end, passive_force=passive_force,
-                                        allow_out_of_range=allow_out_of_range)
+                                        allow_out_of_range=allow_out_of_range, external_loads=loads)
         write_netcdf(ds, out, force=force)                                   # (4)
         if sto is not None:
             so.write_sto(ds, sto, force=force)
@@ -69,6 +72,11 @@ def static_opt_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end,
     for name in ds.muscle.values:
         a = ds.activation.sel(muscle=name).values
         click.echo(f"  {str(name):<{width}}  activation mean {np.mean(a):.4f}  max {np.max(a):.4f}")
+    if "actuator" in ds.coords:
+        wa = max(len(str(x)) for x in ds.actuator.values)
+        for name in ds.actuator.values:
+            f = ds.actuator_force.sel(actuator=name).values
+            click.echo(f"  {str(name):<{wa}}  force RMS {np.sqrt(np.mean(f ** 2)):.4g}  max |f| {np.max(np.abs(f)):.4g}")
     click.echo(f"infeasible frames: {ds.attrs['n_infeasible']} of {n} (per joint {ds.attrs['n_infeasible_per_joint']})")
     print_warnings([out, *sto_files.values()], json.loads(ds.attrs["run_warnings"]))
     if ds.attrs["n_infeasible"] or ds.attrs["n_qp_failed"]:

@@ -27,13 +27,15 @@ from nmsim.cli.simulate_cmd import exit_unless_completed
 #: Exit status of a run that stopped early (the result files are still written).
 EXIT_STOPPED = 1
 _OPTION_NAMES = ("t_start", "t_end", "cutoff_hz", "control_rate", "save_every", "inner_loop", "substeps",
-                 "kp", "kd", "kf", "integrator", "criterion", "alpha", "motion", "start")
+                 "kp", "kd", "kf", "integrator", "criterion", "alpha", "motion", "start", "external_loads",
+                 "actuators")
 
 
 @cli.command("track", cls=OneLineCommand,
-             short_help="Track a measured motion with the closed loop (OpenSim's CMC).")
+             short_help="Track a measured motion in closed loop (OpenSim's CMC).")
 @options("model", "motion", "criterion", "alpha", "cutoff", "t_start", "t_end", "kp", "kd", "kf", "inner_loop",
-         "start", "control_rate", "save_every", "substeps", "allow_out_of_range", "strict", "out", "sto", "force",
+         "start", "control_rate", "save_every", "substeps", "external_loads", "actuators", "allow_out_of_range",
+         "strict", "out", "sto", "force",
          t_start={"help": "Start of the span tracked, s (default: the motion's first sample)."},
          t_end={"help": "End of the span tracked, s (default: the motion's last sample)."},
          kp={"help": "Outer-loop gain kp, 1/s^2: one number or one per joint (a,b) (default 2500)."},
@@ -48,7 +50,8 @@ _OPTION_NAMES = ("t_start", "t_end", "cutoff_hz", "control_rate", "save_every", 
                       "files)."})
 @click.pass_context
 def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, kd, kf, inner_loop, start,
-              control_rate, save_every, substeps, allow_out_of_range, strict, out, sto, force):
+              control_rate, save_every, substeps, external_loads, actuators, allow_out_of_range, strict, out, sto,
+              force):
     """Track the measured motion FILE with the closed loop (computed torque,
     the criterion's QP, the inner force loop) over the motion's time span and
     write FILE.nc (and the .sto files with --sto, timed in the motion's time).
@@ -63,7 +66,10 @@ def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, 
                                   option_names=_OPTION_NAMES)
 
     from nmsim.analysis.summary import summarize, summary_lines
+    from nmsim.cli.options import run_extras
     from nmsim.io.dataset import write_netcdf
+
+    m, loads = run_extras(m, external_loads, actuators, _OPTION_NAMES)
 
     with user_input(options=_OPTION_NAMES):
         run_options = {"kp": parse_gains("--kp", kp), "kd": parse_gains("--kd", kd), "kf": kf, "inner_loop": inner_loop,
@@ -74,7 +80,7 @@ def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, 
     with interrupt_writes_nothing(ctx, out):   # (3) nmsim.simulate refuses a run too large for memory before it allocates
         with option_errors(options=_OPTION_NAMES):   # its checks raise Option*Error; anything else is a bug
             ds = tk.track(m, motion, criterion=criterion, cutoff_hz=hz, t_start=t_start, t_end=t_end,   # (4)
-                          allow_out_of_range=allow_out_of_range, **run_options)
+                          allow_out_of_range=allow_out_of_range, external_loads=loads, **run_options)
         write_netcdf(ds, out, force=force)                                   # (5)
         if sto is not None:
             tk.write_sto(ds, sto, force=force)

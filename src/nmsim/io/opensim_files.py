@@ -136,6 +136,32 @@ def _check_time(path, line_numbers, time):
         raise MotionFileError(path, line_numbers[k], f"time must increase: {time[k]!r} follows {time[k - 1]!r}")
 
 
+#: Two rows at the same time whose values agree to this (relative, and absolute near 0) are one sample.
+REPEAT_TOL = 1e-9
+
+
+def _drop_repeated_rows(path, rows, numbers):
+    """A row that repeats the row before it (the same time, every value within
+    :data:`REPEAT_TOL` relative and absolute: OpenSim's RRA writes its last row twice,
+    the second time rounded in the 10th decimal) is dropped, with a warning naming the
+    lines; a repeated time with other values stays an error (:func:`_check_time`)."""
+    if rows.shape[0] < 2:
+        return rows, numbers
+    a, b = rows[1:], rows[:-1]
+    same = (a[:, 0] == b[:, 0]) & np.all(np.abs(a - b) <= REPEAT_TOL * (1.0 + np.abs(b)), axis=1)
+    if not same.any():
+        return rows, numbers
+    import warnings
+
+    drop = np.flatnonzero(same) + 1
+    lines = ", ".join(str(numbers[i]) for i in drop[:3]) + (" ..." if drop.size > 3 else "")
+    warnings.warn(f"{path}: dropped {drop.size} row(s) that repeat the row before (the same time, values "
+                  f"within {REPEAT_TOL:g}: line {lines})", stacklevel=3)
+    keep = np.ones(rows.shape[0], dtype=bool)
+    keep[drop] = False
+    return rows[keep], [n for n, k in zip(numbers, keep) if k]
+
+
 def read_sto(path) -> StoTable:
     """Read an OpenSim ``.mot``/``.sto`` file (versions 0 and 1, or a SIMM motion
     header) without interpreting its columns; see :class:`StoTable`.
@@ -225,6 +251,7 @@ def read_sto(path) -> StoTable:
         raise MotionFileError(shown, line_of, f"header says {nrow} rows, the file has {rows.shape[0]} (truncated?)")
     if rows.shape[0] == 0:
         raise MotionFileError(shown, k + 1, "no data rows")
+    rows, numbers = _drop_repeated_rows(shown, rows, numbers)
     _check_time(shown, numbers, rows[:, 0])
     return StoTable(shown, name, meta, bool(degrees), labels, rows[:, 0].copy(), rows[:, 1:].copy(),
                     label_line=k + 1, first_data_line=numbers[0], data_lines=tuple(numbers))
@@ -444,6 +471,7 @@ def motion_arrays(path, model, *, coordinates=None, unknown="error"):
               "fiber_length": m.n_muscles, "muscle_value": m.n_muscles}
     arrays, seen = {}, {}
     scale = math.pi / 180.0 if table.in_degrees else 1.0
+    units = m.coordinate_units
     for lab, (kind, idx) in mapping.items():
         if (kind, idx) in seen:
             raise MotionFileError(table.path, table.label_line,
@@ -453,7 +481,8 @@ def motion_arrays(path, model, *, coordinates=None, unknown="error"):
         col = table.column(lab)
         if kind in ("value", "speed"):
             _check_finite(table, lab, col)
-        arr[:, idx] = col * scale if kind in ("value", "speed") else col
+        # inDegrees=yes converts the rotational coordinates only: a translation (pelvis_tx) stays in m
+        arr[:, idx] = col * (scale if units[idx] == "rad" else 1.0) if kind in ("value", "speed") else col
     return table, m, arrays, unmatched, mapping
 
 

@@ -386,6 +386,21 @@ def _skeleton(osim, model):
     return list(segments.values()), joints, where, coordinate_paths, couplers, locked
 
 
+def _frames(where) -> list[dict]:
+    """``[[frames]]``: each OpenSim body whose frame is not its segment's frame (a body
+    welded to a segment, or a body frame offset from its joint's child frame), under
+    the body's name, placed in its segment (the loads and actuators of OpenSim's files
+    name bodies). A body welded to the ground (arm26's base) is not recorded: nothing
+    applied to it moves the model."""
+    out = []
+    for body, (seg, (R, p)) in where.items():
+        if seg == GROUND or (body == seg and np.allclose(R, np.eye(3), rtol=0, atol=1e-15)
+                                and np.allclose(p, 0.0, rtol=0, atol=1e-15)):
+            continue
+        out.append({"name": body, "segment": seg, "origin": _clean(p), "orientation": euler_xyz(R)})
+    return out
+
+
 # --------------------------------------------------------------------------- muscles
 
 #: Path points read (the lengths are OpenSim's own, sampled: the points' behaviour needs no model).
@@ -674,6 +689,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         muscles = _muscles(osim, model, where, joints, follows)
         forces = _force_elements(osim, model, follows)
         actuators = _actuators(osim, model, follows)
+        frames = _frames(where)
         jnames = [c["name"] for c in independent]
         fit_box = default_box(independent)
         for c, rng in (box or {}).items():
@@ -787,6 +803,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
             **({"locked": locked} if locked else {}),
             **({"forces": forces} if forces else {}),
             **({"actuators": actuators} if actuators else {}),
+            **({"frames": frames} if frames else {}),
             "muscles": out_muscles,
         }
     finally:

@@ -59,14 +59,14 @@ import tomli_w
 from pydantic import ValidationError
 
 from nmsim.errors import ModelFileError
-from nmsim.models.model import (GROUND, ConstantPath, Coordinate, Joint, Model, Muscle, PolynomialPath,
+from nmsim.models.model import (GROUND, ConstantPath, Coordinate, Frame, Joint, Model, Muscle, PolynomialPath,
                                    Segment, TransformAxis, thaw)
 from nmsim.models.plausibility import plausibility_warnings
-from nmsim.models.schema import (FORMAT, ModelSchema1, ModelSchema2, _got,
+from nmsim.models.schema import (FORMAT, ModelSchema1, ModelSchema2, _got, actuator_from_schema,
                                     format_validation_error, problem_message)
 from nmsim.muscle.families import FAMILIES, MuscleFamily
 from nmsim.skeleton.functions import constant, function_from_dict, function_to_dict, linear
-from nmsim.skeleton.forces import FORCE_PARAMETERS, Actuator, GeneralizedForce
+from nmsim.skeleton.forces import FORCE_PARAMETERS, GeneralizedForce
 from nmsim.skeleton.reduction import Coupler
 
 __all__ = ["BUILTIN_MODELS", "builtin_text", "format1_to_format2", "load_model",
@@ -197,9 +197,19 @@ def format1_to_format2(d: dict, origin: str = "<dict>") -> dict:
 
 
 def actuator_dict(a) -> dict:
-    """The ``[[actuators]]`` table of an :class:`~nmsim.skeleton.forces.Actuator`."""
-    return {"name": a.name, "type": a.type, "coordinate": a.coordinate, "optimal_force": float(a.optimal_force),
-            "min_control": float(a.min_control), "max_control": float(a.max_control)}
+    """The ``[[actuators]]`` table of an :class:`~nmsim.skeleton.forces.Actuator` (the keys its type uses)."""
+    d = {"name": a.name, "type": a.type}
+    if a.type == "coordinate":
+        d["coordinate"] = a.coordinate
+    d.update(optimal_force=float(a.optimal_force), min_control=float(a.min_control),
+             max_control=float(a.max_control))
+    if a.type != "coordinate":
+        d.update(body=a.body, direction=[float(x) for x in a.direction], force_is_global=bool(a.force_is_global))
+    if a.type == "point":
+        d.update(point=[float(x) for x in a.point], point_is_global=bool(a.point_is_global))
+    if a.type == "torque":
+        d["body_b"] = a.body_b
+    return d
 
 
 def model_to_dict(model: Model) -> dict:
@@ -245,6 +255,9 @@ def model_to_dict(model: Model) -> dict:
         out["locked"] = {k: float(v) for k, v in model.locked.items()}
     if model.actuators:
         out["actuators"] = [actuator_dict(a) for a in model.actuators]
+    if model.frames:
+        out["frames"] = [{"name": f.name, "segment": f.segment, "origin": floats(f.origin),
+                          "orientation": floats(f.orientation)} for f in model.frames]
     if model.forces:
         out["forces"] = [{"name": f.name, "type": f.type, "coordinate": f.coordinate,
                           **{k: float(v) for k, v in f.params.items()}} for f in model.forces]
@@ -414,8 +427,8 @@ def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format
         locked=dict(s.locked),
         forces=[GeneralizedForce(f.name, f.type, f.coordinate,
                                  {k: float(getattr(f, k)) for k in FORCE_PARAMETERS[f.type]}) for f in s.forces],
-        actuators=[Actuator(a.name, a.coordinate, float(a.optimal_force), float(a.min_control),
-                            float(a.max_control)) for a in s.actuators],
+        actuators=[actuator_from_schema(a) for a in s.actuators],
+        frames=[Frame(f.name, f.segment, f.origin, f.orientation) for f in s.frames],
         muscles=[Muscle(name=m.name, family=m.family,
                         params={k: float(getattr(m, k)) for k in FAMILIES[m.family].parameters
                                 if getattr(m, k) is not None},     # an optional parameter left out
@@ -559,7 +572,7 @@ def _dict_to_toml(d: dict) -> str:
         for kind in ("glitches", "fits"):
             for item in prov.get(kind, ()):
                 lines += ["", f"[[provenance.{kind}]]", *_table(item)]
-    for kind in ("segments", "joints", "couplers", "forces", "actuators"):
+    for kind in ("segments", "joints", "frames", "couplers", "forces", "actuators"):
         for item in d.get(kind, ()):
             lines += ["", f"[[{kind}]]", *_table(item)]
     if d.get("locked"):

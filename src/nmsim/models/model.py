@@ -45,6 +45,25 @@ class Segment:
         object.__setattr__(self, "inertia", _frozen(self.inertia))
 
 
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """A named frame fixed on a segment: ``origin`` (3,) m and ``orientation``
+    (3,) rad (body-fixed X-Y-Z rotations) place it in ``segment``'s frame. An
+    imported model records each OpenSim body whose frame is not a segment's
+    frame as one (a body welded to another, or a body frame offset from its
+    joint's child frame), under the body's name, so that loads and actuators
+    given on OpenSim bodies find their place."""
+
+    name: str
+    segment: str
+    origin: np.ndarray
+    orientation: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "origin", _frozen(self.origin))
+        object.__setattr__(self, "orientation", _frozen(self.orientation))
+
+
 #: Joint types of a model file (``type`` of a ``[[joints]]`` table), each one
 #: joint model of :mod:`nmsim.skeleton.joints`, and their coordinates' kinds.
 JOINT_TYPES = ("revolute", "prismatic", "universal", "planar", "weld", "free", "custom")
@@ -257,7 +276,8 @@ class Model:
       and ``{name: value}`` of locked ones; ``forces``: the passive generalized-force
       elements (:class:`nmsim.skeleton.forces.GeneralizedForce`, the file's ``[[forces]]``);
       ``actuators``: ideal actuators (:class:`nmsim.skeleton.forces.Actuator`, ``[[actuators]]``),
-      which the force-sharing QP uses next to the muscles;
+      which the force-sharing QP uses next to the muscles; ``frames``: named
+      :class:`Frame` s fixed on segments (OpenSim's bodies welded to a segment);
     - ``provenance``: a read-only mapping, the file's ``[provenance]`` table
       (an imported model's source, its sha256, the fit settings and residuals),
       or None.
@@ -284,9 +304,11 @@ class Model:
     locked: object = None
     forces: tuple = ()
     actuators: tuple = ()
+    frames: tuple = ()
 
     def __post_init__(self):
         object.__setattr__(self, "gravity", _frozen(self.gravity))
+        object.__setattr__(self, "frames", tuple(self.frames))
         object.__setattr__(self, "couplers", tuple(self.couplers))
         object.__setattr__(self, "forces", tuple(self.forces))
         object.__setattr__(self, "actuators", tuple(self.actuators))
@@ -536,6 +558,89 @@ class Model:
         from nmsim.geometry.paths import moment_arms
 
         return moment_arms(self, self.q_rest if q is None else q)
+
+    # ------------------------------------------------------------ points and wrenches
+    @property
+    def frame_names(self) -> tuple:
+        """The names :meth:`frame_pose` and the point methods take: ``"ground"``, the
+        segments and the :attr:`frames` (a frame named like a segment is that frame)."""
+        return (GROUND, *dict.fromkeys([s.name for s in self.segments] + [f.name for f in self.frames]))
+
+    def _frame_in_tree(self, frame: str):
+        """``(body, R, p)``: the tree body that carries ``frame`` and the frame's
+        placement in that body's child-side frame M (R maps the frame's coordinates
+        to M's, p m); body -1 for the ground."""
+        def build():
+            from nmsim.skeleton.tree import rotation_xyz
+
+            seg = {}
+            for i, j in enumerate(self.joints):     # segment frame in M: x_M = Rc^T (x_seg - rc)
+                Rc = rotation_xyz(j.child_orientation)
+                seg[j.child] = (i, Rc.T, -Rc.T @ np.asarray(j.child_origin, dtype=float))
+            out = {GROUND: (-1, np.eye(3), np.zeros(3)), **seg}
+            for f in self.frames:
+                b, R, p = seg[f.segment]
+                out[f.name] = (b, R @ rotation_xyz(f.orientation), R @ np.asarray(f.origin, dtype=float) + p)
+            return out
+        table = self._cached("frames_in_tree", build)
+        if not isinstance(frame, str) or frame not in table:
+            from nmsim.models.schema import _did_you_mean
+
+            raise ValueError(f"no frame named {frame!r} in model {self.name!r}"
+                             f"{_did_you_mean(str(frame), list(table), 'frames')}")
+        return table[frame]
+
+    def _tree_q(self, q):
+        from nmsim.skeleton.reduction import full_state_py
+
+        n = self.n_coordinates
+        qi = np.asarray(q, dtype=float).reshape(n)
+        return full_state_py(self.reduction, qi, np.zeros(n))[0]
+
+    def frame_pose(self, q, frame: str):
+        """``(R (3, 3), p (3,))``: ``frame`` (:attr:`frame_names`) in the ground frame at
+        the independent ``q`` (rad or m); R maps the frame's coordinates to the ground's, p m."""
+        from nmsim.skeleton.tree import body_poses
+
+        b, Rf, pf = self._frame_in_tree(frame)
+        if b < 0:
+            return np.eye(3), np.zeros(3)
+        R, p = body_poses(self.tree, self._tree_q(q))
+        return R[b] @ Rf, p[b] + R[b] @ pf
+
+    def point_position(self, q, frame: str, point=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """Position (3,) m in the ground frame of ``point`` (3,) m, fixed in ``frame``,
+        at the independent ``q`` (forward kinematics)."""
+        R, p = self.frame_pose(q, frame)
+        return p + R @ np.asarray(point, dtype=float).reshape(3)
+
+    def wrench_forces(self, q, frame: str, point, force, torque=None, *, point_in_ground=False) -> np.ndarray:
+        """Generalized forces (n_coordinates,) N m or N of a force ``force`` (3,) N at
+        ``point`` (3,) m and a torque ``torque`` (3,) N m on the segment that carries
+        ``frame``; force and torque in the ground frame, the point fixed in ``frame``
+        (or, ``point_in_ground``, in the ground frame: where the body is at q).
+        Virtual work in the independent coordinates: ``J_r^T (J_p^T F + J_w^T T)``
+        (:func:`nmsim.skeleton.tree.wrench_forces`, J_r the coupler map's Jacobian)."""
+        from nmsim.skeleton.reduction import jacobian
+        from nmsim.skeleton.tree import wrench_generalized_forces
+
+        b, Rf, pf = self._frame_in_tree(frame)
+        if b < 0:
+            return np.zeros(self.n_coordinates)
+        pt = np.asarray(point, dtype=float).reshape(3)
+        if not point_in_ground:
+            pt = Rf @ pt + pf
+        qt = self._tree_q(q)
+        tau = wrench_generalized_forces(self.tree, qt, b, pt, force, torque, in_ground=point_in_ground)
+        if self.reduction.reduction.identity:
+            return tau
+        return jacobian(self.reduction, np.asarray(q, dtype=float).reshape(self.n_coordinates))[0].T @ tau
+
+    def point_jacobian(self, q, frame: str, point=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """``d x / d q`` (3, n_coordinates): the linear-velocity Jacobian of ``point``
+        (3,) m fixed in ``frame``, in the ground frame, over the independent
+        coordinates (m/rad or dimensionless); row k is :meth:`wrench_forces` of a unit force along ground axis k."""
+        return np.stack([self.wrench_forces(q, frame, point, e) for e in np.eye(3)])
 
     # ------------------------------------------------------------ editing
     def replace(self, **changes) -> "Model":

@@ -144,6 +144,25 @@ class SegmentSchema2(BaseModel):
         return self
 
 
+class FrameSchema(BaseModel):
+    """A named frame fixed on a segment (an OpenSim body welded to it, or offset from its
+    joint's child frame): where loads, points and actuators given on it act."""
+
+    model_config = _Strict
+
+    name: Name
+    segment: Name
+    origin: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="m, in the segment's frame")
+    orientation: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0],
+                              description="rad, body-fixed X-Y-Z rotations from the segment's frame")
+
+    @model_validator(mode="after")
+    def _checks(self):
+        if self.name == GROUND:
+            raise SchemaProblem(("name",), f"{GROUND!r} is the fixed frame's name; choose another frame name")
+        return self
+
+
 def _check_range(where: tuple, q_rest: float, rng, unit: str) -> None:
     lo, hi = rng
     if not lo < hi:
@@ -495,27 +514,44 @@ class SpringForceSchema(BaseModel):
 
 
 class ActuatorSchema(BaseModel):
-    """OpenSim's CoordinateActuator: ``optimal_force x control`` on one coordinate (N m or N),
-    the control in ``[min_control, max_control]`` (``-inf``/``inf`` allowed)."""
+    """An ideal actuator (:class:`nmsim.skeleton.forces.Actuator`): OpenSim's
+    CoordinateActuator (``type = "coordinate"``, ``optimal_force x control`` on one
+    coordinate, N m or N), PointActuator (``"point"``: a force at a body's point) or
+    TorqueActuator (``"torque"``: a torque on a body, its reaction on ``body_b``), the
+    control in ``[min_control, max_control]`` (``-inf``/``inf`` allowed)."""
 
     model_config = _Strict
 
     name: Name
-    type: Literal["coordinate"] = "coordinate"
-    coordinate: Name
+    type: Literal["coordinate", "point", "torque"] = "coordinate"
+    coordinate: str = Field("", description="coordinate actuators: the coordinate")
     optimal_force: Positive = Field(description="N m or N per unit control")
     min_control: float = Field(-math.inf, description="dimensionless")
     max_control: float = Field(math.inf, description="dimensionless")
+    body: str = Field("", description="point and torque actuators: the frame (bodyA) it acts on")
+    point: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="m, in body's frame or ground")
+    point_is_global: bool = False
+    direction: Vec3 = Field(default_factory=lambda: [1.0, 0.0, 0.0],
+                            description="the force's direction or the torque's axis (normalized)")
+    force_is_global: bool = True
+    body_b: str = Field("ground", description="torque actuators: the body that takes the reaction")
 
     @model_validator(mode="after")
     def _checks(self):   # the element's own checks (nmsim.skeleton.forces.Actuator), one line
-        from nmsim.skeleton.forces import Actuator
-
         try:
-            Actuator(self.name, self.coordinate, self.optimal_force, self.min_control, self.max_control, self.type)
+            actuator_from_schema(self)
         except ValueError as exc:
             raise SchemaProblem(("min_control",), str(exc)) from None
         return self
+
+
+def actuator_from_schema(a):
+    """The :class:`nmsim.skeleton.forces.Actuator` of an ``[[actuators]]`` table (validated)."""
+    from nmsim.skeleton.forces import Actuator
+
+    return Actuator(a.name, a.coordinate, float(a.optimal_force), float(a.min_control), float(a.max_control), a.type,
+                    body=a.body, point=tuple(a.point), point_is_global=a.point_is_global,
+                    direction=tuple(a.direction), force_is_global=a.force_is_global, body_b=a.body_b)
 
 
 ForceElement = Annotated[Union[CoordinateLimitSchema, SpringForceSchema], Field(discriminator="type")]
@@ -541,6 +577,7 @@ class ModelSchema2(BaseModel):
     locked: dict[str, Finite] = Field(default_factory=dict, description="rad or m, {coordinate: value}")
     forces: list[ForceElement] = Field(default_factory=list, description="passive generalized-force elements")
     actuators: list[ActuatorSchema] = Field(default_factory=list, description="ideal actuators")
+    frames: list[FrameSchema] = Field(default_factory=list, description="named frames fixed on segments")
     path_box: dict[str, Range] = Field(default_factory=dict,
                                        description="rad or m, {coordinate: [lo, hi]}: where the paths are valid")
     provenance: Optional[ProvenanceSchema] = Field(None, description="an imported model's origin")
@@ -583,6 +620,10 @@ class ModelSchema2(BaseModel):
                         f"segment {j.parent!r} must be {GROUND!r} or the child of an earlier joint, "
                         f"but {where}: list the joints from the root outwards"))
             moved_by[j.child] = k
+        _check_unique(self.frames, "frames")
+        for k, f in enumerate(self.frames):
+            if f.segment not in segments:
+                raise SchemaProblem(("frames", k, "segment"), _no_such("segment", f.segment, segments))
         for i, s in enumerate(self.segments):
             if s.name not in moved_by:
                 raise SchemaProblem(("segments", i), (
@@ -608,9 +649,16 @@ class ModelSchema2(BaseModel):
                 raise SchemaProblem(("couplers", k, "independent"), f"{c.independent!r} is itself coupled")
         # the independent coordinates: what paths, boxes and the kernel's q are over
         joints = [c for c in every if c not in dependent]
+        frames = [GROUND] + segments + [f.name for f in self.frames]
+        for k, a in enumerate(self.actuators):
+            for field in (("body", "body_b") if a.type != "coordinate" else ()):
+                if getattr(a, field) not in frames:
+                    raise SchemaProblem(("actuators", k, field), _no_such("frame", getattr(a, field), frames))
         for kind in ("forces", "actuators"):
             _check_unique(getattr(self, kind), kind)
             for k, f in enumerate(getattr(self, kind)):
+                if kind == "actuators" and f.type != "coordinate":
+                    continue
                 if f.coordinate not in joints:
                     why = (f"it is coupled or locked ({kind} act on an independent coordinate)"
                            if f.coordinate in every else _no_such("coordinate", f.coordinate, joints))

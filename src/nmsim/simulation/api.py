@@ -27,7 +27,7 @@ from nmsim.simulation.settings import (
 def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=None, trajectory=None,
              kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_PAPER, inner_loop=INNER_DEFAULT,
              control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=SAVE_EVERY_DEFAULT,
-             integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT):
+             integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT, external_loads=None):
     """Simulate the closed loop of Rengifo et al. (2010) on any model and return
     an :class:`xarray.Dataset` (dims ``time``, ``joint``, ``muscle``; SI units).
 
@@ -59,6 +59,11 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
         Radau between the same compiled control ticks: the slow oracle).
     start : ``"rest"`` (the paper: at ``q_des(0)``, ``qdot = 0``) or
         ``"trajectory"`` (moving with ``qdot_des(0)``, for measured motion).
+    external_loads : an OpenSim ExternalLoads XML file or an
+        :class:`~nmsim.io.external_loads.ExternalLoads` (on the run's clock: t = 0 is
+        the data's 0 unless :meth:`~nmsim.io.external_loads.ExternalLoads.shifted`):
+        applied to the plant at every substep, and known to the controller, which asks
+        the muscles and actuators for the torque less the loads' (as CMC does).
 
     Example
     -------
@@ -67,7 +72,10 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
     >>> ds.sizes["muscle"], str(ds.attrs["run_status"])
     (6, 'completed')
     """
+    from nmsim.analysis.inverse_dynamics import _loads
+
     m = load_model(model)
+    loads = _loads(external_loads, m)
     if isinstance(trajectory, (str, os.PathLike)):   # a measured motion file, filtered at 6 Hz
         from nmsim.control.trajectory import MeasuredTrajectory
 
@@ -84,5 +92,9 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
     from nmsim.simulation.runner import run_single
 
     t0 = _time.perf_counter()
-    rec = run_single(m, settings)
-    return records_to_dataset(m, settings, rec, wall_time=_time.perf_counter() - t0)
+    rec = run_single(m, settings, external_loads=loads)
+    ds = records_to_dataset(m, settings, rec, wall_time=_time.perf_counter() - t0)
+    if loads is not None:
+        ds.attrs.update(external_loads_file=loads.source, external_loads_offset_s=loads.offset,
+                        external_forces=", ".join(f"{f.name} on {f.body}" for f in loads.forces))
+    return ds

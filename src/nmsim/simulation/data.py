@@ -44,7 +44,11 @@ class PackedModel(NamedTuple):
     ``forces`` (the generalized-force elements, :func:`nmsim.skeleton.forces.pack_forces`;
     no rows if the model has none), ``runaway`` (n_joints x 2: the ``|q|``, ``|qd|``
     limits of each coordinate by its unit, :func:`nmsim.simulation.settings.runaway_limits`),
-    ``actuators`` (the ideal actuators, :func:`nmsim.skeleton.forces.pack_actuators`)."""
+    ``actuators`` (the ideal actuators, :func:`nmsim.skeleton.forces.pack_actuators`),
+    ``loads`` (n_grid x n_loads x 9: each external load's force N, point m and torque N m
+    at the run's substep times g h, :func:`pack_loads`; no rows without loads) and
+    ``load_info`` (n_loads x 3: tree body, point in ground (1) or in the body's M frame
+    (0), force and torque in the body's M frame (1) or in ground (0))."""
 
     tree: object
     red: object
@@ -55,6 +59,8 @@ class PackedModel(NamedTuple):
     forces: np.ndarray
     runaway: np.ndarray
     actuators: np.ndarray
+    loads: np.ndarray
+    load_info: np.ndarray
 
 
 #: Scalar run options, in the order of :attr:`PackedSettings.scalars`.
@@ -142,8 +148,50 @@ def pack_model(model) -> PackedModel:
         forces = pack_forces(model.forces, model.coordinate_names)
         return PackedModel(model.tree, model.reduction.reduction, model.path_table, mus, family, box, forces,
                            runaway_limits(model.coordinate_units),
-                           pack_actuators(model.actuators, model.coordinate_names))
+                           pack_actuators(model.actuators, model.coordinate_names, model._frame_in_tree),
+                           np.zeros((0, 0, 9)), np.zeros((0, 3)))
     return model._cached("packed", build)
+
+
+def pack_loads(model, loads, times):
+    """``(loads, load_info)`` of :class:`PackedModel` for the external loads ``loads``
+    (:class:`nmsim.io.external_loads.ExternalLoads`) at ``times`` (s, on the loads'
+    clock; for a run, its substep times ``g h``), each force's point and force
+    re-expressed where the compiled code takes them (the applied body's child-side
+    frame M, or ground). A load whose force or point is expressed in a third body is
+    refused (ValueError): the compiled code applies loads given in ground or in the
+    body they act on."""
+    times = np.asarray(times, dtype=float)
+    n_grid = times.size
+    info = np.zeros((len(loads.forces), 3))
+    data = np.zeros((n_grid, len(loads.forces), 9))
+    values = loads.sample(times)
+    for k, (f, (F, P, T)) in enumerate(zip(loads.forces, values)):
+        b, R, p = model._frame_in_tree(f.body)
+        if b < 0:
+            raise ValueError(f"external load {f.name!r}: applied to the ground, it moves nothing")
+        for what, frame in (("force", f.force_frame), ("point", f.point_frame)):
+            if frame not in ("ground", f.body):
+                raise ValueError(f"external load {f.name!r}: its {what} is expressed in {frame!r}, neither the "
+                                 f"ground nor {f.body!r}: the closed loop takes loads given in one of these")
+        info[k, 0] = b
+        if P is None:                      # at the applied body's origin
+            data[:, k, 3:6] = p
+        elif f.point_frame == "ground":
+            info[k, 1] = 1.0
+            data[:, k, 3:6] = P
+        else:
+            data[:, k, 3:6] = P @ R.T + p
+        if f.force_frame == "ground":
+            data[:, k, 0:3] = F
+            if T is not None:
+                data[:, k, 6:9] = T
+        else:
+            info[k, 2] = 1.0
+            data[:, k, 0:3] = F @ R.T
+            if T is not None:
+                data[:, k, 6:9] = T @ R.T
+    return np.ascontiguousarray(data), info
 
 
 def pack_settings(settings) -> PackedSettings:
@@ -183,7 +231,9 @@ class Work(NamedTuple):
     qp_ws: np.ndarray
     path_ws: np.ndarray
     act_u: np.ndarray     # (n_act,) the actuators' controls, held over the control step (0 in open loop)
-    act_f: np.ndarray     # (n_act,) their generalized forces, N m or N
+    act_f: np.ndarray     # (n_act,) their forces, optimal force x control: N m or N
+    act_cols: np.ndarray  # (n_act, n) each one's generalized forces at unit control and the current q
+    tau_ext: np.ndarray   # (n,) the external loads' generalized forces at the current substep, N m or N
 
 
 @njit(cache=True)
@@ -200,4 +250,4 @@ def make_work(pk):
                 np.empty((m, N_STATE)), np.empty(v), np.empty(v), np.empty(v), np.empty(v), np.zeros(v),
                 np.empty(m), np.empty(m), np.empty(n), np.empty(n), np.empty(n), np.empty(n), vguess, vprev,
                 np.empty(reduction_workspace_size(pk.tree.parent.shape[0], pk.tree.qstart[-1])),
-                np.empty(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros(na), np.zeros(na))
+                np.empty(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros(na), np.zeros(na), np.zeros((na, n)), np.zeros(n))

@@ -34,7 +34,7 @@ from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import data as dt
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.split import split_step
-from nmsim.skeleton.forces import A_FORCE, add_generalized_forces, fill_actuator_terms
+from nmsim.skeleton.forces import A_FORCE, add_generalized_forces, fill_actuator_terms, load_forces
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -82,6 +82,19 @@ def measure(pk, q, qd, a, L, wk, paths_current=False):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def external_forces(pk, g, q, out, work):
+    """``out`` (n,) = the external loads' generalized forces (N m or N) at substep ``g`` of
+    the run (row g of ``pk.loads``, the last row past the end) and the independent q
+    (:func:`nmsim.skeleton.forces.load_forces`). Returns the first non-zero tree status, else 0."""
+    ng = pk.loads.shape[0]
+    if ng == 0:
+        for j in range(out.shape[0]):
+            out[j] = 0.0
+        return 0
+    return load_forces(pk.tree, pk.red, pk.loads[min(g, ng - 1)], pk.load_info, q, out, work)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     """Steps 2-3 at one tick (after :func:`measure`): fills ``wk.torque_des``,
     ``wk.vb``, ``wk.state`` (envelope), ``wk.x``, ``wk.fdes`` and ``wk.u``.
@@ -104,10 +117,12 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
         for j in range(nj):
             wk.A[j, i] = wk.R[j, i] * p[fam.FO]
     crit(ps.crit_params, wk.state, wk.w[:nm], wk.c[:nm], wk.lb[:nm], wk.ub[:nm])
-    fill_actuator_terms(pk.actuators, nm, wk.w, wk.c, wk.lb, wk.ub, wk.A)   # the actuators' terms and columns
-    # the muscles' and actuators' share: the outer loop's torque less the passive elements' (wk.tau is free here)
+    fill_actuator_terms(pk.tree, pk.red, pk.actuators, q, nm, wk.w, wk.c, wk.lb, wk.ub, wk.A,   # the actuators'
+                        wk.act_cols, wk.skeleton_ws)                                       # terms and columns
+    # the muscles' and actuators' share: the outer loop's torque less the passive elements' and the
+    # external loads' (wk.tau_ext, at this tick; wk.tau is free here)
     for j in range(nj):
-        wk.tau[j] = wk.torque_des[j]
+        wk.tau[j] = wk.torque_des[j] - wk.tau_ext[j]
     add_generalized_forces(pk.forces, q, qd, -1.0, wk.tau)
     status, _ = qp_solve(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)
     for k in range(pk.actuators.shape[0]):      # held over the step, like the excitations
@@ -239,7 +254,10 @@ def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out, t
     n_saved = np.int64(0)   # not the literal 0: numba would compile the tick for it too
     carry = np.int64(0)
     pending = np.array([0, st.QP_NOT_RUN], dtype=np.int64)
+    loaded = pk.loads.shape[0] > 0
     for k in range(n_steps + 1):
+        if loaded and external_forces(pk, k * nsub, q, wk.tau_ext, wk.skeleton_ws) != 0:
+            carry |= st.FLAG_NONFINITE
         n_saved, flags, stop = loop_tick(pk, ps, crits, r, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved,
                                          carry, pending, tally, wk, k > 0)   # after a split step the paths are current
         if stop:
@@ -247,7 +265,9 @@ def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out, t
         if k == n_steps:
             break
         carry = 0
-        for _ in range(nsub):
+        for i in range(nsub):
+            if loaded and i > 0 and external_forces(pk, k * nsub + i, q, wk.tau_ext, wk.skeleton_ws) != 0:
+                carry |= st.FLAG_NONFINITE
             carry |= split_step(pk, wk.u, h, q, qd, a, L, wk)
     return n_saved, 0, -1
 

@@ -88,16 +88,30 @@ def integrator_of(name):
     return cls()
 
 
-def run_single(model, settings):
+def run_single(model, settings, external_loads=None):
     """Run one closed loop; returns the record dict (see :func:`unpack`) with
     ``initial_qp_status``, ``initial_no_root`` (muscles without a static
     equilibrium at t = 0) and ``tally`` (the counts over every tick,
-    :mod:`nmsim.codes`)."""
+    :mod:`nmsim.codes`). ``external_loads`` (:class:`nmsim.io.external_loads.ExternalLoads`,
+    on the run's clock: :meth:`~nmsim.io.external_loads.ExternalLoads.shifted`) act on the
+    plant at every substep, and the controller subtracts them from the torque it asks for."""
+    from nmsim.errors import OptionValueError
+    from nmsim.simulation.data import pack_loads
     from nmsim.simulation.kernel import closed_loop_kernel, run_python_loop
 
     integ = integrator_of(settings.integrator)
     q0, a0, L0, init_status, no_root = initial_state(model, settings)
     pk, ps = pack_model(model), pack_settings(settings)
+    if external_loads is not None:
+        if not integ.compiled:
+            raise OptionValueError(f"external loads run in the compiled kernel's split step only, not with "
+                                   f"integrator {settings.integrator!r}")
+        try:
+            h = settings.dt_control / settings.substeps
+            loads, info = pack_loads(model, external_loads, h * np.arange(settings.n_steps * settings.substeps + 1))
+        except ValueError as exc:
+            raise OptionValueError(str(exc)) from None
+        pk = pk._replace(loads=loads, load_info=info)
     times, qdes, qddes, qdddes = trajectory_samples(settings)
     out = allocate_outputs(1, n_saved_max(settings), model.n_joints, model.n_muscles,
                            keep=recorded_variables([model]), n_actuators=model.n_actuators)

@@ -21,8 +21,10 @@ properties are per degree; the importer converts them):
 - ``spring``: OpenSim's ``SpringGeneralizedForce``, ``f = -k (q - q_0) - c qd``.
 
 **Ideal actuators** (``[[actuators]]``, :class:`Actuator`): OpenSim's
-``CoordinateActuator``, a generalized force ``optimal_force x control`` on one
-coordinate, the control within ``[min_control, max_control]`` (infinite bounds
+``CoordinateActuator`` (a generalized force ``optimal_force x control`` on one
+coordinate), ``PointActuator`` and ``TorqueActuator`` (a force at a body's point or a
+torque on a body, their generalized forces the wrench's virtual work at the current q),
+the control within ``[min_control, max_control]`` (infinite bounds
 allowed). The force-sharing QP shares the torque over the muscles and the
 actuators: an actuator's variable is its control (its force over its optimal
 force), its term is the control squared under every criterion (CMC's and SO's
@@ -39,6 +41,8 @@ from types import MappingProxyType
 
 import numpy as np
 from numba import njit
+
+from nmsim.skeleton.reduction import reduced_wrench_forces
 
 #: Force type names in code order (the packed table's TYPE column).
 FORCE_TYPES = ("coordinate_limit", "spring")
@@ -98,10 +102,37 @@ class GeneralizedForce:
         return r
 
 
+#: Actuator types (the packed table's A_TYPE column): OpenSim's CoordinateActuator,
+#: PointActuator and TorqueActuator.
+ACTUATOR_TYPES = ("coordinate", "point", "torque")
+ACT_COORDINATE, ACT_POINT, ACT_TORQUE = range(len(ACTUATOR_TYPES))
+
+
+def _vec3(name, what, v):
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"actuator {name!r}: {what} must be 3 finite numbers, got {v!r}")
+    return tuple(float(x) for x in a)
+
+
 @dataclass(frozen=True)
 class Actuator:
-    """One ``[[actuators]]`` element: a CoordinateActuator ``name`` on ``coordinate``,
-    ``optimal_force`` (N m or N per unit control, > 0) and the control's bounds."""
+    """One ``[[actuators]]`` element, an ideal actuator of ``optimal_force`` (> 0) per unit
+    control, the control within ``[min_control, max_control]``, of ``type``
+    (:data:`ACTUATOR_TYPES`), as OpenSim 4.6 applies them:
+
+    - ``coordinate`` (CoordinateActuator): a generalized force ``optimal_force x control``
+      (N m or N) on ``coordinate``;
+    - ``point`` (PointActuator): a force ``optimal_force x control`` (N) along the unit
+      ``direction`` (normalized, as OpenSim's ``UnitVec3``), in the ground frame if
+      ``force_is_global`` else in ``body``'s frame, applied at ``point`` (m) of ``body``
+      (the point in the ground frame if ``point_is_global``: the body's point that is there);
+    - ``torque`` (TorqueActuator): a torque ``optimal_force x control`` (N m) about the
+      unit ``direction`` (its ``axis``; in the ground frame if ``force_is_global``, its
+      ``torque_is_global``, else in ``body``'s frame) on ``body`` (its bodyA), and the
+      opposite torque on ``body_b`` (``"ground"``: none).
+
+    ``body`` and ``body_b`` name a model frame (:attr:`nmsim.Model.frame_names`)."""
 
     name: str
     coordinate: str
@@ -109,10 +140,16 @@ class Actuator:
     min_control: float = -math.inf
     max_control: float = math.inf
     type: str = "coordinate"
+    body: str = ""
+    point: tuple = (0.0, 0.0, 0.0)
+    point_is_global: bool = False
+    direction: tuple = (1.0, 0.0, 0.0)
+    force_is_global: bool = True
+    body_b: str = "ground"
 
     def __post_init__(self):
-        if self.type != "coordinate":
-            raise ValueError(f"actuator {self.name!r}: type {self.type!r} is not supported (only 'coordinate')")
+        if self.type not in ACTUATOR_TYPES:
+            raise ValueError(f"actuator {self.name!r}: type {self.type!r} is not one of {', '.join(ACTUATOR_TYPES)}")
         f, lo, hi = float(self.optimal_force), float(self.min_control), float(self.max_control)
         if not (math.isfinite(f) and f > 0):
             raise ValueError(f"actuator {self.name!r}: optimal_force must be finite and > 0, got {self.optimal_force!r}")
@@ -120,10 +157,34 @@ class Actuator:
             raise ValueError(f"actuator {self.name!r}: need min_control < max_control, got [{lo!r}, {hi!r}]")
         for k, v in (("optimal_force", f), ("min_control", lo), ("max_control", hi)):
             object.__setattr__(self, k, v)
+        if self.type == "coordinate":
+            if not self.coordinate:
+                raise ValueError(f"actuator {self.name!r}: a coordinate actuator needs its coordinate")
+            return
+        if not self.body:
+            raise ValueError(f"actuator {self.name!r}: a {self.type} actuator needs its body")
+        d = _vec3(self.name, "direction" if self.type == "point" else "axis", self.direction)
+        norm = math.sqrt(sum(x * x for x in d))
+        if not norm > 0:
+            raise ValueError(f"actuator {self.name!r}: its {'direction' if self.type == 'point' else 'axis'} "
+                             f"is the zero vector")
+        object.__setattr__(self, "direction", tuple(x / norm for x in d))
+        object.__setattr__(self, "point", _vec3(self.name, "point", self.point))
+        object.__setattr__(self, "point_is_global", bool(self.point_is_global))
+        object.__setattr__(self, "force_is_global", bool(self.force_is_global))
+        object.__setattr__(self, "coordinate", "")
+        if self.type == "torque" and self.body_b != "ground" and not self.force_is_global:
+            raise ValueError(f"actuator {self.name!r}: a torque actuator between two bodies with its axis in "
+                             f"bodyA's frame is not supported (give torque_is_global, or bodyB = ground)")
 
 
-#: Columns of the packed actuator table: coordinate index, optimal force, control bounds.
-A_COORD, A_FORCE, A_MIN, A_MAX = range(4)
+#: Columns of the packed actuator table: type, coordinate index (coordinate actuators, else -1),
+#: optimal force, control bounds; the tree body (-1: ground) and, in its child-side frame M
+#: unless the flags say ground, the point (m) and the unit direction or axis; the flags; the
+#: second body of a torque actuator (-1: ground); three zeros (a zero vector for the wrench).
+(A_TYPE, A_COORD, A_FORCE, A_MIN, A_MAX, A_BODY, A_P, A_PG, A_D, A_DG, A_BODYB,
+ A_ZERO) = (0, 1, 2, 3, 4, 5, 6, 9, 10, 13, 14, 15)
+N_ACT_COLUMNS = 18
 
 
 def _pack(items, coordinate_names, what, width, row) -> np.ndarray:
@@ -142,11 +203,40 @@ def _pack(items, coordinate_names, what, width, row) -> np.ndarray:
     return table
 
 
-def pack_actuators(actuators, coordinate_names) -> np.ndarray:
-    """The (n_actuators, 4) table of ``actuators``: ``[index, optimal_force, min_control,
-    max_control]`` (:func:`_pack`)."""
-    return _pack(actuators, coordinate_names, "actuator", 4,
-                 lambda a, k: [k, a.optimal_force, a.min_control, a.max_control])
+def pack_actuators(actuators, coordinate_names, frame=None) -> np.ndarray:
+    """The (n_actuators, :data:`N_ACT_COLUMNS`) table of ``actuators`` (columns above).
+    ``frame(name) -> (tree body, R, p)`` places a named frame in its tree body's child-side
+    frame (:meth:`nmsim.Model._frame_in_tree`); needed for point and torque actuators.
+    ValueError (one line) for a coordinate actuator on a coordinate that is not an
+    independent one, or a body that is not a frame of the model."""
+    names = list(coordinate_names)
+    rows = []
+    for a in actuators:
+        r = np.zeros(N_ACT_COLUMNS)
+        r[A_TYPE], r[A_COORD], r[A_FORCE], r[A_MIN], r[A_MAX] = (ACTUATOR_TYPES.index(a.type), -1, a.optimal_force,
+                                                                  a.min_control, a.max_control)
+        r[A_BODY] = r[A_BODYB] = -1
+        if a.type == "coordinate":
+            if a.coordinate not in names:
+                raise ValueError(f"actuator {a.name!r}: coordinate {a.coordinate!r} is not an independent "
+                                 f"coordinate of the model ({', '.join(names)})")
+            r[A_COORD] = names.index(a.coordinate)
+        else:
+            if frame is None:
+                raise ValueError(f"actuator {a.name!r}: a {a.type} actuator needs the model's frames")
+            b, R, p = frame(a.body)
+            r[A_BODY] = b
+            pt, d = np.asarray(a.point, float), np.asarray(a.direction, float)
+            r[A_P:A_P + 3] = pt if a.point_is_global else R @ pt + p
+            r[A_PG] = float(a.point_is_global)
+            r[A_D:A_D + 3] = d if a.force_is_global else R @ d
+            r[A_DG] = float(a.force_is_global)
+            if a.type == "torque":
+                r[A_BODYB] = frame(a.body_b)[0]
+        rows.append(r)
+    table = np.array(rows, dtype=np.float64).reshape(len(rows), N_ACT_COLUMNS)
+    table.setflags(write=False)
+    return table
 
 
 def pack_forces(forces, coordinate_names) -> np.ndarray:
@@ -202,25 +292,101 @@ def add_generalized_forces(table, q, qd, sign, out):
 
 
 @njit(**_JIT)
-def add_actuator_forces(table, controls, out):
-    """``out[c] += optimal_force * control`` for each actuator of the packed ``table``
-    (:func:`pack_actuators`); N m or N."""
-    for k in range(table.shape[0]):
-        out[int(table[k, A_COORD])] += table[k, A_FORCE] * controls[k]
+def actuator_column(tree, red, row, q, col, work):
+    """``col`` (n,) = the generalized forces (N m or N) of one actuator (packed ``row``) at
+    unit control and the independent q: the optimal force on its coordinate, or, for a
+    point or torque actuator, its wrench's virtual work (:func:`nmsim.skeleton.reduction.reduced_wrench_forces`).
+    ``work`` is a reduced-dynamics workspace. Returns the tree's status code."""
+    for j in range(col.shape[0]):
+        col[j] = 0.0
+    t = int(row[A_TYPE])
+    if t == ACT_COORDINATE:
+        col[int(row[A_COORD])] = row[A_FORCE]
+        return 0
+    zero = row[A_ZERO:A_ZERO + 3]
+    body = int(row[A_BODY])
+    status = 0
+    if t == ACT_POINT:
+        if body >= 0:
+            status = reduced_wrench_forces(tree, red, q, body, row[A_P:A_P + 3], row[A_PG] != 0.0,
+                                           row[A_D:A_D + 3], zero, row[A_DG] == 0.0, col, work)
+    elif t == ACT_TORQUE:
+        if body >= 0:
+            status = reduced_wrench_forces(tree, red, q, body, zero, False, zero, row[A_D:A_D + 3],
+                                           row[A_DG] == 0.0, col, work)
+        bb = int(row[A_BODYB])
+        if bb >= 0 and status == 0:     # the reaction on body B: -T (global, checked when packed)
+            for j in range(col.shape[0]):
+                col[j] = -col[j]
+            status = reduced_wrench_forces(tree, red, q, bb, zero, False, zero, row[A_D:A_D + 3], False, col, work)
+            for j in range(col.shape[0]):
+                col[j] = -col[j]
+    else:
+        status = -1
+    for j in range(col.shape[0]):
+        col[j] = col[j] * row[A_FORCE] if status == 0 else math.nan   # no law: NaN, never a substitute
+    return status
 
 
 @njit(**_JIT)
-def fill_actuator_terms(table, nm, w, c, lb, ub, A):
+def add_actuator_forces(tree, red, table, q, controls, out, cols, work):
+    """``out += G_k(q) * control_k`` for each actuator of the packed ``table``
+    (:func:`pack_actuators`), G_k its generalized forces at unit control
+    (:func:`actuator_column`, into row k of ``cols``); N m or N."""
+    for k in range(table.shape[0]):
+        if int(table[k, A_TYPE]) == ACT_COORDINATE:
+            out[int(table[k, A_COORD])] += table[k, A_FORCE] * controls[k]
+            continue
+        actuator_column(tree, red, table[k], q, cols[k], work)
+        for j in range(out.shape[0]):
+            out[j] += cols[k, j] * controls[k]
+
+
+@njit(**_JIT)
+def fill_actuator_terms(tree, red, table, q, nm, w, c, lb, ub, A, cols, work):
     """The actuators' entries of the force-sharing QP after the ``nm`` muscles' (module
     docstring): term ``control^2`` (w = 1, c = 0), bounds the control bounds, and column
-    ``nm + k`` of A the optimal force (N m or N) on the actuator's coordinate."""
+    ``nm + k`` of A the actuator's generalized forces at unit control and q (N m or N:
+    :func:`actuator_column`, kept in row k of ``cols``)."""
     for k in range(table.shape[0]):
         col = nm + k
         w[col], c[col] = 1.0, 0.0
         lb[col], ub[col] = table[k, A_MIN], table[k, A_MAX]
+        actuator_column(tree, red, table[k], q, cols[k], work)
         for j in range(A.shape[0]):
-            A[j, col] = 0.0
-        A[int(table[k, A_COORD]), col] = table[k, A_FORCE]
+            A[j, col] = cols[k, j]
+
+
+@njit(**_JIT)
+def load_forces(tree, red, data, info, q, out, work):
+    """``out`` (n,) = the generalized forces (N m or N) of external loads at the
+    independent q: load f has force ``data[f, 0:3]`` (N), point ``data[f, 3:6]`` (m) and
+    torque ``data[f, 6:9]`` (N m) on tree body ``info[f, 0]``, the point in ground if
+    ``info[f, 1]`` else in the body's child-side frame M, force and torque in M if
+    ``info[f, 2]`` else in ground (:func:`nmsim.simulation.data.pack_loads`); each one's
+    wrench by virtual work (:func:`nmsim.skeleton.reduction.reduced_wrench_forces`).
+    Returns the first non-zero tree status, else 0."""
+    for j in range(out.shape[0]):
+        out[j] = 0.0
+    status = 0
+    for f in range(info.shape[0]):
+        d = data[f]
+        s = reduced_wrench_forces(tree, red, q, int(info[f, 0]), d[3:6], info[f, 1] != 0.0, d[0:3], d[6:9],
+                                  info[f, 2] != 0.0, out, work)
+        if s != 0 and status == 0:
+            status = s
+    return status
+
+
+@njit(**_JIT)
+def load_forces_frames(tree, red, data, info, q, out, work):
+    """:func:`load_forces` at each frame k: ``data[k]`` and ``q[k]`` into ``out[k]``."""
+    status = 0
+    for k in range(q.shape[0]):
+        s = load_forces(tree, red, data[k], info, q[k], out[k], work)
+        if s != 0 and status == 0:
+            status = s
+    return status
 
 
 def generalized_forces(forces, coordinate_names, q, qd) -> np.ndarray:

@@ -43,7 +43,7 @@ from nmsim.skeleton import tree as tr
 
 __all__ = ["RED_INDEPENDENT", "RED_COUPLED", "RED_LOCKED", "Reduction", "ReducedCoordinates", "Coupler",
            "build_reduction", "full_state", "jacobian", "reduced_mass_matrix", "reduced_inverse_dynamics",
-           "reduced_forward_dynamics", "reduction_workspace_size", "make_reduction_workspace"]
+           "reduced_forward_dynamics", "reduced_wrench_forces", "reduction_workspace_size", "make_reduction_workspace"]
 
 RED_INDEPENDENT = 0   #: q[k] = q_i[index[k]]
 RED_COUPLED = 1       #: q[k] = scale[k] * f_k(q_i[index[k]])
@@ -313,6 +313,30 @@ def reduced_inverse_dynamics(tree, red, qi, qdi, qddi, tau_out, work):
     for k in range(n):
         if red.index[k] >= 0:
             tau_out[red.index[k]] += work[oJ + k] * tau[k]
+    return tr.TREE_OK
+
+
+@njit(**_JIT)
+def reduced_wrench_forces(tree, red, qi, body, point, in_ground, force, torque, in_body, taui_out, work):
+    """``taui_out += J^T (J_p^T F + J_w^T T)`` (N m or N): a wrench on tree body ``body``
+    (:func:`nmsim.skeleton.tree.wrench_forces`, same arguments) in the independent
+    coordinates, by virtual work through the coupler map's Jacobian J; q_i rad or m.
+    Returns TREE_OK, TREE_BAD_SIZE or TREE_BAD_JOINT (nothing added)."""
+    if not _sizes_ok(tree, red, work, qi) or taui_out.shape[0] < red.ni:
+        return tr.TREE_BAD_SIZE
+    if red.identity:
+        return tr.wrench_forces(tree, qi, body, point, in_ground, force, torque, in_body, taui_out, work)
+    n, oq, oqd, oJ, oJd, ov, oM = _offsets(tree)
+    q, tau = work[oq:oq + n], work[oM:oM + n]
+    _map(red, qi, qi, q, work[oqd:oqd + n], work[oJ:oJ + n], work[oJd:oJd + n])
+    for k in range(n):
+        tau[k] = 0.0
+    status = tr.wrench_forces(tree, q, body, point, in_ground, force, torque, in_body, tau, work)
+    if status != tr.TREE_OK:
+        return status
+    for k in range(n):
+        if red.index[k] >= 0:
+            taui_out[red.index[k]] += work[oJ + k] * tau[k]
     return tr.TREE_OK
 
 

@@ -90,6 +90,8 @@ __all__ = [
     "rnea",
     "rotation_xyz",
     "workspace_size",
+    "wrench_forces",
+    "wrench_generalized_forces",
 ]
 
 TREE_OK = 0
@@ -939,6 +941,74 @@ def _poses(tree, q, R_out, p_out, work):
     return TREE_OK
 
 
+@njit(**_JIT)
+def wrench_forces(tree, q, body, point, in_ground, force, torque, in_body, tau_out, work):
+    """Generalized forces of a wrench applied to a body, by virtual work:
+    ``tau_out += J_p(q)^T F + J_w(q)^T T`` (N m or N), added to tau_out (nv,).
+
+    ``force`` F (3,) N and ``torque`` T (3,) N m are in the ground frame; F acts at
+    ``point`` (3,) m, given in body ``body``'s child-side frame M_body, or in the
+    ground frame if ``in_ground`` (OpenSim's ExternalForce with its point expressed
+    in ground: the point of the body that is there at q); with ``in_body`` the force
+    and torque are given in M_body instead (a force that turns with the body); J_p is the
+    point's linear-velocity Jacobian and J_w the body's angular-velocity Jacobian
+    (Featherstone 2008, §2.8, the power ``F . v_x + T . w`` of the wrench). For each
+    ancestor j of the body (itself included) and each of its coordinates with
+    motion subspace column ``S = (s_w, s_v)`` in M_j: ``tau += (R_j s_w) . (T + (x - p_j)
+    x F) + (R_j s_v) . F``, with (R_j, p_j) the pose of M_j and x the point, both in
+    ground. Uses the workspace's articulated-inertia region for the poses (not
+    to be called between the passes of another kernel). Returns TREE_OK,
+    TREE_BAD_SIZE (nothing added) or TREE_BAD_JOINT.
+    """
+    nb = tree.parent.shape[0]
+    nv = tree.qstart[nb]
+    if (work.shape[0] < workspace_size(nb, nv) or q.shape[0] < nv or tau_out.shape[0] < nv
+            or body < 0 or body >= nb or point.shape[0] < 3 or force.shape[0] < 3 or torque.shape[0] < 3):
+        return TREE_BAD_SIZE
+    oX, oS, oC, oV, oA, oF, oI, oM, oB, oT, oIA = _layout(nb, nv)[:11]
+    if _kinematics(tree, nb, q, q, False, work, oX, oS, oC) != TREE_OK:
+        return TREE_BAD_JOINT
+    for i in range(body + 1):             # ground poses of M_0..M_body at oIA + 12 i (R row-major, p)
+        o = oX + 12 * i
+        g = oIA + 12 * i
+        p = tree.parent[i]
+        if p < 0:
+            for k in range(12):
+                work[g + k] = work[o + k]
+            continue
+        gp = oIA + 12 * p
+        for r in range(3):
+            for c in range(3):
+                work[g + 3 * r + c] = (work[gp + 3 * r] * work[o + c] + work[gp + 3 * r + 1] * work[o + 3 + c]
+                                       + work[gp + 3 * r + 2] * work[o + 6 + c])
+            work[g + 9 + r] = (work[gp + 9 + r] + work[gp + 3 * r] * work[o + 9]
+                               + work[gp + 3 * r + 1] * work[o + 10] + work[gp + 3 * r + 2] * work[o + 11])
+    gb = oIA + 12 * body
+    if in_ground:
+        xx, xy, xz = point[0], point[1], point[2]
+    else:
+        xx, xy, xz = _rot(work, gb, point[0], point[1], point[2])
+        xx, xy, xz = xx + work[gb + 9], xy + work[gb + 10], xz + work[gb + 11]
+    fx, fy, fz = force[0], force[1], force[2]
+    Tx, Ty, Tz = torque[0], torque[1], torque[2]
+    if in_body:
+        fx, fy, fz = _rot(work, gb, fx, fy, fz)
+        Tx, Ty, Tz = _rot(work, gb, Tx, Ty, Tz)
+    j = body
+    while j >= 0:
+        g = oIA + 12 * j
+        mx, my, mz = _cross(xx - work[g + 9], xy - work[g + 10], xz - work[g + 11], fx, fy, fz)
+        mx, my, mz = mx + Tx, my + Ty, mz + Tz
+        qo = tree.qstart[j]
+        for d in range(tree.qstart[j + 1] - qo):
+            s = oS + 6 * (qo + d)
+            wx, wy, wz = _rot(work, g, work[s], work[s + 1], work[s + 2])
+            vx, vy, vz = _rot(work, g, work[s + 3], work[s + 4], work[s + 5])
+            tau_out[qo + d] += wx * mx + wy * my + wz * mz + vx * fx + vy * fy + vz * fz
+        j = tree.parent[j]
+    return TREE_OK
+
+
 # --------------------------------------------------------------------------- Python conveniences
 
 def _vector(name, value, n):
@@ -1004,3 +1074,21 @@ def body_poses(tree: Tree, q):
     R, p = np.empty((nb, 3, 3)), np.empty((nb, 3))
     _raise_on(_poses(tree, _vector("q", q, nv), R, p, make_workspace(tree)), "body_poses")
     return R, p
+
+
+def wrench_generalized_forces(tree: Tree, q, body: int, point, force, torque=None, *,
+                              in_ground: bool = False, in_body: bool = False) -> np.ndarray:
+    """Generalized forces (N m or N, shape (nv,)) of a force ``force`` (3,) N at
+    ``point`` (3,) m of body ``body`` (in its child-side frame M_body, or in the
+    ground frame if ``in_ground``), and a torque ``torque`` (3,) N m (zero if
+    None), both in the ground frame (in M_body if ``in_body``), at q (nv,):
+    :func:`wrench_forces` (``J_p^T F + J_w^T T``)."""
+    nb, nv = tree.parent.shape[0], _nv(tree)
+    if not (isinstance(body, (int, np.integer)) and 0 <= body < nb):
+        raise ValueError(f"body: expected an index 0..{nb - 1}, got {body!r}")
+    out = np.zeros(nv)
+    T = np.zeros(3) if torque is None else _vector("torque", torque, 3)
+    _raise_on(wrench_forces(tree, _vector("q", q, nv), int(body), _vector("point", point, 3), bool(in_ground),
+                            _vector("force", force, 3), T, bool(in_body), out, make_workspace(tree)),
+              "wrench_forces")
+    return out

@@ -35,7 +35,8 @@ def plant_rhs(pk, u, x, dx, wk):
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
     add_generalized_forces(pk.forces, q, qd, 1.0, wk.tau)   # the passive elements
-    add_actuator_forces(pk.actuators, wk.act_u, wk.tau)      # the ideal actuators, controls held
+    add_actuator_forces(pk.tree, pk.red, pk.actuators, q, wk.act_u, wk.tau, wk.act_cols,   # the ideal actuators,
+                        wk.skeleton_ws)                                                  # controls held
     reduced_forward_dynamics(pk.tree, pk.red, q, qd, wk.tau, wk.qdd, wk.skeleton_ws)
     for j in range(nj):
         dx[j] = qd[j]
