@@ -471,3 +471,33 @@ def test_track_with_loads_and_residuals_balances_every_tick(gait_model):
     weight = 9.81 * sum(s.mass for s in m.segments)
     fy = lambda d: float(np.sqrt(np.mean(d.actuator_force.sel(actuator="FY").values ** 2)))  # noqa: E731
     assert fy(bare) > 0.5 * weight > 5 * fy(ds)
+
+
+@needs_opensim
+@needs_gait
+def test_forward_run_with_ground_reactions_against_opensim(gait_model):
+    """subject01 at rest in the walk's first pose (IK at t = 0, where the ground reactions'
+    points are under the feet), excitation 0.05, with and without the walk's ground
+    reactions, 20 ms, nmsim.forward against OpenSim's Manager with the same ExternalLoads:
+    what the loads change on each coordinate is OpenSim's change to 5 % + 1 mrad (or 1 mm),
+    the change is large (the right ankle turns 0.86 rad: the loads act on a foot that is free),
+    and the run ends within 0.01 rad or m of OpenSim's. (Later the free ankle leaves the box its
+    paths were fitted over, and the runs part: that is the paths, not the loads.)"""
+    import nmsim
+    from nmsim.io.opensim_files import read_motion
+    from oracles.opensim_forward import opensim_forward
+
+    q0 = read_motion(IK, gait_model, unknown="ignore").q.values[0]
+    start = dict(zip(gait_model.coordinate_names, q0))
+    T = 0.02
+    ref_with, _, _ = opensim_forward(GAIT / "subject01.osim", 0.05, T, external_loads=GRF, q0=start)
+    ref_bare, _, _ = opensim_forward(GAIT / "subject01.osim", 0.05, T, q0=start)
+    runs = [nmsim.forward(gait_model, excitation=0.05, duration=T, q0=q0, external_loads=loads)
+            for loads in (GRF, None)]
+    assert [r.attrs["run_status"] for r in runs] == ["completed"] * 2
+    end, bare = (r.q.isel(time=-1).values for r in runs)
+    for k, n in enumerate(gait_model.coordinate_names):
+        change, ref_change = float(end[k] - bare[k]), ref_with[n] - ref_bare[n]
+        assert abs(change - ref_change) <= 0.05 * abs(ref_change) + 1e-3, (n, change, ref_change)
+        assert abs(float(end[k]) - ref_with[n]) <= 0.01, (n, float(end[k]), ref_with[n])
+    assert max(abs(ref_with[n] - ref_bare[n]) for n in gait_model.coordinate_names) > 0.5

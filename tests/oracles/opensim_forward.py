@@ -5,14 +5,18 @@ from __future__ import annotations
 import time
 
 
-def opensim_forward(path, U, T):
+def opensim_forward(path, U, T, external_loads=None, q0=None):
     """The model at ``path`` from its default pose at rest, every muscle's excitation held at
     ``U`` (a PrescribedController of Constants; activations starting at ``U``, the fibers in
     equilibrium: ``equilibrateMuscles``), integrated for ``T`` s by a Manager at accuracy
-    1e-8: ``({coordinate: value at T}, {muscle: tendon force at T}, wall seconds)``."""
+    1e-8, with the ExternalLoads file ``external_loads`` added to the model if given and
+    the coordinates of ``q0`` (``{name: value}``) set instead of their defaults:
+    ``({coordinate: value at T}, {muscle: tendon force at T}, wall seconds)``."""
     import opensim as osim
     osim.Logger.setLevelString("error")
     model = osim.Model(str(path))
+    if external_loads is not None:
+        model.addModelComponent(osim.ExternalLoads(str(external_loads), True))
     ctrl = osim.PrescribedController()
     muscles = model.getMuscles()
     for k in range(muscles.getSize()):
@@ -20,6 +24,9 @@ def opensim_forward(path, U, T):
         ctrl.prescribeControlForActuator(muscles.get(k).getName(), osim.Constant(U))
     model.addController(ctrl)
     state = model.initSystem()
+    for name, value in (q0 or {}).items():
+        model.getCoordinateSet().get(name).setValue(state, float(value), False)
+    model.assemble(state)
     for k in range(muscles.getSize()):
         muscles.get(k).setActivation(state, U)
     model.equilibrateMuscles(state)

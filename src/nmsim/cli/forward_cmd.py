@@ -18,7 +18,7 @@ from nmsim.cli.options import interrupt_writes_nothing, options, print_warnings,
 
 EXIT_STOPPED = 1
 #: forward()'s arguments that are options of the command, for messages spelled with option names.
-_OPTION_NAMES = ("duration", "dt", "save_rate", "q0", "integrator")
+_OPTION_NAMES = ("duration", "dt", "save_rate", "q0", "integrator", "external_loads")
 
 
 def _excitation(spec, file, muscle_names):
@@ -72,10 +72,11 @@ def _excitation(spec, file, muscle_names):
 @click.option("--save-rate", type=float, default=None, help="Output rate, Hz (default 200).")
 @options("integrator", integrator={"default": "split", "show_default": True,
                                    "help": "split (compiled) or radau (scipy, slow: the oracle)."})
-@options("out", "sto", "force",
+@options("external_loads", "out", "sto", "force",
          sto={"help": "Also write PREFIX_states.sto, PREFIX_controls.sto and PREFIX_forces.sto (OpenSim 4.x)."})
 @click.pass_context
-def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_rate, integrator, out, sto, force):
+def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_rate, integrator, external_loads,
+                out, sto, force):
     """Integrate MODEL from rest (fibers in static equilibrium) under the
     given excitations and write the motion, activations, fiber states and
     forces to FILE.nc (the variables of ``nmsim simulate``). Prints the final
@@ -99,6 +100,9 @@ def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_
     with user_input():
         exc, exc_time, ignored = _excitation(excitation, excitation_file, m.muscle_names)
         q_init = None if q0 is None else [float(x) for x in q0.split(",")]
+    from nmsim.cli.options import run_extras
+
+    m, loads = run_extras(m, external_loads, None, _OPTION_NAMES)
     if ignored:
         warning_line(f"{excitation_file}: ignored {len(ignored)} column{'s' if len(ignored) > 1 else ''} that "
                      f"name{'s' if len(ignored) == 1 else ''} no muscle of the model: {', '.join(ignored)}")
@@ -108,7 +112,8 @@ def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_
         with option_errors(options=_OPTION_NAMES):   # forward's checks raise OptionValueError; anything else is a bug
             ds = forward(m, excitation=exc, excitation_time=exc_time, duration=duration, q0=q_init,
                          dt=DT_FORWARD if dt is None else dt,
-                         save_rate=SAVE_RATE_DEFAULT if save_rate is None else save_rate, integrator=integrator)
+                         save_rate=SAVE_RATE_DEFAULT if save_rate is None else save_rate, integrator=integrator,
+                         external_loads=loads)
         write_netcdf(ds, out, force=force)
         if sto:
             from nmsim.io.opensim_files import write_controls, write_forces, write_states

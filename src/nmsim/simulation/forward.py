@@ -29,9 +29,9 @@ from nmsim.io.dataset import CONVENTIONS, VARIABLE_META, annotate
 from nmsim.models.loader import load_model
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
-from nmsim.simulation.data import make_work, pack_model
+from nmsim.simulation.data import make_work, pack_loads, pack_model
 from nmsim.simulation.integrators.split import split_step
-from nmsim.simulation.kernel import measure
+from nmsim.simulation.kernel import external_forces, measure
 
 #: Integration step of :func:`forward`, s (an explicit-split step small enough for the
 #: stiffest tendon of the built-in models; OpenSim's ForwardTool steps are error-controlled).
@@ -97,7 +97,8 @@ def _observe(pk, U, h, save_every, k, q, qd, a, L, wk, paths_current, carry, n_s
 @njit(cache=True, error_model="numpy")
 def forward_kernel(pk, U, h, save_every, q0, qd0, a0, L0, out_t, out_j, out_m, out_flags):
     """Integrate ``U.shape[0]`` steps of ``h`` s, excitation ``U[k]`` held over
-    step ``k`` (zero-order hold); keep every ``save_every``-th state (the first
+    step ``k`` (zero-order hold), the external loads of ``pk.loads`` (row k at
+    step k's start, if any) acting; keep every ``save_every``-th state (the first
     included). Outputs: ``out_t`` (s), ``out_j`` (q rad, qdot rad/s, torque
     N m) x saved x joint, ``out_m`` (force N, force_min N, force_max N,
     activation, excitation, L, v 1/s, lmt m) x saved x muscle, ``out_flags``.
@@ -118,6 +119,8 @@ def forward_kernel(pk, U, h, save_every, q0, qd0, a0, L0, out_t, out_j, out_m, o
             break
         for i in range(a.shape[0]):
             wk.u[i] = U[k, i]
+        if pk.loads.shape[0] > 0 and external_forces(pk, k, q, wk.tau_ext, wk.skeleton_ws) != 0:
+            carry |= st.FLAG_NONFINITE
         carry |= split_step(pk, wk.u, h, q, qd, a, L, wk)
     return n_saved, 0, -1
 
@@ -195,7 +198,7 @@ def excitation_table(excitation, times, muscle_names, excitation_time=None) -> n
 
 
 def forward(model="arm26", *, excitation, duration, q0=None, qdot0=None, excitation_time=None, dt=DT_FORWARD,
-            save_rate=SAVE_RATE_DEFAULT, integrator="split", activation0=None) -> xr.Dataset:
+            save_rate=SAVE_RATE_DEFAULT, integrator="split", activation0=None, external_loads=None) -> xr.Dataset:
     """Open-loop forward dynamics of ``model`` under prescribed excitations.
 
     Parameters
@@ -214,6 +217,10 @@ def forward(model="arm26", *, excitation, duration, q0=None, qdot0=None, excitat
         with a Python ``advance``.
     activation0 : initial activations (default: the excitation at t = 0, as
         OpenSim's ForwardTool starts).
+    external_loads : an OpenSim ExternalLoads XML file or an
+        :class:`~nmsim.io.external_loads.ExternalLoads` (t = 0 is the data's 0 unless
+        :meth:`~nmsim.io.external_loads.ExternalLoads.shifted`), acting at every step
+        (the compiled ``split`` integrator only).
 
     The fibers start in static equilibrium at ``(q0, activation0)``, as
     OpenSim's ``equilibrateMuscles``. Returns an :class:`xarray.Dataset` with
@@ -229,8 +236,11 @@ def forward(model="arm26", *, excitation, duration, q0=None, qdot0=None, excitat
     >>> ds.sizes["time"], str(ds.attrs["run_status"])
     (11, 'completed')
     """
+    from nmsim.analysis.inverse_dynamics import _loads
+
     m = load_model(model)
     nj, nm = m.n_joints, m.n_muscles
+    loads = _loads(external_loads, m)
     if not (np.isfinite(duration) and duration > 0):
         raise OptionValueError(f"duration must be a positive number of seconds, got {duration!r}")
     if not (np.isfinite(dt) and 0 < dt <= duration):
@@ -258,6 +268,14 @@ def forward(model="arm26", *, excitation, duration, q0=None, qdot0=None, excitat
     times = np.arange(n_steps) * dt
     U = excitation_table(excitation, times, m.muscle_names, excitation_time)
     pk = pack_model(m)
+    if loads is not None:
+        if not integ.compiled:
+            raise OptionValueError(f"external loads run in the compiled split step only, not with integrator "
+                                   f"{integrator!r}")
+        try:
+            pk = pk._replace(**dict(zip(("loads", "load_info"), pack_loads(m, loads, np.arange(n_steps + 1) * dt))))
+        except ValueError as exc:
+            raise OptionValueError(str(exc)) from None
     a = vec(activation0, [max(U[0, i], fam.a_min(pk.family[i], pk.mus[i])) for i in range(nm)], nm, "activation0")
     lmt = m.musculotendon_lengths(q)
     L = np.empty(nm)
@@ -299,6 +317,7 @@ def forward(model="arm26", *, excitation, duration, q0=None, qdot0=None, excitat
     ds.attrs.update({"Conventions": CONVENTIONS, "title": f"nmsim open-loop forward run, model {m.name}",
                      "source": f"nmsim {__version__}", "nmsim_version": __version__, "model": m.source,
                      "model_name": m.name, "run_status": status, "run_warnings": json.dumps(warnings),
+                     "external_loads_file": "" if loads is None else loads.source,
                      "integrator": integrator, "dt_s": float(dt), "wall_time_s": wall,
                      "model_warnings": json.dumps([str(w) for w in getattr(m, "warnings", ())])})
     return annotate(ds, m)
