@@ -224,6 +224,36 @@ def test_cli_ctrl_c_during_import_prints_no_traceback(tmp_path, module):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_ctrl_c_while_an_extension_module_initializes_is_an_interruption():
+    """Ctrl-C while Python initializes a compiled extension (scipy's, imported lazily by a
+    command, on a loaded machine) surfaces as ``ImportError: initialization failed`` raised
+    from the KeyboardInterrupt: exit 130 and one line, not a bug report; another ImportError
+    is still a bug."""
+    from click.testing import CliRunner
+
+    from nmsim.cli.main import cli
+
+    def make(interrupted):
+        def boom():
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as ki:
+                if interrupted:
+                    raise ImportError("initialization failed") from ki
+            raise ImportError("no module named 'nope'")
+        return boom
+
+    try:
+        cli.command("_boom_interrupted")(make(True))
+        cli.command("_boom_bug")(make(False))
+        res, bug = (CliRunner().invoke(cli, [name]) for name in ("_boom_interrupted", "_boom_bug"))
+    finally:
+        cli.commands.pop("_boom_interrupted", None)
+        cli.commands.pop("_boom_bug", None)
+    assert res.exit_code == 130 and "nmsim: interrupted" in res.output and "Traceback" not in res.output
+    assert bug.exit_code == 1 and "internal error" in bug.output
+
+
 def test_cli_real_sigint_prints_no_traceback(tmp_path):
     """A real SIGINT a second in (while importing or running): exit 130, no traceback, nothing written.
 

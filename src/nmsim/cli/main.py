@@ -180,8 +180,25 @@ class _Group(click.Group):
                 ctx.exit(EXIT_BUG)
             ctx.exit(EXIT_BROKEN_PIPE)
         except Exception as exc:   # noqa: BLE001 - anything else is a bug: say so
+            if caused_by_interrupt(exc):
+                click.echo("nmsim: interrupted", err=True)
+                ctx.exit(EXIT_INTERRUPTED)
             report_bug(exc)
             ctx.exit(EXIT_BUG)
+
+
+def caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` comes from a Ctrl-C: a ``KeyboardInterrupt`` in its chain of causes
+    and contexts. Ctrl-C while Python initializes a compiled extension module (scipy's,
+    imported lazily by a command) surfaces as ``ImportError: initialization failed`` raised
+    from the ``KeyboardInterrupt``: an interruption, not a bug."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 class OneLineCommand(click.Command):
@@ -254,6 +271,9 @@ def main(argv: list[str] | None = None) -> int:
         report_bug(exc)
         return EXIT_BUG
     except Exception as exc:   # noqa: BLE001 - e.g. a subcommand module that fails to import
+        if caused_by_interrupt(exc):
+            click.echo("nmsim: interrupted", err=True)
+            return _leave(EXIT_INTERRUPTED)
         report_bug(exc)
         return EXIT_BUG
     return 0
