@@ -501,3 +501,40 @@ def test_forward_run_with_ground_reactions_against_opensim(gait_model):
         assert abs(change - ref_change) <= 0.05 * abs(ref_change) + 1e-3, (n, change, ref_change)
         assert abs(float(end[k]) - ref_with[n]) <= 0.01, (n, float(end[k]), ref_with[n])
     assert max(abs(ref_with[n] - ref_bare[n]) for n in gait_model.coordinate_names) > 0.5
+
+
+@needs_opensim
+def test_wrench_through_a_coupler_by_virtual_work():
+    """leg6dof9musc couples knee_angle_pat_r to knee_angle_r: Model.wrench_forces and the
+    compiled reduced_wrench_forces, in the independent coordinates, equal the virtual work
+    of the force and torque along finite differences of the point's and the body's motion
+    (Model.point_position and frame_pose, checked against OpenSim above), 1e-8 relative."""
+    from nmsim.io.osim_import import import_osim
+    from nmsim.models.loader import model_from_dict
+    from nmsim.skeleton.reduction import make_reduction_workspace, reduced_wrench_forces
+
+    path = Path(os.environ.get("NMSIM_OPENSIM_MODELS", "/work/shared/opensim/models")) / "Leg6Dof9Musc" / \
+        "leg6dof9musc.osim"
+    if not path.is_file():
+        pytest.skip("OpenSim's model library is not here")
+    m = model_from_dict(import_osim(path))
+    assert m.couplers and not m.reduction.reduction.identity
+    rng = np.random.default_rng(0)
+    h = 1e-6
+    for _ in range(2):
+        q = np.array([c.q_rest for c in m.coordinates]) + rng.uniform(-0.3, 0.3, m.n_coordinates)
+        for seg in [s.name for s in m.segments]:
+            pt, F, T = rng.normal(0, 0.1, 3), rng.normal(0, 100, 3), rng.normal(0, 10, 3)
+            Rb = m.frame_pose(q, seg)[0]
+            fd = np.zeros(m.n_coordinates)
+            for k, e in enumerate(h * np.eye(m.n_coordinates)):
+                dx = (m.point_position(q + e, seg, pt) - m.point_position(q - e, seg, pt)) / (2 * h)
+                W = (m.frame_pose(q + e, seg)[0] - m.frame_pose(q - e, seg)[0]) / (2 * h) @ Rb.T
+                fd[k] = F @ dx + T @ np.array([W[2, 1], W[0, 2], W[1, 0]])
+            b, R, p = m._frame_in_tree(seg)
+            compiled = np.zeros(m.n_coordinates)
+            assert reduced_wrench_forces(m.tree, m.reduction.reduction, q, b, R @ pt + p, False, F, T, False,
+                                         compiled, make_reduction_workspace(m.tree)) == 0
+            scale = np.abs(fd).max()
+            assert np.abs(m.wrench_forces(q, seg, pt, F, T) - fd).max() <= 1e-8 * scale, seg
+            assert np.abs(compiled - fd).max() <= 1e-8 * scale, seg
