@@ -421,34 +421,32 @@ def figures(out_dir, so, cmc, nso, ntr):
 
 
 # ------------------------------------------------------------------ gain sweep
-SWEEP_KP = (400.0, 900.0, 1600.0, 2500.0, 3600.0)
-SWEEP_KF = (10.0, 30.0, 100.0, 200.0, 400.0)
+SWEEP_KP = (900.0, 2500.0, 5000.0, 10000.0, 20000.0)
+SWEEP_KF = (30.0, 200.0, 400.0, 1000.0)
 
 
-def sweep_lines(inner_loops=("inverse-activation", "feedforward")) -> list[str]:
-    """kp x kf (kd = 2 sqrt(kp): critical damping of the outer loop) x inner loop
-    on the arm26 IK motion: max and RMS elbow error (mrad) and QP fallbacks."""
+def sweep_lines(envelopes=("instantaneous", "reachable")) -> list[str]:
+    """kp x kf (kd = 2 sqrt(kp): critical damping of the outer loop) x the QP's force
+    bounds on the arm26 IK motion: max and RMS error (mrad) and QP fallbacks."""
     import nmsim
-    from nmsim.control.inner_loop import INNER_MODES
 
-    inner_loops = [mode for mode in inner_loops if mode in INNER_MODES]
     mot = ARM26 / "arm26_InverseKinematics.mot"
     nmsim.track("arm26", mot)   # warm-up
-    lines = ["| inner loop | kp, 1/s^2 | kd, 1/s | kf, 1/s | max elbow, mrad | RMS elbow, mrad | "
+    lines = ["| force bounds | kp, 1/s^2 | kd, 1/s | kf, 1/s | max elbow, mrad | RMS elbow, mrad | "
              "max shoulder, mrad | RMS shoulder, mrad | fallbacks | wall, ms |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for inner in inner_loops:
+    for envelope in envelopes:
         for kp in SWEEP_KP:
             kd = 2.0 * np.sqrt(kp)
             for kf in SWEEP_KF:
                 w = time.perf_counter()
-                ds = nmsim.track("arm26", mot, kp=kp, kd=kd, kf=kf, inner_loop=inner)
+                ds = nmsim.track("arm26", mot, kp=kp, kd=kd, kf=kf, envelope=envelope)
                 w = time.perf_counter() - w
                 e = np.abs(ds.q.values - ds.q_des.values)
                 rms = _rms(e)
-                lines.append(f"| {inner} | {kp:g} | {kd:g} | {kf:g} | {1e3 * e[:, 1].max():.2f} | {1e3 * rms[1]:.2f} | "
-                             f"{1e3 * e[:, 0].max():.2f} | {1e3 * rms[0]:.2f} | {ds.attrs['qp_fallback_steps']} | "
-                             f"{1e3 * w:.0f} |")
+                lines.append(f"| {envelope} | {kp:g} | {kd:g} | {kf:g} | {1e3 * e[:, 1].max():.2f} | "
+                             f"{1e3 * rms[1]:.2f} | {1e3 * e[:, 0].max():.2f} | {1e3 * rms[0]:.2f} | "
+                             f"{ds.attrs['qp_fallback_steps']} | {1e3 * w:.0f} |")
     return lines
 
 

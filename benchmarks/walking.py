@@ -1,15 +1,16 @@
 """OpenSim's Gait10dof18musc walking pipeline, nmsim and OpenSim 4.6 side by side (issue 19).
 
-    python benchmarks/walking.py [--repeats 5] [--cmc]
+    python benchmarks/walking.py [--repeats 5] [--cmc] [--figures DIR] [--sweep]
 
 Runs, in one process on this machine: OpenSim's Inverse Dynamics tool and its Static
 Optimization (AnalyzeTool, exponent 2, muscle physiology) on the pipeline's own files
 with the ground reactions and the reserve set, run live; nmsim's inverse dynamics, static
 optimization and closed-loop tracking (``nmsim.track`` over CMC's 0.6-1.9 s on RRA's
 kinematics, unfiltered as CMC's setup says, with the loads and the reserves). ``--cmc`` also
-runs OpenSim's CMC live (about 75 s) for its wall time; without it CMC's wall time is the
-pipeline README's (58 s per simulated second). Tracking and residuals are compared with
-CMC's reference results (``CMC/reference``, a run over the whole walk) over 0.65-1.9 s. nmsim times are min and median of the repeats
+runs OpenSim's CMC live (about 75 s) for its wall time, its tracking errors, residuals and
+activations; without it CMC's wall time is the pipeline README's (58 s per simulated second)
+and tracking and residuals are compared with CMC's reference results (``CMC/reference``,
+shipped with the pipeline), over 0.65-1.9 s either way. nmsim times are min and median of the repeats
 after one warm-up call. Prints one table: each row, nmsim, OpenSim, the ratio or the error,
 issue 19's target and whether it is met.
 """
@@ -106,10 +107,83 @@ def _opensim_cmc(work):
         os.chdir(cwd)
 
 
+def activation_figure(ds, cmc, is_states, who, out_dir):
+    """One panel per muscle: nmsim track's activation (or excitation, when CMC's file is
+    its controls) against CMC's, in the motion's time. Returns the PNG's path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    var = "activation" if is_states else "excitation"
+    muscles = [str(m) for m in ds.muscle.values]
+    fig, axes = plt.subplots(3, 6, figsize=(18, 8), sharex=True, sharey=True)
+    t = ds.time.values + T0
+    for ax, mu in zip(axes.flat, muscles):
+        lab = next(lb for lb in cmc.labels if lb == mu or lb == f"/forceset/{mu}/activation")
+        win = (cmc.time >= T0) & (cmc.time <= T1)
+        ax.plot(cmc.time[win], cmc.column(lab)[win], "C1-", lw=1.2, label=who)
+        ax.plot(t, ds[var].sel(muscle=mu).values, "k-", lw=0.8, label="nmsim track")
+        ax.set_title(mu, fontsize=9)
+        ax.set_ylim(0, 1)
+    for ax in axes[-1]:
+        ax.set_xlabel("time, s")
+    for ax in axes[:, 0]:
+        ax.set_ylabel(var)
+    axes.flat[0].legend(fontsize=8, loc="upper right")
+    fig.suptitle(f"Gait10dof18musc walk, 0.6-1.9 s: {var} per muscle, nmsim track (defaults) against {who}")
+    fig.tight_layout()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "walking_activations.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+SWEEP = [(kp, kf, envelope) for envelope in ("instantaneous", "reachable") for kp in (2500.0, 5000.0, 10000.0, 20000.0)
+         for kf in (200.0, 400.0, 1000.0)]
+
+
+def sweep_lines() -> list[str]:
+    """kp x kf (kd = 2 sqrt(kp)) x the QP's force bounds on the walk (0.6-1.9 s, loads and
+    reserves, RRA's kinematics unfiltered): tracking RMS over 0.65-1.9 s (the worst of each
+    pair of coordinates, mrad; the pelvis translations in mm), residual RMS and QP fallbacks."""
+    import nmsim
+    from nmsim.io.actuator_set import read_actuator_set
+    from nmsim.io.external_loads import read_external_loads
+    from nmsim.io.osim_import import import_osim
+    from nmsim.models.loader import model_from_dict
+
+    model = model_from_dict(import_osim(GAIT / "subject01.osim")).replace(actuators=read_actuator_set(RESERVES))
+    loads = read_external_loads(GRF)
+    groups = {"pelvis tilt": ("pelvis_tilt",), "pelvis tx, ty (mm)": ("pelvis_tx", "pelvis_ty"),
+              "hips": ("hip_flexion_r", "hip_flexion_l"), "knees": ("knee_angle_r", "knee_angle_l"),
+              "ankles": ("ankle_angle_r", "ankle_angle_l"), "lumbar": ("lumbar_extension",)}
+    lines = ["| force bounds | kp, 1/s^2 | kf, 1/s | " + " | ".join(groups) + " | FX, FY, MZ | fallbacks |",
+             "|---" * (5 + len(groups)) + "|"]
+    for kp, kf, envelope in SWEEP:
+        ds = nmsim.track(model, RRA, external_loads=loads, t_start=T0, t_end=T1, cutoff_hz=None, kp=kp,
+                         kd=2.0 * kp ** 0.5, kf=kf, envelope=envelope)
+        keep = ds.time.values + T0 >= 0.65
+        err = ds.q.values[keep] - ds.q_des.values[keep]
+        rms = dict(zip(map(str, ds.joint.values), 1e3 * np.sqrt(np.mean(err ** 2, axis=0))))
+        cells = [f"{max(rms[c] for c in cs):.2f}" for cs in groups.values()]
+        res = ", ".join(f"{np.sqrt(np.mean(ds.actuator_force.sel(actuator=a).values ** 2)):.2f}"
+                        for a in ("FX", "FY", "MZ"))
+        status = "" if ds.attrs["run_status"] == "completed" else " (" + ds.attrs["run_status"].split(":")[0] + ")"
+        lines.append(f"| {envelope} | {kp:g} | {kf:g} | " + " | ".join(cells) +
+                     f" | {res} | {ds.attrs['qp_fallback_steps']}{status} |")
+    return lines
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--cmc", action="store_true", help="also run OpenSim's CMC live (about 75 s)")
+    ap.add_argument("--figures", default=None, metavar="DIR",
+                    help="draw each muscle's activation, nmsim track against CMC, into DIR/walking_activations.png")
+    ap.add_argument("--sweep", action="store_true", help="print the kp x kf x force-bounds sweep of the walk's "
+                                                         "tracking and exit")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore", UserWarning)         # RRA's repeated last row, said once per read
 
@@ -121,6 +195,10 @@ def main(argv=None):
     from nmsim.io.osim_import import import_osim
     from nmsim.models.loader import model_from_dict
 
+    if args.sweep:
+        for line in sweep_lines():
+            print(line, flush=True)
+        return 0
     work = Path(tempfile.mkdtemp(prefix="nmsim-walking-"))
     shutil.copytree(GAIT, work / "gait")
     work = work / "gait"
@@ -166,7 +244,9 @@ def main(argv=None):
     rows.append(("track 0.6-1.9 s, loads + reserves", f"{lo / (T1 - T0) * 1e3:.0f} / {per_s * 1e3:.0f} ms per sim. s",
                  f"{cmc_s:.0f} s per sim. s" + ("" if args.cmc else " (README)"), f"{cmc_s / per_s:.0f}x", ">= 1000x",
                  "met" if cmc_s / per_s >= 1000 else "not met"))
-    perr = read_sto(GAIT / "CMC" / "reference" / "walk_subject_pErr.sto")
+    cmc_dir = work / "CMC" / "live" if args.cmc else GAIT / "CMC" / "reference"
+    who = "CMC live" if args.cmc else "CMC ref."
+    perr = read_sto(cmc_dir / "walk_subject_pErr.sto")
     err = ds.q.values - ds.q_des.values
     keep = ds.time.values + T0 >= 0.65
     for j, c in enumerate(ds.joint.values):
@@ -178,19 +258,24 @@ def main(argv=None):
         win = (perr.time >= 0.65) & (perr.time <= T1)
         theirs = float(np.sqrt(np.mean(pe[win] ** 2)))
         unit = "mm" if model.coordinate_units[j] == "m" else "mrad"
-        rows.append((f"  tracking RMS {c}", f"{ours * 1e3:.3f} {unit}", f"{theirs * 1e3:.3f} {unit} (CMC)",
+        rows.append((f"  tracking RMS {c}", f"{ours * 1e3:.3f} {unit}", f"{theirs * 1e3:.3f} {unit} ({who})",
                      "", "<= CMC's", "met" if ours <= theirs else "not met"))
-    force = read_sto(GAIT / "CMC" / "reference" / "walk_subject_Actuation_force.sto")
+    force = read_sto(cmc_dir / "walk_subject_Actuation_force.sto")
     for a in ("FX", "FY", "MZ"):
         ours = float(np.sqrt(np.mean(ds.actuator_force.sel(actuator=a).values ** 2)))
         win = (force.time >= T0) & (force.time <= T1)
         theirs = float(np.sqrt(np.mean(force.column(a)[win] ** 2)))
         unit = "N m" if a == "MZ" else "N"
-        rows.append((f"  residual RMS {a}", f"{ours:.2f} {unit}", f"{theirs:.2f} {unit} (CMC)", "", "<= CMC's",
+        rows.append((f"  residual RMS {a}", f"{ours:.2f} {unit}", f"{theirs:.2f} {unit} ({who})", "", "<= CMC's",
                      "met" if ours <= theirs else "not met"))
     clamped = int(((ds.step_flags.values & 512) > 0).sum())
     rows.append(("  ticks with a clamped envelope (fiber beyond vmax)", f"{clamped} of {ds.sizes['time']}", "", "", "",
                  ""))
+    if args.figures:
+        states = cmc_dir / "walk_subject_states.sto"
+        path = activation_figure(ds, read_sto(states) if states.is_file() else read_sto(
+            cmc_dir / "walk_subject_controls.sto"), states.is_file(), who, Path(args.figures))
+        print(f"figure: {path}")
 
     head = ("case", "nmsim (min / median)", "OpenSim", "ratio", "target", "met?")
     widths = [max(len(str(r[k])) for r in rows + [head]) for k in range(len(head))]

@@ -5,6 +5,8 @@ its own Gait10dof18musc walk with ground reactions (run live, and its reference 
 
 from __future__ import annotations
 
+import json
+
 import os
 import shutil
 from pathlib import Path
@@ -455,19 +457,42 @@ def test_track_with_loads_and_residuals_balances_every_tick(gait_model):
     ext = loads.generalized_forces_at(m, t, q)
     R = ds.moment_arm.values
     total = np.einsum("tjm,tm->tj", R, ds.force_des.values) + ext
-    for a in m.actuators:
+    g = np.zeros((t.size, m.n_actuators, m.n_coordinates))   # each actuator's generalized forces
+    for i, a in enumerate(m.actuators):
         u = ds.actuator_force.sel(actuator=a.name).values / a.optimal_force
         if a.type == "coordinate":
-            total[:, m.coordinate_names.index(a.coordinate)] += a.optimal_force * u
+            g[:, i, m.coordinate_names.index(a.coordinate)] = a.optimal_force * u
         elif a.type == "point":
             for k in range(t.size):
-                total[k] += u[k] * m.wrench_forces(q[k], a.body, a.point, a.optimal_force * np.asarray(a.direction))
+                g[k, i] = u[k] * m.wrench_forces(q[k], a.body, a.point, a.optimal_force * np.asarray(a.direction))
         else:
             for k in range(t.size):
-                total[k] += u[k] * m.wrench_forces(q[k], a.body, np.zeros(3), np.zeros(3),
-                                                   a.optimal_force * np.asarray(a.direction))
+                g[k, i] = u[k] * m.wrench_forces(q[k], a.body, np.zeros(3), np.zeros(3),
+                                                 a.optimal_force * np.asarray(a.direction))
+    total += g.sum(axis=1)
     scale = np.abs(ds.torque_des.values).max()
     np.testing.assert_allclose(total, ds.torque_des.values, rtol=0, atol=1e-7 * scale)
+    # the honest-residuals report: each actuator's largest share of a coordinate's gross generalized
+    # force (muscles' R F, the actuators', the loads'), recomputed here from the wrenches above
+    gross = np.abs(ds.torque.values) + np.abs(g).sum(axis=1) + np.abs(ext)
+    share = np.where(gross[:, None, :] > 0, np.abs(g) / np.where(gross > 0, gross, 1.0)[:, None, :], 0.0)
+    np.testing.assert_allclose(ds.actuator_share.values, share.max(axis=2), rtol=1e-9, atol=1e-12)
+    over = ds.actuator_over_limit.values
+    assert np.array_equal(over, share.max(axis=2) > 0.05)
+    report = {r["actuator"]: r for r in json.loads(ds.attrs["actuator_share_report"])}
+    assert set(report) == {a.name for k, a in enumerate(m.actuators) if over[:, k].any()}
+    assert report["FY"]["coordinate"] == "pelvis_ty" and report["FY"]["first_s"] >= 0.6
+    # the initial state's QP has the actuators and the loads (the pelvis has no muscle): feasible
+    assert ds.attrs["initial_qp_status"] == 0
+    # track's default force bounds (reachable) against the envelope (12) on the same span and
+    # gains: (12) asks for forces the activations cannot reach and clamps nearly every tick;
+    # the reachable bounds track every coordinate tighter
+    paper = nmsim.track(gait_model, RRA, external_loads=loads, actuators=acts, t_start=0.6, t_end=0.75,
+                        envelope="instantaneous")
+    clamped = lambda d: int(((d.step_flags.values & 512) > 0).sum())  # noqa: E731
+    assert clamped(ds) <= 0.1 * ds.sizes["time"] and clamped(paper) >= 0.5 * paper.sizes["time"]
+    rms = {k: json.loads(d.attrs["tracking_error_rms_rad"]) for k, d in (("reach", ds), ("paper", paper))}
+    assert all(rms["reach"][c] < rms["paper"][c] for c in rms["paper"]), rms
     weight = 9.81 * sum(s.mass for s in m.segments)
     fy = lambda d: float(np.sqrt(np.mean(d.actuator_force.sel(actuator="FY").values ** 2)))  # noqa: E731
     assert fy(bare) > 0.5 * weight > 5 * fy(ds)

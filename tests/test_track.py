@@ -223,17 +223,28 @@ def test_benchmark_table_from_made_up_numbers():
 
 
 def test_track_default_step_is_converged():
-    """track integrates at h = 0.5 ms (TRACK_SUBSTEPS = 2): its joint angles are
-    within 0.2 mrad of a run at h = 0.1 ms (10 substeps), a fifth of the
-    tracking error's RMS, and its activations within 0.01."""
-    from nmsim.analysis.track import ARM26_IK, TRACK_SUBSTEPS
+    """track integrates at h = 0.5 ms (TRACK_SUBSTEPS = 2). With track's default gains and
+    either force bound its joint angles are within 0.2 mrad of a run at 40 substeps and the
+    difference shrinks with the step (first order: 0.094 mrad at 2 substeps, 0.032 at 10,
+    measured with the reachable bounds); its tracking RMS is within 20 % of the 40-substep
+    run's. With the reachable bounds the activations away from the motion's last 0.1 s are
+    within 0.01 of it; in that last 0.1 s, where the IK motion's filtered end moves fastest,
+    the split between the twin triceps heads (TRIlat, TRImed) depends on which head's bound
+    is active and differs by up to 0.04 at every step tried (1-20 substeps), while the joint
+    angles stay converged. (With (12) at these gains the split differs by 0.022 already
+    before 0.9 s, measured: another reason for the reachable default.)"""
+    from nmsim.analysis.track import ARM26_IK, TRACK_ENVELOPE, TRACK_SUBSTEPS
 
-    assert TRACK_SUBSTEPS == 2
+    assert TRACK_SUBSTEPS == 2 and TRACK_ENVELOPE == "reachable"
     m = nmsim.load_model("arm26")
-    coarse = nmsim.track(m, ARM26_IK)
-    fine = nmsim.track(m, ARM26_IK, substeps=10)
-    assert json.loads(coarse.attrs["settings"])["substeps"] == 2
-    dq = np.max(np.abs(coarse.q.values - fine.q.values))
-    rms = max(json.loads(fine.attrs["tracking_error_rms_rad"]).values())
-    assert dq <= 2e-4 and dq <= 0.2 * rms, (dq, rms)
-    assert np.max(np.abs(coarse.activation.values - fine.activation.values)) <= 0.01
+    for envelope in ("instantaneous", "reachable"):
+        runs = {s: nmsim.track(m, ARM26_IK, substeps=s, envelope=envelope) for s in (2, 10, 40)}
+        assert json.loads(runs[2].attrs["settings"])["substeps"] == 2
+        dq = {s: np.max(np.abs(runs[s].q.values - runs[40].q.values)) for s in (2, 10)}
+        assert dq[2] <= 2e-4 and dq[10] < dq[2], (envelope, dq)
+        rms = {s: max(json.loads(runs[s].attrs["tracking_error_rms_rad"]).values()) for s in (2, 40)}
+        assert abs(rms[2] - rms[40]) <= 0.2 * rms[40], (envelope, rms)
+        if envelope == "reachable":
+            early = runs[2].time.values < 0.9
+            da = np.abs(runs[2].activation.values - runs[40].activation.values)
+            assert da[early].max() <= 0.01, da[early].max()

@@ -71,6 +71,7 @@ from nmsim.io.dataset import VARIABLE_META
 from nmsim.models.builtin import motion_path
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
+from nmsim.analysis.residuals import SHARE_LIMIT_DEFAULT, add_residual_report, check_share_limit
 from nmsim.skeleton.forces import A_FORCE, add_generalized_forces, fill_actuator_terms
 from nmsim.skeleton.reduction import reduced_inverse_dynamics, reduction_workspace_size
 from nmsim.skeleton.tree import TREE_OK
@@ -315,7 +316,7 @@ def _frames(times, t_start, t_end):
 
 def static_optimization(model, motion, *, criterion="activation-squared", alpha=None, cutoff_hz=6.0,
                         t_start=None, t_end=None, passive_force=False, allow_out_of_range=False,
-                        external_loads=None, actuators=None):
+                        external_loads=None, actuators=None, actuator_share_limit=SHARE_LIMIT_DEFAULT):
     """Static optimization of ``motion`` on ``model``: per frame, the
     activations and forces that produce the inverse-dynamics torques and
     minimize the criterion (see the module docstring for the method).
@@ -348,6 +349,10 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
     actuators : reserve and residual actuators added to the model for this run: an
         OpenSim actuator-set file (:func:`nmsim.io.actuator_set.read_actuator_set`) or
         a list of :class:`~nmsim.skeleton.forces.Actuator`.
+    actuator_share_limit : with actuators, frames where one supplies more than this share
+        of a coordinate's gross generalized force are flagged (``actuator_share``,
+        ``actuator_over_limit``, a ``run_warnings`` line each:
+        :func:`nmsim.analysis.residuals.add_residual_report`; default 0.05).
 
     Returns an :class:`xarray.Dataset` with dims ``time``, ``joint``,
     ``muscle`` and the variables of :data:`SO_VARIABLES`; attrs record the
@@ -375,6 +380,7 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
     crit = cr.get_criterion(criterion, alpha=alpha)
     t_start = time_arg("t_start", t_start)
     t_end = time_arg("t_end", t_end)
+    actuator_share_limit = check_share_limit(actuator_share_limit)
     if not isinstance(passive_force, bool):
         raise OptionTypeError(f"passive_force must be True or False, "
                               f"got {type(passive_force).__name__} {passive_force!r}")
@@ -445,6 +451,8 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
         "kernel_time_s": t2 - t1,
         "run_warnings": json.dumps(warnings),
     })
+    if m.n_actuators:   # which reserve or residual carries more than its share, when (residuals.py)
+        add_residual_report(ds, m, muscle_forces=out.torque, external=ext, limit=actuator_share_limit)
     return annotate(ds, m)
 
 

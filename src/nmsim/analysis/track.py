@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from nmsim.analysis.motion import check_span, load_motion, mark_unreliable, span_message, time_arg
+from nmsim.analysis.residuals import SHARE_LIMIT_DEFAULT, add_residual_report, check_share_limit
 from nmsim.control.trajectory import CUTOFF_DEFAULT_HZ, SampledTrajectory
 from nmsim.errors import OptionTypeError, OptionValueError
 from nmsim.models.builtin import motion_path
@@ -54,13 +55,20 @@ __all__ = ["track", "write_sto", "sto_paths", "TRACK_GAINS", "ARM26_IK"]
 #: The IK motion of OpenSim's arm26 CMC tutorial, shipped with nmsim (package data:
 #: nmsim/models/builtin/motions/, see its README.md).
 ARM26_IK = motion_path("arm26_InverseKinematics.mot")
-#: Gains for measured motion (kp 1/s^2, kd 1/s, kf 1/s), from the arm26 sweep in docs/opensim.md.
-#: kd = 2 sqrt(kp): the outer loop critically damped at 50 rad/s (8 Hz, above the motion's 6 Hz
-#: cut-off); the force loop 4 times faster (kf dt = 0.2 at 1 kHz).
-TRACK_GAINS = {"kp": 2500.0, "kd": 100.0, "kf": 200.0}
+#: Gains for measured motion (kp 1/s^2, kd 1/s, kf 1/s), from the sweeps of docs/opensim.md
+#: (arm26, every criterion) and docs/walking.md (the walk), with the reachable force bounds
+#: (TRACK_ENVELOPE): kd = 2 sqrt(kp), the outer loop critically damped at 70.7 rad/s (11 Hz);
+#: the force loop kf dt = 0.4 at 1 kHz. Stiffer outer loops track the walk and activation-squared
+#: tighter still, but criterion (20), which never co-contracts, cannot reverse a torque faster
+#: than an antagonist activates and loses the arm26 motion from kp = 10000 on.
+TRACK_GAINS = {"kp": 5000.0, "kd": 2.0 * math.sqrt(5000.0), "kf": 400.0}
 #: Inner loop and initial state for measured motion (docs/opensim.md).
 TRACK_INNER_LOOP = "inverse-activation"
 TRACK_START = "trajectory"
+#: The QP's force bounds for measured motion: what the activations reach by the next tick
+#: (docs/walking.md: on the walk the instantaneous envelope (12) asks for forces the muscles
+#: cannot deliver in one tick, and the tracking error grows 2-3x).
+TRACK_ENVELOPE = "reachable"
 #: Integration substeps per 1-ms control step for measured motion (h = 0.5 ms; simulate's default is
 #: 5, h = 0.2 ms). On arm26's IK motion the joint angles at 2 substeps are within 0.1 mrad of those at
 #: 20 (ten times less than the tracking error, 1.1 mrad RMS) and the activations within 0.006;
@@ -70,7 +78,8 @@ TRACK_SUBSTEPS = 2
 #: printed motion times carry 8 decimals.
 STEP_TOL = 1e-6
 #: The options of nmsim.simulate that track passes on; the others it sets itself.
-SIMULATE_OPTIONS = ("alpha", "inner_loop", "start", "control_rate", "substeps", "save_every", "integrator")
+SIMULATE_OPTIONS = ("alpha", "inner_loop", "start", "envelope", "control_rate", "substeps", "save_every",
+                    "integrator")
 _SET_BY_TRACK = ("duration", "trajectory", "tm")
 
 
@@ -109,7 +118,7 @@ def _span(times, t_start, t_end, control_rate):
 
 def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEFAULT_HZ, t_start=None,
           t_end=None, kp=TRACK_GAINS["kp"], kd=TRACK_GAINS["kd"], kf=TRACK_GAINS["kf"], allow_out_of_range=False,
-          external_loads=None, actuators=None, **simulate_options):
+          external_loads=None, actuators=None, actuator_share_limit=SHARE_LIMIT_DEFAULT, **simulate_options):
     """Track the measured ``motion`` on ``model`` with the closed loop (see the
     module docstring) and return :func:`nmsim.simulate`'s Dataset.
 
@@ -138,9 +147,14 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
     actuators : reserves and residuals added for this run (an OpenSim actuator-set
         file or a list of :class:`~nmsim.skeleton.forces.Actuator`); their forces are
         the result's ``actuator_force`` (``time``, ``actuator``).
+    actuator_share_limit : with actuators, ticks where one supplies more than this share
+        of a coordinate's gross generalized force are flagged (``actuator_share``,
+        ``actuator_over_limit``, a ``run_warnings`` line each, times in the motion's
+        clock: :func:`nmsim.analysis.residuals.add_residual_report`; default 0.05).
     simulate_options : passed to :func:`nmsim.simulate`: ``alpha``,
         ``inner_loop`` (default ``"inverse-activation"``), ``start`` (default
-        ``"trajectory"``), ``control_rate``, ``substeps`` (default 2: h = 0.5 ms,
+        ``"trajectory"``), ``envelope`` (default ``"reachable"``,
+        :data:`TRACK_ENVELOPE`), ``control_rate``, ``substeps`` (default 2: h = 0.5 ms,
         :data:`TRACK_SUBSTEPS`), ``save_every``,
         ``integrator``.
 
@@ -164,7 +178,9 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
     m = with_actuators(model if isinstance(model, Model) else load_model(model), actuators)
     loads = _loads(external_loads, m)
     t_start, t_end = time_arg("t_start", t_start), time_arg("t_end", t_end)
-    options = {"inner_loop": TRACK_INNER_LOOP, "start": TRACK_START, "substeps": TRACK_SUBSTEPS,
+    actuator_share_limit = check_share_limit(actuator_share_limit)
+    options = {"inner_loop": TRACK_INNER_LOOP, "start": TRACK_START, "envelope": TRACK_ENVELOPE,
+               "substeps": TRACK_SUBSTEPS,
                **simulate_options}
     rate = options.get("control_rate", CONTROL_RATE_DEFAULT)
     if isinstance(rate, bool) or not isinstance(rate, numbers.Real) or not (math.isfinite(rate) and rate > 0):
@@ -186,6 +202,10 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
         "tracking_error_max_rad": json.dumps(dict(zip(joints, np.abs(err).max(axis=0).tolist()))),
         "tracking_error_rms_rad": json.dumps(dict(zip(joints, np.sqrt(np.mean(err ** 2, axis=0)).tolist()))),
     })
+    if m.n_actuators:   # which reserve or residual carries more than its share, when (residuals.py)
+        t = ds.time.values + lo
+        ext = None if loads is None else loads.generalized_forces_at(m, t, ds.q.values)
+        add_residual_report(ds, m, muscle_forces=ds.torque.values, external=ext, time=t, limit=actuator_share_limit)
     return mark_unreliable(ds)
 
 

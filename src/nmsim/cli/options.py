@@ -89,6 +89,9 @@ OPTIONS = {
                                                 "dynamics.")),
     "start": (("--start",), dict(type=click.Choice(["rest", "trajectory"]), default=None,
                                  help="Initial state: at rest at q_des(0), or moving with qdot_des(0).")),
+    "envelope": (("--envelope",), dict(type=click.Choice(["instantaneous", "reachable"]), default=None,
+                                       help="The QP's force bounds: the envelope (12) now, or the forces "
+                                            "the activations reach by the next tick.")),
     "control_rate": (("--control-rate",), dict(type=float, default=None, help="Controller rate, Hz (default 1000).")),
     "save_every": (("--save-every",), dict(type=int, default=None,
                                            help="Keep every n-th control tick (default 1: all).")),

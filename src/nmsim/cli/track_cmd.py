@@ -27,29 +27,31 @@ from nmsim.cli.simulate_cmd import exit_unless_completed
 #: Exit status of a run that stopped early (the result files are still written).
 EXIT_STOPPED = 1
 _OPTION_NAMES = ("t_start", "t_end", "cutoff_hz", "control_rate", "save_every", "inner_loop", "substeps",
-                 "kp", "kd", "kf", "integrator", "criterion", "alpha", "motion", "start", "external_loads",
+                 "kp", "kd", "kf", "integrator", "criterion", "alpha", "motion", "start", "envelope", "external_loads",
                  "actuators")
 
 
 @cli.command("track", cls=OneLineCommand,
              short_help="Track a measured motion in closed loop (OpenSim's CMC).")
 @options("model", "motion", "criterion", "alpha", "cutoff", "t_start", "t_end", "kp", "kd", "kf", "inner_loop",
-         "start", "control_rate", "save_every", "substeps", "external_loads", "actuators", "allow_out_of_range",
+         "start", "envelope", "control_rate", "save_every", "substeps", "external_loads", "actuators", "allow_out_of_range",
          "strict", "out", "sto", "force",
          t_start={"help": "Start of the span tracked, s (default: the motion's first sample)."},
          t_end={"help": "End of the span tracked, s (default: the motion's last sample)."},
-         kp={"help": "Outer-loop gain kp, 1/s^2: one number or one per joint (a,b) (default 2500)."},
-         kd={"help": "Outer-loop gain kd, 1/s: one number or one per joint (a,b) (default 100)."},
-         kf={"help": "Inner force-loop gain kf, 1/s (default 200)."},
+         kp={"help": "Outer-loop gain kp, 1/s^2: one number or one per joint (a,b) (default 5000)."},
+         kd={"help": "Outer-loop gain kd, 1/s: one number or one per joint (a,b) (default 141.42 = 2 sqrt(kp))."},
+         kf={"help": "Inner force-loop gain kf, 1/s (default 400)."},
          inner_loop={"help": "Inner force loop (default inverse-activation)."},
          start={"help": "Initial state: moving with the motion (trajectory, default) or at rest."},
+         envelope={"help": "The QP's force bounds: the forces the activations reach by the next tick "
+                           "(reachable, default) or the envelope (12) now (instantaneous)."},
          substeps={"help": "Integration steps per control step (default 2, i.e. h = 0.5 ms at 1 kHz)."},
          allow_out_of_range={"help": "Track a motion far outside the model's joint ranges (refused by default: "
                                      "degrees?)."},
          sto={"help": "Also write PREFIX_states.sto, PREFIX_controls.sto and PREFIX_forces.sto (OpenSim storage "
                       "files)."})
 @click.pass_context
-def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, kd, kf, inner_loop, start,
+def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, kd, kf, inner_loop, start, envelope,
               control_rate, save_every, substeps, external_loads, actuators, allow_out_of_range, strict, out, sto,
               force):
     """Track the measured motion FILE with the closed loop (computed torque,
@@ -74,7 +76,7 @@ def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, 
     with user_input(options=_OPTION_NAMES):
         run_options = {"kp": parse_gains("--kp", kp), "kd": parse_gains("--kd", kd), "kf": kf, "inner_loop": inner_loop,
                    "start": start, "control_rate": control_rate, "substeps": substeps, "save_every": save_every,
-                   "alpha": alpha}
+                   "alpha": alpha, "envelope": envelope}
         run_options = {k: v for k, v in run_options.items() if v is not None}
     say_if_compiling("closed loop")
     with interrupt_writes_nothing(ctx, out):   # (3) nmsim.simulate refuses a run too large for memory before it allocates

@@ -187,6 +187,10 @@ def records_to_dataset(model, settings, rec, *, wall_time=None) -> xr.Dataset:
         dims, units, long_name = ACTUATOR_META
         data_vars["actuator_force"] = (dims, np.asarray(rec["actuator_force"]), {"units": units, "long_name": long_name})
         coords["actuator"] = ("actuator", list(model.actuator_names))
+    if settings.envelope == "reachable":   # the QP's bounds, not (12)'s
+        for name, end in (("force_min", "minimal"), ("force_max", "maximal")):
+            data_vars[name][2]["long_name"] = (f"{end} force reachable by the next tick: (12) at the "
+                                               f"activation (1) reaches in one control step")
     ds = xr.Dataset(data_vars, coords=coords)
     tally = rec["tally"]   # counts over every tick, saved or not
     n_fallback = int(tally[codes.TALLY_QP + codes.QP_INFEASIBLE_FALLBACK])

@@ -13,6 +13,7 @@ from nmsim.models.loader import load_model
 from nmsim.simulation.data import recorded_variables
 from nmsim.simulation.settings import (
     CONTROL_RATE_DEFAULT,
+    ENVELOPE_DEFAULT,
     INNER_DEFAULT,
     INTEGRATOR_DEFAULT,
     KD_DEFAULT,
@@ -27,7 +28,8 @@ from nmsim.simulation.settings import (
 def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=None, trajectory=None,
              kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_PAPER, inner_loop=INNER_DEFAULT,
              control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=SAVE_EVERY_DEFAULT,
-             integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT, external_loads=None):
+             integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT, envelope=ENVELOPE_DEFAULT,
+             external_loads=None):
     """Simulate the closed loop of Rengifo et al. (2010) on any model and return
     an :class:`xarray.Dataset` (dims ``time``, ``joint``, ``muscle``; SI units).
 
@@ -59,6 +61,11 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
         Radau between the same compiled control ticks: the slow oracle).
     start : ``"rest"`` (the paper: at ``q_des(0)``, ``qdot = 0``) or
         ``"trajectory"`` (moving with ``qdot_des(0)``, for measured motion).
+    envelope : the QP's force bounds: ``"instantaneous"`` (the paper's (12):
+        any activation in ``[a_min, 1]`` now) or ``"reachable"`` (the forces at
+        the activations that (1) reaches by the next tick under ``u = a_min``
+        and ``u = 1``, so the QP asks only for what the muscle can deliver in
+        one control step; :func:`nmsim.simulation.kernel.reachable_envelope`).
     external_loads : an OpenSim ExternalLoads XML file or an
         :class:`~nmsim.io.external_loads.ExternalLoads` (on the run's clock: t = 0 is
         the data's 0 unless :meth:`~nmsim.io.external_loads.ExternalLoads.shifted`):
@@ -86,7 +93,7 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
     settings = make_settings(m.n_joints, criterion=criterion, alpha=alpha, duration=duration, tm=tm,
                              trajectory=trajectory, kp=kp, kd=kd, kf=kf, inner_loop=inner_loop,
                              control_rate=control_rate, substeps=substeps, save_every=save_every,
-                             integrator=integrator, start=start)
+                             integrator=integrator, start=start, envelope=envelope)
     check_output_size(settings.n_steps, m.n_joints, m.n_muscles, save_every=settings.save_every,
                       keep=recorded_variables([m]))
     from nmsim.simulation.runner import run_single

@@ -94,6 +94,19 @@ def external_forces(pk, g, q, out, work):
     return load_forces(pk.tree, pk.red, pk.loads[min(g, ng - 1)], pk.load_info, q, out, work)
 
 
+@njit(cache=True, error_model="numpy")
+def reachable_envelope(family, L, v, a, h, p):
+    """``(fbar_min, fbar_max)`` (/fo): the tendon forces the fiber carries at its
+    state ``(L, v)`` at the activations that the activation dynamics (1) reach
+    from ``a`` in ``h`` s (one control step) under ``u = a_min`` and ``u = 1``.
+    The forces the muscle can deliver by the next tick, a sub-interval of the
+    instantaneous envelope (12), which assumes any activation in ``[a_min, 1]``
+    now (``RunSettings.envelope = "reachable"``)."""
+    a_lo = fam.activation_step(family, fam.a_min(family, p), a, h, p)
+    a_hi = fam.activation_step(family, 1.0, a, h, p)
+    return fam.force_at(family, L, v, a_lo, p), fam.force_at(family, L, v, a_hi, p)
+
+
 @njit(cache=True, error_model="numpy", _nrt=False)
 def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     """Steps 2-3 at one tick (after :func:`measure`): fills ``wk.torque_des``,
@@ -112,6 +125,8 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
         v, _ = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], p)
         wk.vb[i] = v
         fmin, fmax, fpas, act = fam.envelope(pk.family[i], L[i], v, p)
+        if sc[dt.ENVELOPE] == dt.ENVELOPE_REACHABLE:
+            fmin, fmax = reachable_envelope(pk.family[i], L[i], v, a[i], sc[dt.DT_CONTROL], p)
         if cr.fill_state_row(wk.state[i], p[fam.FO], fmin, fmax, fpas, act, a[i], L[i], v):
             flags |= st.FLAG_ENVELOPE_CLAMPED
         for j in range(nj):

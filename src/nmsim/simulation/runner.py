@@ -100,7 +100,7 @@ def run_single(model, settings, external_loads=None):
     from nmsim.simulation.kernel import closed_loop_kernel, run_python_loop
 
     integ = integrator_of(settings.integrator)
-    q0, a0, L0, init_status, no_root = initial_state(model, settings)
+    q0, a0, L0, init_status, no_root = initial_state(model, settings, external_loads)
     pk, ps = pack_model(model), pack_settings(settings)
     if external_loads is not None:
         if not integ.compiled:

@@ -29,6 +29,14 @@ START_MODES = ("rest", "trajectory")
 START_DEFAULT = "rest"
 START_DESCRIPTIONS = {"rest": "at q_des(0) with qdot = 0",
                       "trajectory": "at q_des(0) with qdot = qdot_des(0)"}
+#: The QP's force bounds: the instantaneous envelope (12) (the paper: any activation in
+#: [a_min, 1] now), or the forces the activation dynamics reach by the next tick
+#: (:func:`nmsim.simulation.kernel.reachable_envelope`; docs/walking.md).
+ENVELOPE_MODES = ("instantaneous", "reachable")
+ENVELOPE_DEFAULT = "instantaneous"
+ENVELOPE_DESCRIPTIONS = {
+    "instantaneous": "(12) at the fiber state, activation anywhere in [a_min, 1]",
+    "reachable": "(12)'s forces at the activations (1) reaches in one control step under u = a_min and u = 1"}
 #: Controller rate, Hz (sample and hold).
 CONTROL_RATE_DEFAULT = 1000.0
 #: Integration substeps per control step (h = 0.2 ms at 1 kHz; convergence table in docs/reproduction.md).
@@ -91,6 +99,7 @@ class RunSettings:
     trajectory: object = field(default_factory=PaperTrajectory)
     integrator: str = INTEGRATOR_DEFAULT
     start: str = START_DEFAULT
+    envelope: str = ENVELOPE_DEFAULT
 
     @property
     def dt_control(self) -> float:
@@ -121,6 +130,7 @@ class RunSettings:
             "trajectory": self.trajectory.describe(),
             "initial_state": (START_DESCRIPTIONS[self.start]
                               + ", fibers in static equilibrium (nmsim.simulation.initial)"),
+            "force_bounds": ENVELOPE_DESCRIPTIONS[self.envelope],
         }
         if not math.isnan(self.criterion.alpha):   # only for the criteria that have one, (21)
             d["alpha"] = self.criterion.alpha
@@ -130,7 +140,7 @@ class RunSettings:
 def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, trajectory=None,
                   kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_PAPER, inner_loop=INNER_DEFAULT,
                   control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=SAVE_EVERY_DEFAULT,
-                  integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT) -> RunSettings:
+                  integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT, envelope=ENVELOPE_DEFAULT) -> RunSettings:
     """Validate every run option and build :class:`RunSettings`; raises
     ``ValueError``/``TypeError`` naming the argument and the value received."""
     crit = get_criterion(criterion, alpha=alpha)
@@ -151,6 +161,8 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
         raise OptionValueError(f"unknown inner_loop {inner_loop!r}; choose one of {INNER_MODES}")
     if start not in START_MODES:
         raise OptionValueError(f"unknown start {start!r}; choose one of {START_MODES}")
+    if envelope not in ENVELOPE_MODES:
+        raise OptionValueError(f"unknown envelope {envelope!r}; choose one of {ENVELOPE_MODES}")
     if trajectory is not None and tm is not None:
         raise OptionValueError("give either tm (the paper's motion (16)) or trajectory, not both")
     if trajectory is None:
@@ -163,4 +175,4 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
     return RunSettings(criterion=crit, duration=duration, kp=_gains("kp", kp, n_joints),
                        kd=_gains("kd", kd, n_joints), kf=kf, inner_loop=inner_loop,
                        control_rate=control_rate, substeps=int(substeps), save_every=int(save_every),
-                       trajectory=trajectory, integrator=integrator, start=start)
+                       trajectory=trajectory, integrator=integrator, start=start, envelope=envelope)

@@ -389,6 +389,22 @@ def load_forces_frames(tree, red, data, info, q, out, work):
     return status
 
 
+@njit(**_JIT)
+def actuator_forces_frames(tree, red, table, q, forces, out, col, work):
+    """Each actuator's generalized forces (N m or N) at each frame: ``out[t, k]`` =
+    ``G_k(q[t]) forces[t, k] / optimal_force_k`` (:func:`actuator_column`; ``forces`` in
+    N or N m). Returns the first non-zero tree status, else 0."""
+    status = 0
+    for t in range(q.shape[0]):
+        for k in range(table.shape[0]):
+            s = actuator_column(tree, red, table[k], q[t], col, work)
+            if s != 0 and status == 0:
+                status = s
+            for j in range(col.shape[0]):
+                out[t, k, j] = col[j] * (forces[t, k] / table[k, A_FORCE])
+    return status
+
+
 def generalized_forces(forces, coordinate_names, q, qd) -> np.ndarray:
     """The elements' generalized forces (n_coordinates,), N m or N, at ``q``, ``qd``."""
     table = pack_forces(forces, coordinate_names)

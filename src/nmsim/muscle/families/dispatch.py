@@ -128,6 +128,18 @@ def envelope(fam, L, v, p):
 
 
 @njit(**_KW)
+def force_at(fam, L, v, a, p):
+    """Tendon-direction force (/fo) at ``(L, v)`` and activation ``a``."""
+    if fam == THELEN2003:
+        return _th.force_at(L, v, a, p)
+    if fam == RENGIFO2010:
+        return _rg.force_at(L, v, a, p)
+    if fam == MILLARD2012:
+        return _ml.force_at(L, v, a, p)
+    return _NAN   # an unknown family code: no law, never a substitute
+
+
+@njit(**_KW)
 def activation_for_velocity(fam, L, v, ft, p):
     """The (unclipped) activation that gives fiber velocity ``v`` (1/s) at tendon force ``ft`` (/fo)."""
     if fam == THELEN2003:

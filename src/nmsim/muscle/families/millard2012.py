@@ -635,20 +635,37 @@ def envelope(L, v, p):
     minimum length, not lengthening) carries nothing: all 0. With a rigid tendon
     the fiber force is floored at 0, as calcMuscleDynamicsInfo does. With ``fv <
     0`` (the undamped model's curve below vn = -1), fbar_min can exceed fbar_max."""
+    act, pas, c = _fiber_parts(L, v, p)
+    f_lo, f_hi = _floored(p[A_MIN] * act + pas, p), _floored(act + pas, p)
+    pas = _floored(pas, p)
+    return f_lo * c, f_hi * c, pas * c, (f_hi - pas) * c
+
+
+@njit(**_KW)
+def _fiber_parts(L, v, p):
+    """``(fal fv(vn), fpe + beta vn, cos(phi))`` at the fiber state (L, v), the
+    parts of eqs 6/8's fiber force; all 0 in a clamped fiber state."""
     vn = v / p[VMAX]
     lm = max(L * p[LO], p[LMIN])
     if lm <= p[LMIN] and vn <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0
-    Lc = lm / p[LO]
-    c = math.cos(pennation_angle_m(lm, p))
-    fal, fpe = fiber_force_length(Lc, p)
-    fv = bezier_curve_eval(p, OFF_FV, vn)[0]
-    pas = fpe + p[BETA] * vn
-    f_lo = p[A_MIN] * fal * fv + pas
-    f_hi = fal * fv + pas
-    if p[RIGID] != 0.0:
-        f_lo, f_hi, pas = max(f_lo, 0.0), max(f_hi, 0.0), max(pas, 0.0)
-    return f_lo * c, f_hi * c, pas * c, (f_hi - pas) * c
+        return 0.0, 0.0, 0.0
+    fal, fpe = fiber_force_length(lm / p[LO], p)
+    return fal * bezier_curve_eval(p, OFF_FV, vn)[0], fpe + p[BETA] * vn, math.cos(pennation_angle_m(lm, p))
+
+
+@njit(**_KW)
+def _floored(f, p):
+    """A fiber force floored at 0 with a rigid tendon (calcMuscleDynamicsInfo), else ``f``."""
+    return max(f, 0.0) if p[RIGID] != 0.0 else f
+
+
+@njit(**_KW)
+def force_at(L, v, a, p):
+    """Tendon-direction fiber force / fo at the fiber state (L, v) (1/s) and
+    activation ``a``: ``(a fal fv(vn) + fpe + beta vn) cos(phi)`` (eqs 6/8,
+    linear in a; :func:`envelope`'s ends are this at ``a_min`` and 1)."""
+    act, pas, c = _fiber_parts(L, v, p)
+    return _floored(a * act + pas, p) * c
 
 
 #: Smallest |fal fv| used as a divisor by activation_for_velocity (fv = 0 below

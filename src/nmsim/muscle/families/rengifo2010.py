@@ -251,6 +251,14 @@ def envelope(L, v, p):
 
 
 @njit(**_KW)
+def force_at(L, v, a, p):
+    """Tendon force / fo that (8)-(9) carry at ``(L, v)`` and activation ``a``:
+    ``fp + a fl fv`` (the ends of (12) are this at ``A_MIN`` and 1)."""
+    fl_, fp_, _, _ = curves(L)
+    return fp_ + a * fl_ * fv(v)
+
+
+@njit(**_KW)
 def activation_for_velocity(L, v, ft, p):
     """The activation that makes (9) give ``v`` at tendon force ``ft`` (/fo):
     ``a = (ft - fp) / (fl fv(v))`` (the middle branch of (8) inverted);

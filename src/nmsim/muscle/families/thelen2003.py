@@ -423,16 +423,36 @@ def envelope(L, v, p):
     floored at 0, so for ``v < -vmax`` (faster than the law's concentric
     asymptote at a = 1) the "forces" are negative, and below ``-(0.25 +
     0.75 a_min) vmax`` fbar_min can exceed fbar_max."""
-    Lc, _, c, _, _ = _geometry(L, p)
-    fal, _ = active_force_length(Lc, p)
-    fpe, _ = passive_force_length(Lc, p)
-    a_lo = p[A_MIN_P]
-    y = v / p[VMAX]
-    x_lo = _fv_core_inverse(y / (0.25 + 0.75 * a_lo), p)
-    x_hi = _fv_core_inverse(y, p)
+    fal, fpe, c = _fiber_curves_at(L, p)
     f_pas = fpe * c
-    f_max = (fal * x_hi + fpe) * c
-    return (a_lo * fal * x_lo + fpe) * c, f_max, f_pas, f_max - f_pas
+    f_max = _force_at(fal, fpe, c, v, 1.0, p)
+    return _force_at(fal, fpe, c, v, p[A_MIN_P], p), f_max, f_pas, f_max - f_pas
+
+
+@njit(**_KW)
+def _fiber_curves_at(L, p):
+    """``(fal, fpe, cos(phi))`` at normalized fiber length ``L`` (eqs 2-3, the
+    fixed-width pennation; L floored at the minimum fiber length)."""
+    Lc, _, c, _, _ = _geometry(L, p)
+    return active_force_length(Lc, p)[0], passive_force_length(Lc, p)[0], c
+
+
+@njit(**_KW)
+def _force_at(fal, fpe, c, v, a, p):
+    """``(a fal fv(a, v) + fpe) cos(phi)`` (/fo): the velocity law (eqs 6-7)
+    inverted at ``v/vmax/(0.25 + 0.75 a)``."""
+    return (a * fal * _fv_core_inverse(v / p[VMAX] / (0.25 + 0.75 * a), p) + fpe) * c
+
+
+@njit(**_KW)
+def force_at(L, v, a, p):
+    """Tendon-direction force / fo that the fiber carries at ``(L, v)`` (v in
+    1/s) and activation ``a``: ``(a fal fv(a, v) + fpe) cos(phi)``, the
+    inverse of the velocity law (eqs 6-7) as in :func:`envelope`, whose ends
+    are this at ``a_min`` and 1. Not linear in ``a``: the law's maximal
+    shortening velocity scales with ``0.25 + 0.75 a``."""
+    fal, fpe, c = _fiber_curves_at(L, p)
+    return _force_at(fal, fpe, c, v, a, p)
 
 
 @njit(**_KW)
