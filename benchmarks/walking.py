@@ -271,10 +271,20 @@ def main(argv=None):
     clamped = int(((ds.step_flags.values & 512) > 0).sum())
     rows.append(("  ticks with a clamped envelope (fiber beyond vmax)", f"{clamped} of {ds.sizes['time']}", "", "", "",
                  ""))
+    states = cmc_dir / "walk_subject_states.sto"   # read now: OpenSim 4.6 clobbers it at exit
+    cmc_act = read_sto(states) if states.is_file() else None
+    if cmc_act is not None:
+        win = (cmc_act.time >= 0.65) & (cmc_act.time <= T1)
+        rms = {str(mu): float(np.sqrt(np.mean((np.interp(cmc_act.time[win], ds.time.values + T0,
+                                                          ds.activation.sel(muscle=mu).values)
+                                                - cmc_act.column(f"/forceset/{mu}/activation")[win]) ** 2)))
+               for mu in ds.muscle.values}
+        worst = max(rms, key=rms.get)
+        rows.append((f"  activation RMS nmsim - {who}, {len(rms)} muscles", f"median {np.median(list(rms.values())):.3f}, "
+                     f"max {rms[worst]:.3f} ({worst})", "", "", "", ""))
     if args.figures:
-        states = cmc_dir / "walk_subject_states.sto"
-        path = activation_figure(ds, read_sto(states) if states.is_file() else read_sto(
-            cmc_dir / "walk_subject_controls.sto"), states.is_file(), who, Path(args.figures))
+        path = activation_figure(ds, cmc_act if cmc_act is not None else read_sto(
+            cmc_dir / "walk_subject_controls.sto"), cmc_act is not None, who, Path(args.figures))
         print(f"figure: {path}")
 
     head = ("case", "nmsim (min / median)", "OpenSim", "ratio", "target", "met?")

@@ -192,16 +192,20 @@ def test_a_motion_in_degrees_is_refused_in_python(tmp_path):
 
 
 def test_a_run_that_mostly_falls_back_is_not_completed(capsys, tmp_path):
-    """Allowed, the degrees-as-radians run falls back on ~98 % of its ticks: run status
-    "unreliable: ...", in the file too, and exit 1 (it was "completed", exit 0)."""
+    """Allowed, the degrees-as-radians run falls back on nearly all of its ticks (97.5 % with
+    track's earlier gains, 99.5 % with today's): run status "unreliable: ...", in the file
+    too, with the file's own fraction in the message, and exit 1 (it was "completed", exit 0)."""
     motion = _radians_header(tmp_path)
     out = tmp_path / "r.nc"
     rc, stdout, err = _cli(capsys, "track", "--model", "arm26", "--motion", motion, "--allow-out-of-range",
                            "--t-end", "0.2", "--out", out)
     assert rc == 1, err
     assert "run status: unreliable: the QP fell back on" in stdout
-    assert err.splitlines()[-1] == f"nmsim: run unreliable: the QP fell back on 97.5 % of the ticks (> 50 %); {out} holds the whole run"
-    assert nmsim.read_netcdf(out).attrs["run_status"].startswith("unreliable")
+    ds = nmsim.read_netcdf(out)
+    frac = 100 * float(ds.attrs["qp_fallback_fraction"])
+    assert frac > 90 and ds.attrs["run_status"].startswith("unreliable")
+    assert err.splitlines()[-1] == (f"nmsim: run unreliable: the QP fell back on {frac:.1f} % of the ticks (> 50 %); "
+                                    f"{out} holds the whole run")
 
 
 def test_mark_unreliable_threshold():

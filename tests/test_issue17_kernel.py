@@ -182,8 +182,8 @@ def test_initial_no_root_reaches_the_result(monkeypatch):
 
     real = initial.initial_state
 
-    def no_root(model, settings):
-        q, a, L, status, _ = real(model, settings)
+    def no_root(model, settings, external_loads=None):
+        q, a, L, status, _ = real(model, settings, external_loads)
         return q, a, L, status, [2]
     monkeypatch.setattr(runner, "initial_state", no_root)
     ds = nmsim.simulate(criterion=27, duration=0.01)
