@@ -67,7 +67,7 @@ TRACK_INNER_LOOP = "inverse-activation"
 TRACK_START = "trajectory"
 #: The QP's force bounds for measured motion: what the activations reach by the next tick
 #: (docs/walking.md: on the walk the instantaneous envelope (12) asks for forces the muscles
-#: cannot deliver in one tick, and the tracking error grows 2-3x).
+#: cannot deliver in one tick; at track's gains its tracking error is 5-12 times larger).
 TRACK_ENVELOPE = "reachable"
 #: Integration substeps per 1-ms control step for measured motion (h = 0.5 ms; simulate's default is
 #: 5, h = 0.2 ms). On arm26's IK motion the joint angles at 2 substeps are within 0.1 mrad of those at

@@ -3,8 +3,9 @@
 One control step of ``dt_control`` seconds (:func:`control_tick`):
 
 1. measure: ``lmt(q)``, ``R(q)`` (paths), ``dlmt/dt = -R^T qd``, tendon forces
-   (11), fiber velocities (10), envelope (12); check the state
-   (:mod:`nmsim.simulation.status`);
+   (11), fiber velocities (10), envelope (12) (or, with ``envelope = "reachable"``,
+   the forces at the activations reachable by the next tick:
+   :func:`reachable_envelope`); check the state (:mod:`nmsim.simulation.status`);
 2. outer loop (17)-(18) -> ``Gamma_d``; the criterion's compiled terms and
    the exact QP -> ``F_d``, whose torque is ``Gamma_d`` less the model's passive
    elements' (:mod:`nmsim.skeleton.forces`; none in the paper's models);
