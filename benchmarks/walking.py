@@ -21,12 +21,16 @@ import argparse
 import os
 import shutil
 import statistics
+import sys
 import tempfile
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from oracles.opensim_so import opensim_so  # noqa: E402
 
 GAIT = Path(os.environ.get("NMSIM_OPENSIM_GAIT", "/work/shared/opensim/gait10dof18musc"))
 GRF = GAIT / "ExperimentalData" / "subject01_walk_grf.xml"
@@ -64,31 +68,8 @@ def _opensim_id(work):
 
 
 def _opensim_so(work):
-    import opensim as osim
-
     out = work / "so"
-    out.mkdir()
-    setup = out / "setup.xml"
-    setup.write_text(f"""<?xml version="1.0" encoding="UTF-8"?>
-<OpenSimDocument Version="30000"><AnalyzeTool name="so">
-  <model_file>{GAIT / 'subject01.osim'}</model_file>
-  <replace_force_set>false</replace_force_set><force_set_files>{RESERVES}</force_set_files>
-  <results_directory>{out}</results_directory><initial_time>{T0}</initial_time><final_time>{T1}</final_time>
-  <solve_for_equilibrium_for_auxiliary_states>false</solve_for_equilibrium_for_auxiliary_states>
-  <AnalysisSet name="Analyses"><objects><StaticOptimization name="StaticOptimization"><on>true</on>
-    <start_time>{T0}</start_time><end_time>{T1}</end_time><step_interval>1</step_interval>
-    <in_degrees>true</in_degrees><use_model_force_set>true</use_model_force_set>
-    <activation_exponent>2</activation_exponent><use_muscle_physiology>true</use_muscle_physiology>
-  </StaticOptimization></objects><groups/></AnalysisSet>
-  <ControllerSet name="Controllers"><objects/><groups/></ControllerSet>
-  <external_loads_file>{GRF}</external_loads_file><states_file></states_file>
-  <coordinates_file>{IK}</coordinates_file><speeds_file></speeds_file>
-  <lowpass_cutoff_frequency_for_coordinates>6</lowpass_cutoff_frequency_for_coordinates>
-</AnalyzeTool></OpenSimDocument>""")
-    tool = osim.AnalyzeTool(str(setup))
-    t = time.perf_counter()
-    assert tool.run()
-    return time.perf_counter() - t, out
+    return opensim_so(GAIT / "subject01.osim", RESERVES, GRF, IK, out, T0, T1), out
 
 
 def _opensim_cmc(work):

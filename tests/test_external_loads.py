@@ -338,28 +338,10 @@ def test_point_and_torque_actuators_round_trip(gait_model):
 def _opensim_so_live(tmp_path):
     """OpenSim 4.6's AnalyzeTool with StaticOptimization (exponent 2, muscle physiology) on
     the walk over CMC's interval, 6 Hz, with the ground reactions and the reserve set."""
-    import opensim as osim
+    from oracles.opensim_so import opensim_so
 
     out = tmp_path / "so"
-    out.mkdir()
-    setup = out / "setup.xml"
-    setup.write_text(f"""<?xml version="1.0" encoding="UTF-8"?>
-<OpenSimDocument Version="30000"><AnalyzeTool name="so">
-  <model_file>{GAIT / 'subject01.osim'}</model_file>
-  <replace_force_set>false</replace_force_set><force_set_files>{RESERVES}</force_set_files>
-  <results_directory>{out}</results_directory><initial_time>0.6</initial_time><final_time>1.9</final_time>
-  <solve_for_equilibrium_for_auxiliary_states>false</solve_for_equilibrium_for_auxiliary_states>
-  <AnalysisSet name="Analyses"><objects><StaticOptimization name="StaticOptimization"><on>true</on>
-    <start_time>0.6</start_time><end_time>1.9</end_time><step_interval>1</step_interval>
-    <in_degrees>true</in_degrees><use_model_force_set>true</use_model_force_set>
-    <activation_exponent>2</activation_exponent><use_muscle_physiology>true</use_muscle_physiology>
-  </StaticOptimization></objects><groups/></AnalysisSet>
-  <ControllerSet name="Controllers"><objects/><groups/></ControllerSet>
-  <external_loads_file>{GRF}</external_loads_file><states_file></states_file>
-  <coordinates_file>{IK}</coordinates_file><speeds_file></speeds_file>
-  <lowpass_cutoff_frequency_for_coordinates>6</lowpass_cutoff_frequency_for_coordinates>
-</AnalyzeTool></OpenSimDocument>""")
-    assert osim.AnalyzeTool(str(setup)).run()
+    opensim_so(GAIT / "subject01.osim", RESERVES, GRF, IK, out, 0.6, 1.9)
     from nmsim.io.opensim_files import read_sto
 
     return (read_sto(out / "so_StaticOptimization_activation.sto"),

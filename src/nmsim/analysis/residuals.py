@@ -24,6 +24,8 @@ import json
 import numpy as np
 import xarray as xr
 
+from nmsim.skeleton.forces import actuator_generalized_forces
+
 #: Share of a coordinate's gross generalized force above which an actuator's tick is flagged.
 SHARE_LIMIT_DEFAULT = 0.05
 
@@ -40,29 +42,9 @@ def check_share_limit(limit) -> float:
     return float(limit)
 
 
-def actuator_generalized_forces(model, q, actuator_force) -> np.ndarray:
-    """``g`` (n_ticks, n_actuators, n_coordinates), N m or N: each actuator's generalized
-    forces at each tick's independent ``q`` (n_ticks, n) for its force ``actuator_force``
-    (n_ticks, n_actuators; N or N m, control times optimal force)."""
-    from nmsim.skeleton.forces import actuator_forces_frames, pack_actuators
-    from nmsim.skeleton.reduction import make_reduction_workspace
-
-    q = np.ascontiguousarray(q, dtype=float)
-    f = np.ascontiguousarray(actuator_force, dtype=float)
-    table = pack_actuators(model.actuators, model.coordinate_names, model._frame_in_tree)
-    g = np.zeros((q.shape[0], table.shape[0], q.shape[1]))
-    status = actuator_forces_frames(model.tree, model.reduction.reduction, table, q, f, g, np.zeros(q.shape[1]),
-                                    make_reduction_workspace(model.tree))
-    if status != 0:
-        from nmsim.skeleton.tree import TREE_STATUS_REASON
-
-        raise ValueError(f"actuator forces: {TREE_STATUS_REASON[status]}")
-    return g
-
-
 def actuator_shares(g, muscle_forces, external=None) -> np.ndarray:
     """``share`` (n_ticks, n_actuators, n_coordinates) of the module docstring from the
-    actuators' generalized forces ``g`` (:func:`actuator_generalized_forces`), the
+    actuators' generalized forces ``g`` (:func:`nmsim.skeleton.forces.actuator_generalized_forces`), the
     muscles' ``R F`` (n_ticks, n) and the external loads' (n_ticks, n, or None); 0 where
     nothing acts on a coordinate."""
     gross = np.abs(muscle_forces) + np.abs(g).sum(axis=1)

@@ -8,7 +8,7 @@ from nmsim.control.force_sharing import criteria as cr
 from nmsim.control.force_sharing.qp import solve_qp
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation.data import pack_model
-from nmsim.skeleton.forces import generalized_forces
+from nmsim.skeleton.forces import actuator_generalized_forces, generalized_forces
 
 
 def initial_state(model, settings, external_loads=None):
@@ -34,8 +34,6 @@ def initial_state(model, settings, external_loads=None):
     the muscles whose fiber has no static equilibrium there (their fiber
     starts at the tendon's slack length; the caller warns).
     """
-    from nmsim.analysis.residuals import actuator_generalized_forces
-
     pk = pack_model(model)
     mus, fid = pk.mus, pk.family
     nm = model.n_muscles

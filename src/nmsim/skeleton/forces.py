@@ -42,7 +42,7 @@ from types import MappingProxyType
 import numpy as np
 from numba import njit
 
-from nmsim.skeleton.reduction import reduced_wrench_forces
+from nmsim.skeleton.reduction import make_reduction_workspace, reduced_wrench_forces
 
 #: Force type names in code order (the packed table's TYPE column).
 FORCE_TYPES = ("coordinate_limit", "spring")
@@ -403,6 +403,23 @@ def actuator_forces_frames(tree, red, table, q, forces, out, col, work):
             for j in range(col.shape[0]):
                 out[t, k, j] = col[j] * (forces[t, k] / table[k, A_FORCE])
     return status
+
+
+def actuator_generalized_forces(model, q, actuator_force) -> np.ndarray:
+    """``g`` (n_ticks, n_actuators, n_coordinates), N m or N: each actuator's generalized
+    forces at each tick's independent ``q`` (n_ticks, n) for its force ``actuator_force``
+    (n_ticks, n_actuators; N or N m, control times optimal force)."""
+    q = np.ascontiguousarray(q, dtype=float)
+    f = np.ascontiguousarray(actuator_force, dtype=float)
+    table = pack_actuators(model.actuators, model.coordinate_names, model._frame_in_tree)
+    g = np.zeros((q.shape[0], table.shape[0], q.shape[1]))
+    status = actuator_forces_frames(model.tree, model.reduction.reduction, table, q, f, g, np.zeros(q.shape[1]),
+                                    make_reduction_workspace(model.tree))
+    if status != 0:
+        from nmsim.skeleton.tree import TREE_STATUS_REASON
+
+        raise ValueError(f"actuator forces: {TREE_STATUS_REASON[status]}")
+    return g
 
 
 def generalized_forces(forces, coordinate_names, q, qd) -> np.ndarray:

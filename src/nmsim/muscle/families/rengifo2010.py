@@ -254,8 +254,8 @@ def envelope(L, v, p):
 def force_at(L, v, a, p):
     """Tendon force / fo that (8)-(9) carry at ``(L, v)`` and activation ``a``:
     ``fp + a fl fv`` (the ends of (12) are this at ``A_MIN`` and 1)."""
-    fl_, fp_, _, _ = curves(L)
-    return fp_ + a * fl_ * fv(v)
+    _, _, fp_, act = envelope_curves(L, v)
+    return fp_ + a * act
 
 
 @njit(**_KW)
