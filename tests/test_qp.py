@@ -906,3 +906,24 @@ def test_property_any_m_status_box_residual(prob):
     assert ours <= ref + TOL * ref + slack, (ours, ref)
     assert ours > 1e-13 * scale
     assert kkt_violation(w, c, lb, ub, A, res.torque_achieved, res.x) <= TOL
+
+
+@pytest.mark.parametrize("start", [np.nan, np.inf, -np.inf])
+def test_warm_start_from_a_multiplier_that_is_not_finite(start):
+    """A warm start whose multipliers are not finite (a fresh workspace, a diverged solve)
+    starts at 0 instead: before, a NaN lambda returned QP_OPTIMAL after 0 iterations
+    with every force NaN. The answer is daqp's."""
+    rng = np.random.default_rng(11)
+    A = rows_A(rng, 4, 12, "dense")
+    lb, ub = random_box(rng, 12, 0.2)
+    w, c = rng.uniform(0.5, 2.0, 12), rng.uniform(-0.5, 0.5, 12)
+    b = A @ rng.uniform(lb, np.where(np.isinf(ub), lb + 1.0, ub))
+    work = np.zeros(qp_work_size(12, 4))
+    work[:4] = start
+    work[1] = 0.3   # one finite multiplier among them is kept
+    x = np.empty(12)
+    st_, it = qp_solve_warm(w, c, lb, ub, A, b, x, work)
+    ref, flag = daqp_solve(w, c, lb, ub, A, b)
+    assert flag == 1 and st_ == QP_OPTIMAL and it > 0
+    assert np.all(np.isfinite(work[:4]))
+    assert rel_err(x, ref) <= 1e-9

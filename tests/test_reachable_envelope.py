@@ -93,7 +93,8 @@ def test_reachable_envelope_is_the_force_at_the_activations_reached(code, name, 
     a_min, h = fam.a_min(code, p), 1e-3
     for _ in range(20):
         L, v, a = rng.uniform(0.7, 1.3), rng.uniform(-0.3, 0.3), rng.uniform(max(a_min, 0.02), 0.95)
-        lo, hi = reachable_envelope(code, L, v, a, h, p)
+        lo, hi, fpas, fact = reachable_envelope(code, L, v, a, h, p)
+        assert (fpas, fact) == fam.envelope(code, L, v, p)[2:]   # (12)'s parts, bit for bit
         a_lo, a_hi = (_activation_ode(code, p, u, a, h) for u in (a_min, 1.0))
         assert a_min < a_lo < a < a_hi < 1.0
         assert lo == pytest.approx(fam.force_at(code, L, v, a_lo, p), rel=1e-8)
@@ -133,7 +134,7 @@ def test_reachable_run_keeps_its_bounds_and_paper_runs_keep_twelve():
                 if e == "instantaneous":
                     want = fam.envelope(int(pk.family[i]), L[k, i], v[k, i], p)[:2]
                 else:
-                    want = reachable_envelope(int(pk.family[i]), L[k, i], v[k, i], a[k, i], 1e-3, p)
+                    want = reachable_envelope(int(pk.family[i]), L[k, i], v[k, i], a[k, i], 1e-3, p)[:2]
                 got = ds.force_min.values[k, i] / fo[i], ds.force_max.values[k, i] / fo[i]
                 np.testing.assert_allclose(got, np.maximum(want, 0.0), rtol=1e-9, atol=1e-12)
         f, lo, hi = ds.force_des.values, ds.force_min.values, ds.force_max.values
@@ -202,3 +203,23 @@ def test_static_optimization_flags_a_reserve_that_carries_the_elbow():
     assert len(line) == 1 and "of r_elbow_flex" in line[0]
     with pytest.raises(OptionValueError, match="actuator_share_limit"):
         nmsim.static_optimization(weak, ARM26_IK, actuators=[reserve], actuator_share_limit=0.0)
+
+
+@pytest.mark.parametrize("code,name,p", ROWS[::3], ids=[f"{r[1]}-{3 * k}" for k, r in enumerate(ROWS[::3])])
+def test_envelope_reaching_is_force_at_and_the_envelope_bit_for_bit(code, name, p):
+    """dispatch.envelope_reaching (millard2012: one evaluation of the curves for the four
+    numbers the kernel's tick needs) is force_at at both activations and (12)'s passive and
+    active parts, to the last bit; at a_min and 1 its ends are (12)'s (millard2012's (12) is
+    this function: bit for bit; the others' to 1e-13)."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        L, v = rng.uniform(0.5, 1.6), rng.uniform(-0.5, 0.5)
+        a1, a2 = np.sort(rng.uniform(0.0, 1.0, 2))
+        got = fam.envelope_reaching(code, L, v, a1, a2, p)
+        env = fam.envelope(code, L, v, p)
+        assert got == (fam.force_at(code, L, v, a1, p), fam.force_at(code, L, v, a2, p), env[2], env[3])
+        ends = fam.envelope_reaching(code, L, v, fam.a_min(code, p), 1.0, p)
+        if code == fam.MILLARD2012:   # (12) is this very function there
+            assert ends == env
+        else:
+            np.testing.assert_allclose(ends, env, rtol=1e-13, atol=1e-15)

@@ -64,7 +64,7 @@ from numba.typed import List
 from nmsim.analysis.motion import check_span, load_motion, span_message, time_arg
 
 from nmsim.control.force_sharing import criteria as cr
-from nmsim.control.force_sharing.qp import QP_BAD_INPUT, QP_INFEASIBLE_FALLBACK, qp_solve, qp_work_size
+from nmsim.control.force_sharing.qp import QP_BAD_INPUT, QP_INFEASIBLE_FALLBACK, qp_solve_warm, qp_work_size
 from nmsim.errors import OptionTypeError, OptionValueError
 from nmsim.geometry.paths import path_eval
 from nmsim.io.dataset import VARIABLE_META
@@ -181,7 +181,7 @@ def make_so_work(pk):
     return SOWork(np.empty(m), np.empty(m), np.empty((n, m)), np.zeros((n, v)), np.empty((m, cr.N_STATE)),
                   np.empty(v), np.empty(v), np.empty(v), np.empty(v), np.zeros(v), np.empty(m), np.empty(n),
                   np.empty(reduction_workspace_size(pk.tree.parent.shape[0], pk.tree.qstart[-1])),
-                  np.empty(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros((pk.actuators.shape[0], n)))
+                  np.zeros(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros((pk.actuators.shape[0], n)))
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -234,7 +234,7 @@ def so_frame(pk, crit, crit_params, passive, q, qd, qdd, ext, wk):
         wk.ub[i] = min(max(wk.ub[i], lo), hi)
     fill_actuator_terms(pk.tree, pk.red, pk.actuators, q, nm, wk.w, wk.c, wk.lb, wk.ub, wk.A,   # the actuators':
                         wk.act_cols, wk.skeleton_ws)                                       # control^2, bounds
-    status, _ = qp_solve(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)
+    status, _ = qp_solve_warm(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)   # from the last frame's lambda
     return status, flags
 
 

@@ -253,4 +253,4 @@ def make_work(pk):
                 np.empty((m, N_STATE)), np.empty(v), np.empty(v), np.empty(v), np.empty(v), np.zeros(v),
                 np.empty(m), np.empty(m), np.empty(n), np.empty(n), np.empty(n), np.empty(n), vguess, vprev,
                 np.empty(reduction_workspace_size(pk.tree.parent.shape[0], pk.tree.qstart[-1])),
-                np.empty(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros(na), np.zeros(na), np.zeros((na, n)), np.zeros(n))
+                np.zeros(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros(na), np.zeros(na), np.zeros((na, n)), np.zeros(n))

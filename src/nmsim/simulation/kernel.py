@@ -28,7 +28,7 @@ from numba import njit, prange
 
 from nmsim.control.computed_torque import computed_torque
 from nmsim.control.force_sharing import criteria as cr
-from nmsim.control.force_sharing.qp import qp_solve
+from nmsim.control.force_sharing.qp import qp_solve_warm
 from nmsim.control.inner_loop import excitation
 from nmsim.geometry.paths import path_eval
 from nmsim.muscle.families import dispatch as fam
@@ -97,15 +97,16 @@ def external_forces(pk, g, q, out, work):
 
 @njit(cache=True, error_model="numpy")
 def reachable_envelope(family, L, v, a, h, p):
-    """``(fbar_min, fbar_max)`` (/fo): the tendon forces the fiber carries at its
-    state ``(L, v)`` at the activations that the activation dynamics (1) reach
-    from ``a`` in ``h`` s (one control step) under ``u = a_min`` and ``u = 1``.
-    The forces the muscle can deliver by the next tick, a sub-interval of the
-    instantaneous envelope (12), which assumes any activation in ``[a_min, 1]``
-    now (``RunSettings.envelope = "reachable"``)."""
+    """``(fbar_min, fbar_max, fbar_passive, fbar_active)`` (/fo): the tendon forces the
+    fiber carries at its state ``(L, v)`` at the activations that the activation
+    dynamics (1) reach from ``a`` in ``h`` s (one control step) under ``u = a_min`` and
+    ``u = 1``, and (12)'s passive and active parts at ``(L, v)``. The forces the muscle
+    can deliver by the next tick, a sub-interval of the instantaneous envelope (12),
+    which assumes any activation in ``[a_min, 1]`` now (``RunSettings.envelope =
+    "reachable"``)."""
     a_lo = fam.activation_step(family, fam.a_min(family, p), a, h, p)
     a_hi = fam.activation_step(family, 1.0, a, h, p)
-    return fam.force_at(family, L, v, a_lo, p), fam.force_at(family, L, v, a_hi, p)
+    return fam.envelope_reaching(family, L, v, a_lo, a_hi, p)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -125,9 +126,10 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
         p = pk.mus[i]
         v, _ = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], p)
         wk.vb[i] = v
-        fmin, fmax, fpas, act = fam.envelope(pk.family[i], L[i], v, p)
         if sc[dt.ENVELOPE] == dt.ENVELOPE_REACHABLE:
-            fmin, fmax = reachable_envelope(pk.family[i], L[i], v, a[i], sc[dt.DT_CONTROL], p)
+            fmin, fmax, fpas, act = reachable_envelope(pk.family[i], L[i], v, a[i], sc[dt.DT_CONTROL], p)
+        else:
+            fmin, fmax, fpas, act = fam.envelope(pk.family[i], L[i], v, p)
         if cr.fill_state_row(wk.state[i], p[fam.FO], fmin, fmax, fpas, act, a[i], L[i], v):
             flags |= st.FLAG_ENVELOPE_CLAMPED
         for j in range(nj):
@@ -140,7 +142,7 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     for j in range(nj):
         wk.tau[j] = wk.torque_des[j] - wk.tau_ext[j]
     add_generalized_forces(pk.forces, q, qd, -1.0, wk.tau)
-    status, _ = qp_solve(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)
+    status, _ = qp_solve_warm(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)   # from the last tick's lambda
     for k in range(pk.actuators.shape[0]):      # held over the step, like the excitations
         wk.act_u[k] = wk.x[nm + k]
         wk.act_f[k] = wk.x[nm + k] * pk.actuators[k, A_FORCE]

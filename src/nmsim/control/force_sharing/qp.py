@@ -131,9 +131,13 @@ numba ``@njit(cache=True)`` function that allocates nothing: ``work`` is a
 float64 1-D array of at least ``qp_work_size(n, m)`` entries, ``A`` is any
 float64 2-D array (copied into ``work``).  On return ``work[:m]`` holds the
 multipliers ``lambda`` of a ``QP_OPTIMAL`` Newton solve (zero after a
-fallback, whose multipliers diverge); ``qp_solve_warm`` starts from them, for
-callers whose consecutive problems are close (the closed-loop kernel does not
-use it: it solves every tick cold).  ``solve_qp`` is the validating Python wrapper.
+fallback, whose multipliers diverge); ``qp_solve_warm`` starts from them (from
+0 where they are not finite), for callers whose consecutive problems are close:
+the closed-loop kernel and static optimization start each tick or frame from the
+last one's multipliers. The QP is strictly convex, so its minimizer is unique
+and the warm start changes the iterations (on the walk of Gait10dof18musc, 28
+variables and 10 rows: a median of 2 instead of 15), not the answer beyond
+roundoff.  ``solve_qp`` is the validating Python wrapper.
 """
 
 from __future__ import annotations
@@ -1324,7 +1328,7 @@ def _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, warm, maxit):
     for j in range(m):
         for k in range(n):
             Af[j * n + k] = A[j, k]
-        if not warm:
+        if not warm or not np.isfinite(lam[j]):
             lam[j] = 0.0
     # A converged dual iterate is a box-feasible x with A x = b: that certifies
     # feasibility, so the exact feasibility test runs only when the dual fails.
@@ -1369,7 +1373,8 @@ def qp_solve(w, c, lb, ub, A, b, x_out, work):
 
 @njit(cache=True, error_model="numpy")
 def qp_solve_warm(w, c, lb, ub, A, b, x_out, work):
-    """As ``qp_solve`` but starts the Newton iteration from ``lambda = work[:m]``."""
+    """As ``qp_solve`` but starts the Newton iteration from ``lambda = work[:m]``
+    (a multiplier that is not finite starts at 0, as in ``qp_solve``)."""
     return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, True, _MAX_ITER)
 
 

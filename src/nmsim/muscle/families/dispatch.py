@@ -128,6 +128,17 @@ def envelope(fam, L, v, p):
 
 
 @njit(**_KW)
+def envelope_reaching(fam, L, v, a_lo, a_hi, p):
+    """``(force_at(a_lo), force_at(a_hi), fbar_passive, fbar_active)`` (/fo) at ``(L, v)``:
+    :func:`envelope`'s passive and active parts with its ends at ``a_lo`` and ``a_hi``
+    (millard2012 from one evaluation of its curves, the others by their own laws)."""
+    if fam == MILLARD2012:
+        return _ml.envelope_reaching(L, v, a_lo, a_hi, p)
+    _, _, fpas, act = envelope(fam, L, v, p)
+    return force_at(fam, L, v, a_lo, p), force_at(fam, L, v, a_hi, p), fpas, act
+
+
+@njit(**_KW)
 def force_at(fam, L, v, a, p):
     """Tendon-direction force (/fo) at ``(L, v)`` and activation ``a``."""
     if fam == THELEN2003:

@@ -635,10 +635,21 @@ def envelope(L, v, p):
     minimum length, not lengthening) carries nothing: all 0. With a rigid tendon
     the fiber force is floored at 0, as calcMuscleDynamicsInfo does. With ``fv <
     0`` (the undamped model's curve below vn = -1), fbar_min can exceed fbar_max."""
+    return envelope_reaching(L, v, p[A_MIN], 1.0, p)
+
+
+@njit(**_KW)
+def envelope_reaching(L, v, a_lo, a_hi, p):
+    """:func:`envelope` with its ends at activations ``a_lo`` and ``a_hi`` instead of
+    a_min and 1: ``(force_at(a_lo), force_at(a_hi), fbar_passive, fbar_active)`` (/fo)
+    from one evaluation of the curves (the kernel's reachable bounds,
+    :func:`nmsim.simulation.kernel.reachable_envelope`); ``fbar_passive`` and
+    ``fbar_active`` are :func:`envelope`'s."""
     act, pas, c = _fiber_parts(L, v, p)
-    f_lo, f_hi = _floored(p[A_MIN] * act + pas, p), _floored(act + pas, p)
-    pas = _floored(pas, p)
-    return f_lo * c, f_hi * c, pas * c, (f_hi - pas) * c
+    f_top = _floored(act + pas, p)
+    pas_f = _floored(pas, p)
+    return (_floored(a_lo * act + pas, p) * c, _floored(a_hi * act + pas, p) * c, pas_f * c,
+            (f_top - pas_f) * c)
 
 
 @njit(**_KW)
