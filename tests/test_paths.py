@@ -123,3 +123,49 @@ def test_torque_is_the_transpose_of_the_length_change(qlist):
     dlmt = np.array([np.polynomial.chebyshev.Chebyshev.fit(x, L[:, i], deg, domain=[-1, 1]).deriv()(0.0)
                      for i in range(m.n_muscles)]) / scale
     assert float(m.moment_arms(q) @ F @ qd) == pytest.approx(float(-F @ dlmt), rel=1e-9, abs=1e-11)
+
+
+def _dense_eval(table, q):
+    """path_eval's sums over every joint of every term (its form before the sparse
+    exponents), in plain Python: the products in the same order."""
+    nj, nm = q.shape[0], int(table.muscle.max()) + 1
+    L, R = np.zeros(nm), np.zeros((nj, nm))
+    for t in range(table.coef.shape[0]):
+        i, c = table.muscle[t], table.coef[t]
+        val = c
+        for j in range(nj):
+            if table.exps[t, j] > 0:
+                val *= _power(q[j], table.exps[t, j])
+        L[i] += val
+        for j in range(nj):
+            e = table.exps[t, j]
+            if e > 0:
+                d = c * e * _power(q[j], e - 1)
+                for k in range(nj):
+                    if k != j and table.exps[t, k] > 0:
+                        d *= _power(q[k], table.exps[t, k])
+                R[j, i] -= d
+    return L, R
+
+
+def _power(x, e):
+    p = 1.0
+    for _ in range(int(e)):   # path_eval's table of powers: repeated products
+        p *= x
+    return p
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sparse_exponents_give_the_dense_sums_bit_for_bit(seed):
+    """The sparse exponent lists (the coordinates a term has, 1-4 of gait10dof18musc's
+    10) change the cost of path_eval, not one bit of lmt or R."""
+    rng = np.random.default_rng(100 + seed)
+    nj, nm = 10, 5
+    terms = [(i, 0.01, {}) for i in range(nm)] + _random_table(rng, nj, nm, 60, 4)
+    table = build_path_table(nj, terms)
+    assert table.nz_joint.shape[1] == table.nz_count.max() <= nj
+    q = rng.uniform(-1.5, 1.5, nj)
+    L, R = np.empty(nm), np.empty((nj, nm))
+    path_eval(table, q, L, R, np.empty(nj * (int(table.max_degree[0]) + 1)))
+    L_ref, R_ref = _dense_eval(table, q)
+    assert np.array_equal(L, L_ref) and np.array_equal(R, R_ref)

@@ -29,15 +29,21 @@ class PathTable(NamedTuple):
     """All muscles' paths as one sparse polynomial table (T terms).
 
     ``muscle[t]`` (int64) is the muscle of term ``t``; ``coef[t]`` its
-    coefficient (m, per rad^degree); ``exps[t, j]`` (int64) the exponent of
+    coefficient (m, per rad^degree, or per m for a translation); ``exps[t, j]`` (int64) the exponent of
     joint ``j``'s coordinate. ``max_degree`` is a 1-element int64 array (the
-    largest exponent, for the table of powers).
+    largest exponent, for the table of powers). The same exponents, sparse, for
+    :func:`path_eval`: ``nz_count[t]`` joints of term ``t`` have one, ``nz_joint[t, :nz_count[t]]``
+    (increasing) with exponents ``nz_exp[t, :nz_count[t]]``; a gait muscle crosses 1-4 of
+    the model's 10 coordinates, so the dense loops spent most of their time on zeros.
     """
 
     muscle: np.ndarray
     coef: np.ndarray
     exps: np.ndarray
     max_degree: np.ndarray
+    nz_count: np.ndarray
+    nz_joint: np.ndarray
+    nz_exp: np.ndarray
 
 
 def build_path_table(n_joints, terms):
@@ -58,8 +64,16 @@ def build_path_table(n_joints, terms):
         exps.append(row)
     exps = np.array(exps, dtype=np.int64).reshape(len(muscle), n_joints)
     deg = int(exps.max()) if exps.size else 0
+    count = (exps > 0).sum(axis=1).astype(np.int64)
+    width = max(1, int(count.max()) if count.size else 1)
+    nz_joint = np.zeros((len(muscle), width), dtype=np.int64)
+    nz_exp = np.zeros((len(muscle), width), dtype=np.int64)
+    for t, row in enumerate(exps):
+        js = np.flatnonzero(row > 0)
+        nz_joint[t, :js.size] = js
+        nz_exp[t, :js.size] = row[js]
     return PathTable(np.array(muscle, dtype=np.int64), np.array(coef, dtype=float),
-                     np.ascontiguousarray(exps), np.array([deg], dtype=np.int64))
+                     np.ascontiguousarray(exps), np.array([deg], dtype=np.int64), count, nz_joint, nz_exp)
 
 
 @njit(cache=True, _nrt=False)
@@ -68,7 +82,9 @@ def path_eval(paths, q, lmt_out, R_out, powers):
     ``R_out = -d lmt / d q`` (n_joints, m_muscles), m, at posture ``q`` (rad).
 
     ``powers`` is a workspace of at least ``n_joints * (max_degree + 1)``
-    float64. Allocation-free; each term costs O(n_joints).
+    float64. Allocation-free; each term costs O(k^2) for its k coordinates
+    (``paths.nz_*``), its products taken in the order of the joints, as the dense
+    form of the exponents ``paths.exps`` would take them.
     """
     nj = q.shape[0]
     deg = paths.max_degree[0]
@@ -86,22 +102,20 @@ def path_eval(paths, q, lmt_out, R_out, powers):
     for t in range(paths.coef.shape[0]):
         i = paths.muscle[t]
         c = paths.coef[t]
+        nz = paths.nz_count[t]
         val = c
-        for j in range(nj):
-            e = paths.exps[t, j]
-            if e > 0:
-                val *= powers[j * stride + e]
+        for s in range(nz):
+            val *= powers[paths.nz_joint[t, s] * stride + paths.nz_exp[t, s]]
         lmt_out[i] += val
         # d/dq_j of c prod q^e: c e_j q_j^(e_j - 1) prod_{k != j} q_k^e_k
-        for j in range(nj):
-            e = paths.exps[t, j]
-            if e > 0:
-                d = c * e * powers[j * stride + e - 1]
-                for k in range(nj):
-                    ek = paths.exps[t, k]
-                    if k != j and ek > 0:
-                        d *= powers[k * stride + ek]
-                R_out[j, i] -= d
+        for s in range(nz):
+            j = paths.nz_joint[t, s]
+            e = paths.nz_exp[t, s]
+            d = c * e * powers[j * stride + e - 1]
+            for s2 in range(nz):
+                if s2 != s:
+                    d *= powers[paths.nz_joint[t, s2] * stride + paths.nz_exp[t, s2]]
+            R_out[j, i] -= d
 
 
 def _workspace(paths, n_joints):
