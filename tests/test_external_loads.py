@@ -473,7 +473,7 @@ def test_track_with_loads_and_residuals_balances_every_tick(gait_model):
                         envelope="instantaneous")
     clamped = lambda d: int(((d.step_flags.values & 512) > 0).sum())  # noqa: E731
     assert clamped(ds) <= 0.1 * ds.sizes["time"] and clamped(paper) >= 0.5 * paper.sizes["time"]
-    rms = {k: json.loads(d.attrs["tracking_error_rms_rad"]) for k, d in (("reach", ds), ("paper", paper))}
+    rms = {k: json.loads(d.attrs["tracking_error_rms"]) for k, d in (("reach", ds), ("paper", paper))}
     assert all(rms["reach"][c] < rms["paper"][c] for c in rms["paper"]), rms
     weight = 9.81 * sum(s.mass for s in m.segments)
     fy = lambda d: float(np.sqrt(np.mean(d.actuator_force.sel(actuator="FY").values ** 2)))  # noqa: E731

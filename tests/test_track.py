@@ -62,7 +62,7 @@ def test_every_builtin_criterion_tracks_the_ik_motion(arm26, criterion):
     assert _fallback_fraction(ds) <= FALLBACK_FRACTION_MAX
     err = np.abs(ds.q.values - ds.q_des.values)
     assert err.max() < ERROR_MAX
-    assert json.loads(ds.attrs["tracking_error_max_rad"])["r_elbow_flex"] == pytest.approx(err[:, 1].max())
+    assert json.loads(ds.attrs["tracking_error_max"])["r_elbow_flex"] == pytest.approx(err[:, 1].max())
     # the envelope is in the result, and the forces stay within it
     assert {"force_min", "force_max"} <= set(ds.data_vars)
     assert np.all(ds.force.values <= ds.force_max.values * 1.01 + 1.0)
@@ -242,7 +242,7 @@ def test_track_default_step_is_converged():
         assert json.loads(runs[2].attrs["settings"])["substeps"] == 2
         dq = {s: np.max(np.abs(runs[s].q.values - runs[40].q.values)) for s in (2, 10)}
         assert dq[2] <= 2e-4 and dq[10] < dq[2], (envelope, dq)
-        rms = {s: max(json.loads(runs[s].attrs["tracking_error_rms_rad"]).values()) for s in (2, 40)}
+        rms = {s: max(json.loads(runs[s].attrs["tracking_error_rms"]).values()) for s in (2, 40)}
         assert abs(rms[2] - rms[40]) <= 0.2 * rms[40], (envelope, rms)
         if envelope == "reachable":
             early = runs[2].time.values < 0.9

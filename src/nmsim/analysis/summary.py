@@ -39,7 +39,7 @@ import numpy as np
 from nmsim.codes import QP_INFEASIBLE_FALLBACK, QP_OPTIMAL
 
 __all__ = ["batch_member", "envelope_text", "is_batch", "muscle_fo", "out_of_envelope_windows",
-           "peak_errors_deg", "summarize", "summary_lines", "window_overlap", "SATURATION_LEVEL", "SATURATION_AFTER_S"]
+           "peak_errors_deg", "peak_errors_m", "summarize", "summary_lines", "window_overlap", "SATURATION_LEVEL", "SATURATION_AFTER_S"]
 
 #: An activation at or above this level counts as saturated (a <= 1 by (1)).
 SATURATION_LEVEL = 0.99
@@ -171,10 +171,31 @@ def _peak_deg(x: np.ndarray) -> float | None:
     return float(np.degrees(np.max(np.abs(x)))) if x.size else None
 
 
+def _peak_errors(ds, unit: str, scale) -> dict:
+    from nmsim.io.dataset import coordinate_units_of
+
+    err = np.asarray((ds["q_des"] - ds["q"]).transpose("time", "joint").values, dtype=float)
+    units = coordinate_units_of(ds)
+    return {str(name): scale(err[:, j]) for j, name in enumerate(ds["joint"].values) if units[j] == unit}
+
+
+def peak_errors_m(ds) -> dict:
+    """Peak tracking error of every translational coordinate (unit ``m`` in the
+    ``units`` coordinate, e.g. a pelvis translation), ``{name: max over time of
+    |q_des - q|}`` in m (``None`` with no finite value); empty for a model whose
+    coordinates all turn."""
+    def peak(x):
+        x = x[np.isfinite(x)]
+        return float(np.max(np.abs(x))) if x.size else None
+
+    return _peak_errors(ds, "m", peak)
+
+
 def peak_errors_deg(ds) -> dict:
-    """Peak tracking error of every joint, ``{joint name: max over time of
+    """Peak tracking error of every rotational joint, ``{joint name: max over time of
     |q_des - q|}`` in degrees (``None`` for a joint with no finite value), in
-    the order of the ``joint`` coordinate.
+    the order of the ``joint`` coordinate; translations (unit ``m`` in the ``units``
+    coordinate) are in :func:`peak_errors_m` instead.
 
     >>> import xarray as xr
     >>> ds = xr.Dataset({"q": (("time", "joint"), [[0.0, 0.0], [0.0, 0.1]]),
@@ -183,8 +204,7 @@ def peak_errors_deg(ds) -> dict:
     >>> {k: round(v, 3) for k, v in peak_errors_deg(ds).items()}
     {'hip': 2.865, 'knee': 11.459}
     """
-    err = np.asarray((ds["q_des"] - ds["q"]).transpose("time", "joint").values, dtype=float)
-    return {str(name): _peak_deg(err[:, j]) for j, name in enumerate(ds["joint"].values)}
+    return _peak_errors(ds, "rad", _peak_deg)
 
 
 def _worst_joint(peaks: dict):
@@ -262,8 +282,9 @@ def summarize(ds, tol_fraction=1e-6, *, fo=None):
     """Summary of one result, as plain JSON-serialisable types; for a batch, a
     table (:class:`pandas.DataFrame`, one row per run, see below).
 
-    Keys: ``criterion``; ``peak_error_deg`` (per joint, by name: max over time
-    of ``|q_des - q|``, degrees, see :func:`peak_errors_deg`); for a model
+    Keys: ``criterion``; ``peak_error_deg`` (per rotational joint, by name: max over time
+    of ``|q_des - q|``, degrees, see :func:`peak_errors_deg`); ``peak_error_m`` (the same
+    for the translational coordinates, m, :func:`peak_errors_m`; empty for most models); for a model
     with joints named ``"elbow"`` or ``"shoulder"`` (the paper's arm, arm3)
     also ``peak_elbow_error_deg`` / ``peak_shoulder_error_deg``, the same
     numbers (a model without such a joint has no such key: no joint is taken
@@ -324,6 +345,7 @@ def summarize(ds, tol_fraction=1e-6, *, fo=None):
     return {
         "criterion": _criterion(ds),
         "peak_error_deg": peaks,
+        "peak_error_m": peak_errors_m(ds),
         **named,
         "envelope_windows": windows,
         "envelope_time_s": env_time,
@@ -405,7 +427,7 @@ def summary_lines(summaries: dict) -> list[str]:
 
 
 _ROW_SKIP = ("envelope_windows", "envelope_time_s", "saturated_time_per_muscle_s", "model_warnings",
-             "run_warnings", "wall_time_s", "criterion", "peak_error_deg")
+             "run_warnings", "wall_time_s", "criterion", "peak_error_deg", "peak_error_m")
 
 
 def _summarize_batch(ds, *, tol_fraction, fo):
@@ -424,6 +446,7 @@ def _summarize_batch(ds, *, tol_fraction, fo):
             row["criterion"] = s["criterion"]   # 21, not "21"
         row.update({k: v for k, v in s.items() if k not in _ROW_SKIP})
         row.update({f"peak_{j}_error_deg": v for j, v in s["peak_error_deg"].items()})
+        row.update({f"peak_{j}_error_m": v for j, v in s["peak_error_m"].items()})
         row["envelope"] = envelope_text(s)
         row["worst_muscle_out_s"] = s["envelope_time_s"].get(s["worst_muscle"], 0.0) if s["worst_muscle"] else 0.0
         row["warnings"] = "; ".join(s["run_warnings"])

@@ -21,7 +21,9 @@ The result is :func:`nmsim.simulate`'s Dataset, force envelope included
 (``force_min``/``force_max``), plus attrs ``analysis = "track"``,
 ``motion_file``, ``cutoff_hz``, ``time_offset_s``, ``t_start``/``t_end`` (s,
 the motion's time) and the tracking error against the filtered motion per
-joint (``tracking_error_max_rad``, ``tracking_error_rms_rad``, JSON). A run
+joint (``tracking_error_max``, ``tracking_error_rms``, JSON ``{joint: value}``, each
+in its coordinate's unit, rad or m: ``tracking_error_units``, and the coordinate
+``units``). A run
 whose QP fell back on more than half of its ticks tracked the closest torque,
 not the criterion's forces: its ``run_status`` is ``"unreliable: ..."``
 (:func:`nmsim.analysis.motion.mark_unreliable`), not ``"completed"``.
@@ -199,8 +201,9 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
         "time_offset_s": lo,
         "t_start": lo,
         "t_end": lo + n_steps / float(rate),
-        "tracking_error_max_rad": json.dumps(dict(zip(joints, np.abs(err).max(axis=0).tolist()))),
-        "tracking_error_rms_rad": json.dumps(dict(zip(joints, np.sqrt(np.mean(err ** 2, axis=0)).tolist()))),
+        "tracking_error_max": json.dumps(dict(zip(joints, np.abs(err).max(axis=0).tolist()))),
+        "tracking_error_rms": json.dumps(dict(zip(joints, np.sqrt(np.mean(err ** 2, axis=0)).tolist()))),
+        "tracking_error_units": json.dumps(dict(zip(joints, m.coordinate_units))),
     })
     if m.n_actuators:   # which reserve or residual carries more than its share, when (residuals.py)
         t = ds.time.values + lo

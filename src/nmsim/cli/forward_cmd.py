@@ -125,9 +125,10 @@ def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_
     fo = m.fo
     frac = np.nanmax(ds.force.values, axis=0) / fo
     worst = int(np.nanargmax(frac))
-    qf = np.degrees(ds.q.values[-1])
+    final = [f"{j} {np.degrees(v):.2f} deg" if u == "rad" else f"{j} {v:.4f} m"
+             for j, v, u in zip(m.joint_names, ds.q.values[-1], m.coordinate_units)]
     click.echo(f"forward run, model {m.name!r}, {ds.time.values[-1]:g} s ({ds.attrs['wall_time_s']:.3f} s wall)")
-    click.echo("final q (deg): " + ", ".join(f"{j} {v:.2f}" for j, v in zip(m.joint_names, qf)))
+    click.echo("final q: " + ", ".join(final))
     click.echo(f"largest force: {m.muscle_names[worst]} {100 * frac[worst]:.1f} % of its maximal isometric force")
     click.echo(f"run status: {ds.attrs['run_status']}")
     print_warnings(targets, json.loads(ds.attrs["run_warnings"]))

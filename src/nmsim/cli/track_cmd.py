@@ -97,10 +97,12 @@ def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, 
                f"cut-off {ds.attrs['cutoff_hz'] or 'none'} Hz")
     for line in summary_lines({str(label): s}):
         click.echo(line)
-    e_max, e_rms = json.loads(ds.attrs["tracking_error_max_rad"]), json.loads(ds.attrs["tracking_error_rms_rad"])
+    e_max, e_rms = json.loads(ds.attrs["tracking_error_max"]), json.loads(ds.attrs["tracking_error_rms"])
+    unit = {j: "mrad" if u == "rad" else "mm" for j, u in json.loads(ds.attrs["tracking_error_units"]).items()}
     width = max(len(j) for j in e_max)
     for j in e_max:
-        click.echo(f"  {j:<{width}}  tracking error max {1e3 * e_max[j]:.3f} mrad, RMS {1e3 * e_rms[j]:.3f} mrad")
+        click.echo(f"  {j:<{width}}  tracking error max {1e3 * e_max[j]:.3f} {unit[j]}, RMS {1e3 * e_rms[j]:.3f} "
+                   f"{unit[j]}")
     click.echo(f"run status: {status}")
     print_warnings([out, *sto_files.values()], s["run_warnings"])
     exit_unless_completed(ctx, status, out, s["duration_s"])

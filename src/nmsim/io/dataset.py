@@ -1,7 +1,8 @@
 """Results as :class:`xarray.Dataset` and NetCDF files.
 
 Dimensions ``time``, ``joint``, ``muscle`` (names from the model file), SI
-units (rad, N, N m, s) recorded per variable in ``attrs["units"]``. The files
+units (rad or m, N, N m, s) recorded per variable in ``attrs["units"]``, and each
+coordinate's own in the coordinates ``units`` and ``force_units``. The files
 describe themselves (CF-1.10): ``step_flags`` carries ``flag_masks`` and
 ``flag_meanings``, ``qp_status`` ``flag_values`` and ``flag_meanings``, and
 ``q`` the angle reference and the joint axes.
@@ -51,6 +52,13 @@ VARIABLE_META = {
     "lmt": (("time", "muscle"), "m", "musculotendon length (15)"),
     "qp_status": (("time",), "1", "force-sharing QP status: 0 optimal, 1 infeasible -> closest achievable torque then criterion, 2 iteration cap, 3 bad input, -1 not run"),
     "step_flags": (("time",), "1", "bitmask of events at this tick, see nmsim.simulation.status"),
+}
+#: Each per-joint variable's unit at a rotational and at a translational coordinate
+#: (:func:`add_coordinate_units`): the generalized force of a slider is a force, and a
+#: musculotendon length's derivative along it (the moment arm) is a ratio.
+COORDINATE_VARIABLE_UNITS = {
+    "q": ("rad", "m"), "q_des": ("rad", "m"), "qdot": ("rad/s", "m/s"), "qdot_des": ("rad/s", "m/s"),
+    "torque_des": ("N m", "N"), "torque": ("N m", "N"), "torque_residual": ("N m", "N"), "moment_arm": ("m", "1"),
 }
 #: The ideal actuators' variable, in a result only when the model has actuators.
 ACTUATOR_META = (("time", "actuator"), "N m or N",
@@ -122,11 +130,52 @@ def joint_attrs(model=None, model_text=None) -> dict:
     return {"angle_reference": str(reference), "joint_axes": axes}
 
 
+def add_coordinate_units(ds: xr.Dataset, units) -> xr.Dataset:
+    """Record each coordinate's unit in ``ds`` (in place; returns it): the coordinates
+    ``units`` (``"rad"`` or ``"m"``, one per ``joint``) and ``force_units`` (``"N m"`` or
+    ``"N"``), and each per-joint variable's ``units`` attribute
+    (:data:`COORDINATE_VARIABLE_UNITS`): ``"rad"`` when every coordinate turns, ``"m"``
+    when every one slides, ``"rad or m (units)"`` for a model with both, e.g. a pelvis
+    with translations. The unit of a value is then ``ds.units.sel(joint=name)``.
+
+    >>> ds = xr.Dataset({"q": (("time", "joint"), [[0.1, 0.9]])}, coords={"joint": ["pelvis_tilt", "pelvis_ty"]})
+    >>> ds = add_coordinate_units(ds, ["rad", "m"])
+    >>> ds.q.attrs["units"], ds.units.values.tolist(), ds.force_units.values.tolist()
+    ('rad or m (units)', ['rad', 'm'], ['N m', 'N'])
+    """
+    units = [str(u) for u in units]
+    if any(u not in ("rad", "m") for u in units):
+        raise ValueError(f"a coordinate's unit is 'rad' or 'm', got {units}")
+    ds.coords["units"] = ("joint", units, {"long_name": "unit of the coordinate"})
+    ds.coords["force_units"] = ("joint", ["N m" if u == "rad" else "N" for u in units],
+                                {"long_name": "unit of its generalized force"})
+    kinds = set(units)
+    for name, (rot, trans) in COORDINATE_VARIABLE_UNITS.items():
+        if name in ds.data_vars and "joint" in ds[name].dims:
+            ds[name].attrs["units"] = (rot if kinds == {"rad"} else trans if kinds == {"m"}
+                                       else f"{rot} or {trans} ({'force_units' if rot.startswith('N') else 'units'})")
+    return ds
+
+
+def coordinate_units_of(ds) -> list:
+    """Each ``joint``'s unit (``"rad"`` or ``"m"``) from ``ds``'s ``units`` coordinate
+    (:func:`add_coordinate_units`); ``"rad"`` for every joint of a file without it
+    (nmsim before 0.4 wrote rotational models only)."""
+    if "units" in ds.coords and "joint" in ds["units"].dims:
+        return [str(u) for u in ds["units"].values]
+    return ["rad"] * (ds.sizes["joint"] if "joint" in ds.dims else 0)
+
+
 def annotate(ds: xr.Dataset, model=None) -> xr.Dataset:
     """Add the CF attributes (``Conventions``, the flag attributes of
     ``step_flags`` and ``qp_status``, the joint attributes of ``q`` and
-    ``q_des``) to ``ds`` in place, keeping any already there; returns ``ds``.
+    ``q_des``) to ``ds`` in place, keeping any already there, and, given a model,
+    each coordinate's unit (:func:`add_coordinate_units`); returns ``ds``.
     Works on a single run and on a batch of :func:`nmsim.simulate_batch`."""
+    units = getattr(model, "coordinate_units", None)
+    if (units is not None and "units" not in ds.coords and "joint" in ds.dims
+            and ds.sizes["joint"] == len(units)):
+        add_coordinate_units(ds, units)
     ds.attrs.setdefault("Conventions", CONVENTIONS)
     if "step_flags" in ds and "flag_masks" not in ds["step_flags"].attrs:
         ds["step_flags"].attrs.update(step_flag_attrs(ds["step_flags"].dtype))

@@ -407,7 +407,8 @@ def read_motion(path, model, *, coordinates=None, unknown="error"):
     """Read a ``.mot``/``.sto``/``.csv`` file onto ``model``'s joints and
     muscles (a :class:`nmsim.Model`, built-in name or model file); returns an
     :class:`xarray.Dataset` with dims ``time``, ``joint``, ``muscle`` and the
-    variables the file holds, in SI units: ``q`` (rad), ``qdot`` (rad/s),
+    variables the file holds, in SI units: ``q`` (rad, or m for a translation: the
+    coordinate ``units`` says which), ``qdot`` (rad/s or m/s),
     ``activation``, ``fiber_length`` (m) and ``muscle_value`` (a bare
     ``/forceset/<m>`` or ``<m>`` column: controls, Static Optimization's
     activations or forces; as written). A joint or muscle the file lacks is NaN.
@@ -434,7 +435,9 @@ def read_motion(path, model, *, coordinates=None, unknown="error"):
                                        "muscle": list(m.muscle_names)})
     ds.attrs.update(source_file=table.path, in_degrees=int(table.in_degrees),
                     ignored_columns=list(unmatched), columns=[f"{k}={v[0]}" for k, v in mapping.items()])
-    return ds
+    from nmsim.io.dataset import add_coordinate_units
+
+    return add_coordinate_units(ds, m.coordinate_units)
 
 
 def _check_finite(table, label, column):

@@ -280,14 +280,19 @@ def _joint(ds, name: str, fallback: int) -> int:
     return joints.index(name) if name in joints else fallback
 
 
-def _error_deg(ds, name: str, fallback: int) -> np.ndarray:
+def _error_shown(ds, name: str, fallback: int) -> tuple[np.ndarray, str]:
+    """``q_des - q`` of joint ``name`` as plotted, and its unit: degrees for a rotation, mm
+    for a translation (the ``units`` coordinate)."""
+    from nmsim.io.dataset import coordinate_units_of
+
     k = _joint(ds, name, fallback)
-    return np.degrees(np.asarray((ds["q_des"] - ds["q"]).isel(joint=k).values, dtype=float))
+    err = np.asarray((ds["q_des"] - ds["q"]).isel(joint=k).values, dtype=float)
+    return (1e3 * err, "mm") if coordinate_units_of(ds)[k] == "m" else (np.degrees(err), "deg")
 
 
 def tracking_error_figure(runs, path, labels=None, *, shoulder=True, title=None,
                           force: bool = False) -> Path:
-    """Fig. 13: elbow tracking error ``q_des - q`` (degrees) of one or more runs
+    """Fig. 13: elbow tracking error ``q_des - q`` (degrees; mm for a translation) of one or more runs
     versus time (the joint named ``"elbow"``, else the last joint); with
     ``shoulder=True`` a small second panel shows the other joint(s). ``runs``
     and ``labels`` as in :func:`activation_figure`."""
@@ -314,12 +319,12 @@ def tracking_error_figure(runs, path, labels=None, *, shoulder=True, title=None,
             lim = 0.0
             for k, ds in enumerate(runs):
                 style = _style(k, len(runs))
-                err = _error_deg(ds, joint, idx)
+                err, unit = _error_shown(ds, joint, idx)
                 a.plot(_time(ds), err, **style)
                 _mark_stop(a, ds, style)
                 if np.isfinite(err).any():
                     lim = max(lim, float(np.nanmax(np.abs(err))))
-            a.set_ylabel(f"{joint} error (deg)" if a is ax else f"{joint} (deg)")
+            a.set_ylabel(f"{joint} error ({unit})" if a is ax else f"{joint} ({unit})")
             a.set_xlim(0.0, _t_end(*runs))
             if np.isfinite(lim) and lim > 0:
                 a.set_ylim(-1.1 * lim, 1.1 * lim)

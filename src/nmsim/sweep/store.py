@@ -186,6 +186,8 @@ def create(out, spec, chunk_size: int) -> None:
             data = da.full(shape, -1, dtype=np.int64, chunks=chunks)
         else:
             data = da.full(shape, np.nan, dtype=np.float64, chunks=chunks)
+        if units == "rad" and "joint" in dims and "m" in model.coordinate_units:   # a translation: its error in m
+            units = "m" if set(model.coordinate_units) == {"m"} else "rad or m (the model's coordinates)"
         data_vars[name] = (("run",) + dims, data, {"units": units} if units else {})
         encoding[name] = {"chunks": chunks}
     coords = {
