@@ -1,18 +1,34 @@
-"""How the closed loop's cost grows with joints and muscles: synthetic planar
-chains of 2, 3, 6 and 12 joints (format-2 models built here), each joint with
-a flexor/extensor pair and each pair of neighbouring joints with a
-bi-articular pair (4n - 2 muscles), polynomial paths, a minimum-jerk reach.
+"""How the closed loop's cost grows with joints and muscles.
 
     python benchmarks/scaling.py [--repeats 5] [--criterion 27]
+    python benchmarks/scaling.py --library [--models DIR] [--only SUBSTRING] [--repeats 3]
 
-Prints one table (min and median of the repeats, kernel time of a 5-s run,
-after a warm-up run) and the per-part costs per call.
+Without ``--library``: synthetic planar chains of 2, 3, 6 and 12 joints (format-2 models
+built here), each joint with a flexor/extensor pair and each pair of neighbouring joints
+with a bi-articular pair (4n - 2 muscles), polynomial paths, a minimum-jerk reach; one table
+(min and median of the repeats, kernel time of a 5-s run, after a warm-up run).
+
+With ``--library`` (issue 18): OpenSim's model files of benchmarks/import_library.py, each
+imported with ``nmsim model import-osim``'s defaults, then per model (whole calls, min and
+median of the repeats after a warm-up call, ms per simulated second):
+
+- **forward**: ``nmsim.forward`` from the default pose at rest, every excitation 0.05, 0.2 s
+  at dt = 1e-4 s (floating bases fall freely);
+- **closed loop**: ``nmsim.simulate`` at track's settings (criterion activation-squared,
+  kp 5000, kd 141, kf 400, reachable force bounds, 2 substeps, 1 kHz), 1 s: a 0.5-s
+  minimum-jerk move of every rotational coordinate that a muscle crosses by 0.1 rad (towards
+  the middle of its range) from the default pose, then a 0.5-s hold; every coordinate has a
+  coordinate actuator, 1 N m (or N) where muscles cross it and 1000 where none does (a
+  pelvis: what holds the body up), so that every run has a feasible QP.
+
+Needs opensim (the import). Prints one markdown table.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -80,11 +96,87 @@ def time_kernel(model, settings, repeats):
     return min(ts), float(np.median(ts)), status, int(np.sum(qp == 1))
 
 
+def _timed(fn, repeats):
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t)
+    return out, min(ts), float(np.median(ts))
+
+
+def library_case(m):
+    """The closed-loop case of ``--library`` for model ``m``: ``(model with the actuators,
+    trajectory)`` (module docstring)."""
+    from nmsim.skeleton.forces import Actuator
+
+    q0 = np.asarray(m.q_rest, dtype=float)
+    R = m.moment_arms(q0)
+    crossed = np.any(np.abs(R) > 1e-9, axis=1)
+    acts = [Actuator(f"reserve_{c}", c, optimal_force=1.0 if crossed[j] else 1000.0, type="coordinate")
+            for j, c in enumerate(m.coordinate_names)]
+    lo, hi = np.asarray(m.q_range, dtype=float).T
+    turn = crossed & (np.asarray(m.coordinate_units) == "rad")
+    q1 = q0 + np.where(turn, np.where(q0 < 0.5 * (lo + hi), 0.1, -0.1), 0.0)
+    return m.replace(actuators=acts), ReachingTrajectory(tuple(q0), tuple(q1), move_time=0.5, hold_time=0.5)
+
+
+def library_rows(models: Path, only, repeats):
+    """Yield one markdown row per file of import_library.FILES (module docstring)."""
+    from nmsim.analysis.track import TRACK_ENVELOPE, TRACK_GAINS, TRACK_INNER_LOOP, TRACK_SUBSTEPS
+    from nmsim.io.osim_import import OsimImportError, import_osim
+
+    try:
+        from import_library import FILES
+    except ImportError:
+        from benchmarks.import_library import FILES
+    for rel in FILES:
+        if only and only not in rel:
+            continue
+        if not (models / rel).is_file():
+            yield f"| {rel} | not on this machine | | | | | | |"
+            continue
+        t0 = time.perf_counter()
+        try:
+            m = model_from_dict(import_osim(models / rel, log=lambda s: None))
+        except OsimImportError as exc:
+            yield f"| {rel} | refused: {str(exc)[:120]} | | | | | | |"
+            continue
+        t_imp = time.perf_counter() - t0
+        T_fw = 0.2
+        fw, f_lo, f_med = _timed(lambda: nmsim.forward(m, excitation=0.05, duration=T_fw), repeats)
+        mc, tr = library_case(m)
+        kw = dict(criterion="activation-squared", trajectory=tr, duration=1.0, envelope=TRACK_ENVELOPE,
+                  inner_loop=TRACK_INNER_LOOP, substeps=TRACK_SUBSTEPS, **TRACK_GAINS)
+        cl, c_lo, c_med = _timed(lambda: nmsim.simulate(mc, **kw), repeats)
+        err = np.abs(cl.q.values - cl.q_des.values).max()
+        yield (f"| {rel} | {t_imp:.1f} | {m.n_coordinates} | {m.n_muscles} | {f_lo / T_fw * 1e3:.0f} / "
+               f"{f_med / T_fw * 1e3:.0f} ({fw.attrs['run_status']}) | {c_lo * 1e3:.0f} / {c_med * 1e3:.0f} | "
+               f"{cl.attrs['run_status'][:40]}, fallback {cl.attrs['qp_fallback_steps']} | {err * 1e3:.2f} |")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=None, help="default 5 (3 with --library)")
     ap.add_argument("--criterion", default="27")
+    ap.add_argument("--library", action="store_true", help="OpenSim's model library instead of the chains")
+    ap.add_argument("--models", type=Path, default=Path(__file__).resolve().parents[2] / "shared/opensim/models")
+    ap.add_argument("--only", default=None, help="with --library: only the files whose path contains this")
     args = ap.parse_args(argv)
+    if args.library:
+        import warnings
+
+        warnings.simplefilter("ignore", UserWarning)
+        print("OpenSim's model library: import, then ms per simulated second (min / median of "
+              f"{args.repeats or 3} calls after a warm-up)")
+        print("| file | import (s) | coordinates | muscles | forward | closed loop | closed-loop status "
+              "| max tracking error (mrad or mm) |")
+        print("|---|---|---|---|---|---|---|---|")
+        for line in library_rows(args.models, args.only, args.repeats or 3):
+            print(line, flush=True)
+        return
+    args.repeats = args.repeats or 5
     rows = []
     for name in ("rengifo2010", "arm3"):
         m = nmsim.load_model(name)
