@@ -414,6 +414,62 @@ def test_compiled_loads_equal_the_per_frame_path(gait_model):
 RRA = GAIT / "RRA" / "subject_adjusted_Kinematics_q.sto"
 
 
+def _actuator_wrenches(m, ds):
+    """(time, actuator, coordinate): each actuator's generalized forces at each tick, from its
+    recorded force through Model.wrench_forces (a coordinate actuator: its force on its coordinate)."""
+    q = ds.q.values
+    g = np.zeros((q.shape[0], m.n_actuators, m.n_coordinates))
+    for i, a in enumerate(m.actuators):
+        u = ds.actuator_force.sel(actuator=a.name).values / a.optimal_force
+        if a.type == "coordinate":
+            g[:, i, m.coordinate_names.index(a.coordinate)] = a.optimal_force * u
+        elif a.type == "point":
+            for k in range(q.shape[0]):
+                g[k, i] = u[k] * m.wrench_forces(q[k], a.body, a.point, a.optimal_force * np.asarray(a.direction))
+        else:
+            for k in range(q.shape[0]):
+                g[k, i] = u[k] * m.wrench_forces(q[k], a.body, np.zeros(3), np.zeros(3),
+                                                 a.optimal_force * np.asarray(a.direction))
+    return g
+
+
+@needs_opensim
+@needs_gait
+def test_reserve_cover_makes_up_the_muscles_shortfall(gait_model):
+    """reserve_cover = 1: the reserves take the muscles' torque shortfall R (F_des - F) at each
+    tick, so what the plant gets at the tick, the muscles' torque at their actual tendon forces
+    R F, the actuators' wrenches (through Model.wrench_forces) and the ground reactions, is the
+    outer loop's torque on every coordinate; without it the same sum misses by R (F_des - F).
+    Every coordinate tracks tighter, and the reserves carry more (reported, not hidden)."""
+    import warnings
+
+    import nmsim
+    from nmsim.io.actuator_set import read_actuator_set
+
+    loads, acts = read_external_loads(GRF), read_actuator_set(RESERVES)
+    m = gait_model.replace(actuators=acts)
+    runs = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)        # RRA's repeated last row
+        for share in (0.0, 1.0):
+            runs[share] = nmsim.track(gait_model, RRA, external_loads=loads, actuators=acts, t_start=0.6,
+                                      t_end=0.75, reserve_cover=share)
+    miss = {}
+    for share, ds in runs.items():
+        assert ds.attrs["run_status"] == "completed"
+        assert json.loads(ds.attrs["settings"])["reserve_cover"] == share
+        ext = loads.generalized_forces_at(m, ds.time.values + 0.6, ds.q.values)
+        total = (np.einsum("tjm,tm->tj", ds.moment_arm.values, ds.force.values) + ext
+                 + _actuator_wrenches(m, ds).sum(axis=1))
+        miss[share] = np.abs(total - ds.torque_des.values).max() / np.abs(ds.torque_des.values).max()
+    assert miss[1.0] <= 1e-7 < 1e-3 < miss[0.0], miss
+    rms = {s: json.loads(d.attrs["tracking_error_rms"]) for s, d in runs.items()}
+    assert all(rms[1.0][c] < rms[0.0][c] for c in rms[0.0]), rms
+    reserve = [a.name for a in acts if a.type == "coordinate"]
+    carried = {s: float(np.sqrt(np.mean(d.actuator_force.sel(actuator=reserve).values ** 2))) for s, d in runs.items()}
+    assert carried[1.0] > carried[0.0], carried
+
+
 @needs_opensim
 @needs_gait
 def test_track_with_loads_and_residuals_balances_every_tick(gait_model):
@@ -439,18 +495,7 @@ def test_track_with_loads_and_residuals_balances_every_tick(gait_model):
     ext = loads.generalized_forces_at(m, t, q)
     R = ds.moment_arm.values
     total = np.einsum("tjm,tm->tj", R, ds.force_des.values) + ext
-    g = np.zeros((t.size, m.n_actuators, m.n_coordinates))   # each actuator's generalized forces
-    for i, a in enumerate(m.actuators):
-        u = ds.actuator_force.sel(actuator=a.name).values / a.optimal_force
-        if a.type == "coordinate":
-            g[:, i, m.coordinate_names.index(a.coordinate)] = a.optimal_force * u
-        elif a.type == "point":
-            for k in range(t.size):
-                g[k, i] = u[k] * m.wrench_forces(q[k], a.body, a.point, a.optimal_force * np.asarray(a.direction))
-        else:
-            for k in range(t.size):
-                g[k, i] = u[k] * m.wrench_forces(q[k], a.body, np.zeros(3), np.zeros(3),
-                                                 a.optimal_force * np.asarray(a.direction))
+    g = _actuator_wrenches(m, ds)
     total += g.sum(axis=1)
     scale = np.abs(ds.torque_des.values).max()
     np.testing.assert_allclose(total, ds.torque_des.values, rtol=0, atol=1e-7 * scale)

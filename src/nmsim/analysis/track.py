@@ -80,8 +80,8 @@ TRACK_SUBSTEPS = 2
 #: printed motion times carry 8 decimals.
 STEP_TOL = 1e-6
 #: The options of nmsim.simulate that track passes on; the others it sets itself.
-SIMULATE_OPTIONS = ("alpha", "inner_loop", "start", "envelope", "control_rate", "substeps", "save_every",
-                    "integrator")
+SIMULATE_OPTIONS = ("alpha", "inner_loop", "start", "envelope", "reserve_cover", "control_rate", "substeps",
+                    "save_every", "integrator")
 _SET_BY_TRACK = ("duration", "trajectory", "tm")
 
 
@@ -156,7 +156,9 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
     simulate_options : passed to :func:`nmsim.simulate`: ``alpha``,
         ``inner_loop`` (default ``"inverse-activation"``), ``start`` (default
         ``"trajectory"``), ``envelope`` (default ``"reachable"``,
-        :data:`TRACK_ENVELOPE`), ``control_rate``, ``substeps`` (default 2: h = 0.5 ms,
+        :data:`TRACK_ENVELOPE`), ``reserve_cover`` (default 0: the share of the muscles'
+        torque shortfall the coordinate actuators take, :func:`nmsim.simulate`),
+        ``control_rate``, ``substeps`` (default 2: h = 0.5 ms,
         :data:`TRACK_SUBSTEPS`), ``save_every``,
         ``integrator``.
 

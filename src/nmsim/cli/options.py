@@ -92,6 +92,10 @@ OPTIONS = {
     "envelope": (("--envelope",), dict(type=click.Choice(["instantaneous", "reachable"]), default=None,
                                        help="The QP's force bounds: the envelope (12) now, or the forces "
                                             "the activations reach by the next tick.")),
+    "reserve_cover": (("--reserve-cover",), dict(type=float, default=None, metavar="SHARE",
+                                                 help="Share in [0, 1] of the muscles' torque shortfall R (F_des - F) "
+                                                      "that the coordinate actuators (reserves) take at each tick "
+                                                      "(default 0).")),
     "control_rate": (("--control-rate",), dict(type=float, default=None, help="Controller rate, Hz (default 1000).")),
     "save_every": (("--save-every",), dict(type=int, default=None,
                                            help="Keep every n-th control tick (default 1: all).")),

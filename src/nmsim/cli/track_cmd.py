@@ -28,13 +28,14 @@ from nmsim.cli.simulate_cmd import exit_unless_completed
 EXIT_STOPPED = 1
 _OPTION_NAMES = ("t_start", "t_end", "cutoff_hz", "control_rate", "save_every", "inner_loop", "substeps",
                  "kp", "kd", "kf", "integrator", "criterion", "alpha", "motion", "start", "envelope", "external_loads",
-                 "actuators")
+                 "actuators", "reserve_cover")
 
 
 @cli.command("track", cls=OneLineCommand,
              short_help="Track a measured motion in closed loop (OpenSim's CMC).")
 @options("model", "motion", "criterion", "alpha", "cutoff", "t_start", "t_end", "kp", "kd", "kf", "inner_loop",
-         "start", "envelope", "control_rate", "save_every", "substeps", "external_loads", "actuators", "allow_out_of_range",
+         "start", "envelope", "reserve_cover", "control_rate", "save_every", "substeps", "external_loads", "actuators",
+         "allow_out_of_range",
          "strict", "out", "sto", "force",
          t_start={"help": "Start of the span tracked, s (default: the motion's first sample)."},
          t_end={"help": "End of the span tracked, s (default: the motion's last sample)."},
@@ -52,7 +53,7 @@ _OPTION_NAMES = ("t_start", "t_end", "cutoff_hz", "control_rate", "save_every", 
                       "files)."})
 @click.pass_context
 def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, kd, kf, inner_loop, start, envelope,
-              control_rate, save_every, substeps, external_loads, actuators, allow_out_of_range, strict, out, sto,
+              reserve_cover, control_rate, save_every, substeps, external_loads, actuators, allow_out_of_range, strict, out, sto,
               force):
     """Track the measured motion FILE with the closed loop (computed torque,
     the criterion's QP, the inner force loop) over the motion's time span and
@@ -76,7 +77,7 @@ def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, 
     with user_input(options=_OPTION_NAMES):
         run_options = {"kp": parse_gains("--kp", kp), "kd": parse_gains("--kd", kd), "kf": kf, "inner_loop": inner_loop,
                    "start": start, "control_rate": control_rate, "substeps": substeps, "save_every": save_every,
-                   "alpha": alpha, "envelope": envelope}
+                   "alpha": alpha, "envelope": envelope, "reserve_cover": reserve_cover}
         run_options = {k: v for k, v in run_options.items() if v is not None}
     say_if_compiling("closed loop")
     with interrupt_writes_nothing(ctx, out):   # (3) nmsim.simulate refuses a run too large for memory before it allocates

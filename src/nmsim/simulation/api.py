@@ -18,6 +18,7 @@ from nmsim.simulation.settings import (
     INTEGRATOR_DEFAULT,
     KD_DEFAULT,
     KP_DEFAULT,
+    RESERVE_COVER_DEFAULT,
     SAVE_EVERY_DEFAULT,
     START_DEFAULT,
     SUBSTEPS_DEFAULT,
@@ -29,7 +30,7 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
              kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_PAPER, inner_loop=INNER_DEFAULT,
              control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=SAVE_EVERY_DEFAULT,
              integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT, envelope=ENVELOPE_DEFAULT,
-             external_loads=None):
+             external_loads=None, reserve_cover=RESERVE_COVER_DEFAULT):
     """Simulate the closed loop of Rengifo et al. (2010) on any model and return
     an :class:`xarray.Dataset` (dims ``time``, ``joint``, ``muscle``; SI units).
 
@@ -71,6 +72,13 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
         the data's 0 unless :meth:`~nmsim.io.external_loads.ExternalLoads.shifted`):
         applied to the plant at every substep, and known to the controller, which asks
         the muscles and actuators for the torque less the loads' (as CMC does).
+    reserve_cover : in [0, 1], the share of the muscles' torque shortfall ``R (F_d - F)``
+        at each tick (the QP's forces less the tendon forces they have now) that the
+        model's coordinate actuators (reserves) take over the step
+        (:func:`nmsim.simulation.kernel.cover_shortfall`). Default 0: the force loop's
+        lag is left to the outer loop. On the walk of Gait10dof18musc, 1 tracks every
+        coordinate tighter than OpenSim's CMC, with the reserves carrying about 1 N m RMS
+        each (docs/walking.md); the recorded ``actuator_force`` includes it.
 
     Example
     -------
@@ -93,7 +101,8 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
     settings = make_settings(m.n_joints, criterion=criterion, alpha=alpha, duration=duration, tm=tm,
                              trajectory=trajectory, kp=kp, kd=kd, kf=kf, inner_loop=inner_loop,
                              control_rate=control_rate, substeps=substeps, save_every=save_every,
-                             integrator=integrator, start=start, envelope=envelope)
+                             integrator=integrator, start=start, envelope=envelope,
+                             reserve_cover=reserve_cover)
     check_output_size(settings.n_steps, m.n_joints, m.n_muscles, save_every=settings.save_every,
                       keep=recorded_variables([m]))
     from nmsim.simulation.runner import run_single

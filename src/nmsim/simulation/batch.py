@@ -45,7 +45,7 @@ from nmsim.simulation.settings import SAVE_EVERY_DEFAULT, make_settings
 
 #: Options that may differ from run to run (keys of each dict of ``runs``).
 RUN_KEYS = ("criterion", "alpha", "tm", "trajectory", "kp", "kd", "kf", "inner_loop", "substeps",
-            "start", "envelope", "model", "model_changes")
+            "start", "envelope", "reserve_cover", "model", "model_changes")
 #: Options that must be the same for all runs (keywords of :func:`simulate_batch` only).
 SHARED_KEYS = ("duration", "control_rate")
 #: Options accepted as ``**common`` (apply to every run; a run's own value wins).
@@ -184,7 +184,7 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
     ----------
     runs : list of dicts, one per run, of any of ``criterion``, ``alpha``, ``tm``,
         ``trajectory``, ``kp``, ``kd``, ``kf``, ``inner_loop``, ``substeps``,
-        ``start``, ``envelope`` (same meaning as in :func:`nmsim.simulate`), ``model`` (a
+        ``start``, ``envelope``, ``reserve_cover`` (same meaning as in :func:`nmsim.simulate`), ``model`` (a
         :class:`nmsim.Model`, built-in name or model file replacing the batch's
         ``model``) and ``model_changes`` (a dict for :meth:`nmsim.Model.replace`,
         e.g. ``{"Kt": 30.0}``). Unknown keys raise ``TypeError``.
@@ -207,7 +207,7 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
     The variables of :func:`nmsim.simulate` with a leading ``run`` dimension and
     the coordinates ``criterion`` (equation number), ``alpha`` (NaN unless
     (21)), ``tm`` (NaN for a sampled trajectory), ``kp_<joint>``, ``kd_<joint>``,
-    ``kf``, ``inner_loop``, ``envelope``, ``substeps``, ``model_name``, ``run_status``,
+    ``kf``, ``inner_loop``, ``envelope``, ``reserve_cover``, ``substeps``, ``model_name``, ``run_status``,
     ``stop_time`` (NaN when completed), ``initial_qp_status``,
     ``qp_fallback_steps`` and one per ``model_changes`` key (the run's actual
     value; per muscle when the muscles differ). ``run_settings`` holds each
@@ -369,6 +369,8 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
         "inner_loop": ("run", np.array([s.inner_loop for s in settings])),
         "envelope": ("run", np.array([s.envelope for s in settings]),
                      {"long_name": "the QP's force bounds (RunSettings.envelope)"}),
+        "reserve_cover": ("run", np.array([s.reserve_cover for s in settings]),
+                          {"long_name": "share of the muscles' torque shortfall the coordinate actuators take"}),
         "substeps": ("run", np.array([s.substeps for s in settings])),
         "model_name": ("run", np.array([m.name for m in models])),
         "run_status": ("run", np.array(run_status)),

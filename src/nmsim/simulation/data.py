@@ -64,8 +64,9 @@ class PackedModel(NamedTuple):
 
 
 #: Scalar run options, in the order of :attr:`PackedSettings.scalars`.
-SCALARS = ("kf", "dt_control", "substeps", "save_every", "inner_mode", "start_moving", "envelope")
-KF, DT_CONTROL, SUBSTEPS, SAVE_EVERY, INNER_MODE, START_MOVING, ENVELOPE = (SCALARS.index(k) for k in SCALARS)
+SCALARS = ("kf", "dt_control", "substeps", "save_every", "inner_mode", "start_moving", "envelope", "reserve_cover")
+KF, DT_CONTROL, SUBSTEPS, SAVE_EVERY, INNER_MODE, START_MOVING, ENVELOPE, RESERVE_COVER = (SCALARS.index(k)
+                                                                                         for k in SCALARS)
 #: Codes of the ``envelope`` scalar, in the order of :data:`nmsim.simulation.settings.ENVELOPE_MODES`.
 ENVELOPE_INSTANTANEOUS, ENVELOPE_REACHABLE = 0.0, 1.0
 
@@ -201,7 +202,8 @@ def pack_settings(settings) -> PackedSettings:
     values = {"kf": settings.kf, "dt_control": settings.dt_control, "substeps": settings.substeps,
               "save_every": settings.save_every, "inner_mode": INNER_MODE_CODES[settings.inner_loop],
               "start_moving": float(settings.start == "trajectory"),
-              "envelope": ENVELOPE_REACHABLE if settings.envelope == "reachable" else ENVELOPE_INSTANTANEOUS}
+              "envelope": ENVELOPE_REACHABLE if settings.envelope == "reachable" else ENVELOPE_INSTANTANEOUS,
+              "reserve_cover": settings.reserve_cover}
     return PackedSettings(np.array(settings.kp, dtype=float), np.array(settings.kd, dtype=float),
                           np.array([values[k] for k in SCALARS], dtype=float),
                           np.ascontiguousarray(settings.criterion.params(), dtype=float))

@@ -9,7 +9,9 @@ One control step of ``dt_control`` seconds (:func:`control_tick`):
 2. outer loop (17)-(18) -> ``Gamma_d``; the criterion's compiled terms and
    the exact QP -> ``F_d``, whose torque is ``Gamma_d`` less the model's passive
    elements' (:mod:`nmsim.skeleton.forces`; none in the paper's models);
-3. inner loop -> excitation ``u``, held for the step (sample and hold);
+3. inner loop -> excitation ``u``, held for the step (sample and hold); with
+   ``reserve_cover > 0`` the coordinate actuators also take that share of the
+   muscles' torque shortfall ``R (F_d - F)`` (:func:`cover_shortfall`);
 
 then ``substeps`` steps of the integrator
 (:func:`nmsim.simulation.integrators.split.split_step`). Faults are status
@@ -110,6 +112,49 @@ def reachable_envelope(family, L, v, a, h, p):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def cover_shortfall(nm, share, wk):
+    """The coordinate actuators take ``share`` (in [0, 1]) of the muscles' torque
+    shortfall at this tick, ``s = R (F_des - F)`` (N m or N: the QP's forces less the
+    tendon forces of the current state, which the force loop reaches only over the next
+    ticks), held over the step like the QP's controls. On each coordinate ``j`` the
+    actuators whose column (generalized force per unit control, ``wk.A[:, nm + k]``) is
+    non-zero on ``j`` alone split ``share s_j`` by the QP's weighted least norm,
+    ``du_k = (A_jk / w_k) share s_j / sum_k' (A_jk'^2 / w_k')``, each clipped into what is
+    left of its control bounds. A shortfall on a coordinate without such an actuator
+    stays with the outer loop's feedback. Adds to the controls ``wk.act_u``; the caller
+    turns them into ``wk.act_f`` (the recorded ``actuator_force``)."""
+    nj = wk.R.shape[0]
+    na = wk.act_u.shape[0]
+    for j in range(nj):
+        s = 0.0
+        for i in range(nm):
+            s += wk.R[j, i] * (wk.fdes[i] - wk.ft[i])
+        if s == 0.0:
+            continue
+        norm = 0.0
+        for k in range(na):
+            if _single_coordinate(wk.A, nm + k, j):
+                norm += wk.A[j, nm + k] * wk.A[j, nm + k] / wk.w[nm + k]
+        if norm == 0.0:
+            continue
+        for k in range(na):
+            if _single_coordinate(wk.A, nm + k, j):
+                u = wk.act_u[k] + wk.A[j, nm + k] / wk.w[nm + k] * share * s / norm
+                wk.act_u[k] = min(max(u, wk.lb[nm + k]), wk.ub[nm + k])
+
+
+@njit(inline="always", cache=True, error_model="numpy", _nrt=False)
+def _single_coordinate(A, col, j):
+    """Whether column ``col`` of ``A`` is non-zero on row ``j`` and on no other."""
+    if A[j, col] == 0.0:
+        return False
+    for r in range(A.shape[0]):
+        if r != j and A[r, col] != 0.0:
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     """Steps 2-3 at one tick (after :func:`measure`): fills ``wk.torque_des``,
     ``wk.vb``, ``wk.state`` (envelope), ``wk.x``, ``wk.fdes`` and ``wk.u``.
@@ -155,6 +200,10 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
         wk.u[i] = u
         if clipped:
             flags |= st.FLAG_ACTIVATION_CLIPPED
+    if sc[dt.RESERVE_COVER] > 0.0 and pk.actuators.shape[0] > 0:
+        cover_shortfall(nm, sc[dt.RESERVE_COVER], wk)
+        for k in range(pk.actuators.shape[0]):
+            wk.act_f[k] = wk.act_u[k] * pk.actuators[k, A_FORCE]
     return status, flags
 
 

@@ -37,6 +37,10 @@ ENVELOPE_DEFAULT = "instantaneous"
 ENVELOPE_DESCRIPTIONS = {
     "instantaneous": "(12) at the fiber state, activation anywhere in [a_min, 1]",
     "reachable": "(12)'s forces at the activations (1) reaches in one control step under u = a_min and u = 1"}
+#: The share of the muscles' torque shortfall ``R (F_des - F)`` at a tick that the
+#: coordinate actuators take over the step (:func:`nmsim.simulation.kernel.cover_shortfall`):
+#: 0, the default, leaves the muscles' lag to the outer loop's feedback.
+RESERVE_COVER_DEFAULT = 0.0
 #: Controller rate, Hz (sample and hold).
 CONTROL_RATE_DEFAULT = 1000.0
 #: Integration substeps per control step (h = 0.2 ms at 1 kHz; convergence table in docs/reproduction.md).
@@ -100,6 +104,7 @@ class RunSettings:
     integrator: str = INTEGRATOR_DEFAULT
     start: str = START_DEFAULT
     envelope: str = ENVELOPE_DEFAULT
+    reserve_cover: float = RESERVE_COVER_DEFAULT
 
     @property
     def dt_control(self) -> float:
@@ -131,6 +136,7 @@ class RunSettings:
             "initial_state": (START_DESCRIPTIONS[self.start]
                               + ", fibers in static equilibrium (nmsim.simulation.initial)"),
             "force_bounds": ENVELOPE_DESCRIPTIONS[self.envelope],
+            "reserve_cover": self.reserve_cover,
         }
         if not math.isnan(self.criterion.alpha):   # only for the criteria that have one, (21)
             d["alpha"] = self.criterion.alpha
@@ -140,7 +146,8 @@ class RunSettings:
 def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, trajectory=None,
                   kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_PAPER, inner_loop=INNER_DEFAULT,
                   control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=SAVE_EVERY_DEFAULT,
-                  integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT, envelope=ENVELOPE_DEFAULT) -> RunSettings:
+                  integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT, envelope=ENVELOPE_DEFAULT,
+                  reserve_cover=RESERVE_COVER_DEFAULT) -> RunSettings:
     """Validate every run option and build :class:`RunSettings`; raises
     ``ValueError``/``TypeError`` naming the argument and the value received."""
     crit = get_criterion(criterion, alpha=alpha)
@@ -163,6 +170,10 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
         raise OptionValueError(f"unknown start {start!r}; choose one of {START_MODES}")
     if envelope not in ENVELOPE_MODES:
         raise OptionValueError(f"unknown envelope {envelope!r}; choose one of {ENVELOPE_MODES}")
+    if (isinstance(reserve_cover, bool) or not isinstance(reserve_cover, (int, float, np.integer, np.floating))
+            or not 0.0 <= float(reserve_cover) <= 1.0):
+        raise OptionValueError(f"reserve_cover must be a number in [0, 1] (the share of the muscles' torque "
+                               f"shortfall the coordinate actuators take), got {reserve_cover!r}")
     if trajectory is not None and tm is not None:
         raise OptionValueError("give either tm (the paper's motion (16)) or trajectory, not both")
     if trajectory is None:
@@ -175,4 +186,5 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
     return RunSettings(criterion=crit, duration=duration, kp=_gains("kp", kp, n_joints),
                        kd=_gains("kd", kd, n_joints), kf=kf, inner_loop=inner_loop,
                        control_rate=control_rate, substeps=int(substeps), save_every=int(save_every),
-                       trajectory=trajectory, integrator=integrator, start=start, envelope=envelope)
+                       trajectory=trajectory, integrator=integrator, start=start, envelope=envelope,
+                       reserve_cover=float(reserve_cover))
