@@ -68,7 +68,10 @@ def random_function(rng, scale):
     elif pick == 1:
         f = fn.polynomial(rng.uniform(-0.4, 0.4, int(rng.integers(3, 5))) * scale)
     elif pick == 2:
-        x = np.sort(rng.uniform(-2.5, 2.5, 6))
+        # knots at least 0.5 apart: sorted uniform draws put two knots 1e-5 apart now and then, a
+        # spline slope of 1e5 and a mass matrix of 1e10 kg m^2 (cond 1e12), where pinocchio and
+        # nmsim both lose their last 11 digits to roundoff (hypothesis found one: weld + custom)
+        x = np.linspace(-2.5, 2.5, 6) + rng.uniform(-0.25, 0.25, 6)
         x[0], x[-1] = -2.5, 2.5
         f = fn.simm_spline(x, rng.uniform(-1.0, 1.0, 6) * scale)
     else:
