@@ -1,6 +1,7 @@
 """OpenSim's Gait10dof18musc walking pipeline, nmsim and OpenSim 4.6 side by side (issue 19).
 
-    python benchmarks/walking.py [--repeats 5] [--cmc] [--figures DIR] [--sweep]
+    python benchmarks/walking.py [--repeats 5] [--cmc] [--figures DIR] [--sweep | --cover-sweep] [--reserve-cover SHARE]
+                                 [--kp KP] [--kf KF]
 
 Runs, in one process on this machine: OpenSim's Inverse Dynamics tool and its Static
 Optimization (AnalyzeTool, exponent 2, muscle physiology) on the pipeline's own files
@@ -10,7 +11,9 @@ kinematics, unfiltered as CMC's setup says, with the loads and the reserves). ``
 runs OpenSim's CMC live (about 75 s) for its wall time, its tracking errors, residuals and
 activations; without it CMC's wall time is the pipeline README's (58 s per simulated second)
 and tracking and residuals are compared with CMC's reference results (``CMC/reference``,
-shipped with the pipeline), over 0.65-1.9 s either way. nmsim times are min and median of the repeats
+shipped with the pipeline), over 0.65-1.9 s either way; so are the reserves' forces, RMS per
+reserve (``--reserve-cover SHARE``: the share of the muscles' torque shortfall the reserves take
+in track, :func:`nmsim.simulate`'s ``reserve_cover``; default 0). nmsim times are min and median of the repeats
 after one warm-up call. Prints one table: each row, nmsim, OpenSim, the ratio or the error,
 issue 19's target and whether it is met.
 """
@@ -121,14 +124,18 @@ def activation_figure(ds, cmc, is_states, who, out_dir):
     return path
 
 
-SWEEP = [(kp, kf, envelope) for envelope in ("instantaneous", "reachable") for kp in (2500.0, 5000.0, 10000.0, 20000.0)
-         for kf in (200.0, 400.0, 1000.0)]
+SWEEP = [(kp, kf, envelope, 0.0) for envelope in ("instantaneous", "reachable")
+         for kp in (2500.0, 5000.0, 10000.0, 20000.0) for kf in (200.0, 400.0, 1000.0)]
+#: ``--cover-sweep``: kp x kf x reserve_cover at the reachable force bounds.
+COVER_SWEEP = [(kp, kf, "reachable", cover) for kp in (5000.0, 10000.0, 20000.0) for kf in (400.0, 1000.0)
+               for cover in (0.0, 0.5, 1.0)]
 
 
-def sweep_lines() -> list[str]:
-    """kp x kf (kd = 2 sqrt(kp)) x the QP's force bounds on the walk (0.6-1.9 s, loads and
-    reserves, RRA's kinematics unfiltered): tracking RMS over 0.65-1.9 s (the worst of each
-    pair of coordinates, mrad; the pelvis translations in mm), residual RMS and QP fallbacks."""
+def sweep_lines(cases=SWEEP) -> list[str]:
+    """Track on the walk (0.6-1.9 s, loads and reserves, RRA's kinematics unfiltered) at each
+    ``(kp, kf, force bounds, reserve_cover)`` of ``cases`` (kd = 2 sqrt(kp)): tracking RMS over
+    0.65-1.9 s (the worst of each pair of coordinates, mrad; the pelvis translations in mm),
+    residual RMS, the joint reserves' RMS (lowest-highest, N m) and QP fallbacks."""
     import nmsim
     from nmsim.io.actuator_set import read_actuator_set
     from nmsim.io.external_loads import read_external_loads
@@ -140,20 +147,22 @@ def sweep_lines() -> list[str]:
     groups = {"pelvis tilt": ("pelvis_tilt",), "pelvis tx, ty (mm)": ("pelvis_tx", "pelvis_ty"),
               "hips": ("hip_flexion_r", "hip_flexion_l"), "knees": ("knee_angle_r", "knee_angle_l"),
               "ankles": ("ankle_angle_r", "ankle_angle_l"), "lumbar": ("lumbar_extension",)}
-    lines = ["| force bounds | kp, 1/s^2 | kf, 1/s | " + " | ".join(groups) + " | FX, FY, MZ | fallbacks |",
-             "|---" * (5 + len(groups)) + "|"]
-    for kp, kf, envelope in SWEEP:
+    lines = ["| force bounds | kp, 1/s^2 | kf, 1/s | reserve_cover | " + " | ".join(groups)
+             + " | FX, FY, MZ | joint reserves, N m | fallbacks |", "|---" * (7 + len(groups)) + "|"]
+    for kp, kf, envelope, cover in cases:
         ds = nmsim.track(model, RRA, external_loads=loads, t_start=T0, t_end=T1, cutoff_hz=None, kp=kp,
-                         kd=2.0 * kp ** 0.5, kf=kf, envelope=envelope)
+                         kd=2.0 * kp ** 0.5, kf=kf, envelope=envelope, reserve_cover=cover)
         keep = ds.time.values + T0 >= 0.65
         err = ds.q.values[keep] - ds.q_des.values[keep]
         rms = dict(zip(map(str, ds.joint.values), 1e3 * np.sqrt(np.mean(err ** 2, axis=0))))
         cells = [f"{max(rms[c] for c in cs):.2f}" for cs in groups.values()]
         res = ", ".join(f"{np.sqrt(np.mean(ds.actuator_force.sel(actuator=a).values ** 2)):.2f}"
                         for a in ("FX", "FY", "MZ"))
+        reserves = [str(a) for a in ds.actuator.values if str(a).endswith("_reserve") and "lumbar" not in str(a)]
+        rr = np.sqrt(np.mean(ds.actuator_force.sel(actuator=reserves).values[keep] ** 2, axis=0))
         status = "" if ds.attrs["run_status"] == "completed" else " (" + ds.attrs["run_status"].split(":")[0] + ")"
-        lines.append(f"| {envelope} | {kp:g} | {kf:g} | " + " | ".join(cells) +
-                     f" | {res} | {ds.attrs['qp_fallback_steps']}{status} |")
+        lines.append(f"| {envelope} | {kp:g} | {kf:g} | {cover:g} | " + " | ".join(cells) +
+                     f" | {res} | {rr.min():.2f}-{rr.max():.2f} | {ds.attrs['qp_fallback_steps']}{status} |")
     return lines
 
 
@@ -165,6 +174,11 @@ def main(argv=None):
                     help="draw each muscle's activation, nmsim track against CMC, into DIR/walking_activations.png")
     ap.add_argument("--sweep", action="store_true", help="print the kp x kf x force-bounds sweep of the walk's "
                                                          "tracking and exit")
+    ap.add_argument("--cover-sweep", action="store_true", help="print the kp x kf x reserve_cover sweep and exit")
+    ap.add_argument("--reserve-cover", type=float, default=0.0, metavar="SHARE",
+                    help="track's reserve_cover: the share of the muscles' torque shortfall the reserves take")
+    ap.add_argument("--kp", type=float, default=None, help="track's kp (1/s^2; kd = 2 sqrt(kp)); default track's")
+    ap.add_argument("--kf", type=float, default=None, help="track's kf (1/s); default track's")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore", UserWarning)         # RRA's repeated last row, said once per read
 
@@ -176,8 +190,8 @@ def main(argv=None):
     from nmsim.io.osim_import import import_osim
     from nmsim.models.loader import model_from_dict
 
-    if args.sweep:
-        for line in sweep_lines():
+    if args.sweep or args.cover_sweep:
+        for line in sweep_lines(COVER_SWEEP if args.cover_sweep else SWEEP):
             print(line, flush=True)
         return 0
     work = Path(tempfile.mkdtemp(prefix="nmsim-walking-"))
@@ -219,10 +233,15 @@ def main(argv=None):
 
     # tracking, CMC's job
     cmc_s = _opensim_cmc(work) / (T1 - T0) if args.cmc else CMC_S_PER_S
-    tk = dict(external_loads=loads, t_start=T0, t_end=T1, cutoff_hz=None)
+    tk = dict(external_loads=loads, t_start=T0, t_end=T1, cutoff_hz=None, reserve_cover=args.reserve_cover)
+    if args.kp is not None:
+        tk.update(kp=args.kp, kd=2.0 * args.kp ** 0.5)
+    if args.kf is not None:
+        tk["kf"] = args.kf
     ds, lo, med = _timed(lambda: nmsim.track(with_res, RRA, **tk), args.repeats)
     per_s = med / (T1 - T0)
-    rows.append(("track 0.6-1.9 s, loads + reserves", f"{lo / (T1 - T0) * 1e3:.0f} / {per_s * 1e3:.0f} ms per sim. s",
+    gains = "" if args.kp is None and args.kf is None else f", kp {tk.get('kp', 'default')}, kf {tk.get('kf', 'default')}"
+    rows.append((f"track 0.6-1.9 s, loads + reserves, reserve_cover {args.reserve_cover:g}{gains}", f"{lo / (T1 - T0) * 1e3:.0f} / {per_s * 1e3:.0f} ms per sim. s",
                  f"{cmc_s:.0f} s per sim. s" + ("" if args.cmc else " (README)"), f"{cmc_s / per_s:.0f}x", ">= 1000x",
                  "met" if cmc_s / per_s >= 1000 else "not met"))
     cmc_dir = work / "CMC" / "live" if args.cmc else GAIT / "CMC" / "reference"
@@ -249,6 +268,16 @@ def main(argv=None):
         unit = "N m" if a == "MZ" else "N"
         rows.append((f"  residual RMS {a}", f"{ours:.2f} {unit}", f"{theirs:.2f} {unit} ({who})", "", "<= CMC's",
                      "met" if ours <= theirs else "not met"))
+    for a in ds.actuator.values:
+        if str(a) in ("FX", "FY", "MZ"):
+            continue
+        ours = float(np.sqrt(np.mean(ds.actuator_force.sel(actuator=a).values[keep] ** 2)))
+        win = (force.time >= 0.65) & (force.time <= T1)
+        lab = next((lb for lb in force.labels if lb == str(a) or lb.endswith("/" + str(a))), None)
+        theirs = float(np.sqrt(np.mean(force.column(lab)[win] ** 2))) if lab else float("nan")
+        over = int(ds.actuator_over_limit.sel(actuator=a).values.sum())
+        rows.append((f"  reserve RMS {a}", f"{ours:.3f} N m ({over} ticks over 5 %)", f"{theirs:.3f} N m ({who})",
+                     "", "", ""))
     clamped = int(((ds.step_flags.values & 512) > 0).sum())
     rows.append(("  ticks with a clamped envelope (fiber beyond vmax)", f"{clamped} of {ds.sizes['time']}", "", "", "",
                  ""))
