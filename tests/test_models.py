@@ -865,6 +865,8 @@ def mutated_dicts(draw):
             parent[path[-1]]
         except (KeyError, IndexError, TypeError):
             continue                            # an earlier mutation removed it
+        if not isinstance(parent, (dict, list)):
+            continue                            # an earlier mutation made it a string ("abc"[0] reads, cannot be set)
         op = draw(st.sampled_from(["set", "set", "set", "delete", "add", "duplicate"]))
         key = path[-1]
         if op == "set":
