@@ -96,16 +96,6 @@ def time_kernel(model, settings, repeats):
     return min(ts), float(np.median(ts)), status, int(np.sum(qp == 1))
 
 
-def _timed(fn, repeats):
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        out = fn()
-        ts.append(time.perf_counter() - t)
-    return out, min(ts), float(np.median(ts))
-
-
 def library_case(m):
     """The closed-loop case of ``--library`` for model ``m``: ``(model with the actuators,
     trajectory)`` (module docstring)."""
@@ -129,8 +119,10 @@ def library_rows(models: Path, only, repeats):
 
     try:
         from import_library import FILES
+        from walking import _timed           # (result, min, median) of repeated calls after a warm-up
     except ImportError:
         from benchmarks.import_library import FILES
+        from benchmarks.walking import _timed
     for rel in FILES:
         if only and only not in rel:
             continue
