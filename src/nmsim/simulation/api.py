@@ -77,8 +77,9 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
         model's coordinate actuators (reserves) take over the step
         (:func:`nmsim.simulation.kernel.cover_shortfall`). Default 0: the force loop's
         lag is left to the outer loop. On the walk of Gait10dof18musc, 1 tracks every
-        coordinate tighter than OpenSim's CMC, with the reserves carrying about 1 N m RMS
-        each (docs/walking.md); the recorded ``actuator_force`` includes it.
+        joint tighter than OpenSim's CMC at track's gains and every coordinate at kp 20000,
+        kf 1000, the joint reserves then carrying 0.4-1.0 N m RMS each (CMC's: 0.002-0.07;
+        docs/walking.md); the recorded ``actuator_force`` includes it.
 
     Example
     -------
