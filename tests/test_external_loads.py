@@ -5,6 +5,7 @@ its own Gait10dof18musc walk with ground reactions (run live, and its reference 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import os
@@ -468,6 +469,25 @@ def test_reserve_cover_makes_up_the_muscles_shortfall(gait_model):
     reserve = [a.name for a in acts if a.type == "coordinate"]
     carried = {s: float(np.sqrt(np.mean(d.actuator_force.sel(actuator=reserve).values ** 2))) for s, d in runs.items()}
     assert carried[1.0] > carried[0.0], carried
+    assert not (runs[1.0].step_flags.values & 2048).any()       # unbounded reserves: never clipped
+    # reserves bounded to |u| <= 0.2 (N m at optimal force 1) cannot take it all: the ticks say so
+    # (FLAG_RESERVE_CLIPPED), the run's warnings count them, and the controls keep their bounds
+    tight = [dataclasses.replace(a, min_control=-0.2, max_control=0.2)
+             if a.type == "coordinate" and "lumbar" not in a.name else a for a in acts]   # no muscle: no shortfall
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        ds = nmsim.track(gait_model, RRA, external_loads=loads, actuators=tight, t_start=0.6, t_end=0.65,
+                         reserve_cover=1.0)
+    clipped = int(((ds.step_flags.values & 2048) > 0).sum())
+    assert clipped > 0
+    warned = json.loads(ds.attrs["run_warnings"])
+    assert any(w.startswith("reserve_clipped: ") and f"on {clipped} of" in w for w in warned), warned
+    for a in tight:
+        if a.type == "coordinate" and "lumbar" not in a.name:
+            assert np.all(np.abs(ds.actuator_force.sel(actuator=a.name).values) <= 0.2 * a.optimal_force + 1e-12)
+    with pytest.raises(ValueError, match="needs coordinate actuators"):
+        nmsim.track(gait_model, RRA, external_loads=loads, actuators=[a for a in acts if a.type != "coordinate"],
+                    t_start=0.6, t_end=0.65, reserve_cover=1.0)
 
 
 @needs_opensim

@@ -120,6 +120,7 @@ def test_span_and_time_offset(arm26):
     ({"reserve_cover": 1.5}, ValueError, "reserve_cover must be a number in [0, 1]"),
     ({"reserve_cover": float("nan")}, ValueError, "reserve_cover must be a number in [0, 1]"),
     ({"reserve_cover": True}, ValueError, "reserve_cover must be a number in [0, 1]"),
+    ({"reserve_cover": 1.0}, ValueError, "needs coordinate actuators (reserves)"),   # arm26 has none
 ])
 def test_bad_arguments(arm26, kwargs, exc, words):
     with pytest.raises(exc, match=None) as info:
@@ -192,6 +193,7 @@ def test_cli_writes_netcdf_and_sto(capsys, tmp_path):
     (["--motion", ARM26_IK, "--criterion", "99"], "--criterion: unknown criterion '99'"),
     (["--motion", ARM26_IK, "--start", "later"], "track:"),
     (["--motion", ARM26_IK, "--reserve-cover", "-0.5"], "--reserve-cover must be a number in [0, 1]"),
+    (["--motion", ARM26_IK, "--reserve-cover", "1"], "needs coordinate actuators (reserves)"),
     (["--out-file", "x"], "track:"),
 ])
 def test_cli_bad_input_is_one_line(capsys, tmp_path, args, words):

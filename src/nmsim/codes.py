@@ -27,6 +27,7 @@ FLAG_FIBER_COLLAPSE = 128   # stop: lbar <= 0 (fiber length non-positive)
 FLAG_PATH_EXTRAPOLATED = 256  # some q is outside the model's path box (Model.path_box): the paths extrapolate
 FLAG_ENVELOPE_CLAMPED = 512   # some envelope (12) was not an interval 0 <= fbar_min <= fbar_max and was clamped
 FLAG_INTEGRATOR_FAILED = 1024  # stop: a non-compiled integrator (e.g. Radau) reported a failed step
+FLAG_RESERVE_CLIPPED = 2048    # reserve_cover: a reserve's control hit its bound, the shortfall not all covered
 
 STOP_FLAGS = FLAG_NONFINITE | FLAG_TENDON_RUPTURE | FLAG_RUNAWAY | FLAG_FIBER_COLLAPSE | FLAG_INTEGRATOR_FAILED
 
@@ -42,6 +43,7 @@ FLAG_NAMES = {
     FLAG_PATH_EXTRAPOLATED: "path_extrapolated (q outside the path box)",
     FLAG_ENVELOPE_CLAMPED: "force envelope clamped to 0 <= ft_min <= ft_max",
     FLAG_INTEGRATOR_FAILED: "integrator step failed",
+    FLAG_RESERVE_CLIPPED: "reserve_cover: a reserve's control clipped to its bounds",
 }
 #: Number of flag bits the tallies count (every FLAG_* is below 2**N_FLAG_BITS).
 N_FLAG_BITS = 16
@@ -134,6 +136,10 @@ def flag_warnings(tally, n_ticks, what="ticks") -> list:
         out.append(f"envelope_clamped: a muscle's force envelope (12) was not an interval 0 <= ft_min <= ft_max "
                    f"on {n} of {n_ticks} {what} (fiber shortening faster than its maximal velocity) and was "
                    "clamped to one")
+    n = counts.get(FLAG_RESERVE_CLIPPED, 0)
+    if n:
+        out.append(f"reserve_clipped: a reserve's control reached its bound while taking the muscles' shortfall "
+                   f"(reserve_cover) on {n} of {n_ticks} {what}; the rest stayed with the outer loop")
     return out
 
 

@@ -22,6 +22,7 @@ from nmsim.simulation.settings import (
     SAVE_EVERY_DEFAULT,
     START_DEFAULT,
     SUBSTEPS_DEFAULT,
+    check_reserve_cover,
     make_settings,
 )
 
@@ -104,6 +105,7 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
                              control_rate=control_rate, substeps=substeps, save_every=save_every,
                              integrator=integrator, start=start, envelope=envelope,
                              reserve_cover=reserve_cover)
+    check_reserve_cover(m, settings.reserve_cover)
     check_output_size(settings.n_steps, m.n_joints, m.n_muscles, save_every=settings.save_every,
                       keep=recorded_variables([m]))
     from nmsim.simulation.runner import run_single

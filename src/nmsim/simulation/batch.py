@@ -41,7 +41,7 @@ from nmsim.simulation.data import (OUTPUT_SHAPES, Outputs, allocate_outputs, pac
                                    recorded_variables)
 from nmsim.simulation.initial import initial_state
 from nmsim.simulation.runner import criterion_list, typed_list
-from nmsim.simulation.settings import SAVE_EVERY_DEFAULT, make_settings
+from nmsim.simulation.settings import SAVE_EVERY_DEFAULT, check_reserve_cover, make_settings
 
 #: Options that may differ from run to run (keys of each dict of ``runs``).
 RUN_KEYS = ("criterion", "alpha", "tm", "trajectory", "kp", "kd", "kf", "inner_loop", "substeps",
@@ -118,6 +118,7 @@ def _prepare(runs, model, save_every, common):
             if kw.get("trajectory") is None:
                 kw["trajectory"] = default_trajectory(m, kw.pop("tm", None))
             s = make_settings(m.n_joints, save_every=int(save_every), **kw)
+            check_reserve_cover(m, s.reserve_cover)
         except (TypeError, ValueError) as exc:
             raise type(exc)(f"{where}: {exc}") from None
         if i and (m.muscle_names != models[0].muscle_names or m.joint_names != models[0].joint_names):

@@ -121,10 +121,12 @@ def cover_shortfall(nm, share, wk):
     non-zero on ``j`` alone split ``share s_j`` by the QP's weighted least norm,
     ``du_k = (A_jk / w_k) share s_j / sum_k' (A_jk'^2 / w_k')``, each clipped into what is
     left of its control bounds. A shortfall on a coordinate without such an actuator
-    stays with the outer loop's feedback. Adds to the controls ``wk.act_u``; the caller
-    turns them into ``wk.act_f`` (the recorded ``actuator_force``)."""
+    stays with the outer loop's feedback. Adds to the controls ``wk.act_u``; the tick
+    then turns them into ``wk.act_f`` (the recorded ``actuator_force``). Returns True when a
+    control was clipped (the tick's FLAG_RESERVE_CLIPPED)."""
     nj = wk.R.shape[0]
     na = wk.act_u.shape[0]
+    clipped = False
     for j in range(nj):
         s = 0.0
         for i in range(nm):
@@ -141,6 +143,8 @@ def cover_shortfall(nm, share, wk):
             if _single_coordinate(wk.A, nm + k, j):
                 u = wk.act_u[k] + wk.A[j, nm + k] / wk.w[nm + k] * share * s / norm
                 wk.act_u[k] = min(max(u, wk.lb[nm + k]), wk.ub[nm + k])
+                clipped = clipped or wk.act_u[k] != u
+    return clipped
 
 
 @njit(inline="always", cache=True, error_model="numpy", _nrt=False)
@@ -190,7 +194,6 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     status, _ = qp_solve_warm(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)   # from the last tick's lambda
     for k in range(pk.actuators.shape[0]):      # held over the step, like the excitations
         wk.act_u[k] = wk.x[nm + k]
-        wk.act_f[k] = wk.x[nm + k] * pk.actuators[k, A_FORCE]
     mode = int(sc[dt.INNER_MODE])
     for i in range(nm):
         p = pk.mus[i]
@@ -201,9 +204,10 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
         if clipped:
             flags |= st.FLAG_ACTIVATION_CLIPPED
     if sc[dt.RESERVE_COVER] > 0.0 and pk.actuators.shape[0] > 0:
-        cover_shortfall(nm, sc[dt.RESERVE_COVER], wk)
-        for k in range(pk.actuators.shape[0]):
-            wk.act_f[k] = wk.act_u[k] * pk.actuators[k, A_FORCE]
+        if cover_shortfall(nm, sc[dt.RESERVE_COVER], wk):
+            flags |= st.FLAG_RESERVE_CLIPPED
+    for k in range(pk.actuators.shape[0]):
+        wk.act_f[k] = wk.act_u[k] * pk.actuators[k, A_FORCE]
     return status, flags
 
 

@@ -143,6 +143,15 @@ class RunSettings:
         return json.dumps(d, sort_keys=True)
 
 
+def check_reserve_cover(model, reserve_cover) -> None:
+    """Refuse ``reserve_cover > 0`` on a model without a coordinate actuator, where it
+    would do nothing (``OptionValueError``; give the reserves with ``actuators=``)."""
+    if reserve_cover and not any(a.type == "coordinate" for a in getattr(model, "actuators", ())):
+        raise OptionValueError(f"reserve_cover ({reserve_cover:g}) needs coordinate actuators (reserves) to take "
+                               f"the muscles' shortfall; model {model.name!r} has none (give them with actuators=, "
+                               f"or --actuators FILE.xml)")
+
+
 def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, trajectory=None,
                   kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_PAPER, inner_loop=INNER_DEFAULT,
                   control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=SAVE_EVERY_DEFAULT,
