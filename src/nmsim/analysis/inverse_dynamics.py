@@ -30,6 +30,7 @@ import numpy as np
 
 from nmsim.analysis.motion import load_motion, time_arg
 from nmsim.errors import OptionTypeError
+from nmsim.io.dataset import FORCE_UNITS
 
 __all__ = ["inverse_dynamics", "write_sto", "sto_label"]
 
@@ -115,7 +116,7 @@ def inverse_dynamics(model, motion, *, external_loads=None, cutoff_hz=6.0, t_sta
     ext = np.zeros((times.size, n)) if loads is None else loads.generalized_forces_at(m, times, q)
     tau -= ext
     units = list(m.coordinate_units)
-    force_units = ["N m" if u == "rad" else "N" for u in units]
+    force_units = [FORCE_UNITS[u] for u in units]
     dims = ("time", "coordinate")
     ds = xr.Dataset(
         {"generalized_force": (dims, tau, {"units": "N m or N (force_units)",

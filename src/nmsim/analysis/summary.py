@@ -166,9 +166,15 @@ def window_overlap(windows, interval) -> tuple[float, float]:
 NAMED_JOINT_KEYS = ("shoulder", "elbow")
 
 
-def _peak_deg(x: np.ndarray) -> float | None:
+def _peak(x: np.ndarray) -> float | None:
+    """max |x| over the finite values of ``x``, None if there are none."""
     x = x[np.isfinite(x)]
-    return float(np.degrees(np.max(np.abs(x)))) if x.size else None
+    return float(np.max(np.abs(x))) if x.size else None
+
+
+def _peak_deg(x: np.ndarray) -> float | None:
+    p = _peak(x)
+    return None if p is None else float(np.degrees(p))
 
 
 def _peak_errors(ds, unit: str, scale) -> dict:
@@ -184,11 +190,7 @@ def peak_errors_m(ds) -> dict:
     ``units`` coordinate, e.g. a pelvis translation), ``{name: max over time of
     |q_des - q|}`` in m (``None`` with no finite value); empty for a model whose
     coordinates all turn."""
-    def peak(x):
-        x = x[np.isfinite(x)]
-        return float(np.max(np.abs(x))) if x.size else None
-
-    return _peak_errors(ds, "m", peak)
+    return _peak_errors(ds, "m", _peak)
 
 
 def peak_errors_deg(ds) -> dict:

@@ -53,6 +53,8 @@ VARIABLE_META = {
     "qp_status": (("time",), "1", "force-sharing QP status: 0 optimal, 1 infeasible -> closest achievable torque then criterion, 2 iteration cap, 3 bad input, -1 not run"),
     "step_flags": (("time",), "1", "bitmask of events at this tick, see nmsim.simulation.status"),
 }
+#: The unit of a coordinate's generalized force, by the coordinate's unit.
+FORCE_UNITS = {"rad": "N m", "m": "N"}
 #: Each per-joint variable's unit at a rotational and at a translational coordinate
 #: (:func:`add_coordinate_units`): the generalized force of a slider is a force, and a
 #: musculotendon length's derivative along it (the moment arm) is a ratio.
@@ -144,10 +146,10 @@ def add_coordinate_units(ds: xr.Dataset, units) -> xr.Dataset:
     ('rad or m (units)', ['rad', 'm'], ['N m', 'N'])
     """
     units = [str(u) for u in units]
-    if any(u not in ("rad", "m") for u in units):
+    if any(u not in FORCE_UNITS for u in units):
         raise ValueError(f"a coordinate's unit is 'rad' or 'm', got {units}")
     ds.coords["units"] = ("joint", units, {"long_name": "unit of the coordinate"})
-    ds.coords["force_units"] = ("joint", ["N m" if u == "rad" else "N" for u in units],
+    ds.coords["force_units"] = ("joint", [FORCE_UNITS[u] for u in units],
                                 {"long_name": "unit of its generalized force"})
     kinds = set(units)
     for name, (rot, trans) in COORDINATE_VARIABLE_UNITS.items():
