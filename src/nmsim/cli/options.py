@@ -96,6 +96,23 @@ OPTIONS = {
                                                  help="Share in [0, 1] of the muscles' torque shortfall R (F_des - F) "
                                                       "that the coordinate actuators (reserves) take at each tick "
                                                       "(default 0).")),
+    "perturbation": (("--perturbation",), dict(type=_FILE, default=None, metavar="FILE.toml",
+                                               help="Perturbations the controller does not know: a TOML file of "
+                                                    "[[perturbation]] tables (kind = force, field or torque; "
+                                                    "docs/experiments.md).")),
+    "sensory_delay": (("--sensory-delay",), dict(type=float, default=None, metavar="S",
+                                                 help="Delay of the q and qdot the outer loop senses, s (whole control "
+                                                      "steps; default 0).")),
+    "force_delay": (("--force-delay",), dict(type=float, default=None, metavar="S",
+                                             help="Delay of the tendon forces the force loop senses, s (default 0).")),
+    "motor_noise": (("--motor-noise",), dict(type=float, default=None, metavar="K",
+                                             help="Signal-dependent excitation noise, SD = K u (default 0).")),
+    "sensory_noise_q": (("--sensory-noise-q",), dict(type=float, default=None, metavar="SD",
+                                                     help="Noise on the sensed q, SD in rad or m (default 0).")),
+    "sensory_noise_qdot": (("--sensory-noise-qdot",), dict(type=float, default=None, metavar="SD",
+                                                           help="Noise on the sensed qdot, SD in rad/s or m/s "
+                                                                "(default 0).")),
+    "seed": (("--seed",), dict(type=int, default=None, help="Seed of the noise (default 0).")),
     "control_rate": (("--control-rate",), dict(type=float, default=None, help="Controller rate, Hz (default 1000).")),
     "save_every": (("--save-every",), dict(type=int, default=None,
                                            help="Keep every n-th control tick (default 1: all).")),

@@ -28,7 +28,8 @@ from nmsim.cli.options import (interrupt_writes_nothing, options, parse_cutoff, 
 EXIT_STOPPED = 1
 #: Python names of the options, for messages spelled with option names.
 _OPTION_NAMES = ("save_every", "control_rate", "inner_loop", "duration", "substeps", "alpha", "tm",
-                 "kp", "kd", "kf", "integrator", "criterion", "start", "envelope")
+                 "kp", "kd", "kf", "integrator", "criterion", "start", "envelope", "sensory_delay", "force_delay",
+                 "motor_noise", "sensory_noise_q", "sensory_noise_qdot", "seed")
 
 
 def criteria_lines() -> list[str]:
@@ -87,7 +88,8 @@ def load_checked_model(source, *, strict: bool):
               type=click.Path(dir_okay=False, path_type=Path),
               help="Desired motion: .mot/.sto (OpenSim) or CSV (time, then one column per joint, rad).")
 @options("cutoff", "duration", "kp", "kd", "kf", "inner_loop", "control_rate", "save_every", "substeps", "integrator",
-         "start", "envelope", "allow_out_of_range", "strict", "out", "force",
+         "start", "envelope", "perturbation", "sensory_delay", "force_delay", "motor_noise", "sensory_noise_q",
+         "sensory_noise_qdot", "seed", "allow_out_of_range", "strict", "out", "force",
          cutoff={"help": "Low-pass cut-off for --trajectory, Hz, as OpenSim filters coordinates "
                          "(default 6; 0 or none: no filtering)."},
          duration={"default": 5.0, "required": False, "show_default": True},
@@ -99,7 +101,8 @@ def load_checked_model(source, *, strict: bool):
          force={"help": "Overwrite FILE.nc if it exists (a regular file only)."})
 @click.pass_context
 def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, duration, kp, kd, kf, inner_loop, control_rate,
-                 save_every, substeps, integrator, start, envelope, allow_out_of_range, strict, out, force):
+                 save_every, substeps, integrator, start, envelope, perturbation, sensory_delay, force_delay,
+                 motor_noise, sensory_noise_q, sensory_noise_qdot, seed, allow_out_of_range, strict, out, force):
     """Run one closed loop of Rengifo et al. (2010) and write it to FILE.nc.
 
     Prints the run's line of the ``nmsim reproduce`` table (peak elbow error,
@@ -126,8 +129,19 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
     with user_input(options=_OPTION_NAMES):
         run_options = {"kp": parse_gains("--kp", kp), "kd": parse_gains("--kd", kd), "kf": kf, "inner_loop": inner_loop,
                    "control_rate": control_rate, "substeps": substeps, "save_every": save_every,
-                   "integrator": integrator, "start": start, "envelope": envelope}
+                   "integrator": integrator, "start": start, "envelope": envelope, "sensory_delay": sensory_delay,
+                   "force_delay": force_delay, "motor_noise": motor_noise, "sensory_noise_q": sensory_noise_q,
+                   "sensory_noise_qdot": sensory_noise_qdot, "seed": seed}
         run_options = {k: v for k, v in run_options.items() if v is not None}
+    if perturbation is not None:
+        from nmsim.simulation.perturbation import read_perturbations
+
+        with user_input("--perturbation: "):
+            run_options["perturbation"] = read_perturbations(perturbation)
+            from nmsim.simulation.perturbation import pack_perturbations
+
+            pack_perturbations(m, run_options["perturbation"])    # its frames and coordinates are the model's
+    with user_input(options=_OPTION_NAMES):
         motion = {"tm": tm}
         default = getattr(trajectory_module, "default_trajectory", None)
         if trajectory_file is not None:

@@ -31,7 +31,8 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
              kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_PAPER, inner_loop=INNER_DEFAULT,
              control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=SAVE_EVERY_DEFAULT,
              integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT, envelope=ENVELOPE_DEFAULT,
-             external_loads=None, reserve_cover=RESERVE_COVER_DEFAULT):
+             external_loads=None, reserve_cover=RESERVE_COVER_DEFAULT, perturbation=None, sensory_delay=0.0,
+             force_delay=0.0, motor_noise=0.0, sensory_noise_q=0.0, sensory_noise_qdot=0.0, seed=0):
     """Simulate the closed loop of Rengifo et al. (2010) on any model and return
     an :class:`xarray.Dataset` (dims ``time``, ``joint``, ``muscle``; SI units).
 
@@ -81,6 +82,24 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
         joint tighter than OpenSim's CMC at track's gains and every coordinate at kp 20000,
         kf 1000, the joint reserves then carrying 0.4-1.0 N m RMS each (CMC's: 0.002-0.07;
         docs/walking.md); the recorded ``actuator_force`` includes it.
+    perturbation : forces the plant feels and the controller does not know
+        (:mod:`nmsim.simulation.perturbation`): a
+        :class:`~nmsim.simulation.perturbation.PointForce` (constant or a pulse), a
+        :class:`~nmsim.simulation.perturbation.ForceField` (``F = B v`` at a point, e.g.
+        the curl field of Shadmehr and Mussa-Ivaldi 1994), a
+        :class:`~nmsim.simulation.perturbation.CoordinateTorque` (a torque pulse), a dict
+        with a ``kind`` (``"force"``, ``"field"``, ``"torque"``), or a list of them. The
+        result then has ``perturbation_force`` (N, in ground, per tick) and the settings
+        describe them.
+    sensory_delay, force_delay : s, whole control steps: the outer loop (17)-(18) sees q
+        and qdot, the force loop the tendon forces, that long ago (a ring buffer in the
+        kernel; before the delay has passed, the first tick's).
+    motor_noise : k in [0, 1]: signal-dependent noise on the excitations, SD = k u
+        (Harris and Wolpert 1998), drawn at each control tick and held over it.
+    sensory_noise_q, sensory_noise_qdot : SD of Gaussian noise on the q (rad or m) and
+        qdot (rad/s or m/s) the outer loop senses.
+    seed : integer seed of the noise (the same seed gives the same run, bit for bit,
+        in any batch and on any thread: :mod:`nmsim.simulation.noise`).
 
     Example
     -------
@@ -104,7 +123,9 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
                              trajectory=trajectory, kp=kp, kd=kd, kf=kf, inner_loop=inner_loop,
                              control_rate=control_rate, substeps=substeps, save_every=save_every,
                              integrator=integrator, start=start, envelope=envelope,
-                             reserve_cover=reserve_cover)
+                             reserve_cover=reserve_cover, perturbation=perturbation, sensory_delay=sensory_delay,
+                             force_delay=force_delay, motor_noise=motor_noise, sensory_noise_q=sensory_noise_q,
+                             sensory_noise_qdot=sensory_noise_qdot, seed=seed)
     check_reserve_cover(m, settings.reserve_cover)
     check_output_size(settings.n_steps, m.n_joints, m.n_muscles, save_every=settings.save_every,
                       keep=recorded_variables([m]))
@@ -113,7 +134,26 @@ def simulate(model="rengifo2010", *, criterion, duration=5.0, alpha=None, tm=Non
     t0 = _time.perf_counter()
     rec = run_single(m, settings, external_loads=loads)
     ds = records_to_dataset(m, settings, rec, wall_time=_time.perf_counter() - t0)
+    if settings.perturbation:
+        ds = add_perturbation_force(ds, m, settings.perturbation)
     if loads is not None:
         ds.attrs.update(external_loads_file=loads.source, external_loads_offset_s=loads.offset,
                         external_forces=", ".join(f"{f.name} on {f.body}" for f in loads.forces))
+    return ds
+
+
+def add_perturbation_force(ds, model, perturbations):
+    """Add ``perturbation_force`` (time, perturbation, xyz; N in ground) to the result
+    ``ds`` of a run with ``perturbations``: each point force's or field's force at the
+    kept ticks (NaN where it is off, and for a coordinate torque)
+    (:func:`nmsim.simulation.perturbation.perturbation_force_series`)."""
+    import numpy as np
+
+    from nmsim.simulation.perturbation import perturbation_force_series
+
+    f = perturbation_force_series(model, perturbations, ds["time"].values, ds["q"].values, ds["qdot"].values)
+    ds["perturbation_force"] = (("time", "perturbation", "xyz"), f,
+                                {"units": "N", "long_name": "force of each perturbation, in the ground frame"})
+    ds = ds.assign_coords(perturbation=np.array([p.describe()["kind"] for p in perturbations]),
+                          xyz=np.array(["x", "y", "z"]))
     return ds

@@ -37,15 +37,16 @@ from nmsim.io.limits import check_output_size
 from nmsim.models.loader import load_model
 from nmsim.models.model import Model
 from nmsim.simulation import status as st
-from nmsim.simulation.data import (OUTPUT_SHAPES, Outputs, allocate_outputs, pack_model, pack_settings,
+from nmsim.simulation.data import (OUTPUT_SHAPES, Outputs, allocate_outputs, pack_settings,
                                    recorded_variables)
 from nmsim.simulation.initial import initial_state
-from nmsim.simulation.runner import criterion_list, typed_list
+from nmsim.simulation.runner import criterion_list, packed_with_perturbations, typed_list
 from nmsim.simulation.settings import SAVE_EVERY_DEFAULT, check_reserve_cover, make_settings
 
 #: Options that may differ from run to run (keys of each dict of ``runs``).
 RUN_KEYS = ("criterion", "alpha", "tm", "trajectory", "kp", "kd", "kf", "inner_loop", "substeps",
-            "start", "envelope", "reserve_cover", "model", "model_changes")
+            "start", "envelope", "reserve_cover", "sensory_delay", "force_delay", "motor_noise", "sensory_noise_q",
+            "sensory_noise_qdot", "seed", "perturbation", "model", "model_changes")
 #: Options that must be the same for all runs (keywords of :func:`simulate_batch` only).
 SHARED_KEYS = ("duration", "control_rate")
 #: Options accepted as ``**common`` (apply to every run; a run's own value wins).
@@ -185,7 +186,9 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
     ----------
     runs : list of dicts, one per run, of any of ``criterion``, ``alpha``, ``tm``,
         ``trajectory``, ``kp``, ``kd``, ``kf``, ``inner_loop``, ``substeps``,
-        ``start``, ``envelope``, ``reserve_cover`` (same meaning as in :func:`nmsim.simulate`), ``model`` (a
+        ``start``, ``envelope``, ``reserve_cover``, ``perturbation``, ``sensory_delay``, ``force_delay``,
+        ``motor_noise``, ``sensory_noise_q``, ``sensory_noise_qdot``, ``seed`` (same meaning as in
+        :func:`nmsim.simulate`), ``model`` (a
         :class:`nmsim.Model`, built-in name or model file replacing the batch's
         ``model``) and ``model_changes`` (a dict for :meth:`nmsim.Model.replace`,
         e.g. ``{"Kt": 30.0}``). Unknown keys raise ``TypeError``.
@@ -208,7 +211,8 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
     The variables of :func:`nmsim.simulate` with a leading ``run`` dimension and
     the coordinates ``criterion`` (equation number), ``alpha`` (NaN unless
     (21)), ``tm`` (NaN for a sampled trajectory), ``kp_<joint>``, ``kd_<joint>``,
-    ``kf``, ``inner_loop``, ``envelope``, ``reserve_cover``, ``substeps``, ``model_name``, ``run_status``,
+    ``kf``, ``inner_loop``, ``envelope``, ``reserve_cover``, ``substeps``, ``sensory_delay``, ``force_delay``,
+    ``motor_noise``, ``seed``, ``model_name``, ``run_status``,
     ``stop_time`` (NaN when completed), ``initial_qp_status``,
     ``qp_fallback_steps`` and one per ``model_changes`` key (the run's actual
     value; per muscle when the muscles differ). ``run_settings`` holds each
@@ -280,7 +284,7 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
         init_no_root.append(", ".join(m.muscle_names[k] for k in no_root))
 
     # ---- packed models, settings and criteria, one per run
-    pks = typed_list(pack_model(m) for m in models)
+    pks = typed_list(packed_with_perturbations(m, s) for m, s in zip(models, settings))
     pss = typed_list(pack_settings(s) for s in settings)
     crits = criterion_list([s.criterion for s in settings])
 
@@ -373,6 +377,11 @@ def simulate_batch(runs, *, model="rengifo2010", save_every=SAVE_EVERY_DEFAULT, 
         "reserve_cover": ("run", np.array([s.reserve_cover for s in settings]),
                           {"long_name": "share of the muscles' torque shortfall the coordinate actuators take"}),
         "substeps": ("run", np.array([s.substeps for s in settings])),
+        "sensory_delay": ("run", np.array([s.sensory_delay for s in settings]), {"units": "s"}),
+        "force_delay": ("run", np.array([s.force_delay for s in settings]), {"units": "s"}),
+        "motor_noise": ("run", np.array([s.motor_noise for s in settings]),
+                        {"long_name": "excitation noise gain k (SD = k u)"}),
+        "seed": ("run", np.array([s.seed for s in settings], dtype=np.int64)),
         "model_name": ("run", np.array([m.name for m in models])),
         "run_status": ("run", np.array(run_status)),
         "stop_time": ("run", stop_time, {"units": "s", "long_name": "time of the stop tick; NaN when completed"}),

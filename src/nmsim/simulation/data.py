@@ -31,6 +31,7 @@ from nmsim.control.inner_loop import INNER_MODE_CODES
 from nmsim.io.limits import ALWAYS_RECORDED, OUTPUT_DTYPES, OUTPUT_SHAPES, output_bytes  # noqa: F401
 from nmsim.muscle.families import FAMILIES
 from nmsim.muscle.families.dispatch import FAMILY_CODES
+from nmsim.simulation.perturbation import P_WIDTH, perturbation_work_size
 from nmsim.simulation.settings import runaway_limits
 from nmsim.skeleton.forces import pack_actuators, pack_forces
 from nmsim.skeleton.reduction import reduction_workspace_size
@@ -48,7 +49,9 @@ class PackedModel(NamedTuple):
     ``loads`` (n_grid x n_loads x 9: each external load's force N, point m and torque N m
     at the run's substep times g h, :func:`pack_loads`; no rows without loads) and
     ``load_info`` (n_loads x 3: tree body, point in ground (1) or in the body's M frame
-    (0), force and torque in the body's M frame (1) or in ground (0))."""
+    (0), force and torque in the body's M frame (1) or in ground (0)), and ``perturb``
+    (the perturbations the controller does not know,
+    :func:`nmsim.simulation.perturbation.pack_perturbations`; no rows without)."""
 
     tree: object
     red: object
@@ -61,12 +64,15 @@ class PackedModel(NamedTuple):
     actuators: np.ndarray
     loads: np.ndarray
     load_info: np.ndarray
+    perturb: np.ndarray
 
 
 #: Scalar run options, in the order of :attr:`PackedSettings.scalars`.
-SCALARS = ("kf", "dt_control", "substeps", "save_every", "inner_mode", "start_moving", "envelope", "reserve_cover")
-KF, DT_CONTROL, SUBSTEPS, SAVE_EVERY, INNER_MODE, START_MOVING, ENVELOPE, RESERVE_COVER = (SCALARS.index(k)
-                                                                                         for k in SCALARS)
+SCALARS = ("kf", "dt_control", "substeps", "save_every", "inner_mode", "start_moving", "envelope", "reserve_cover",
+           "sensory_delay_ticks", "force_delay_ticks", "motor_noise", "sensory_noise_q", "sensory_noise_qdot",
+           "seed")
+(KF, DT_CONTROL, SUBSTEPS, SAVE_EVERY, INNER_MODE, START_MOVING, ENVELOPE, RESERVE_COVER, SENSORY_DELAY,
+ FORCE_DELAY, MOTOR_NOISE, NOISE_Q, NOISE_QDOT, SEED) = (SCALARS.index(k) for k in SCALARS)
 #: Codes of the ``envelope`` scalar, in the order of :data:`nmsim.simulation.settings.ENVELOPE_MODES`.
 ENVELOPE_INSTANTANEOUS, ENVELOPE_REACHABLE = 0.0, 1.0
 
@@ -152,7 +158,7 @@ def pack_model(model) -> PackedModel:
         return PackedModel(model.tree, model.reduction.reduction, model.path_table, mus, family, box, forces,
                            runaway_limits(model.coordinate_units),
                            pack_actuators(model.actuators, model.coordinate_names, model._frame_in_tree),
-                           np.zeros((0, 0, 9)), np.zeros((0, 3)))
+                           np.zeros((0, 0, 9)), np.zeros((0, 3)), np.zeros((0, P_WIDTH)))
     return model._cached("packed", build)
 
 
@@ -203,7 +209,11 @@ def pack_settings(settings) -> PackedSettings:
               "save_every": settings.save_every, "inner_mode": INNER_MODE_CODES[settings.inner_loop],
               "start_moving": float(settings.start == "trajectory"),
               "envelope": ENVELOPE_REACHABLE if settings.envelope == "reachable" else ENVELOPE_INSTANTANEOUS,
-              "reserve_cover": settings.reserve_cover}
+              "reserve_cover": settings.reserve_cover,
+              "sensory_delay_ticks": settings.delay_ticks(settings.sensory_delay),
+              "force_delay_ticks": settings.delay_ticks(settings.force_delay),
+              "motor_noise": settings.motor_noise, "sensory_noise_q": settings.sensory_noise_q,
+              "sensory_noise_qdot": settings.sensory_noise_qdot, "seed": settings.seed}
     return PackedSettings(np.array(settings.kp, dtype=float), np.array(settings.kd, dtype=float),
                           np.array([values[k] for k in SCALARS], dtype=float),
                           np.ascontiguousarray(settings.criterion.params(), dtype=float))
@@ -239,11 +249,26 @@ class Work(NamedTuple):
     act_f: np.ndarray     # (n_act,) their forces, optimal force x control: N m or N
     act_cols: np.ndarray  # (n_act, n) each one's generalized forces at unit control and the current q
     tau_ext: np.ndarray   # (n,) the external loads' generalized forces at the current substep, N m or N
+    tau_pert: np.ndarray  # (n,) the perturbations' (the controller does not know them), N m or N
+    pert_ws: np.ndarray   # scratch of nmsim.simulation.perturbation.perturbation_forces
+    hist_q: np.ndarray    # (d + 1, n) the last d + 1 ticks' q, a ring: the outer loop's sensory delay of d ticks
+    hist_qd: np.ndarray   # (d + 1, n) ... and qd
+    hist_ft: np.ndarray   # (d_f + 1, m) the last d_f + 1 ticks' tendon forces, N: the force loop's delay
+    q_s: np.ndarray       # (n,) q as the outer loop senses it (delayed, noisy), rad or m
+    qd_s: np.ndarray      # (n,) qd as it senses it
+    ft_s: np.ndarray      # (m,) the tendon forces as the force loop senses them, N
 
 
 @njit(cache=True)
-def make_work(pk):
-    """A :class:`Work` for the packed model ``pk``."""
+def make_work_for(pk, ps):
+    """A :class:`Work` for the packed model ``pk`` and the delays of the settings ``ps``."""
+    return make_work(pk, int(ps.scalars[SENSORY_DELAY]), int(ps.scalars[FORCE_DELAY]))
+
+
+@njit(cache=True)
+def make_work(pk, sensory_delay=0, force_delay=0):
+    """A :class:`Work` for the packed model ``pk``, its delay rings sized for
+    ``sensory_delay`` and ``force_delay`` control ticks (:func:`make_work_for`)."""
     n = pk.red.ni
     m = pk.mus.shape[0]
     na = pk.actuators.shape[0]
@@ -255,4 +280,7 @@ def make_work(pk):
                 np.empty((m, N_STATE)), np.empty(v), np.empty(v), np.empty(v), np.empty(v), np.zeros(v),
                 np.empty(m), np.empty(m), np.empty(n), np.empty(n), np.empty(n), np.empty(n), vguess, vprev,
                 np.empty(reduction_workspace_size(pk.tree.parent.shape[0], pk.tree.qstart[-1])),
-                np.zeros(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros(na), np.zeros(na), np.zeros((na, n)), np.zeros(n))
+                np.zeros(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros(na), np.zeros(na), np.zeros((na, n)),
+                np.zeros(n), np.zeros(n), np.zeros(perturbation_work_size(n)), np.zeros((sensory_delay + 1, n)),
+                np.zeros((sensory_delay + 1, n)), np.zeros((force_delay + 1, m)), np.zeros(n), np.zeros(n),
+                np.zeros(m))

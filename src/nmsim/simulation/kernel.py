@@ -37,6 +37,8 @@ from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import data as dt
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.split import split_step
+from nmsim.simulation.noise import sample_index, standard_normal
+from nmsim.simulation.perturbation import perturbation_forces
 from nmsim.skeleton.forces import A_FORCE, add_generalized_forces, fill_actuator_terms, load_forces
 
 
@@ -159,18 +161,28 @@ def _single_coordinate(A, col, j):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
-    """Steps 2-3 at one tick (after :func:`measure`): fills ``wk.torque_des``,
+def control_tick(pk, ps, crit, k, q, qd, a, L, q_des, qd_des, qdd_des, wk):
+    """Steps 2-3 at tick ``k`` (after :func:`measure`): fills ``wk.torque_des``,
     ``wk.vb``, ``wk.state`` (envelope), ``wk.x``, ``wk.fdes`` and ``wk.u``.
     Returns ``(qp_status, flags)``; the envelope is stored as a valid
     interval (:func:`~nmsim.control.force_sharing.criteria.fill_state_row`),
-    and a tick where it had to be clamped is flagged FLAG_ENVELOPE_CLAMPED."""
+    and a tick where it had to be clamped is flagged FLAG_ENVELOPE_CLAMPED.
+    With a sensory delay or noise the outer loop sees ``q``, ``qd`` through
+    :func:`sense`, with a force delay the force loop sees the tendon forces of an
+    earlier tick, and with motor noise the excitations carry it (:func:`motor_noise`)."""
     nm = pk.mus.shape[0]
     nj = q.shape[0]
     sc = ps.scalars
     flags = 0
-    computed_torque(pk.tree, pk.red, q, qd, q_des, qd_des, qdd_des, ps.kp, ps.kd, wk.eta, wk.torque_des,
-                    wk.skeleton_ws)
+    sensed = (sc[dt.SENSORY_DELAY] != 0.0 or sc[dt.NOISE_Q] != 0.0 or sc[dt.NOISE_QDOT] != 0.0
+              or sc[dt.FORCE_DELAY] != 0.0)
+    if sensed:
+        sense(ps, k, q, qd, wk)
+        computed_torque(pk.tree, pk.red, wk.q_s, wk.qd_s, q_des, qd_des, qdd_des, ps.kp, ps.kd, wk.eta,
+                        wk.torque_des, wk.skeleton_ws)
+    else:
+        computed_torque(pk.tree, pk.red, q, qd, q_des, qd_des, qdd_des, ps.kp, ps.kd, wk.eta, wk.torque_des,
+                        wk.skeleton_ws)
     for i in range(nm):
         p = pk.mus[i]
         v, _ = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], p)
@@ -198,17 +210,82 @@ def control_tick(pk, ps, crit, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     for i in range(nm):
         p = pk.mus[i]
         wk.fdes[i] = wk.x[i] * p[fam.FO]
-        u, clipped = excitation(mode, pk.family[i], wk.fdes[i], wk.ft[i], L[i], wk.lmt[i], wk.lmt_dot[i], a[i],
-                                sc[dt.KF], sc[dt.DT_CONTROL], p)
+        u, clipped = excitation(mode, pk.family[i], wk.fdes[i], wk.ft_s[i] if sensed else wk.ft[i], L[i],
+                                wk.lmt[i], wk.lmt_dot[i], a[i], sc[dt.KF], sc[dt.DT_CONTROL], p)
         wk.u[i] = u
         if clipped:
             flags |= st.FLAG_ACTIVATION_CLIPPED
+    if sc[dt.MOTOR_NOISE] != 0.0:
+        motor_noise(ps, k, nj, wk.u)
     if sc[dt.RESERVE_COVER] > 0.0 and pk.actuators.shape[0] > 0:
         if cover_shortfall(nm, sc[dt.RESERVE_COVER], wk):
             flags |= st.FLAG_RESERVE_CLIPPED
     for k in range(pk.actuators.shape[0]):
         wk.act_f[k] = wk.act_u[k] * pk.actuators[k, A_FORCE]
     return status, flags
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _ring(hist, k, d, values, out):
+    """Push ``values`` as tick ``k`` into the ring ``hist`` (d + 1 rows) and write into ``out``
+    the values of tick ``k - d`` (of tick 0 before tick d: the first measurement)."""
+    rows = hist.shape[0]
+    slot = k % rows
+    for j in range(values.shape[0]):
+        hist[slot, j] = values[j]
+    src = (k - d) % rows if k >= d else 0
+    for j in range(values.shape[0]):
+        out[j] = hist[src, j]
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def sense(ps, k, q, qd, wk):
+    """What the controller senses at tick ``k``: the outer loop's ``wk.q_s``, ``wk.qd_s``
+    (rad or m, rad/s or m/s) are ``q``, ``qd`` of ``d = sensory_delay`` ticks before
+    (:func:`_ring`), plus Gaussian noise of SD ``sensory_noise_q``, ``sensory_noise_qdot``
+    (seeded, :mod:`nmsim.simulation.noise`: channels ``j`` and ``n + j`` of the tick);
+    the force loop's ``wk.ft_s`` (N) the tendon forces ``force_delay`` ticks before."""
+    sc = ps.scalars
+    nj = q.shape[0]
+    nm = wk.ft.shape[0]
+    n_ch = 2 * nj + nm
+    seed = np.int64(sc[dt.SEED])
+    _ring(wk.hist_q, k, int(sc[dt.SENSORY_DELAY]), q, wk.q_s)
+    _ring(wk.hist_qd, k, int(sc[dt.SENSORY_DELAY]), qd, wk.qd_s)
+    _ring(wk.hist_ft, k, int(sc[dt.FORCE_DELAY]), wk.ft, wk.ft_s)
+    if sc[dt.NOISE_Q] != 0.0 or sc[dt.NOISE_QDOT] != 0.0:
+        for j in range(nj):
+            wk.q_s[j] += sc[dt.NOISE_Q] * standard_normal(seed, sample_index(k, j, n_ch))
+            wk.qd_s[j] += sc[dt.NOISE_QDOT] * standard_normal(seed, sample_index(k, nj + j, n_ch))
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def motor_noise(ps, k, nj, u):
+    """Signal-dependent motor noise (Harris and Wolpert 1998) on the excitations of tick
+    ``k``: ``u_i (1 + motor_noise xi_i)``, ``xi_i`` N(0, 1) (seeded: channel ``2 n + i``
+    of the tick), clipped into [0, 1]; held over the step like the excitation."""
+    sc = ps.scalars
+    nm = u.shape[0]
+    n_ch = 2 * nj + nm
+    seed = np.int64(sc[dt.SEED])
+    for i in range(nm):
+        v = u[i] * (1.0 + sc[dt.MOTOR_NOISE] * standard_normal(seed, sample_index(k, 2 * nj + i, n_ch)))
+        u[i] = min(max(v, 0.0), 1.0)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def substep_forces(pk, g, h, q, qd, wk):
+    """The plant's applied generalized forces at substep ``g`` (time ``g h`` s): the
+    external loads' into ``wk.tau_ext`` (:func:`external_forces`) and the perturbations'
+    into ``wk.tau_pert`` (:func:`nmsim.simulation.perturbation.perturbation_forces`);
+    each only where the run has them. Returns FLAG_NONFINITE when a tree pass failed."""
+    flags = 0
+    if pk.loads.shape[0] > 0 and external_forces(pk, g, q, wk.tau_ext, wk.skeleton_ws) != 0:
+        flags |= st.FLAG_NONFINITE
+    if pk.perturb.shape[0] > 0 and perturbation_forces(pk.tree, pk.red, pk.perturb, g * h, q, qd, wk.tau_pert,
+                                                       wk.pert_ws, wk.skeleton_ws) != 0:
+        flags |= st.FLAG_NONFINITE
+    return flags
 
 
 @njit(inline="always", cache=True, error_model="numpy", _nrt=False)
@@ -286,7 +363,7 @@ def loop_tick(pk, ps, crits, r, k, q, qd, a, L, qdes, qddes, qdddes, out, n_save
     stop = (flags & st.STOP_FLAGS) != 0
     qp_status = st.QP_NOT_RUN
     if not stop:
-        qp_status, cflags = control_tick(pk, ps, crits[r], q, qd, a, L, qdes[k], qddes[k], qdddes[k], wk)
+        qp_status, cflags = control_tick(pk, ps, crits[r], k, q, qd, a, L, qdes[k], qddes[k], qdddes[k], wk)
         flags |= cflags
     count_tick(tally, qp_status, flags)
     if stop or k % int(ps.scalars[dt.SAVE_EVERY]) == 0:
@@ -312,7 +389,7 @@ def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out, t
     ``tally`` (int64, :data:`nmsim.codes.N_TALLY`, zeroed by the caller).
     Returns ``(n_saved, stop_flags, stop_tick)`` (``stop_tick = -1`` when
     completed)."""
-    wk = dt.make_work(pk)
+    wk = dt.make_work_for(pk, ps)
     q = q0.copy()
     qd = qddes[0].copy() if ps.scalars[dt.START_MOVING] != 0.0 else np.zeros_like(q0)
     a = a0.copy()
@@ -325,10 +402,10 @@ def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out, t
     n_saved = np.int64(0)   # not the literal 0: numba would compile the tick for it too
     carry = np.int64(0)
     pending = np.array([0, st.QP_NOT_RUN], dtype=np.int64)
-    loaded = pk.loads.shape[0] > 0
+    applied = pk.loads.shape[0] > 0 or pk.perturb.shape[0] > 0
     for k in range(n_steps + 1):
-        if loaded and external_forces(pk, k * nsub, q, wk.tau_ext, wk.skeleton_ws) != 0:
-            carry |= st.FLAG_NONFINITE
+        if applied:
+            carry |= substep_forces(pk, k * nsub, h, q, qd, wk)
         n_saved, flags, stop = loop_tick(pk, ps, crits, r, k, q, qd, a, L, qdes, qddes, qdddes, out, n_saved,
                                          carry, pending, tally, wk, k > 0)   # after a split step the paths are current
         if stop:
@@ -337,8 +414,8 @@ def closed_loop_kernel(pk, ps, crits, r, qdes, qddes, qdddes, q0, a0, L0, out, t
             break
         carry = 0
         for i in range(nsub):
-            if loaded and i > 0 and external_forces(pk, k * nsub + i, q, wk.tau_ext, wk.skeleton_ws) != 0:
-                carry |= st.FLAG_NONFINITE
+            if applied and i > 0:
+                carry |= substep_forces(pk, k * nsub + i, h, q, qd, wk)
             carry |= split_step(pk, wk.u, h, q, qd, a, L, wk)
     return n_saved, 0, -1
 
@@ -367,7 +444,7 @@ def run_python_loop(pk, ps, crits, qdes, qddes, qdddes, q0, a0, L0, out, tally, 
     same compiled ticks (:func:`loop_tick`). For oracles only (slow). The
     integrator returns event flags; a failed step (FLAG_INTEGRATOR_FAILED)
     stops the run at the next tick."""
-    wk = dt.make_work(pk)
+    wk = dt.make_work_for(pk, ps)
     q, a, L = q0.copy(), a0.copy(), L0.copy()
     qd = qddes[0].copy() if ps.scalars[dt.START_MOVING] != 0.0 else np.zeros_like(q0)
     wk.state[:, cr.FO] = pk.mus[:, fam.FO]

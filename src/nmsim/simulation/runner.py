@@ -88,6 +88,17 @@ def integrator_of(name):
     return cls()
 
 
+def packed_with_perturbations(model, settings):
+    """:func:`~nmsim.simulation.data.pack_model` of ``model`` with the settings'
+    perturbations packed on it (:func:`nmsim.simulation.perturbation.pack_perturbations`)."""
+    from nmsim.simulation.perturbation import pack_perturbations
+
+    pk = pack_model(model)
+    if settings.perturbation:
+        pk = pk._replace(perturb=pack_perturbations(model, settings.perturbation))
+    return pk
+
+
 def run_single(model, settings, external_loads=None):
     """Run one closed loop; returns the record dict (see :func:`unpack`) with
     ``initial_qp_status``, ``initial_no_root`` (muscles without a static
@@ -101,7 +112,10 @@ def run_single(model, settings, external_loads=None):
 
     integ = integrator_of(settings.integrator)
     q0, a0, L0, init_status, no_root = initial_state(model, settings, external_loads)
-    pk, ps = pack_model(model), pack_settings(settings)
+    pk, ps = packed_with_perturbations(model, settings), pack_settings(settings)
+    if settings.perturbation and not integ.compiled:
+        raise OptionValueError(f"perturbations act in the compiled kernel's split step only, not with "
+                               f"integrator {settings.integrator!r}")
     if external_loads is not None:
         if not integ.compiled:
             raise OptionValueError(f"external loads run in the compiled kernel's split step only, not with "

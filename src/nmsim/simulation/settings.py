@@ -41,6 +41,11 @@ ENVELOPE_DESCRIPTIONS = {
 #: coordinate actuators take over the step (:func:`nmsim.simulation.kernel.cover_shortfall`):
 #: 0, the default, leaves the muscles' lag to the outer loop's feedback.
 RESERVE_COVER_DEFAULT = 0.0
+#: Feedback delays and noise (issue 21; docs/experiments.md): none by default. The delays
+#: are whole control steps, at most MAX_DELAY s.
+MAX_DELAY = 1.0
+#: The largest motor-noise gain k (excitation SD = k u).
+MAX_MOTOR_NOISE = 1.0
 #: Controller rate, Hz (sample and hold).
 CONTROL_RATE_DEFAULT = 1000.0
 #: Integration substeps per control step (h = 0.2 ms at 1 kHz; convergence table in docs/reproduction.md).
@@ -69,6 +74,14 @@ def _positive(name, value):
         raise OptionTypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
     if not math.isfinite(value) or value <= 0:
         raise OptionValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _nonnegative(name, value, unit):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise OptionTypeError(f"{name} must be a number ({unit}), got {type(value).__name__} {value!r}")
+    if not math.isfinite(value) or value < 0:
+        raise OptionValueError(f"{name} must be a finite number >= 0 ({unit}), got {value!r}")
     return float(value)
 
 
@@ -105,6 +118,23 @@ class RunSettings:
     start: str = START_DEFAULT
     envelope: str = ENVELOPE_DEFAULT
     reserve_cover: float = RESERVE_COVER_DEFAULT
+    sensory_delay: float = 0.0
+    force_delay: float = 0.0
+    motor_noise: float = 0.0
+    sensory_noise_q: float = 0.0
+    sensory_noise_qdot: float = 0.0
+    seed: int = 0
+    perturbation: tuple = ()
+
+    def delay_ticks(self, delay) -> int:
+        """A delay (s) in control ticks."""
+        return int(round(delay * self.control_rate))
+
+    @property
+    def disturbed(self) -> bool:
+        """Whether the run has a delay, noise or a perturbation (issue 21's experiments)."""
+        return bool(self.sensory_delay or self.force_delay or self.motor_noise or self.sensory_noise_q
+                    or self.sensory_noise_qdot or self.perturbation)
 
     @property
     def dt_control(self) -> float:
@@ -138,6 +168,11 @@ class RunSettings:
             "force_bounds": ENVELOPE_DESCRIPTIONS[self.envelope],
             "reserve_cover": self.reserve_cover,
         }
+        if self.disturbed:   # only when asked: the undisturbed runs' settings stay as they were
+            d.update(sensory_delay_s=self.sensory_delay, force_delay_s=self.force_delay,
+                     motor_noise=self.motor_noise, sensory_noise_q=self.sensory_noise_q,
+                     sensory_noise_qdot=self.sensory_noise_qdot, seed=self.seed,
+                     perturbation=[p.describe() for p in self.perturbation])
         if not math.isnan(self.criterion.alpha):   # only for the criteria that have one, (21)
             d["alpha"] = self.criterion.alpha
         return json.dumps(d, sort_keys=True)
@@ -156,7 +191,8 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
                   kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_PAPER, inner_loop=INNER_DEFAULT,
                   control_rate=CONTROL_RATE_DEFAULT, substeps=SUBSTEPS_DEFAULT, save_every=SAVE_EVERY_DEFAULT,
                   integrator=INTEGRATOR_DEFAULT, start=START_DEFAULT, envelope=ENVELOPE_DEFAULT,
-                  reserve_cover=RESERVE_COVER_DEFAULT) -> RunSettings:
+                  reserve_cover=RESERVE_COVER_DEFAULT, sensory_delay=0.0, force_delay=0.0, motor_noise=0.0,
+                  sensory_noise_q=0.0, sensory_noise_qdot=0.0, seed=0, perturbation=None) -> RunSettings:
     """Validate every run option and build :class:`RunSettings`; raises
     ``ValueError``/``TypeError`` naming the argument and the value received."""
     crit = get_criterion(criterion, alpha=alpha)
@@ -183,6 +219,25 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
             or not 0.0 <= float(reserve_cover) <= 1.0):
         raise OptionValueError(f"reserve_cover must be a number in [0, 1] (the share of the muscles' torque "
                                f"shortfall the coordinate actuators take), got {reserve_cover!r}")
+    delays = {}
+    for name, value in (("sensory_delay", sensory_delay), ("force_delay", force_delay)):
+        v = _nonnegative(name, value, "s")
+        ticks = v * control_rate
+        if v > MAX_DELAY or abs(ticks - round(ticks)) > 1e-6:
+            raise OptionValueError(f"{name} must be a whole number of control steps of {1 / control_rate:g} s, "
+                                   f"in [0, {MAX_DELAY:g}] s, got {value!r}")
+        delays[name] = v
+    motor_noise = _nonnegative("motor_noise", motor_noise, "(excitation SD = motor_noise x excitation)")
+    if motor_noise > MAX_MOTOR_NOISE:
+        raise OptionValueError(f"motor_noise must be in [0, {MAX_MOTOR_NOISE:g}] (excitation SD = motor_noise x "
+                               f"excitation), got {motor_noise!r}")
+    noise_q = _nonnegative("sensory_noise_q", sensory_noise_q, "rad or m, SD")
+    noise_qd = _nonnegative("sensory_noise_qdot", sensory_noise_qdot, "rad/s or m/s, SD")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**53:
+        raise OptionValueError(f"seed must be an integer in [0, 2^53), got {seed!r}")
+    from nmsim.simulation.perturbation import as_perturbations
+
+    perturbation = as_perturbations(perturbation)
     if trajectory is not None and tm is not None:
         raise OptionValueError("give either tm (the paper's motion (16)) or trajectory, not both")
     if trajectory is None:
@@ -196,4 +251,6 @@ def make_settings(n_joints, *, criterion, alpha=None, duration=5.0, tm=None, tra
                        kd=_gains("kd", kd, n_joints), kf=kf, inner_loop=inner_loop,
                        control_rate=control_rate, substeps=int(substeps), save_every=int(save_every),
                        trajectory=trajectory, integrator=integrator, start=start, envelope=envelope,
-                       reserve_cover=float(reserve_cover))
+                       reserve_cover=float(reserve_cover), sensory_delay=delays["sensory_delay"],
+                       force_delay=delays["force_delay"], motor_noise=motor_noise, sensory_noise_q=noise_q,
+                       sensory_noise_qdot=noise_qd, seed=int(seed), perturbation=perturbation)

@@ -66,8 +66,8 @@ def split_step(pk, u, h, q, qd, a, L, wk):
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
     add_generalized_forces(pk.forces, q, qd, 1.0, wk.tau)   # the passive elements
-    for j in range(nj):
-        wk.tau[j] += wk.tau_ext[j]                           # the external loads (the caller's, at this step)
+    for j in range(nj):       # the external loads and the perturbations (the caller's, at this step)
+        wk.tau[j] += wk.tau_ext[j] + wk.tau_pert[j]
     add_actuator_forces(pk.tree, pk.red, pk.actuators, q, wk.act_u, wk.tau, wk.act_cols,   # the ideal actuators,
                         wk.skeleton_ws)                                                  # controls held
     if reduced_forward_dynamics(pk.tree, pk.red, q, qd, wk.tau, wk.qdd, wk.skeleton_ws) != 0:
