@@ -65,6 +65,8 @@ SKIP = {
     "nmsim sweep SPEC.toml --out RESULTS.zarr --scheduler tcp://HOST:": "HOST is a placeholder",
     "nmsim sweep SPEC.toml --out RESULTS.zarr --scheduler tcp://10.0.0.1:": "a cluster's address",
     "nmsim sensitivity --out DIR": "~4,600 5-s runs (minutes); --print-spec below runs",
+    "nmsim experiment curl-field": "runs in tests/test_experiments.py, which asserts its claims",
+    "nmsim experiment noise": "runs in tests/test_experiments.py (and its CLI there), which asserts its claims",
 }
 #: ...except these, which start like a skipped command but are run.
 RUN_ANYWAY = ("nmsim sensitivity --out DIR --print-spec",)

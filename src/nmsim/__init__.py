@@ -38,6 +38,11 @@ _LAZY = {
     "SampledTrajectory": "nmsim.control.trajectory",
     "ReachingTrajectory": "nmsim.control.trajectory",
     "PaperTrajectory": "nmsim.control.trajectory",
+    "HandReach": "nmsim.control.reaching",
+    "reach": "nmsim.control.reaching",
+    "PointForce": "nmsim.simulation.perturbation",
+    "ForceField": "nmsim.simulation.perturbation",
+    "CoordinateTorque": "nmsim.simulation.perturbation",
     "UserCriterion": "nmsim.control.force_sharing.criteria",
     "criterion_terms": "nmsim.control.force_sharing.criteria",
 }

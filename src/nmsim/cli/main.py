@@ -49,7 +49,7 @@ EXIT_BROKEN_PIPE = 141
 #: (or the module :data:`COMMAND_HOMES` names), so that running one command
 #: imports only its module; ``nmsim --help`` imports them all.
 COMMAND_MODULES = ("model_cmd", "figures_cmd", "simulate_cmd", "plot_cmd", "sweep_cmd", "forward_cmd", "static_opt_cmd", "track_cmd",
-                   "inverse_dynamics_cmd")
+                   "inverse_dynamics_cmd", "experiment_cmd", "animate_cmd")
 #: Commands that live in a module not named after them.
 COMMAND_HOMES = {"reproduce": "simulate_cmd", "sensitivity": "sweep_cmd", "static-opt": "static_opt_cmd",
                  "inverse-dynamics": "inverse_dynamics_cmd"}

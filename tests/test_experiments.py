@@ -1,0 +1,167 @@
+"""Issue 21: reaching in hand space, the curl-field and noise experiments as claims, and
+the animation of a run. The experiments' claims are asserted on the experiments as
+``nmsim experiment`` runs them (tolerances in each test's docstring)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import nmsim
+from nmsim.control.reaching import HandReach, inverse_kinematics, minimum_jerk, reach
+from nmsim.errors import OptionValueError
+from nmsim.experiments import ARM26_CENTRE, ARM26_HAND, curl_field, endpoint_ellipse, noise
+
+FRAME, PT = ARM26_HAND
+
+
+def test_minimum_jerk_is_flash_and_hogan():
+    t = np.linspace(0, 0.6, 601)
+    x, xd, xdd = minimum_jerk([0, 0, 0], [0.1, -0.2, 0], 0.5, t)
+    s = np.clip(t / 0.5, 0, 1)
+    np.testing.assert_allclose(x[:, 0], 0.1 * (10 * s**3 - 15 * s**4 + 6 * s**5), atol=1e-15)
+    np.testing.assert_allclose(xd[:, 1], np.gradient(x[:, 1], t), atol=2e-3)
+    assert abs(xd[t <= 0.5, 0].max() - 1.875 * 0.1 / 0.5) < 1e-6        # the peak speed, at mid-move
+    assert np.all(xd[t > 0.5] == 0) and np.all(xdd[t > 0.5] == 0)
+
+
+def test_inverse_kinematics_reaches_the_targets_and_keeps_the_posture_where_redundant():
+    """arm3: 3 joints for a 2-D hand task. Each solution puts the hand on the target to
+    1e-10 m and is the one closest to the posture: its offset from the posture has no
+    component along the task's null space (first-order optimality, 1e-7)."""
+    m = nmsim.load_model("arm3")
+    q0 = np.array([0.5, 1.2, 0.0])
+    x0 = m.point_position(q0, "hand", (0, -0.04, 0))
+    targets = x0 + np.array([[0.05, 0.0, 0.0], [0.0, 0.05, 0.0], [-0.03, -0.04, 0.0]])
+    q = inverse_kinematics(m, "hand", (0, -0.04, 0), targets, q0)
+    for qk, xk in zip(q, targets):
+        np.testing.assert_allclose(m.point_position(qk, "hand", (0, -0.04, 0))[:2], xk[:2], atol=1e-10)
+        J = m.point_jacobian(qk, "hand", (0, -0.04, 0))[:2]
+        null = np.linalg.svd(J)[2][-1]               # the task's null direction
+        assert abs(null @ (qk - q0)) < 1e-7
+    with pytest.raises(OptionValueError, match="did not converge"):
+        inverse_kinematics(m, "hand", (0, -0.04, 0), x0 + np.array([[2.0, 0.0, 0.0]]), q0)
+
+
+def test_a_hand_reach_carries_the_hand_path():
+    r = HandReach(FRAME, ARM26_CENTRE, (0.0, 0.1), point=PT, move_time=0.5, hold_time=0.2)
+    ds = reach("arm26", r, criterion=27, kf=40.0)
+    assert ds.attrs["run_status"] == "completed"
+    m = nmsim.load_model("arm26")
+    k = 250
+    np.testing.assert_allclose(ds.hand_position.values[k], m.point_position(ds.q.values[k], FRAME, PT), atol=1e-15)
+    t = ds.time.values
+    fd = np.gradient(ds.hand_position.values[:, 1], t)
+    assert np.abs(fd - ds.hand_velocity.values[:, 1]).max() < 0.01 * np.abs(ds.hand_velocity.values[:, 1]).max()
+    des = ds.hand_position_des.values
+    np.testing.assert_allclose(des[0], ds.hand_position.values[0], atol=1e-12)
+    np.testing.assert_allclose(des[-1, :2] - des[0, :2], [0.0, 0.1], atol=1e-12)
+    err = np.abs(ds.hand_position.values - des)[:, :2].max()
+    assert err < 0.005, err                         # the cascade tracks the reach to 5 mm
+    assert json.loads(ds.attrs["reach"])["displacement_m"] == [0.0, 0.1, 0.0]
+
+
+@pytest.fixture(scope="module")
+def curl():
+    return curl_field()
+
+
+def test_curl_field_paths_bow_with_the_field_and_grow_with_its_strength(curl):
+    """Shadmehr and Mussa-Ivaldi's claims on arm26 (8 targets, 10 cm, 0.5 s): every reach
+    in the field deviates, relative to the same reach without it, in the field's direction
+    (positive peak, at least 1 mm at |B| = 6.5 N s/m); the mean field-induced peak grows
+    with |B| and nearly in proportion (26 vs 13 N s/m: 1.6-2.4x)."""
+    assert curl["all_runs_completed"]
+    assert curl["every_path_bows_with_field"] and curl["deviation_grows_with_B"]
+    rows = {r["B_N_s_per_m"]: r for r in curl["table"]}
+    assert rows[6.5]["field_induced_min_mm"] > 1.0
+    ratio = rows[26.0]["field_induced_mean_mm"] / rows[13.0]["field_induced_mean_mm"]
+    assert 1.6 < ratio < 2.4, ratio
+
+
+def test_noise_endpoint_ellipse_grows_with_speed():
+    """van Beers et al.'s claim under Harris and Wolpert's signal-dependent noise (k = 0.2,
+    100 seeds per movement time): the endpoints' 1-SD ellipse area falls strictly as the
+    10-cm reach slows from 0.3 s to 0.5 s to 0.8 s, the fastest at least 1.5x the slowest."""
+    s = noise()
+    areas = [r["area_mm2"] for r in s["table"]]
+    assert s["area_grows_with_speed"], areas
+    assert areas[0] > 1.5 * areas[-1]
+    assert all(r["completed"] == 100 for r in s["table"])
+
+
+def test_endpoint_ellipse_of_known_covariance():
+    rng = np.random.default_rng(0)
+    C = np.array([[4.0, 1.0], [1.0, 1.0]]) * 1e-6
+    e = endpoint_ellipse(rng.multivariate_normal([0, 0], C, size=20000))
+    assert abs(e["area_m2"] / (np.pi * np.sqrt(np.linalg.det(C))) - 1) < 0.03
+    w, V = np.linalg.eigh(C)
+    assert abs(abs(np.cos(e["angle_rad"] - np.arctan2(V[1, 1], V[0, 1])))) > 0.999
+
+
+def test_experiment_cli_writes_figures_and_summary(tmp_path):
+    from click.testing import CliRunner
+
+    from nmsim.cli.main import cli
+
+    res = CliRunner().invoke(cli, ["experiment", "noise", "--out", str(tmp_path), "--seeds", "10"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["seeds"] == 10 and len(summary["table"]) == 3
+    assert (tmp_path / "noise_endpoints.png").stat().st_size > 10_000
+    bad = CliRunner().invoke(cli, ["experiment", "curl-field", "--seeds", "3", "--out", str(tmp_path)])
+    assert bad.exit_code == 2
+
+
+def test_animate_a_run(tmp_path):
+    from click.testing import CliRunner
+
+    from nmsim.cli.main import cli
+    from nmsim.io.dataset import write_netcdf
+    from nmsim.simulation.perturbation import PointForce
+
+    r = HandReach(FRAME, ARM26_CENTRE, (0.05, 0.0), point=PT, move_time=0.2, hold_time=0.0)
+    ds = reach("arm26", r, criterion=27, kf=40.0, perturbation=PointForce(FRAME, (0.0, -5.0, 0.0), point=PT))
+    nc = tmp_path / "reach.nc"
+    write_netcdf(ds, nc)
+    res = CliRunner().invoke(cli, ["animate", str(nc), "--fps", "20"])
+    assert res.exit_code == 0, res.output
+    gif = tmp_path / "reach.gif"
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames == 5                         # 0.2 s at 20 frames per simulated second
+    again = CliRunner().invoke(cli, ["animate", str(nc), "--fps", "20"])
+    assert again.exit_code == 2 and "exists" in again.output     # not replaced without --force
+    bad = CliRunner().invoke(cli, ["animate", str(nc), "--out", str(tmp_path / "run.avi")])
+    assert bad.exit_code == 2 and ".gif" in bad.output
+    html = tmp_path / "run.html"
+    assert CliRunner().invoke(cli, ["animate", str(nc), "--out", str(html), "--fps", "10"]).exit_code == 0
+    assert "<script" in html.read_text()
+
+
+def test_simulate_cli_takes_perturbations_delays_and_noise(tmp_path):
+    from click.testing import CliRunner
+
+    from nmsim.cli.main import cli
+
+    toml = tmp_path / "push.toml"
+    toml.write_text('[[perturbation]]\nkind = "torque"\ncoordinate = "elbow"\ntorque = 5.0\n'
+                    't_start = 0.1\nduration = 0.05\n')
+    out = tmp_path / "run.nc"
+    args = ["simulate", "--criterion", "27", "--duration", "0.3", "--out", str(out)]
+    res = CliRunner().invoke(cli, args + ["--perturbation", str(toml), "--sensory-delay", "0.02", "--motor-noise",
+                                          "0.1", "--seed", "4"])
+    assert res.exit_code == 0, res.output
+    import xarray as xr
+
+    with xr.open_dataset(out) as ds:
+        s = json.loads(ds.attrs["settings"])
+        assert s["sensory_delay_s"] == 0.02 and s["seed"] == 4 and s["perturbation"][0]["kind"] == "coordinate torque"
+    toml.write_text('[[perturbation]]\nkind = "torque"\ncoordinate = "knee"\ntorque = 5.0\n')
+    bad = CliRunner().invoke(cli, args + ["--force", "--perturbation", str(toml)])
+    assert bad.exit_code == 2 and "knee" in bad.output
+    bad = CliRunner().invoke(cli, args + ["--force", "--sensory-delay", "0.0005"])
+    assert bad.exit_code == 2 and "sensory" in bad.output
