@@ -253,3 +253,26 @@ def test_perturbation_dicts_and_recorded_force():
     v = m.point_jacobian(ds.q.values[k], HAND, PT) @ ds.qdot.values[k]
     np.testing.assert_allclose(ds.perturbation_force.values[k, 0, :2], [13 * v[1], -13 * v[0]], rtol=1e-12)
     assert '"force field"' in ds.attrs["settings"]
+
+
+def test_a_sweep_varies_seeds_and_noise_like_any_parameter():
+    """A sweep spec takes seed, motor_noise and the delays as run settings; a chunk's runs
+    are simulate_batch's runs with those settings, bit for bit."""
+    from nmsim import __version__
+    from nmsim.sweep import spec_from_text
+    from nmsim.sweep.execute import run_chunk
+
+    spec = spec_from_text('model = "rengifo2010"\n[run]\ncriterion = 27\nduration = 0.2\nmotor_noise = 0.2\n'
+                          '[parameters]\nseed = [1, 2, 3]\nsensory_delay = [0.0, 0.01]\n', "<test>")
+    assert spec.n_runs == 6
+    base = nmsim.load_model("rengifo2010")
+    runs = [({"criterion": 27, "motor_noise": 0.2, "seed": s}, []) for s in (1, 2, 1)]
+    payload = {"index": 0, "lo": 0, "model_source": base.source, "model_origin": base.path, "runs": runs,
+               "common": {"duration": 0.2}, "summary_every": 1, "trace_every": 1, "variables": [],
+               "max_windows": 2, "nmsim_version": __version__}
+    res = run_chunk(payload)
+    pe = res["metrics"]["peak_error"]
+    assert np.array_equal(pe[0], pe[2]) and not np.array_equal(pe[0], pe[1])
+    alone = nmsim.simulate_batch([{"criterion": 27, "motor_noise": 0.2, "seed": 2}], duration=0.2)
+    err = np.abs(alone.q.values[0] - alone.q_des.values[0]).max(axis=0)
+    np.testing.assert_array_equal(pe[1], err)

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from nmsim.simulation.settings import KD_DEFAULT, KP_DEFAULT
+
 #: arm26's hand point: in r_ulna_radius_hand, the radius styloid's distance below the
 #: elbow (arm26.osim's marker r_radius_styloid, its y), on the forearm's long axis, m.
 ARM26_HAND = ("r_ulna_radius_hand", (0.0, -0.23559, 0.0))
@@ -61,7 +63,7 @@ def _write_summary(out, summary):
     return path
 
 
-def _reach_batch(model, reaches, criterion, options, progress, kf=KF_EXPERIMENTS):
+def _reach_batch(model, reaches, criterion, options, progress, kf=KF_EXPERIMENTS, kp=KP_DEFAULT, kd=KD_DEFAULT):
     """One batch of the reaches (each one's inverse kinematics once) with per-run options."""
     from nmsim.simulation.batch import simulate_batch
 
@@ -71,12 +73,13 @@ def _reach_batch(model, reaches, criterion, options, progress, kf=KF_EXPERIMENTS
         if r not in motions:
             motions[r] = r.trajectory(model)
         runs.append({"trajectory": motions[r], **opts})
-    return simulate_batch(runs, model=model, criterion=criterion, duration=reaches[0].duration, kf=kf,
-                          progress=progress, variables=("q", "qdot", "activation", "excitation"))
+    return simulate_batch(runs, model=model, criterion=criterion, duration=reaches[0].duration, kf=kf, kp=kp,
+                          kd=kd, progress=progress, variables=("q", "qdot", "activation", "excitation"))
 
 
 def curl_field(model="arm26", *, scales=(0.0, 0.5, 1.0, 2.0), n_targets=8, distance=0.1, move_time=0.5,
-               hold_time=0.3, criterion=27, kf=KF_EXPERIMENTS, out=None, progress=False) -> dict:
+               hold_time=0.3, criterion=27, kp=KP_DEFAULT, kd=KD_DEFAULT, kf=KF_EXPERIMENTS, out=None,
+               progress=False) -> dict:
     """Reaches of ``distance`` m from :data:`ARM26_CENTRE` to ``n_targets`` targets in
     ``move_time`` s, in the curl field ``scale x`` :data:`CURL_B` (``scale`` 0: no field).
 
@@ -87,8 +90,8 @@ def curl_field(model="arm26", *, scales=(0.0, 0.5, 1.0, 2.0), n_targets=8, dista
     cascade's own path is not straight either). Summary: per field strength ``|B|``
     (N s/m), the mean and largest peak deviation and the field-induced one's mean and
     smallest (mm), whether every path bows in the field's direction and whether the
-    deviation grows with ``|B|``. The gains are :func:`nmsim.simulate`'s (kp 400 1/s^2,
-    kd 80 1/s), ``kf`` :data:`KF_EXPERIMENTS`."""
+    deviation grows with ``|B|``. The outer-loop gains ``kp`` (1/s^2) and ``kd`` (1/s)
+    default to :func:`nmsim.simulate`'s, ``kf`` (1/s) to :data:`KF_EXPERIMENTS`."""
     from nmsim.control.reaching import HandReach
     from nmsim.models.loader import load_model
     from nmsim.simulation.perturbation import ForceField
@@ -104,7 +107,7 @@ def curl_field(model="arm26", *, scales=(0.0, 0.5, 1.0, 2.0), n_targets=8, dista
             B = np.asarray(CURL_B) * s
             opts.append({"perturbation": ForceField(frame, B, point=point)} if s else {})
             keys.append((s, i))
-    ds = _reach_batch(m, reaches, criterion, opts, progress, kf=kf)
+    ds = _reach_batch(m, reaches, criterion, opts, progress, kf=kf, kp=kp, kd=kd)
     x = _hand_paths(m, frame, point, ds.q.values)
     normal = np.stack([np.sin(th), -np.cos(th)], -1)        # the field's push at a velocity toward the target
     dev = np.einsum("rtc,rc->rt", x[:, :, :2] - x[:, :1, :2], normal[[i for _, i in keys]])   # m, per tick
@@ -124,7 +127,7 @@ def curl_field(model="arm26", *, scales=(0.0, 0.5, 1.0, 2.0), n_targets=8, dista
         rows.append(row)
     induced_means = [r["field_induced_mean_mm"] for r in rows if "field_induced_mean_mm" in r]
     summary = {"experiment": "curl-field", "model": m.name, "criterion": str(criterion), "targets": n_targets,
-               "distance_m": distance, "move_time_s": move_time, "kf_per_s": kf, "kp_per_s2": 400.0, "kd_per_s": 80.0,
+               "distance_m": distance, "move_time_s": move_time, "kf_per_s": kf, "kp_per_s2": kp, "kd_per_s": kd,
                "field": "B = scale x [[0, 13], [-13, 0]] N s/m at the hand",
                "deviation": "signed, perpendicular to the straight path, positive in the field's push (90 deg "
                             "clockwise of the target's direction); field-induced: less the no-field path's",

@@ -10,7 +10,7 @@ import click
 from nmsim.cli.main import OneLineCommand, cli
 
 
-@cli.command("animate", cls=OneLineCommand, short_help="Animate a run: segments, muscles by activation, hand path.")
+@cli.command("animate", cls=OneLineCommand, short_help="Animate a run: segments, muscles, hand path.")
 @click.argument("result", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--out", "out_path", default=None, type=click.Path(dir_okay=False, path_type=Path),
               help="The animation: .gif, .mp4 (needs ffmpeg) or .html (default: RESULT with .gif).")

@@ -14,7 +14,7 @@ _NAMES = ("curl-field", "noise")
 
 
 @cli.command("experiment", cls=OneLineCommand,
-             short_help="Run a motor-control experiment (curl-field, noise): figures and summary.json.")
+             short_help="Run a motor-control experiment: figures, summary.json.")
 @click.argument("name", type=click.Choice(_NAMES))
 @click.option("--out", "out_dir", default="experiment", show_default=True,
               type=click.Path(file_okay=False, path_type=Path), help="Directory for the figures and summary.json.")

@@ -165,9 +165,10 @@ def reach(model, reach_spec: HandReach, *, criterion=27, **options):
 
     >>> import nmsim
     >>> from nmsim.control.reaching import HandReach, reach
-    >>> r = HandReach("r_ulna_radius_hand", (0.3, 1.3), (0.05, 0.0), point=(0, -0.3, 0), move_time=0.3, hold_time=0.1)
-    >>> ds = reach("arm26", r, criterion=27)
-    >>> bool(abs(ds.hand_position - ds.hand_position_des).sel(xyz=["x", "y"]).max() < 0.01)
+    >>> r = HandReach("r_ulna_radius_hand", (-0.2, 1.3), (0.0, 0.1), point=(0, -0.23559, 0), move_time=0.5,
+    ...               hold_time=0.2)
+    >>> ds = reach("arm26", r, criterion=27, kf=40.0)
+    >>> bool(abs(ds.hand_position - ds.hand_position_des).sel(xyz=["x", "y"]).max() < 0.005)
     True
     """
     from nmsim.models.loader import load_model

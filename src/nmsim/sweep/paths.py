@@ -37,7 +37,8 @@ __all__ = ["PER_JOINT_KEYS", "RUN_KEYS", "SHARED_KEYS", "PathError", "Target", "
            "resolve"]
 
 #: Run settings a sweep may vary from run to run (keywords of :func:`nmsim.simulate`).
-RUN_KEYS = ("criterion", "alpha", "tm", "kp", "kd", "kf", "inner_loop", "substeps")
+RUN_KEYS = ("criterion", "alpha", "tm", "kp", "kd", "kf", "inner_loop", "substeps", "sensory_delay", "force_delay",
+            "motor_noise", "sensory_noise_q", "sensory_noise_qdot", "seed")
 #: Run settings every run of one sweep shares (one compiled batch needs one time grid).
 SHARED_KEYS = ("duration", "control_rate")
 #: Run settings with one value per joint (``kp.elbow`` sets one of them).
