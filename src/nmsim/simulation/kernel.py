@@ -14,7 +14,11 @@ One control step of ``dt_control`` seconds (:func:`control_tick`):
    muscles' torque shortfall ``R (F_d - F)`` (:func:`cover_shortfall`);
 
 then ``substeps`` steps of the integrator
-(:func:`nmsim.simulation.integrators.split.split_step`). Faults are status
+(:func:`nmsim.simulation.integrators.split.split_step`), each after the plant's applied
+forces at that substep (:func:`substep_forces`: the external loads, which the controller
+knows, and the perturbations, which it does not). With a sensory or force-feedback delay
+or noise (docs/experiments.md), step 2 sees the state through :func:`sense` and step 3's
+excitations carry :func:`motor_noise`; without them the tick is unchanged. Faults are status
 codes, never exceptions. Inputs: one :class:`~nmsim.simulation.data.PackedModel`,
 one :class:`~nmsim.simulation.data.PackedSettings`, the criterion as a numba
 first-class function, the sampled trajectory, the initial state and the
