@@ -116,3 +116,13 @@ def test_bench_scripts_parse(script):
         proc = subprocess.run([sys.executable, str(BENCH / script), "--help"], capture_output=True, text=True,
                               timeout=120)
         assert proc.returncode == 0 and "--quick" in proc.stdout, proc.stderr
+
+
+def test_disturbance_ab_prints_its_json_line(capsys):
+    import json
+
+    mod = _load("disturbance_ab")
+    mod.main(["new", "--disturbed", "-n", "1"])
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"label", "plain", "delays_and_noise", "torque_pulse"}
+    assert out["plain"]["min_ms"] > 0
