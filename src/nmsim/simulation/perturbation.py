@@ -65,6 +65,15 @@ def _vector(name, value, n):
     return tuple(float(x) for x in v)
 
 
+def _check_common(p, point=True):
+    """Validate, in place, the fields the kinds share: ``point`` (3 numbers, m; not for a
+    coordinate torque), ``t_start`` and ``duration`` (s)."""
+    if point:
+        object.__setattr__(p, "point", _vector("point", p.point, 3))
+    object.__setattr__(p, "t_start", _time("t_start", p.t_start))
+    object.__setattr__(p, "duration", _time("duration", p.duration, allow_inf=True))
+
+
 @dataclass(frozen=True)
 class PointForce:
     """A force ``force`` (3,) N in the ground frame at ``point`` (3,) m fixed in ``frame``,
@@ -78,9 +87,7 @@ class PointForce:
 
     def __post_init__(self):
         object.__setattr__(self, "force", _vector("force", self.force, 3))
-        object.__setattr__(self, "point", _vector("point", self.point, 3))
-        object.__setattr__(self, "t_start", _time("t_start", self.t_start))
-        object.__setattr__(self, "duration", _time("duration", self.duration, allow_inf=True))
+        _check_common(self)
 
     def describe(self) -> dict:
         return {"kind": "point force", "frame": self.frame, "point_m": list(self.point),
@@ -107,9 +114,7 @@ class ForceField:
         if B.shape not in ((2, 2), (3, 3)) or not np.all(np.isfinite(B)):
             raise OptionValueError(f"force field B must be a finite 2x2 or 3x3 matrix (N s/m), got {self.B!r}")
         object.__setattr__(self, "B", tuple(tuple(float(x) for x in row) for row in B))
-        object.__setattr__(self, "point", _vector("point", self.point, 3))
-        object.__setattr__(self, "t_start", _time("t_start", self.t_start))
-        object.__setattr__(self, "duration", _time("duration", self.duration, allow_inf=True))
+        _check_common(self)
 
     @property
     def matrix(self) -> np.ndarray:
@@ -138,8 +143,7 @@ class CoordinateTorque:
         if isinstance(self.torque, bool) or not isinstance(self.torque, numbers.Real) or not math.isfinite(self.torque):
             raise OptionValueError(f"perturbation torque must be a finite number (N m or N), got {self.torque!r}")
         object.__setattr__(self, "torque", float(self.torque))
-        object.__setattr__(self, "t_start", _time("t_start", self.t_start))
-        object.__setattr__(self, "duration", _time("duration", self.duration, allow_inf=True))
+        _check_common(self, point=False)
 
     def describe(self) -> dict:
         return {"kind": "coordinate torque", "coordinate": self.coordinate, "torque": self.torque,
