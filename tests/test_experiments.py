@@ -165,3 +165,34 @@ def test_simulate_cli_takes_perturbations_delays_and_noise(tmp_path):
     assert bad.exit_code == 2 and "knee" in bad.output
     bad = CliRunner().invoke(cli, args + ["--force", "--sensory-delay", "0.0005"])
     assert bad.exit_code == 2 and "sensory" in bad.output
+
+
+def test_track_cli_takes_perturbations_and_delays(tmp_path):
+    """nmsim track passes the disturbances to the run like nmsim simulate (the run's settings
+    record them), and a 5-ms sensory delay and a 5-N push at the wrist worsen the tracking
+    RMS more than tenfold.
+    (At track's stiff gains, kp 5000 1/s^2, a 30-ms delay makes the loop run away.)"""
+    from pathlib import Path
+
+    from click.testing import CliRunner
+
+    from nmsim.cli.main import cli
+
+    motion = Path(nmsim.__file__).parent / "models" / "builtin" / "motions" / "arm26_InverseKinematics.mot"
+    toml = tmp_path / "push.toml"
+    toml.write_text('[[perturbation]]\nkind = "force"\nframe = "r_ulna_radius_hand"\nforce = [0.0, -5.0, 0.0]\n'
+                    'point = [0.0, -0.23559, 0.0]\nt_start = 0.1\nduration = 0.1\n')
+    base = ["track", "--model", "arm26", "--motion", str(motion), "--t-end", "0.4"]
+    import xarray as xr
+
+    rms = {}
+    for name, extra in (("plain", []), ("late", ["--sensory-delay", "0.005", "--perturbation", str(toml)])):
+        out = tmp_path / f"{name}.nc"
+        res = CliRunner().invoke(cli, base + ["--out", str(out)] + extra)
+        assert res.exit_code == 0, res.output
+        with xr.open_dataset(out) as ds:
+            rms[name] = float(np.sqrt(((ds.q - ds.q_des) ** 2).mean()))
+            s = json.loads(ds.attrs["settings"])
+            if name == "late":
+                assert s["sensory_delay_s"] == 0.005 and s["perturbation"][0]["kind"] == "point force"
+    assert rms["late"] > 10 * rms["plain"], rms          # 59x, measured

@@ -81,7 +81,8 @@ TRACK_SUBSTEPS = 2
 STEP_TOL = 1e-6
 #: The options of nmsim.simulate that track passes on; the others it sets itself.
 SIMULATE_OPTIONS = ("alpha", "inner_loop", "start", "envelope", "reserve_cover", "control_rate", "substeps",
-                    "save_every", "integrator")
+                    "save_every", "integrator", "perturbation", "sensory_delay", "force_delay", "motor_noise",
+                    "sensory_noise_q", "sensory_noise_qdot", "seed")
 _SET_BY_TRACK = ("duration", "trajectory", "tm")
 
 
@@ -160,7 +161,9 @@ def track(model, motion, *, criterion="activation-squared", cutoff_hz=CUTOFF_DEF
         torque shortfall the coordinate actuators take, :func:`nmsim.simulate`),
         ``control_rate``, ``substeps`` (default 2: h = 0.5 ms,
         :data:`TRACK_SUBSTEPS`), ``save_every``,
-        ``integrator``.
+        ``integrator``, and the perturbations, delays and noise of docs/experiments.md
+        (``perturbation``, ``sensory_delay``, ``force_delay``, ``motor_noise``,
+        ``sensory_noise_q``, ``sensory_noise_qdot``, ``seed``; none by default).
 
     >>> import nmsim
     >>> ds = nmsim.track("arm26", ARM26_IK, t_start=0.5, t_end=0.55)

@@ -136,6 +136,28 @@ OPTIONS = {
 }
 
 
+#: The options of issue 21's disturbances, in the order the commands list them.
+DISTURBANCE_OPTIONS = ("perturbation", "sensory_delay", "force_delay", "motor_noise", "sensory_noise_q",
+                       "sensory_noise_qdot", "seed")
+
+
+def disturbance_run_options(model, perturbation=None, **values) -> dict:
+    """The run options of the disturbance flags given (``None``: not given), with the
+    ``--perturbation`` file read and its frames and coordinates checked on ``model``
+    (a bad file is the user's one-line error); the delays' and noises' values are
+    validated by the run's settings."""
+    from nmsim.cli.main import user_input
+
+    out = {k: v for k, v in values.items() if v is not None}
+    if perturbation is not None:
+        from nmsim.simulation.perturbation import pack_perturbations, read_perturbations
+
+        with user_input("--perturbation: "):
+            out["perturbation"] = read_perturbations(perturbation)
+            pack_perturbations(model, out["perturbation"])
+    return out
+
+
 def run_extras(model, external_loads, actuators, option_names=()):
     """``(model with the --actuators added, ExternalLoads or None)``: the files read and
     checked against the model, a bad file the user's one-line error."""

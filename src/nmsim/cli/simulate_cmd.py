@@ -21,15 +21,14 @@ from pathlib import Path
 import click
 
 from nmsim.cli.main import EXIT_INTERRUPTED, OneLineCommand, cli, user_input, warning_line
-from nmsim.cli.options import (interrupt_writes_nothing, options, parse_cutoff, parse_gains, print_warnings,
-                               say_if_compiling)
+from nmsim.cli.options import (DISTURBANCE_OPTIONS, disturbance_run_options, interrupt_writes_nothing, options,
+                               parse_cutoff, parse_gains, print_warnings, say_if_compiling)
 
 #: Exit status of a run that stopped early (the result file is still written).
 EXIT_STOPPED = 1
 #: Python names of the options, for messages spelled with option names.
 _OPTION_NAMES = ("save_every", "control_rate", "inner_loop", "duration", "substeps", "alpha", "tm",
-                 "kp", "kd", "kf", "integrator", "criterion", "start", "envelope", "sensory_delay", "force_delay",
-                 "motor_noise", "sensory_noise_q", "sensory_noise_qdot", "seed")
+                 "kp", "kd", "kf", "integrator", "criterion", "start", "envelope", *DISTURBANCE_OPTIONS[1:])
 
 
 def criteria_lines() -> list[str]:
@@ -88,8 +87,7 @@ def load_checked_model(source, *, strict: bool):
               type=click.Path(dir_okay=False, path_type=Path),
               help="Desired motion: .mot/.sto (OpenSim) or CSV (time, then one column per joint, rad).")
 @options("cutoff", "duration", "kp", "kd", "kf", "inner_loop", "control_rate", "save_every", "substeps", "integrator",
-         "start", "envelope", "perturbation", "sensory_delay", "force_delay", "motor_noise", "sensory_noise_q",
-         "sensory_noise_qdot", "seed", "allow_out_of_range", "strict", "out", "force",
+         "start", "envelope", *DISTURBANCE_OPTIONS, "allow_out_of_range", "strict", "out", "force",
          cutoff={"help": "Low-pass cut-off for --trajectory, Hz, as OpenSim filters coordinates "
                          "(default 6; 0 or none: no filtering)."},
          duration={"default": 5.0, "required": False, "show_default": True},
@@ -129,18 +127,11 @@ def simulate_cmd(ctx, model, criterion, alpha, tm, trajectory_file, cutoff, dura
     with user_input(options=_OPTION_NAMES):
         run_options = {"kp": parse_gains("--kp", kp), "kd": parse_gains("--kd", kd), "kf": kf, "inner_loop": inner_loop,
                    "control_rate": control_rate, "substeps": substeps, "save_every": save_every,
-                   "integrator": integrator, "start": start, "envelope": envelope, "sensory_delay": sensory_delay,
-                   "force_delay": force_delay, "motor_noise": motor_noise, "sensory_noise_q": sensory_noise_q,
-                   "sensory_noise_qdot": sensory_noise_qdot, "seed": seed}
+                   "integrator": integrator, "start": start, "envelope": envelope}
         run_options = {k: v for k, v in run_options.items() if v is not None}
-    if perturbation is not None:
-        from nmsim.simulation.perturbation import read_perturbations
-
-        with user_input("--perturbation: "):
-            run_options["perturbation"] = read_perturbations(perturbation)
-            from nmsim.simulation.perturbation import pack_perturbations
-
-            pack_perturbations(m, run_options["perturbation"])    # its frames and coordinates are the model's
+    run_options.update(disturbance_run_options(m, perturbation, sensory_delay=sensory_delay, force_delay=force_delay,
+                                               motor_noise=motor_noise, sensory_noise_q=sensory_noise_q,
+                                               sensory_noise_qdot=sensory_noise_qdot, seed=seed))
     with user_input(options=_OPTION_NAMES):
         motion = {"tm": tm}
         default = getattr(trajectory_module, "default_trajectory", None)

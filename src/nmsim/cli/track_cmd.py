@@ -20,22 +20,22 @@ from __future__ import annotations
 import click
 
 from nmsim.cli.main import OneLineCommand, cli, option_errors, user_input
-from nmsim.cli.options import (interrupt_writes_nothing, motion_command_inputs, options, parse_gains, print_warnings,
-                               say_if_compiling)
+from nmsim.cli.options import (DISTURBANCE_OPTIONS, disturbance_run_options, interrupt_writes_nothing,
+                               motion_command_inputs, options, parse_gains, print_warnings, say_if_compiling)
 from nmsim.cli.simulate_cmd import exit_unless_completed
 
 #: Exit status of a run that stopped early (the result files are still written).
 EXIT_STOPPED = 1
 _OPTION_NAMES = ("t_start", "t_end", "cutoff_hz", "control_rate", "save_every", "inner_loop", "substeps",
                  "kp", "kd", "kf", "integrator", "criterion", "alpha", "motion", "start", "envelope", "external_loads",
-                 "actuators", "reserve_cover")
+                 "actuators", "reserve_cover", *DISTURBANCE_OPTIONS[1:])
 
 
 @cli.command("track", cls=OneLineCommand,
              short_help="Track a measured motion in closed loop (OpenSim's CMC).")
 @options("model", "motion", "criterion", "alpha", "cutoff", "t_start", "t_end", "kp", "kd", "kf", "inner_loop",
          "start", "envelope", "reserve_cover", "control_rate", "save_every", "substeps", "external_loads", "actuators",
-         "allow_out_of_range",
+         *DISTURBANCE_OPTIONS, "allow_out_of_range",
          "strict", "out", "sto", "force",
          t_start={"help": "Start of the span tracked, s (default: the motion's first sample)."},
          t_end={"help": "End of the span tracked, s (default: the motion's last sample)."},
@@ -53,7 +53,8 @@ _OPTION_NAMES = ("t_start", "t_end", "cutoff_hz", "control_rate", "save_every", 
                       "files)."})
 @click.pass_context
 def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, kd, kf, inner_loop, start, envelope,
-              reserve_cover, control_rate, save_every, substeps, external_loads, actuators, allow_out_of_range, strict, out, sto,
+              reserve_cover, control_rate, save_every, substeps, external_loads, actuators, perturbation, sensory_delay,
+              force_delay, motor_noise, sensory_noise_q, sensory_noise_qdot, seed, allow_out_of_range, strict, out, sto,
               force):
     """Track the measured motion FILE with the closed loop (computed torque,
     the criterion's QP, the inner force loop) over the motion's time span and
@@ -79,6 +80,9 @@ def track_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end, kp, 
                    "start": start, "control_rate": control_rate, "substeps": substeps, "save_every": save_every,
                    "alpha": alpha, "envelope": envelope, "reserve_cover": reserve_cover}
         run_options = {k: v for k, v in run_options.items() if v is not None}
+    run_options.update(disturbance_run_options(m, perturbation, sensory_delay=sensory_delay, force_delay=force_delay,
+                                               motor_noise=motor_noise, sensory_noise_q=sensory_noise_q,
+                                               sensory_noise_qdot=sensory_noise_qdot, seed=seed))
     say_if_compiling("closed loop")
     with interrupt_writes_nothing(ctx, out):   # (3) nmsim.simulate refuses a run too large for memory before it allocates
         with option_errors(options=_OPTION_NAMES):   # its checks raise Option*Error; anything else is a bug
