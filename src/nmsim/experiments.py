@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nmsim.control.reaching import point_path
 from nmsim.simulation.settings import KD_DEFAULT, KP_DEFAULT
 
 #: arm26's hand point: in r_ulna_radius_hand, the radius styloid's distance below the
@@ -40,16 +41,6 @@ CURL_B = ((0.0, 13.0), (-13.0, 0.0))
 def _targets(n, distance):
     th = 2 * np.pi * np.arange(n) / n
     return th, distance * np.stack([np.cos(th), np.sin(th)], -1)
-
-
-def _hand_paths(model, frame, point, q):
-    """(n_runs, n_t, 3) m: the point's path from q (n_runs, n_t, n)."""
-    out = np.full(q.shape[:2] + (3,), np.nan)
-    for r in range(q.shape[0]):
-        for k in range(q.shape[1]):
-            if np.all(np.isfinite(q[r, k])):
-                out[r, k] = model.point_position(q[r, k], frame, point)
-    return out
 
 
 def _write_summary(out, summary):
@@ -108,7 +99,7 @@ def curl_field(model="arm26", *, scales=(0.0, 0.5, 1.0, 2.0), n_targets=8, dista
             opts.append({"perturbation": ForceField(frame, B, point=point)} if s else {})
             keys.append((s, i))
     ds = _reach_batch(m, reaches, criterion, opts, progress, kf=kf, kp=kp, kd=kd)
-    x = _hand_paths(m, frame, point, ds.q.values)
+    x = point_path(m, frame, point, ds.q.values)
     normal = np.stack([np.sin(th), -np.cos(th)], -1)        # the field's push at a velocity toward the target
     dev = np.einsum("rtc,rc->rt", x[:, :, :2] - x[:, :1, :2], normal[[i for _, i in keys]])   # m, per tick
     null = {i: dev[r] for r, (s, i) in enumerate(keys) if s == 0}
@@ -195,7 +186,7 @@ def noise(model="arm26", *, durations=(0.3, 0.5, 0.8), n_seeds=100, k=0.2, dista
         r = HandReach(frame, ARM26_CENTRE, d, point=point, move_time=T, hold_time=hold_time)
         ds = _reach_batch(m, [r] * n_seeds, criterion, [{"motor_noise": k, "seed": s} for s in range(n_seeds)],
                           progress, kf=kf)
-        x = _hand_paths(m, frame, point, ds.q.values[:, -1:])[:, 0, :2]
+        x = point_path(m, frame, point, ds.q.values[:, -1])[:, :2]
         e = endpoint_ellipse(x)
         ends[T] = x - (m.point_position(np.array(ARM26_CENTRE), frame, point)[:2] + d)    # from the target
         rows.append({"move_time_s": T, "peak_speed_m_per_s": 1.875 * distance / T, "area_mm2": 1e6 * e["area_m2"],

@@ -135,17 +135,26 @@ class HandReach:
                 "move_time_s": self.move_time, "hold_time_s": self.hold_time, "axes": list(self.axes)}
 
 
+def point_path(model, frame, point, q, qdot=None):
+    """The path of ``point`` (m, fixed in ``frame``) in ground: positions (..., 3) m at the
+    coordinates ``q`` (..., n), and with ``qdot`` the velocities ``J(q) qdot`` (..., 3) m/s;
+    NaN where q (or qdot) is not finite (after a run's stop)."""
+    q = np.asarray(q, dtype=float)
+    pos = np.full(q.shape[:-1] + (3,), np.nan)
+    vel = None if qdot is None else np.full_like(pos, np.nan)
+    for idx in np.ndindex(q.shape[:-1]):
+        if np.all(np.isfinite(q[idx])) and (qdot is None or np.all(np.isfinite(qdot[idx]))):
+            pos[idx] = model.point_position(q[idx], frame, point)
+            if qdot is not None:
+                vel[idx] = model.point_jacobian(q[idx], frame, point) @ qdot[idx]
+    return pos if qdot is None else (pos, vel)
+
+
 def add_hand_variables(ds, model, frame, point, reach=None):
     """Add the point's path to the result ``ds``: ``hand_position`` and ``hand_velocity``
     (time, xyz; m and m/s in ground, from ``q`` and ``J(q) qdot``) and, with ``reach``
     (:class:`HandReach`), the desired ``hand_position_des``."""
-    q, qd = ds["q"].values, ds["qdot"].values
-    pos = np.full((q.shape[0], 3), np.nan)
-    vel = np.full((q.shape[0], 3), np.nan)
-    for i in range(q.shape[0]):
-        if np.all(np.isfinite(q[i])) and np.all(np.isfinite(qd[i])):
-            pos[i] = model.point_position(q[i], frame, point)
-            vel[i] = model.point_jacobian(q[i], frame, point) @ qd[i]
+    pos, vel = point_path(model, frame, point, ds["q"].values, ds["qdot"].values)
     ds = ds.assign_coords(xyz=np.array(["x", "y", "z"]))
     where = f"point {list(point)} m of {frame!r}"
     ds["hand_position"] = (("time", "xyz"), pos, {"units": "m", "long_name": f"position of {where}, ground frame"})
