@@ -44,11 +44,13 @@ def row(models: Path, rel: str) -> str:
         return f"| {rel} | {time.perf_counter() - t0:.1f} | refused: {str(exc)[:160]} | | | | | |"
     dt = time.perf_counter() - t0
     fits = d["provenance"]["fits"]
-    lmt = max(f["lmt_rms"] for f in fits) * 1e3
-    r = max(max(f["r_rms"].values()) for f in fits) * 1e3
     n_all = len(m.all_coordinates)
+    errors = "no paths | no paths"                # a model of actuators alone (the pendulums)
+    if fits:
+        errors = (f"{max(f['lmt_rms'] for f in fits) * 1e3:.3f} | "
+                  f"{max(max(f['r_rms'].values()) for f in fits) * 1e3:.3f}")
     return (f"| {rel} | {dt:.1f} | {m.n_coordinates} ({n_all}) | {m.n_muscles} | {len(m.forces)} | "
-            f"{m.n_actuators} | {lmt:.3f} | {r:.3f} |")
+            f"{m.n_actuators} | {errors} |")
 
 
 def main(argv):

@@ -24,9 +24,11 @@ from nmsim.skeleton import reduction as rd  # noqa: E402
 
 MODELS = Path("/work/shared/opensim/models")
 RTOL = 1e-9
-#: Thelen-muscle files whose skeleton has joint types, couplers or locks beyond revolute joints.
+#: Thelen-muscle files whose skeleton has joint types, couplers or locks beyond revolute joints,
+#: and the double pendulums (no muscles: two coordinate actuators).
 FILES = ["Leg6Dof9Musc/leg6dof9musc.osim", "Leg39/leg39.osim", "Tug_of_War/Tug_of_War.osim",
-         "Gait2354_Simbody/gait2354_simbody.osim", "Arm26/arm26.osim"]
+         "Gait2354_Simbody/gait2354_simbody.osim", "Arm26/arm26.osim", "DoublePendulum/double_pendulum.osim",
+         "Pendulum/double_pendulum.osim"]
 
 
 def rel_err(got, ref):

@@ -66,7 +66,9 @@ def add_residual_report(ds: xr.Dataset, model, *, muscle_forces, external=None, 
     - attrs ``actuator_share_limit`` and ``actuator_share_report`` (JSON list, one entry
       per actuator over the limit on some tick: the coordinate of its peak, the ticks
       over, the first and last such time and the peak share with its time), and one line
-      per such actuator appended to ``run_warnings``.
+      per such actuator appended to ``run_warnings``. A model without muscles has its
+      actuators as its only drivers, not as reserves: the report is made, but no line is
+      added (each would say 100 %).
 
     ``time`` (s) is the clock the report's times are in (default ``ds.time``)."""
     limit = check_share_limit(limit)
@@ -98,6 +100,8 @@ def add_residual_report(ds: xr.Dataset, model, *, muscle_forces, external=None, 
         lines.append(f"actuator {a} carries more than {100 * limit:g} % of a coordinate's generalized force on "
                      f"{ticks.size} of {t.size} ticks ({t[ticks[0]]:.4g}-{t[ticks[-1]]:.4g} s); peak "
                      f"{100 * peak[i, k]:.0f} % of {coord} at t = {t[i]:.4g} s")
+    if model.n_muscles == 0:
+        lines = []
     ds.attrs["actuator_share_limit"] = float(limit)
     ds.attrs["actuator_share_report"] = json.dumps(report)
     warnings = json.loads(ds.attrs.get("run_warnings", "[]"))

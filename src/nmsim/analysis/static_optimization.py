@@ -376,6 +376,7 @@ def static_optimization(model, motion, *, criterion="activation-squared", alpha=
 
     t0 = _time.perf_counter()
     m = with_actuators(model if isinstance(model, Model) else load_model(model), actuators)
+    m.check_drivers("static optimization")
     loads = _loads(external_loads, m)
     crit = cr.get_criterion(criterion, alpha=alpha)
     t_start = time_arg("t_start", t_start)

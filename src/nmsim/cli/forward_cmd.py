@@ -26,6 +26,8 @@ def _excitation(spec, file, muscle_names):
     or ``--excitation-file`` (.sto/.mot/CSV: time, one column per muscle,
     named as the muscle or ``/forceset/<muscle>``; other columns, e.g. CMC's
     reserve actuators, are ignored) -> (excitation, times, ignored columns)."""
+    if not muscle_names and spec is None and file is None:
+        return 0.0, None, []                      # a model without muscles: nothing to excite
     if (spec is None) == (file is None):
         raise ValueError("give exactly one of --excitation and --excitation-file")
     if file is not None:
@@ -122,14 +124,15 @@ def forward_cmd(ctx, model, excitation, excitation_file, duration, q0, dt, save_
             write_controls(ds, f"{sto}_controls.sto", force=force)
             write_forces(ds, f"{sto}_forces.sto", force=force)
 
-    fo = m.fo
-    frac = np.nanmax(ds.force.values, axis=0) / fo
-    worst = int(np.nanargmax(frac))
     final = [f"{j} {np.degrees(v):.2f} deg" if u == "rad" else f"{j} {v:.4f} m"
              for j, v, u in zip(m.joint_names, ds.q.values[-1], m.coordinate_units)]
     click.echo(f"forward run, model {m.name!r}, {ds.time.values[-1]:g} s ({ds.attrs['wall_time_s']:.3f} s wall)")
     click.echo("final q: " + ", ".join(final))
-    click.echo(f"largest force: {m.muscle_names[worst]} {100 * frac[worst]:.1f} % of its maximal isometric force")
+    if m.n_muscles:
+        frac = np.nanmax(ds.force.values, axis=0) / m.fo
+        worst = int(np.nanargmax(frac))
+        click.echo(f"largest force: {m.muscle_names[worst]} {100 * frac[worst]:.1f} % of its maximal isometric "
+                   f"force")
     click.echo(f"run status: {ds.attrs['run_status']}")
     print_warnings(targets, json.loads(ds.attrs["run_warnings"]))
     if ds.attrs["run_status"] != "completed":

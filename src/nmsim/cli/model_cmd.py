@@ -64,14 +64,20 @@ def show_cmd(name: str, fmt: str):
 @click.option("--sampler", type=click.Choice(["sobol", "grid"]), default="sobol", show_default=True,
               help="How OpenSim's paths are sampled: a space-filling design with held-out errors "
                    "(any number of crossed coordinates), or a regular 0.025-rad grid (the built-in arm26's).")
+@click.option("--drop-force", "drop_force", multiple=True, metavar="NAME",
+              help="Leave out the ForceSet entry NAME (repeatable), e.g. a contact force, which is refused "
+                   "otherwise; recorded in the file's [[provenance.dropped]] and warned about by every load.")
 def import_osim_cmd(osim_file: str, output: str, box: tuple, degree: int | None, name: str | None,
-                    sampler: str):
-    """Import the OpenSim model MODEL.osim as a format-2 model file: revolute
-    joints, Thelen2003 muscles, paths fitted to OpenSim's lengths and moment arms."""
+                    sampler: str, drop_force: tuple):
+    """Import the OpenSim model MODEL.osim as a format-2 model file: its joints,
+    couplers and locks, Thelen2003 and Millard2012 muscles with paths fitted to
+    OpenSim's lengths and moment arms, passive forces and coordinate actuators
+    (docs/opensim.md; a model of actuators alone, without muscles, too)."""
     from nmsim.io.osim_import import glitch_summary, import_osim, parse_box
     from nmsim.models.loader import model_from_dict
 
-    d = import_osim(osim_file, box=parse_box(box), degree=degree, name=name, log=click.echo, sampler=sampler)
+    d = import_osim(osim_file, box=parse_box(box), degree=degree, name=name, log=click.echo, sampler=sampler,
+                    drop_forces=drop_force)
     for line in glitch_summary(d["provenance"]["glitches"]):
         click.echo(f"nmsim: warning: {line}", err=True)
     model = model_from_dict(d, origin=output)
@@ -109,7 +115,7 @@ def _table(header: list[str], rows: list[list[str]], width: int = TABLE_WIDTH) -
     """A table, first column left-aligned and the others right-aligned; when
     it would be wider than ``width``, its columns after the first are split
     into blocks that fit, each block a table of its own under the first column."""
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
+    widths = [max([len(h), *(len(r[i]) for r in rows)]) for i, h in enumerate(header)]
     blocks, line = [[]], 2 + widths[0]
     for i in range(1, len(header)):
         if blocks[-1] and line + 2 + widths[i] > width:
@@ -193,9 +199,10 @@ def summary(model: Model) -> str:
     lo, ls = model.lo, model.ls
     lbar = [dispatch.fiber_length_for_tendon(pk.family[i], lmt[i], ls[i], pk.mus[i]) for i in range(model.n_muscles)]
     lt1 = [dispatch.tendon_length(pk.family[i], lmt[i], 1.0, pk.mus[i]) for i in range(model.n_muscles)]
-    lines += ["", "at rest (q = q_rest): lbar_rest, the fiber length (/lo) with the tendon at slack;",
-              "the tendon with lbar = 1 (pennation included):"]
-    lines += _table(["name", "lmt m", "lbar_rest", "tendon at lbar = 1"],
+    if model.n_muscles:
+        lines += ["", "at rest (q = q_rest): lbar_rest, the fiber length (/lo) with the tendon at slack;",
+                  "the tendon with lbar = 1 (pennation included):"]
+    lines += [] if not model.n_muscles else _table(["name", "lmt m", "lbar_rest", "tendon at lbar = 1"],
                     [[n, _g(lmt[i]), f"{lbar[i]:.3f}", tendon_state(lmt[i], lo[i], ls[i], lt1[i])]
                      for i, n in enumerate(model.muscle_names)])
     box = [(j.name, b) for j, b in zip(model.joints, model.path_box) if np.all(np.isfinite(b))]
@@ -206,8 +213,8 @@ def summary(model: Model) -> str:
     if prov is not None:
         lines += [f"imported from {prov['source']} (sha256 {prov['source_sha256'][:12]}...) by {prov['importer']},",
                   f"  OpenSim {prov['opensim_version']}; {len(prov['glitches'])} glitch pair(s) left out",
-                  "path fit residuals (max; mm):"]
-        lines += _table(["muscle", "degree", "lmt", "moment arms"],
+                  "path fit residuals (max; mm):" if prov["fits"] else "no paths fitted (no muscles)"]
+        lines += [] if not prov["fits"] else _table(["muscle", "degree", "lmt", "moment arms"],
                         [[f["muscle"], str(f["degree"]), f"{f['lmt_max'] * 1e3:.3f}",
                           ", ".join(f"{k} {v * 1e3:.3f}" for k, v in f["r_max"].items())]
                          for f in prov["fits"]])

@@ -68,7 +68,7 @@ def static_opt_cmd(ctx, model, motion, criterion, alpha, cutoff, t_start, t_end,
     click.echo(f"static optimization, criterion {ds.attrs['criterion_name']}, model {ds.attrs['model_name']!r}, "
                f"{n} frames {ds.attrs['t_start']:.6g}-{ds.attrs['t_end']:.6g} s, cut-off "
                f"{ds.attrs['cutoff_hz'] or 'none'} Hz")
-    width = max(len(str(x)) for x in ds.muscle.values)
+    width = max((len(str(x)) for x in ds.muscle.values), default=0)
     for name in ds.muscle.values:
         a = ds.activation.sel(muscle=name).values
         click.echo(f"  {str(name):<{width}}  activation mean {np.mean(a):.4f}  max {np.max(a):.4f}")

@@ -16,9 +16,11 @@ What is imported, and how (OpenSim 4.x API):
    into the ground it is dropped). CoordinateCouplerConstraints become
    ``[[couplers]]``, locked coordinates ``[locked]``, CoordinateLimitForces and
    SpringGeneralizedForces ``[[forces]]`` (SI; OpenSim's per-degree properties
-   converted), CoordinateActuators ``[[actuators]]``. Anything else is refused with
+   converted), CoordinateActuators ``[[actuators]]``; such an element on a locked
+   coordinate is dropped (the lock takes its force), listed in ``[[provenance.dropped]]``
+   and warned about by every load. Anything else is refused with
    :class:`OsimImportError`, one line naming the component: FreeJoint and BallJoint,
-   other constraints, prescribed coordinates, a model without muscles, other forces
+   other constraints, prescribed coordinates, a model with neither muscles nor actuators, other forces
    (torque, point and path actuators, path springs, contact, other muscle classes), muscles
    with a rigid tendon (``ignore_tendon_compliance``) or without activation
    dynamics, paths that are not a ``GeometryPath``. Conditional and moving path
@@ -55,6 +57,7 @@ What is imported, and how (OpenSim 4.x API):
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import itertools
 import math
@@ -99,6 +102,9 @@ MUSCLE_CLASSES = {THELEN_CLASS: THELEN_FAMILY, MILLARD_CLASS: MILLARD_FAMILY}
 FORCE_CLASSES = ("CoordinateLimitForce", "SpringGeneralizedForce")
 #: Ideal actuators imported as ``[[actuators]]``.
 ACTUATOR_CLASSES = ("CoordinateActuator",)
+#: Contact forces: nmsim has no contact model. A model with one is refused, unless the
+#: force is dropped by name (``drop_forces``, ``--drop-force``).
+CONTACT_CLASSES = ("HuntCrossleyForce", "ElasticFoundationForce", "SmoothSphereHalfSpaceForce")
 
 
 
@@ -431,31 +437,38 @@ def _muscle_params(osim, mus, cls) -> dict:
     return out
 
 
-def _coordinate_elements(osim, model, follows, classes, what):
+def _coordinate_elements(osim, model, follows, classes, what, dropped):
     """``(name, class, element downcast, coordinate)`` of each ForceSet entry of ``classes``
-    (one-coordinate elements); a disabled one, or one on a coupled or locked coordinate, is
-    refused in one line (``what``: "force element", "actuator")."""
+    (one-coordinate elements). One on a locked coordinate (or one coupled to a locked one:
+    ``follows[c]`` is None) is dropped and recorded in ``dropped``: the lock takes any
+    generalized force there, so dropping it changes no motion and no other force. A
+    disabled one, or one on a coupled coordinate, is refused in one line (``what``:
+    "force element", "actuator")."""
     a_what = ("an " if what[0] in "aeiou" else "a ") + what
     for f in model.getForceSet():
         name, cls = f.getAbsolutePathString(), f.getConcreteClassName()
-        if cls not in classes:
+        if cls not in classes or any(d["name"] == f.getName() for d in dropped):
             continue
         if not f.get_appliesForce():
             raise OsimImportError(f"{name}: appliesForce = false (a disabled {what}) is not supported")
         e = getattr(osim, cls).safeDownCast(f)
         coord = e.get_coordinate()
+        if coord in follows and follows[coord] is None:
+            dropped.append({"name": f.getName(), "osim_class": cls,
+                            "reason": f"acts on the locked coordinate {coord!r}, which takes no generalized force"})
+            continue
         if coord in follows:
             raise OsimImportError(f"{name}: its coordinate {coord!r} is coupled or locked ({a_what} acts on an "
                                   f"independent coordinate in nmsim)")
         yield f.getName(), cls, e, coord
 
 
-def _force_elements(osim, model, follows) -> list[dict]:
+def _force_elements(osim, model, follows, dropped) -> list[dict]:
     """The ``[[forces]]`` tables (SI; :mod:`nmsim.skeleton.forces`) of the model's
     CoordinateLimitForces and SpringGeneralizedForces. OpenSim gives a rotational
     coordinate's limits, transition and stiffnesses per degree; they are converted."""
     out = []
-    for name, cls, e, coord in _coordinate_elements(osim, model, follows, FORCE_CLASSES, "force element"):
+    for name, cls, e, coord in _coordinate_elements(osim, model, follows, FORCE_CLASSES, "force element", dropped):
         rotational = model.getCoordinateSet().get(coord).getMotionType() == osim.Coordinate.Rotational
         w = math.pi / 180.0 if rotational else 1.0     # OpenSim's degrees -> rad
         if cls == "CoordinateLimitForce":
@@ -470,11 +483,11 @@ def _force_elements(osim, model, follows) -> list[dict]:
     return out
 
 
-def _actuators(osim, model, follows) -> list[dict]:
+def _actuators(osim, model, follows, dropped) -> list[dict]:
     """The ``[[actuators]]`` tables of the model's CoordinateActuators: optimal force (N m
     or N per unit control) and control bounds (OpenSim's defaults: unbounded)."""
     out = []
-    for name, _, a, coord in _coordinate_elements(osim, model, follows, ACTUATOR_CLASSES, "actuator"):
+    for name, _, a, coord in _coordinate_elements(osim, model, follows, ACTUATOR_CLASSES, "actuator", dropped):
         lo, hi = float(a.getMinControl()), float(a.getMaxControl())
         if not lo < hi:
             raise OsimImportError(f"/forceset/{name}: control bounds [{lo!r}, {hi!r}] must have min < max")
@@ -483,14 +496,33 @@ def _actuators(osim, model, follows) -> list[dict]:
     return out
 
 
-def _muscles(osim, model, where, joints, follows):
+def _requested_drops(model, names) -> list[dict]:
+    """The ``[[provenance.dropped]]`` entries of the ForceSet entries named in ``names``
+    (``--drop-force``); a name the ForceSet does not have is refused."""
+    fs = model.getForceSet()
+    have = [fs.get(k).getName() for k in range(fs.getSize())]
+    out = []
+    for n in names:
+        if n not in have:
+            raise OsimImportError(f"--drop-force {n}: the model has no force named {n!r}"
+                                  + "".join(f" (did you mean {c!r}?)" for c in difflib.get_close_matches(n, have, 1)))
+        cls = fs.get(n).getConcreteClassName()
+        why = "a contact force (nmsim has no contact)" if cls in CONTACT_CLASSES else "a force"
+        out.append({"name": n, "osim_class": cls, "reason": f"is {why}, left out on request (--drop-force)"})
+    return out
+
+
+def _muscles(osim, model, where, joints, follows, drop=()):
     """The family (:data:`MUSCLE_CLASSES`), parameters and crossed independent coordinates of each muscle."""
     parent = {j["child"]: j for j in joints}
     out = []
     for f in model.getForceSet():
         name, cls = f.getAbsolutePathString(), f.getConcreteClassName()
-        if cls in FORCE_CLASSES or cls in ACTUATOR_CLASSES:
-            continue      # a passive element or an actuator: _force_elements, _actuators
+        if cls in FORCE_CLASSES or cls in ACTUATOR_CLASSES or f.getName() in drop:
+            continue      # a passive element or an actuator (_force_elements, _actuators), or dropped
+        if cls in CONTACT_CLASSES:
+            raise OsimImportError(f"{name}: {cls} is a contact force, and nmsim has no contact; "
+                                  f"--drop-force {f.getName()} imports the model without it")
         if cls not in MUSCLE_CLASSES:
             raise OsimImportError(f"{name}: force class {cls} is not supported (only "
                                   + ", ".join(f"{c} (family {fam!r})" for c, fam in MUSCLE_CLASSES.items())
@@ -538,8 +570,6 @@ def _muscles(osim, model, where, joints, follows):
         order = [c for j in joints for c in _joint_coordinates(j)]
         out.append({"name": mus.getName(), "family": family, "params": params,
                     "crosses": sorted(crosses, key=order.index)})
-    if not out:
-        raise OsimImportError("forceset: the model has no muscles (nmsim's models have at least one)")
     return out
 
 
@@ -639,7 +669,8 @@ def _glitches(L, R, axes, coords, muscle, tol):
 # --------------------------------------------------------------------------- the import
 
 def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=None,
-                moment_arm_weight=MOMENT_ARM_WEIGHT, max_degree=MAX_DEGREE, log=None, sampler="sobol") -> dict:
+                moment_arm_weight=MOMENT_ARM_WEIGHT, max_degree=MAX_DEGREE, log=None, sampler="sobol",
+                drop_forces=()) -> dict:
     """The format-2 dict of the OpenSim model file ``source`` (module docstring).
 
     ``box``: ``{coordinate: (lo, hi)}`` (rad) where the paths are sampled and
@@ -653,8 +684,11 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
     space-filling design over the box, its default :func:`nmsim.io.path_fit.default_box`,
     60 % of each range, errors measured on held-out points) or ``"grid"`` (the
     regular grid of :data:`GRID_STEP` over :func:`default_box`, errors on the
-    samples; the built-in arm26 was made so). Raises :class:`OsimImportError` (one
-    line, naming the component) or :class:`OpenSimMissingError`.
+    samples; the built-in arm26 was made so); ``drop_forces``: names of ForceSet
+    entries to leave out (a contact force, which is refused otherwise: the model then
+    moves without it), each recorded in ``[[provenance.dropped]]`` and warned about by
+    every load. Raises :class:`OsimImportError` (one line, naming the component) or
+    :class:`OpenSimMissingError`.
     """
     if sampler not in ("sobol", "grid"):
         raise OsimImportError(f"sampler must be 'sobol' or 'grid', got {sampler!r}")
@@ -686,9 +720,12 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         coords = [c for j in joints for c in (j["coordinates"] if "coordinates" in j else [j])]
         independent = [{"name": c["name"], "q_rest": c["q_rest"], "range": c["range"]}
                        for c in coords if c["name"] not in follows]
-        muscles = _muscles(osim, model, where, joints, follows)
-        forces = _force_elements(osim, model, follows)
-        actuators = _actuators(osim, model, follows)
+        dropped = _requested_drops(model, drop_forces)
+        muscles = _muscles(osim, model, where, joints, follows, drop_forces)
+        forces = _force_elements(osim, model, follows, dropped)
+        actuators = _actuators(osim, model, follows, dropped)
+        for d in dropped:
+            log(f"dropped /forceset/{d['name']} ({d['osim_class']}): it {d['reason']}")
         frames = _frames(where)
         jnames = [c["name"] for c in independent]
         fit_box = default_box(independent)
@@ -703,7 +740,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         for m in muscles:
             if not m["crosses"]:
                 raise OsimImportError(f"/forceset/{m['name']}: its path crosses no joint")
-        if sampler == "sobol":
+        if sampler == "sobol" and muscles:        # no muscles (the pendulums): nothing to fit or sample below
             from nmsim.io.path_fit import PathFitError, fit_muscle_paths
 
             def progress(done, total, message):
@@ -789,6 +826,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
             "coordinate_paths": coordinate_paths,
             "glitches": glitches,
             "fits": fits,
+            **({"dropped": dropped} if dropped else {}),
         }
         log(f"import took {time.perf_counter() - t0:.1f} s")
         return {

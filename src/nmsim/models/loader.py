@@ -562,14 +562,16 @@ def _dict_to_toml(d: dict) -> str:
     lines = [f"# Model {d['name']!r}: a model file of format {FORMAT} (docs/models.md), "
              f"written by nmsim.", "# SI units: kg, m, kg m^2, N, s, rad.",
              *_table({k: d[k] for k in ("format", "name", "gravity")})]
+    if not d["muscles"]:                        # a top-level key: before the first table
+        lines += ["# no muscles: the actuators drive the model", "muscles = []"]
     if d.get("path_box"):
         lines += ["", "# rad or m: where the paths are valid (the box they were fitted over)",
                   "[path_box]", *_table(d["path_box"])]
     if d.get("provenance"):
         prov = d["provenance"]
         lines += ["", "[provenance]", *_table({k: v for k, v in prov.items()
-                                               if k not in ("glitches", "fits")})]
-        for kind in ("glitches", "fits"):
+                                               if k not in ("glitches", "fits", "dropped")})]
+        for kind in ("glitches", "fits", "dropped"):
             for item in prov.get(kind, ()):
                 lines += ["", f"[[provenance.{kind}]]", *_table(item)]
     for kind in ("segments", "joints", "frames", "couplers", "forces", "actuators"):

@@ -376,6 +376,17 @@ class Model:
         """Number of independent coordinates (:attr:`n_coordinates`)."""
         return len(self.coordinates)
 
+    def check_drivers(self, tool: str) -> None:
+        """Raise :class:`~nmsim.errors.OptionValueError` when the model has neither
+        muscles nor actuators (a passive model, e.g. OpenSim's walker without its
+        contact): ``tool`` (a controller, static optimization) has nothing to share a
+        torque over. Forward runs need no drivers."""
+        if self.n_muscles == 0 and self.n_actuators == 0:
+            from nmsim.errors import OptionValueError
+
+            raise OptionValueError(f"{tool}: model {self.name!r} has neither muscles nor actuators, so nothing "
+                                   f"can produce its torques (a passive model runs forward only: nmsim forward)")
+
     @property
     def actuator_names(self) -> tuple:
         """Names of :attr:`actuators`, in order (the result's ``actuator`` dimension)."""

@@ -268,7 +268,8 @@ def _structure_warnings(model, file, idle) -> list[str]:
             which = " or ".join(missing)
             out.append(f"{file}: {where[j]}: no muscle can turn it in the "
                        f"{which} direction at q_rest (no {which} moment arm)")
-    free = [n for n in model.coordinate_names if n not in crossed]
+    driven = {a.coordinate for a in model.actuators if a.type == "coordinate"}
+    free = [n for n in model.coordinate_names if n not in crossed and n not in driven]
     if free:
         out.append(f"{file}: no muscle crosses {', '.join(free)}: their generalized forces must come "
                    f"from actuators or external loads")
@@ -287,4 +288,6 @@ def plausibility_warnings(model) -> tuple[str, ...]:
     paths, idle = _path_warnings(model, file)
     out += paths
     out += _structure_warnings(model, file, idle)
+    for d in (model.provenance or {}).get("dropped", ()):
+        out.append(f"{file}: the import dropped {d['name']} ({d['osim_class']}): it {d['reason']}")
     return tuple(" ".join(w.split()) for w in out)

@@ -33,8 +33,9 @@ it; a segment not named ``"ground"``; a polynomial with at least one term, one
 exponent per coordinate in each row, one coefficient per row, no repeated
 coordinate; ``lmt_rest > 0``.
 
-Cross-checks (:meth:`ModelSchema2._cross_checks`): at least one segment, one
-joint and one muscle; unique names among the segments, among the joints and
+Cross-checks (:meth:`ModelSchema2._cross_checks`): at least one segment and one
+joint (``muscles = []`` is a model driven by its actuators alone, such as
+OpenSim's pendulums, or a passive one, which runs forward only); unique names among the segments, among the joints and
 among the muscles; the tree: each joint's child is a segment that no earlier
 joint moves, each joint's parent is ``"ground"`` or the child of an *earlier*
 joint (joints are listed from the root outwards, so every chain of joints ends
@@ -434,6 +435,17 @@ class FitSchema(BaseModel):
     r_rms: dict[str, NonNegative] = Field(description="m, RMS moment-arm error per joint")
 
 
+class DroppedSchema(BaseModel):
+    """A component of the source model that the import left out (a plausibility warning
+    of every load says so)."""
+
+    model_config = _Strict
+
+    name: Name
+    osim_class: Name = Field(description="its OpenSim class")
+    reason: str = Field(min_length=1)
+
+
 class ProvenanceSchema(BaseModel):
     """Where an imported model came from (``nmsim model import-osim``)."""
 
@@ -454,6 +466,8 @@ class ProvenanceSchema(BaseModel):
                                           "the labels of the .sto files nmsim writes")
     glitches: list[GlitchSchema] = Field(default_factory=list)
     fits: list[FitSchema] = Field(default_factory=list)
+    dropped: list[DroppedSchema] = Field(default_factory=list,
+                                         description="the source's components left out, and why")
 
 
 def _check_unique(items, kind: str) -> None:
@@ -584,7 +598,7 @@ class ModelSchema2(BaseModel):
 
     @model_validator(mode="after")
     def _cross_checks(self):
-        for kind in ("segments", "joints", "muscles"):
+        for kind in ("segments", "joints"):
             if not getattr(self, kind):
                 raise SchemaProblem((kind,), f"at least one {kind[:-1]} is needed, got none")
         _check_unique(self.segments, "segments")

@@ -91,7 +91,7 @@ def animate(ds, path, *, fps=25.0, speed=1.0, view="xy", progress=True, force=Fa
     allp = np.concatenate([np.concatenate([c, tp]) for c, tp in pts])
     lo, hi = allp.min(axis=0), allp.max(axis=0)
     pad = 0.1 * max(hi[ix] - lo[ix], hi[iy] - lo[iy], 0.1)
-    rmax = max(np.abs(R).max(), 1e-6)
+    rmax = max(np.abs(R).max(initial=0.0), 1e-6)
 
     fig = Figure(figsize=(5.5, 5.5), constrained_layout=True)
     ax = fig.subplots()

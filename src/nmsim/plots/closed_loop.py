@@ -344,7 +344,8 @@ def result_figures(ds, out_dir, *, run=None, force: bool = False) -> list[Path]:
     (:func:`force_figure`), activations (:func:`activation_figure`) and
     tracking errors (:func:`tracking_error_figure`). For a batch, ``run`` (an
     index) picks the member. Every target is checked before the first figure is
-    drawn. Returns the paths."""
+    drawn. A model without muscles (actuators only) has no forces or activations to
+    draw: only the tracking errors are. Returns the paths written."""
     from nmsim.io.safety import check_output_folder, check_output_target
 
     if is_batch(ds):
@@ -360,6 +361,9 @@ def result_figures(ds, out_dir, *, run=None, force: bool = False) -> list[Path]:
     what = _criterion_label(ds, "result")
     if "batch_run" in ds.attrs:
         what = f"run {ds.attrs['batch_run']}, {what}"
+    if ds.sizes.get("muscle", 0) == 0:
+        tracking_error_figure(ds, paths[2], labels=[what], force=force)
+        return [paths[2]]
     force_figure(ds, paths[0], f"forces and their envelope (12), {what}", force=force)
     activation_figure(ds, paths[1], labels=[what], title=f"activations, {what}", force=force)
     tracking_error_figure(ds, paths[2], labels=[what], force=force)

@@ -30,7 +30,7 @@ from nmsim.control.force_sharing.qp import qp_work_size
 from nmsim.control.inner_loop import INNER_MODE_CODES
 from nmsim.io.limits import ALWAYS_RECORDED, OUTPUT_DTYPES, OUTPUT_SHAPES, output_bytes  # noqa: F401
 from nmsim.muscle.families import FAMILIES
-from nmsim.muscle.families.dispatch import FAMILY_CODES
+from nmsim.muscle.families.dispatch import FAMILY_CODES, LS
 from nmsim.simulation.perturbation import P_WIDTH, perturbation_work_size
 from nmsim.simulation.settings import runaway_limits
 from nmsim.skeleton.forces import pack_actuators, pack_forces
@@ -147,9 +147,9 @@ def pack_model(model) -> PackedModel:
                                       f"{', '.join(map(repr, unknown))} (it knows {', '.join(FAMILY_CODES)})")
         # each family's row from the muscle's parameters; the table is as wide as the
         # model's widest row (a rengifo2010 model keeps its 6 columns, a millard2012
-        # muscle brings its 3,656)
+        # muscle brings its 3,656; a model without muscles has 0 rows of the shared columns)
         rows = [FAMILIES[m.family].packed_row(m.params, m.name) for m in model.muscles]
-        mus = np.zeros((model.n_muscles, max(len(r) for r in rows)))
+        mus = np.zeros((model.n_muscles, max((len(r) for r in rows), default=LS + 1)))
         for i, row in enumerate(rows):
             mus[i, :len(row)] = row
         family = np.array([FAMILY_CODES.index(m.family) for m in model.muscles], dtype=np.int64)

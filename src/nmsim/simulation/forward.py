@@ -191,7 +191,7 @@ def excitation_table(excitation, times, muscle_names, excitation_time=None) -> n
         else:
             raise OptionValueError(f"excitation: expected a number, one value per muscle, a (time x muscle) array "
                                  f"or a callable, got an array of shape {arr.shape}")
-    if not np.all(np.isfinite(U)) or U.min() < 0.0 or U.max() > 1.0:
+    if U.size and (not np.all(np.isfinite(U)) or U.min() < 0.0 or U.max() > 1.0):
         raise OptionValueError(f"excitations must be finite and in [0, 1], got values in [{np.nanmin(U):g}, "
                              f"{np.nanmax(U):g}]")
     return np.ascontiguousarray(U)

@@ -34,6 +34,7 @@ def initial_state(model, settings, external_loads=None):
     the muscles whose fiber has no static equilibrium there (their fiber
     starts at the tendon's slack length; the caller warns).
     """
+    model.check_drivers("the closed loop")
     pk = pack_model(model)
     mus, fid = pk.mus, pk.family
     nm = model.n_muscles
