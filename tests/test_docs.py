@@ -47,7 +47,8 @@ ARM26_FILES = ("arm26.osim", "arm26_InverseKinematics.mot", "std_arm26_CMC_state
 #: overrides. The pages name its files by their bare names.
 GAIT_DIR = Path(os.environ.get("NMSIM_OPENSIM_GAIT", "/work/shared/opensim/gait10dof18musc"))
 GAIT_FILES = ("subject01.osim", "IK/subject01_walk_IK.mot", "ExperimentalData/subject01_walk_grf.xml",
-              "ExperimentalData/subject01_walk_grf.mot", "gait10dof_Reserve_Actuators.xml")
+              "ExperimentalData/subject01_walk_grf.mot", "gait10dof_Reserve_Actuators.xml",
+              "../models/Gait10dof18musc/gait10dof18musc.osim")
 
 #: Commands not run, by the start of the command (after continuations are
 #: joined), with the reason. Keep it short: a command that can run in a test runs.
@@ -67,6 +68,8 @@ SKIP = {
     "nmsim sensitivity --out DIR": "~4,600 5-s runs (minutes); --print-spec below runs",
     "nmsim experiment curl-field": "runs in tests/test_experiments.py, which asserts its claims",
     "nmsim experiment noise": "runs in tests/test_experiments.py (and its CLI there), which asserts its claims",
+    "nmsim experiment delay": "~20 min (the loop at 50 and 100 kHz); tests/test_experiments.py asserts its claim "
+                              "on one case and its CLI",
 }
 #: ...except these, which start like a skipped command but are run.
 RUN_ANYWAY = ("nmsim sensitivity --out DIR --print-spec",)

@@ -202,3 +202,48 @@ def test_leg6dof9musc_paths_and_forward_run_against_opensim():
     assert q_ref["pelvis_ty"] < m.q_rest[m.coordinate_names.index("pelvis_ty")] - 0.04
     short = nmsim.forward(m, excitation=0.3, duration=0.09).q.isel(time=-1).values
     assert max(abs(float(short[k]) - q_ref[n]) for k, n in enumerate(m.coordinate_names)) > 0.01
+
+
+def test_builtin_gait10dof18musc_against_opensim():
+    """The built-in ``gait10dof18musc`` (imported with ``--motion`` on the pipeline's walk):
+    its paths over the walk meet the issue's motion-box figures on held-out points
+    (lmt RMS <= 0.1 mm, moment-arm RMS <= 1 mm per muscle); at 25 frames of the walk,
+    OpenSim's own musculotendon lengths (Gait10dof18musc.osim, run live) agree to 0.1 mm
+    RMS, and the mass matrix and inverse dynamics to 1e-9 relative."""
+    import nmsim
+    from nmsim.analysis.track import GAIT_WALK_IK
+    from nmsim.io.opensim_files import read_motion
+
+    path = MODELS / "Gait10dof18musc/gait10dof18musc.osim"
+    if not path.is_file():
+        pytest.skip(f"{path} is not on this machine")
+    m = nmsim.load_model("gait10dof18musc")
+    assert (m.n_coordinates, m.n_muscles) == (10, 18)
+    assert m.provenance["motion"] == "subject01_walk_IK.mot"
+    for f in m.provenance["fits"]:
+        assert f["lmt_rms"] <= 0.1e-3 and max(f["r_rms"].values()) <= 1e-3, f
+    Q = read_motion(GAIT_WALK_IK, m, unknown="ignore").q.values
+    frames = np.linspace(0, len(Q) - 1, 25).astype(int)
+    osim.Logger.setLevelString("error")
+    om = osim.Model(str(path))
+    s = om.initSystem()
+    cs, mus = om.getCoordinateSet(), om.getMuscles()
+    err = []
+    od = OpenSimDynamics(path)
+    rng = np.random.default_rng(5)
+    for i in frames:
+        q = np.asarray(Q[i], dtype=float)
+        for n, v in m.full_coordinates(q).items():
+            cs.get(n).setValue(s, float(v), False)
+        om.realizePosition(s)
+        L = np.array([mus.get(k).getLength(s) for k in range(mus.getSize())])
+        names = [mus.get(k).getName() for k in range(mus.getSize())]
+        err.append(np.asarray(m.musculotendon_lengths(q)) - L[[names.index(n) for n in m.muscle_names]])
+        qd, qdd = rng.normal(size=10), rng.normal(size=10)
+        full = m.full_coordinates(q)
+        Mo, tau = od.at(full, dict(zip(m.coordinate_names, qd)), dict(zip(m.coordinate_names, qdd)))
+        idx = [od.names.index(n) for n in m.coordinate_names]
+        assert rel_err(m.mass_matrix(q), Mo[np.ix_(idx, idx)]) <= RTOL
+        assert rel_err(m.inverse_dynamics(q, qd, qdd), tau[idx]) <= RTOL
+    rms = np.sqrt(np.mean(np.square(err), axis=0))
+    assert rms.max() <= 0.1e-3, dict(zip(m.muscle_names, rms))

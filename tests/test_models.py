@@ -75,12 +75,12 @@ def assert_same_numbers(a: Model, b: Model) -> None:
 # --------------------------------------------------------------------------- built-ins
 
 def test_builtin_names():
-    assert BUILTIN_MODELS == ("arm26", "arm3", "rengifo2010")
+    assert BUILTIN_MODELS == ("arm26", "arm3", "gait10dof18musc", "rengifo2010")
 
 
 def test_builtin_text_unknown_lists_available():
     with pytest.raises(ModelFileError, match=r"'nope': no such built-in model \(available: arm26, arm3, "
-                                             r"rengifo2010\)"):
+                                             r"gait10dof18musc, rengifo2010\)"):
         builtin_text("nope")
 
 
@@ -290,7 +290,7 @@ def test_load_model_missing_file(tmp_path):
     with pytest.raises(ModelFileError, match=r"missing\.toml: no such file$"):
         load_model(tmp_path / "missing.toml")
     with pytest.raises(ModelFileError, match=r"no such file and not a built-in model "
-                                             r"\(available: arm26, arm3, rengifo2010\)"):
+                                             r"\(available: arm26, arm3, gait10dof18musc, rengifo2010\)"):
         load_model("arm4")
 
 
@@ -522,7 +522,7 @@ MALFORMED = [
     ("gravity_nan", set_(("gravity", 1), math.nan), "gravity[1]: must be a finite number, got nan"),
     ("no_segments", set_(("segments",), []), "segments: at least one segment is needed, got none"),
     ("no_joints", set_(("joints",), []), "joints: at least one joint is needed, got none"),
-    ("no_muscles", set_(("muscles",), []), "muscles: at least one muscle is needed, got none"),
+    ("muscles_missing", del_(("muscles",)), "muscles: missing required field"),   # [] is allowed: actuators alone
     ("muscles_not_array", set_(("muscles",), 3), "muscles: must be an array, got 3"),
     # segments
     ("segment_mass_zero", set_(S0 + ("mass",), 0.0), "segments[0](upper_arm).mass: must be > 0, got 0.0"),
@@ -701,8 +701,15 @@ def warnings_of(edit, base=None, origin="arm.toml"):
 
 
 def test_builtins_are_plausible():
+    """No warning, but the walking model's true one: no muscle crosses its pelvis and lumbar
+    coordinates (their forces come from actuators or external loads, as in OpenSim)."""
     for name in BUILTIN_MODELS:
-        assert load_model(name).warnings == ()
+        w = load_model(name).warnings
+        if name == "gait10dof18musc":
+            assert w == ("builtin:gait10dof18musc: no muscle crosses pelvis_tilt, pelvis_tx, pelvis_ty, "
+                         "lumbar_extension: their generalized forces must come from actuators or external loads",), w
+        else:
+            assert w == ()
 
 
 def test_warning_time_constant_in_ms():

@@ -57,6 +57,9 @@ __all__ = ["track", "write_sto", "sto_paths", "TRACK_GAINS", "ARM26_IK"]
 #: The IK motion of OpenSim's arm26 CMC tutorial, shipped with nmsim (package data:
 #: nmsim/models/builtin/motions/, see its README.md).
 ARM26_IK = motion_path("arm26_InverseKinematics.mot")
+#: OpenSim's inverse kinematics of the Gait10dof18musc pipeline's walk (degrees), the motion the
+#: built-in ``gait10dof18musc``'s path box covers.
+GAIT_WALK_IK = motion_path("gait10dof18musc_walk_IK.mot")
 #: Gains for measured motion (kp 1/s^2, kd 1/s, kf 1/s), from the sweeps of docs/opensim.md
 #: (arm26, every criterion) and docs/walking.md (the walk), with the reachable force bounds
 #: (TRACK_ENVELOPE): kd = 2 sqrt(kp), the outer loop critically damped at 70.7 rad/s (11 Hz);

@@ -64,11 +64,14 @@ def show_cmd(name: str, fmt: str):
 @click.option("--sampler", type=click.Choice(["sobol", "grid"]), default="sobol", show_default=True,
               help="How OpenSim's paths are sampled: a space-filling design with held-out errors "
                    "(any number of crossed coordinates), or a regular 0.025-rad grid (the built-in arm26's).")
+@click.option("--motion", "motion", default=None, type=click.Path(dir_okay=False, exists=True), metavar="FILE",
+              help="Fit the paths over FILE's span (.mot/.sto/CSV) plus 10 degrees or 1 cm, within the ranges, "
+                   "for every crossed coordinate --box does not give (as OpenSim 4.5's PolynomialPathFitter).")
 @click.option("--drop-force", "drop_force", multiple=True, metavar="NAME",
               help="Leave out the ForceSet entry NAME (repeatable), e.g. a contact force, which is refused "
                    "otherwise; recorded in the file's [[provenance.dropped]] and warned about by every load.")
 def import_osim_cmd(osim_file: str, output: str, box: tuple, degree: int | None, name: str | None,
-                    sampler: str, drop_force: tuple):
+                    sampler: str, drop_force: tuple, motion: str | None):
     """Import the OpenSim model MODEL.osim as a format-2 model file: its joints,
     couplers and locks, Thelen2003 and Millard2012 muscles with paths fitted to
     OpenSim's lengths and moment arms, passive forces and coordinate actuators
@@ -77,7 +80,7 @@ def import_osim_cmd(osim_file: str, output: str, box: tuple, degree: int | None,
     from nmsim.models.loader import model_from_dict
 
     d = import_osim(osim_file, box=parse_box(box), degree=degree, name=name, log=click.echo, sampler=sampler,
-                    drop_forces=drop_force)
+                    drop_forces=drop_force, motion=motion)
     for line in glitch_summary(d["provenance"]["glitches"]):
         click.echo(f"nmsim: warning: {line}", err=True)
     model = model_from_dict(d, origin=output)

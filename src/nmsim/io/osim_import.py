@@ -670,7 +670,7 @@ def _glitches(L, R, axes, coords, muscle, tol):
 
 def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=None,
                 moment_arm_weight=MOMENT_ARM_WEIGHT, max_degree=MAX_DEGREE, log=None, sampler="sobol",
-                drop_forces=()) -> dict:
+                drop_forces=(), motion=None) -> dict:
     """The format-2 dict of the OpenSim model file ``source`` (module docstring).
 
     ``box``: ``{coordinate: (lo, hi)}`` (rad) where the paths are sampled and
@@ -687,11 +687,16 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
     samples; the built-in arm26 was made so); ``drop_forces``: names of ForceSet
     entries to leave out (a contact force, which is refused otherwise: the model then
     moves without it), each recorded in ``[[provenance.dropped]]`` and warned about by
-    every load. Raises :class:`OsimImportError` (one line, naming the component) or
-    :class:`OpenSimMissingError`.
+    every load; ``motion``: a motion file (``.mot``/``.sto``/CSV) whose span, plus 10
+    degrees or 1 cm and within the ranges (:func:`nmsim.io.path_fit.box_from_motion`, as
+    OpenSim 4.5's PolynomialPathFitter), is the box of every crossed coordinate that
+    ``box`` does not give (sobol sampler only). Raises :class:`OsimImportError` (one line,
+    naming the component) or :class:`OpenSimMissingError`.
     """
     if sampler not in ("sobol", "grid"):
         raise OsimImportError(f"sampler must be 'sobol' or 'grid', got {sampler!r}")
+    if motion is not None and sampler != "sobol":
+        raise OsimImportError("a motion's box (--motion) needs the sobol sampler")
     osim = _opensim()
     src = Path(source)
     try:
@@ -749,8 +754,17 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
             t1 = time.perf_counter()
             try:
                 crossed = {c for m in muscles for c in m["crosses"]}   # a box over no path is not used
-                pfits, samples = fit_muscle_paths(model, [m["name"] for m in muscles],
-                                                  box={c: v for c, v in (box or {}).items() if c in crossed},
+                use_box = {c: v for c, v in (box or {}).items() if c in crossed}
+                if motion is not None:
+                    from nmsim.io import path_fit as pf
+
+                    kinds = pf.coordinate_kinds(model)
+                    rest = sorted(c for c in crossed if c not in use_box)
+                    ranges = pf.default_box(model, rest, fraction=1.0, margin=0.0, margin_m=0.0)
+                    use_box = {**pf.box_from_motion(motion, {c: kinds[c] for c in rest}, within=ranges), **use_box}
+                    log(f"box from the motion {Path(motion).name}: " + ", ".join(
+                        f"{c} [{use_box[c][0]:.4g}, {use_box[c][1]:.4g}]" for c in sorted(use_box)))
+                pfits, samples = fit_muscle_paths(model, [m["name"] for m in muscles], box=use_box,
                                                   degree=degree, max_degree=max_degree, state=state,
                                                   glitch_tol=glitch_tol, progress=progress)
             except PathFitError as exc:
@@ -827,6 +841,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
             "glitches": glitches,
             "fits": fits,
             **({"dropped": dropped} if dropped else {}),
+            **({"motion": Path(motion).name} if motion is not None else {}),
         }
         log(f"import took {time.perf_counter() - t0:.1f} s")
         return {

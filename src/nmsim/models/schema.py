@@ -468,6 +468,7 @@ class ProvenanceSchema(BaseModel):
     fits: list[FitSchema] = Field(default_factory=list)
     dropped: list[DroppedSchema] = Field(default_factory=list,
                                          description="the source's components left out, and why")
+    motion: Optional[Name] = Field(None, description="the motion file whose span (plus a margin) is the path box")
 
 
 def _check_unique(items, kind: str) -> None:
