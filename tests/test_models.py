@@ -915,3 +915,19 @@ def test_fuzz_text_line_edits_load_or_raise_model_file_error(k, new):
         assert str(exc).startswith("fuzz.toml: ") and "\n" not in str(exc)
     else:
         assert isinstance(m, Model)
+
+
+def test_replace_q_rest_of_multi_coordinate_joints():
+    """Model.replace(q_rest=...) on the built-in walking model, whose pelvis is one joint
+    of three coordinates: by name, or one value per independent coordinate; an unknown
+    name is refused, naming the coordinates."""
+    m = load_model("gait10dof18musc")
+    names = list(m.coordinate_names)
+    a = m.replace(q_rest={"pelvis_tilt": 0.1, "knee_angle_r": -0.5})
+    q = dict(zip(names, a.q_rest))
+    assert q["pelvis_tilt"] == 0.1 and q["knee_angle_r"] == -0.5
+    assert all(q[n] == v for n, v in zip(names, m.q_rest) if n not in ("pelvis_tilt", "knee_angle_r"))
+    vals = np.array(m.q_rest) + 0.01
+    np.testing.assert_array_equal(m.replace(q_rest=vals).q_rest, vals)
+    with pytest.raises(TypeError, match="no independent coordinate named 'pelvis_tlt'"):
+        m.replace(q_rest={"pelvis_tlt": 0.0})

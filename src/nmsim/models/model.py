@@ -659,7 +659,9 @@ class Model:
 
         Muscle parameters (``fo``, ``lo``, ``Kt``...) and ``lmt_rest``
         (constant paths) accept a scalar (all muscles) or one value per muscle;
-        ``q_rest`` one value or one per joint; ``mass`` one value or one per
+        ``q_rest`` one value or one per independent coordinate (rad or m, in
+        :attr:`coordinate_names`' order), or ``{coordinate: value}`` for some of them (a
+        multi-coordinate joint's too); ``mass`` one value or one per
         segment; ``inertia`` 6 values (or one isotropic moment), for all or per
         segment; ``name`` and ``gravity``
         (3 numbers) replace the top-level keys; ``path_box`` (``{joint: (lo,
@@ -704,9 +706,23 @@ class Model:
                                         f"{mus['path']['type']} path, which has no lmt_rest")
                     mus["path"]["lmt_rest"] = float(v)
             elif key == "q_rest":
-                vals = np.broadcast_to(np.asarray(value, dtype=float), (self.n_joints,))
-                for jnt, v in zip(d["joints"], vals):
-                    jnt["q_rest"] = float(v)
+                names = list(self.coordinate_names)
+                if isinstance(value, dict):
+                    unknown = [str(k) for k in value if k not in names]
+                    if unknown:
+                        raise TypeError(f"Model.replace(q_rest=...): no independent coordinate named "
+                                        f"{', '.join(map(repr, unknown))} (coordinates: {', '.join(names)})")
+                    new = {str(k): float(v) for k, v in value.items()}
+                else:
+                    new = dict(zip(names, map(float, np.broadcast_to(np.asarray(value, dtype=float),
+                                                                       (len(names),)))))
+                for jnt in d["joints"]:
+                    if "coordinates" in jnt:              # a joint of several coordinates
+                        for c in jnt["coordinates"]:
+                            if c["name"] in new:
+                                c["q_rest"] = new[c["name"]]
+                    elif jnt["name"] in new and "q_rest" in jnt:   # one coordinate, named as its joint
+                        jnt["q_rest"] = new[jnt["name"]]
             elif key == "forces":     # GeneralizedForce elements (or their tables); None removes them
                 items = [] if value is None else list(value)
                 d["forces"] = [{"name": f.name, "type": f.type, "coordinate": f.coordinate, **dict(f.params)}
