@@ -6,6 +6,8 @@ law at the delayed force; the field's velocity and force from pinocchio's Jacobi
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from scipy import stats
@@ -205,6 +207,24 @@ def test_motor_noise_is_signal_dependent_and_seeded():
     other = nmsim.simulate("arm26", trajectory=ARM_MOTION, criterion=27, duration=0.2, motor_noise=k_noise, seed=seed + 1)
     _same(ds, again)
     assert np.abs(ds.q.values - other.q.values).max() > 1e-6
+
+
+def test_clipped_noisy_excitations_are_flagged_and_said():
+    """At k = 1 the noisy excitation u (1 + k xi) leaves [0, 1] often: exactly the ticks
+    where some recorded excitation sits at 0 or 1 carry FLAG_NOISE_CLIPPED, and the run's
+    warnings count them; without noise no tick does."""
+    from nmsim.codes import FLAG_NOISE_CLIPPED
+
+    ds = nmsim.simulate("arm26", trajectory=ARM_MOTION, criterion=27, duration=0.2, motor_noise=1.0, seed=3)
+    u = ds.excitation.values
+    at_bound = np.any((u == 0.0) | (u == 1.0), axis=1)
+    flagged = (ds.step_flags.values & FLAG_NOISE_CLIPPED) != 0
+    assert at_bound.sum() > 20
+    np.testing.assert_array_equal(flagged, at_bound)
+    warned = json.loads(ds.attrs["run_warnings"])
+    assert any(w.startswith("noise_clipped: ") and f"on {int(flagged.sum())} of" in w for w in warned), warned
+    clean = nmsim.simulate("arm26", trajectory=ARM_MOTION, criterion=27, duration=0.2)
+    assert not np.any(clean.step_flags.values & FLAG_NOISE_CLIPPED)
 
 
 def test_batch_varies_seeds_and_reproduces_single_runs():

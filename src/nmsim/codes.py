@@ -28,6 +28,7 @@ FLAG_PATH_EXTRAPOLATED = 256  # some q is outside the model's path box (Model.pa
 FLAG_ENVELOPE_CLAMPED = 512   # some envelope (12) was not an interval 0 <= fbar_min <= fbar_max and was clamped
 FLAG_INTEGRATOR_FAILED = 1024  # stop: a non-compiled integrator (e.g. Radau) reported a failed step
 FLAG_RESERVE_CLIPPED = 2048    # reserve_cover: a reserve's control hit its bound, the shortfall not all covered
+FLAG_NOISE_CLIPPED = 4096      # motor_noise: a noisy excitation fell outside [0, 1] and was clipped: information
 
 STOP_FLAGS = FLAG_NONFINITE | FLAG_TENDON_RUPTURE | FLAG_RUNAWAY | FLAG_FIBER_COLLAPSE | FLAG_INTEGRATOR_FAILED
 
@@ -44,6 +45,7 @@ FLAG_NAMES = {
     FLAG_ENVELOPE_CLAMPED: "force envelope clamped to 0 <= ft_min <= ft_max",
     FLAG_INTEGRATOR_FAILED: "integrator step failed",
     FLAG_RESERVE_CLIPPED: "reserve_cover: a reserve's control clipped to its bounds",
+    FLAG_NOISE_CLIPPED: "motor_noise: a noisy excitation clipped to [0, 1]",
 }
 #: Number of flag bits the tallies count (every FLAG_* is below 2**N_FLAG_BITS).
 N_FLAG_BITS = 16
@@ -140,6 +142,10 @@ def flag_warnings(tally, n_ticks, what="ticks") -> list:
     if n:
         out.append(f"reserve_clipped: a reserve's control reached its bound while taking the muscles' shortfall "
                    f"(reserve_cover) on {n} of {n_ticks} {what}; the rest stayed with the outer loop")
+    n = counts.get(FLAG_NOISE_CLIPPED, 0)
+    if n:
+        out.append(f"noise_clipped: a noisy excitation u (1 + k xi) fell outside [0, 1] and was clipped on {n} of "
+                   f"{n_ticks} {what}: the noise there is not Gaussian (its SD is below k u)")
     return out
 
 

@@ -220,7 +220,7 @@ def control_tick(pk, ps, crit, k, q, qd, a, L, q_des, qd_des, qdd_des, wk):
         if clipped:
             flags |= st.FLAG_ACTIVATION_CLIPPED
     if sc[dt.MOTOR_NOISE] != 0.0:
-        motor_noise(ps, k, nj, wk.u)
+        flags |= motor_noise(ps, k, nj, wk.u)
     if sc[dt.RESERVE_COVER] > 0.0 and pk.actuators.shape[0] > 0:
         if cover_shortfall(nm, sc[dt.RESERVE_COVER], wk):
             flags |= st.FLAG_RESERVE_CLIPPED
@@ -267,14 +267,19 @@ def sense(ps, k, q, qd, wk):
 def motor_noise(ps, k, nj, u):
     """Signal-dependent motor noise (Harris and Wolpert 1998) on the excitations of tick
     ``k``: ``u_i (1 + motor_noise xi_i)``, ``xi_i`` N(0, 1) (seeded: channel ``2 n + i``
-    of the tick), clipped into [0, 1]; held over the step like the excitation."""
+    of the tick), clipped into [0, 1]; held over the step like the excitation. Returns
+    FLAG_NOISE_CLIPPED when some excitation was clipped, else 0."""
     sc = ps.scalars
     nm = u.shape[0]
     n_ch = 2 * nj + nm
     seed = np.int64(sc[dt.SEED])
+    flags = 0
     for i in range(nm):
         v = u[i] * (1.0 + sc[dt.MOTOR_NOISE] * standard_normal(seed, sample_index(k, 2 * nj + i, n_ch)))
+        if v < 0.0 or v > 1.0:
+            flags = st.FLAG_NOISE_CLIPPED
         u[i] = min(max(v, 0.0), 1.0)
+    return flags
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)

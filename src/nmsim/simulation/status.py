@@ -9,7 +9,7 @@ belong to each muscle family (``valid_ranges`` in
 
 from nmsim.codes import (FLAG_ACTIVATION_CLIPPED, FLAG_ENVELOPE_CLAMPED, FLAG_FIBER_COLLAPSE,  # noqa: F401
                          FLAG_FIBER_NEWTON, FLAG_FIBER_RANGE, FLAG_INTEGRATOR_FAILED, FLAG_NAMES,
-                         FLAG_NONFINITE, FLAG_PATH_EXTRAPOLATED, FLAG_RESERVE_CLIPPED, FLAG_RUNAWAY, FLAG_TENDON_RUPTURE,
+                         FLAG_NOISE_CLIPPED, FLAG_NONFINITE, FLAG_PATH_EXTRAPOLATED, FLAG_RESERVE_CLIPPED, FLAG_RUNAWAY, FLAG_TENDON_RUPTURE,
                          FLAG_TENDON_SLACK, N_FLAG_BITS, N_TALLY, QP_BAD_INPUT, QP_INFEASIBLE_FALLBACK,
                          QP_MAX_ITER, QP_NOT_RUN, QP_OPTIMAL, QP_SOLVED_STATUSES, STOP_FLAGS, TALLY_FLAGS,
                          TALLY_QP, describe_flags, fallback_warning, flag_counts, flag_warnings, qp_warnings,
