@@ -1,4 +1,4 @@
-"""Issue 21: reaching in hand space, the curl-field and noise experiments as claims, and
+"""Issue 21: reaching in hand space, the curl-field, noise and delay experiments as claims, and
 the animation of a run. The experiments' claims are asserted on the experiments as
 ``nmsim experiment`` runs them (tolerances in each test's docstring)."""
 
@@ -12,7 +12,8 @@ import pytest
 import nmsim
 from nmsim.control.reaching import HandReach, inverse_kinematics, minimum_jerk, reach
 from nmsim.errors import OptionValueError
-from nmsim.experiments import ARM26_CENTRE, ARM26_HAND, curl_field, endpoint_ellipse, noise
+from nmsim.experiments import (ARM26_CENTRE, ARM26_HAND, curl_field, delay_margin, endpoint_ellipse, noise,
+                               one_joint_model, realized_force_loop, stability_boundaries)
 
 FRAME, PT = ARM26_HAND
 
@@ -99,6 +100,93 @@ def test_endpoint_ellipse_of_known_covariance():
     assert abs(e["area_m2"] / (np.pi * np.sqrt(np.linalg.det(C))) - 1) < 0.03
     w, V = np.linalg.eigh(C)
     assert abs(abs(np.cos(e["angle_rad"] - np.arctan2(V[1, 1], V[0, 1])))) > 0.999
+
+
+def _pade_delay(T, order):
+    """Numerator and denominator (numpy.poly1d) of the (order, order) Pade approximant of
+    exp(-s T): the coefficients of the textbook formula, independent of nmsim."""
+    from math import factorial
+
+    c = [factorial(2 * order - k) * factorial(order) / (factorial(2 * order) * factorial(k) * factorial(order - k))
+         for k in range(order + 1)]
+    num = np.poly1d([c[k] * (-T) ** k for k in range(order, -1, -1)])
+    den = np.poly1d([c[k] * T ** k for k in range(order, -1, -1)])
+    return num, den
+
+
+def _rightmost_root(kp, kf, T, zeta=1.0):
+    """The largest real part of the roots of s^2 (s + kf) + kf (kp + kd s) e^{-sT} = 0
+    (kd = 2 zeta sqrt(kp)), the delay by an order-12 Pade approximant: numpy's roots."""
+    kd = 2 * zeta * np.sqrt(kp)
+    plant = np.poly1d([1.0, kf, 0.0, 0.0])
+    ctrl = np.poly1d([kf * kd, kf * kp])
+    if T == 0:
+        return np.roots(plant + ctrl).real.max()
+    num, den = _pade_delay(T, 12)
+    return np.roots(plant * den + ctrl * num).real.max()
+
+
+@pytest.mark.parametrize("T", [0.0, 0.025, 0.05, 0.15])
+def test_delay_margin_is_where_the_delayed_loop_loses_stability(T):
+    """The analytic margin of the delay experiment, against independent algebra: with no
+    delay it is Routh-Hurwitz's (2 zeta kf)^2; with a delay, the characteristic
+    polynomial (the delay by a Pade approximant, its roots by numpy) has every root in the
+    left half-plane 1 % below the margin and one in the right half-plane 1 % above."""
+    kf = 10.0
+    ka = delay_margin(T, kf)
+    if T == 0:
+        assert abs(ka / (2 * kf) ** 2 - 1) < 1e-9
+    assert _rightmost_root(0.99 * ka, kf, T) < 0 < _rightmost_root(1.01 * ka, kf, T)
+
+
+def test_force_loop_realizes_its_design_as_the_step_shrinks():
+    """The one-joint arm's force loop, fitted over a pulse response
+    (``d tau/dt = c_tau (tau - tau0) + c_q dq + c_qd qdot``): at 100 kHz every coefficient
+    is within 5 % of the design's (``-kf``, ``-kf I kp``, ``-kf I kd``), at the paper's
+    1 kHz the torque's own rate is more than twice the design's (the feedback
+    linearization holds at the start of a step only)."""
+    m = one_joint_model()
+    fast = realized_force_loop(m, control_rate=100000.0)
+    for k in ("c_tau_per_s", "c_q", "c_qd"):
+        design = fast["design_" + k]
+        assert abs(fast[k] / design - 1) < 0.05, (k, fast[k], design)
+    assert fast["r2"] > 0.9999
+    slow = realized_force_loop(m, control_rate=1000.0)
+    assert slow["c_tau_per_s"] < 2 * slow["design_c_tau_per_s"], slow
+
+
+def test_delay_boundary_matches_the_linearized_loops_margin():
+    """The delay experiment's claim, on one case: the one-joint arm under criterion (27)
+    with a 50-ms sensory delay (kf = 10 1/s, kd = 2 sqrt(kp)). The simulated stability
+    boundary lies above the analytic margin by less at 100 kHz than at 50 kHz (the
+    sampled force loop's error shrinks with the step), and Richardson's extrapolation of
+    the two to a zero step agrees with the margin within 10 %."""
+    m = one_joint_model()
+    ka = delay_margin(0.05, 10.0)
+    b50, = stability_boundaries(m, [(27, 0.05)], control_rate=50000.0, rel_tol=0.03)
+    b100, = stability_boundaries(m, [(27, 0.05)], control_rate=100000.0, rel_tol=0.03)
+    assert ka < b100 < b50, (ka, b100, b50)
+    assert abs((2 * b100 - b50) / ka - 1) < 0.10, (ka, b100, b50)
+
+
+def test_experiment_cli_passes_the_delay_experiments_criterion(tmp_path, monkeypatch):
+    """``nmsim experiment delay --criterion 21`` runs the delay experiment on (21) alone
+    (the run itself is the experiment's 20 minutes: replaced here by a recorder)."""
+    from click.testing import CliRunner
+
+    import nmsim.experiments as ex
+    from nmsim.cli.main import cli
+
+    seen = {}
+
+    def fake(**opts):
+        seen.update(opts)
+        return {"experiment": "delay", "table": [{"delay_ms": 0.0}], "boundary_within_10_percent": True}
+    monkeypatch.setitem(ex.EXPERIMENTS, "delay", fake)
+    res = CliRunner().invoke(cli, ["experiment", "delay", "--criterion", "21", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert seen["criteria"] == (21,) and "criterion" not in seen
+    assert "boundary_within_10_percent: yes" in res.output
 
 
 def test_experiment_cli_writes_figures_and_summary(tmp_path):

@@ -7,6 +7,10 @@
 - :func:`noise`: a reach under signal-dependent motor noise (Harris and Wolpert 1998,
   SD = k u) over many seeds at several durations: the endpoints' covariance ellipse
   (van Beers et al. 2004) grows with the movement's speed.
+- :func:`delay`: the stability boundary (the largest stable outer-loop gain) of a
+  one-joint arm against the outer loop's sensory delay, per criterion, next to the
+  linearized cascade's analytic margin (:func:`delay_margin`); and the peak error of a
+  reach against the delay.
 
 Each returns a summary dict (also written as ``summary.json`` with ``out=``, next to
 its figures); ``nmsim experiment NAME --out DIR`` runs one.
@@ -229,7 +233,306 @@ def _noise_figure(ends, path):
     return save_figure(fig, path, force=True)
 
 
-EXPERIMENTS = {"curl-field": curl_field, "noise": noise}
+#: The rest fiber length of the delay experiment's muscles, lbar (-): on the ascending limb,
+#: where the passive force's slope (4) is 1/36 of that at lo. A resting antagonist (under
+#: activation-squared it sits at its activation floor) is then no spring on the joint: at
+#: lbar = 1 its passive force, which the force loop does not control, adds a stiffness of
+#: the order of the outer loop's at long delays, and activation-squared's boundary was
+#: 7-29 % above the analytic margin (docs/experiments.md).
+ELBOW1_LBAR_REST = 0.7
+#: The one-joint arm of the delay experiment: the paper's forearm (Table 1: 1.6 kg, its
+#: centre of mass 0.16 m from the elbow, 0.013 kg m^2 about it) on one revolute joint in
+#: the vertical plane, moved by the paper's elbow flexor and extensor (Table 2, m3 and m4)
+#: at the constant moment arm ra = 25 mm that the paper's model uses (MODEL.md), fibers at
+#: :data:`ELBOW1_LBAR_REST` and tendons at their slack length at the rest angle. At rest
+#: (q = pi/2) the forearm is horizontal: gravity's torque (2.5 N m) keeps the flexor
+#: active under every criterion (activation-squared included, whose antagonist rests at
+#: its floor), and its slope is zero there, so the outer loop's late sight of q does not
+#: change the gravity term to first order and the linearized loop is that of an inertia.
+ELBOW1 = {
+    "format": 2, "name": "elbow1", "gravity": [0.0, -9.81, 0.0],
+    "segments": [{"name": "forearm", "mass": 1.6, "com": [0.0, -0.16, 0.0],
+                  "inertia": [0.013, 0.003, 0.013, 0.0, 0.0, 0.0]}],
+    "joints": [{"name": "elbow", "parent": "ground", "child": "forearm", "origin": [0.0, 0.0, 0.0],
+                "orientation": [0.0, 0.0, 0.0], "axis": [0.0, 0.0, 1.0], "q_rest": 0.5 * math.pi,
+                "range": [0.0, 2.6]}],
+    "muscles": [{"name": name, "family": "rengifo2010", "fo": 900.0, "lo": 0.11, "ls": 0.02, "Kt": 37.5,
+                 "tau_a": 0.04, "tau_d": 0.07,
+                 "path": {"type": "polynomial", "coordinates": ["elbow"], "exponents": [[0], [1]],
+                          "coefficients": [ELBOW1_LBAR_REST * 0.11 + 0.02 + sign * 0.025 * 0.5 * math.pi,
+                                           -sign * 0.025]}}
+                for name, sign in (("m3_elbow_flexor", 1.0), ("m4_elbow_extensor", -1.0))],
+}
+#: The delay experiment's criteria (the issue's: (21), (27) and activation-squared).
+DELAY_CRITERIA = (21, 27, "activation-squared")
+
+
+def one_joint_model():
+    """:data:`ELBOW1` as a :class:`nmsim.Model`."""
+    from nmsim.models.loader import model_from_dict
+
+    return model_from_dict(ELBOW1)
+
+
+def delay_margin(delay, kf, *, zeta=1.0, hold=0.0) -> float:
+    """The largest stable ``kp`` (1/s^2) of the linearized one-joint cascade, with
+    ``kd = 2 zeta sqrt(kp)`` (1/s).
+
+    The loop: computed torque (17) cancels the inertia, so the plant from the wanted
+    acceleration is ``1/s^2``; the force loop imposes ``dft/dt = kf (ft_d - ft)`` on
+    each muscle, so the torque follows the wanted one through ``kf / (s + kf)``; the
+    outer loop senses q and qdot ``delay`` s late, and a control step's zero-order hold
+    adds ``hold`` s (half a step). The open loop is
+
+        L(s) = (kp + kd s) kf exp(-s (delay + hold)) / (s^2 (s + kf)),
+
+    and the margin is the kp at which L's phase at its gain crossover is -pi (scipy's
+    brentq, twice: the crossover of |L| = 1, then the phase margin's zero in log kp).
+    Without delay it is the Routh-Hurwitz bound ``kp = (2 zeta kf)^2``."""
+    from scipy.optimize import brentq
+
+    T = delay + hold
+
+    def phase_margin(log_kp):
+        kp = math.exp(log_kp)
+        kd = 2 * zeta * math.sqrt(kp)
+        wc = crossover(kp, kd, kf)
+        # pi + arg L(j wc): 1/s^2 gives -pi, the zero +atan(kd w / kp), the lag -atan(w / kf), the delay -w T
+        return math.atan2(kd * wc, kp) - math.atan(wc / kf) - wc * T
+    return math.exp(brentq(phase_margin, math.log(1e-3), math.log(1e8)))
+
+
+def crossover(kp, kd, kf) -> float:
+    """The gain crossover (rad/s) of :func:`delay_margin`'s open loop: ``|L(j w)| = 1``."""
+    from scipy.optimize import brentq
+
+    def log_gain(log_w):
+        w = math.exp(log_w)
+        return math.log(abs((kp + 1j * kd * w) * kf / ((1j * w) ** 2 * (1j * w + kf))))
+    return math.exp(brentq(log_gain, -12.0, 14.0))
+
+
+def growth_rates(ds, t_from) -> np.ndarray:
+    """Per run of the batch ``ds``, the growth rate (1/s) of the joint error's envelope
+    after ``t_from`` s: the slope of a line through the log of the largest |q - q_des| in
+    six equal windows. A run that stopped, fell back from the QP or drove an activation to
+    1 (the oscillation then meets the muscles' limits: a limit cycle, not a decay) gives
+    +inf. (An activation held at its floor is no limit: under activation-squared the
+    antagonist rests there.)"""
+    from nmsim.codes import QP_OPTIMAL
+
+    t = ds.time.values
+    out = np.empty(ds.sizes["run"])
+    for r in range(ds.sizes["run"]):
+        e = np.abs(ds.q.values[r, :, 0] - ds.q_des.values[r, :, 0])
+        sel = (t > t_from) & np.isfinite(e)
+        if (str(ds.run_status.values[r]) != "completed" or np.nanmax(ds.activation.values[r]) >= 1.0
+                or np.any(ds.qp_status.values[r] > QP_OPTIMAL) or sel.sum() < 12):
+            out[r] = np.inf
+            continue
+        edges = np.linspace(t[sel][0], t[sel][-1], 7)
+        peaks = [e[sel & (t >= a) & (t <= b)].max() for a, b in zip(edges[:-1], edges[1:])]
+        out[r] = np.polyfit(0.5 * (edges[:-1] + edges[1:]), np.log(np.maximum(peaks, 1e-300)), 1)[0]
+    return out
+
+
+def stability_boundaries(model, cases, *, control_rate=1000.0, kf=10.0, zeta=1.0, rel_tol=0.02,
+                         pulse=0.05, progress=None) -> list:
+    """The stability boundary (the largest kp, 1/s^2, with ``kd = 2 zeta sqrt(kp)``) of
+    the loop holding ``model``'s rest posture, for each ``(criterion, delay)`` of
+    ``cases``, at ``control_rate`` Hz.
+
+    A torque pulse (``pulse`` N m for 20 ms at 0.05 s) starts the response; the loop is
+    stable when the error's envelope decays (:func:`growth_rates` < 0). The search per
+    case starts at half the analytic margin (:func:`delay_margin`, halved until stable,
+    at most 6 times), doubles until unstable, and bisects in log kp to ``rel_tol``. The cases of a
+    step run as one batch; each run lasts six periods of the analytic loop's crossover
+    at the case's kp (at least 1.5 s), so the envelope's trend is seen over whole cycles."""
+    from nmsim.control.trajectory import ReachingTrajectory
+    from nmsim.simulation.batch import simulate_batch
+    from nmsim.simulation.perturbation import CoordinateTorque
+
+    q0 = tuple(float(v) for v in model.q_rest)
+    push = CoordinateTorque(model.coordinate_names[0], pulse, t_start=0.05, duration=0.02)
+    every = max(1, int(round(control_rate / 1000.0)))
+    state, state_ka = [], []
+    for crit, d in cases:
+        ka = delay_margin(d, kf, zeta=zeta, hold=0.5 / control_rate)
+        state.append({"kp": 0.5 * ka, "lo": None, "hi": None, "phase": "down"})
+        state_ka.append(ka)
+
+    def run(idx):
+        kps = [state[i]["kp"] for i in idx]
+        periods = [2 * math.pi / crossover(kp, 2 * zeta * math.sqrt(kp), kf) for kp in kps]
+        duration = round(0.1 + max(1.5, 6 * max(periods)) + max(cases[i][1] for i in idx), 2)
+        hold = ReachingTrajectory(q0, q0, move_time=duration + 1.0, hold_time=0.0, returns=False)
+        runs = [{"criterion": cases[i][0], "sensory_delay": cases[i][1], "kp": kp, "kd": 2 * zeta * math.sqrt(kp)}
+                for i, kp in zip(idx, kps)]
+        ds = simulate_batch(runs, model=model, trajectory=hold, duration=duration, control_rate=control_rate,
+                            kf=kf, perturbation=push, save_every=every, variables=("q", "q_des", "activation"))
+        return growth_rates(ds, 0.1 + max(cases[i][1] for i in idx))
+
+    while True:
+        todo = [i for i, s in enumerate(state) if s["phase"] != "done"]
+        if not todo:
+            break
+        for i, g in zip(todo, run(todo)):
+            s = state[i]
+            stable = g < 0
+            if s["phase"] == "down":
+                if stable:
+                    s["lo"], s["phase"], s["kp"] = s["kp"], "up", 2.0 * s["kp"]
+                else:
+                    s["hi"], s["kp"] = s["kp"], 0.5 * s["kp"]
+                    if s["kp"] < state_ka[i] / 64:
+                        raise RuntimeError(f"delay experiment: case {cases[i]} is unstable down to 1/64 of the "
+                                           f"analytic margin, kp = {s['hi']:.3g} 1/s^2")
+            elif s["phase"] == "up" and s["hi"] is None:
+                if stable:
+                    s["lo"], s["kp"] = s["kp"], 2.0 * s["kp"]
+                else:
+                    s["hi"] = s["kp"]
+            else:
+                s["lo" if stable else "hi"] = s["kp"]
+            if s["lo"] is not None and s["hi"] is not None:
+                if s["hi"] / s["lo"] <= 1 + rel_tol:
+                    s["phase"], s["kp"] = "done", math.sqrt(s["lo"] * s["hi"])
+                else:
+                    s["phase"], s["kp"] = "bisect", math.sqrt(s["lo"] * s["hi"])
+        if progress is not None:
+            progress(len(todo))
+    return [s["kp"] for s in state]
+
+
+def realized_force_loop(model, *, control_rate=1000.0, kf=10.0, kp=300.0, criterion=27) -> dict:
+    """The force loop the cascade realizes on the one-joint arm at ``control_rate`` Hz:
+    the least-squares fit of ``d tau/dt = c_tau (tau - tau0) + c_q (q - q0) + c_qd qdot``
+    over the response to a torque pulse (tau the muscles' joint torque, N m, tau0 its
+    value holding the rest posture against gravity, whose slope is zero there), next to
+    the design's ``-kf``, ``-kf I kp`` and ``-kf I kd`` (I the joint's inertia, kg m^2):
+    the design's loop ``dtau/dt = kf (tau_d - tau)`` holds when they agree."""
+    from nmsim.control.trajectory import ReachingTrajectory
+    from nmsim.simulation.api import simulate
+    from nmsim.simulation.perturbation import CoordinateTorque
+
+    q0 = np.asarray(model.q_rest, dtype=float)
+    kd = 2 * math.sqrt(kp)
+    hold = ReachingTrajectory(tuple(q0), tuple(q0), move_time=2.0, hold_time=0.0, returns=False)
+    ds = simulate(model, criterion=criterion, trajectory=hold, duration=1.0, kp=kp, kd=kd, kf=kf,
+                  control_rate=control_rate, perturbation=CoordinateTorque(model.coordinate_names[0], 0.05,
+                                                                           t_start=0.05, duration=0.02))
+    t = ds.time.values
+    tau, q, qd = ds.torque.values[:, 0], ds.q.values[:, 0] - q0[0], ds.qdot.values[:, 0]
+    tau = tau - tau[0]
+    rate = np.diff(tau) / np.diff(t)
+    sel = (t[:-1] > 0.08) & (t[:-1] < 0.6)
+    A = np.stack([tau[:-1], q[:-1], qd[:-1]], -1)[sel]
+    c, *_ = np.linalg.lstsq(A, rate[sel], rcond=None)
+    r2 = 1.0 - np.var(rate[sel] - A @ c) / np.var(rate[sel])
+    inertia = float(model.mass_matrix(q0)[0, 0])
+    return {"control_rate_hz": control_rate, "kp_per_s2": kp, "c_tau_per_s": float(c[0]), "design_c_tau_per_s": -kf,
+            "c_q": float(c[1]), "design_c_q": -kf * inertia * kp, "c_qd": float(c[2]),
+            "design_c_qd": -kf * inertia * kd, "r2": float(r2)}
+
+
+def delay(*, delays=(0.0, 0.025, 0.05, 0.1, 0.15), criteria=DELAY_CRITERIA, kf=10.0,
+          rates=(1000.0, 50000.0, 100000.0), gain_margin=0.5, rel_tol=0.02, out=None,
+          progress=False) -> dict:
+    """The stability boundary of the one-joint arm (:func:`one_joint_model`) against the
+    outer loop's sensory delay (s), per criterion, at each control rate of ``rates``
+    (Hz), next to the linearized cascade's analytic margin (:func:`delay_margin`).
+
+    The boundary depends on the control rate: the force loop is a feedback
+    linearization of the tendon law at the start of each step, and over a finite step
+    the stiff tendon and the joint move on, so the loop realizes its design only as the
+    step shrinks (:func:`realized_force_loop` measures it at the first and last rate).
+    The error is first order in the step, so the two highest rates (the last twice the
+    one before) give Richardson's extrapolation to a zero step, ``2 b(r2) - b(r1)``,
+    which is the continuous loop the analytic margin describes; the claim is that it
+    agrees within 10 %. Also the price of a delay: the peak error of a 1-rad elbow reach
+    through the rest angle in 1 s (held 0.5 s), at the first rate, with the gains a design
+    with a gain margin would choose at that delay, ``kp = gain_margin x`` the analytic
+    margin and ``kd = 2 sqrt(kp)``."""
+    from nmsim.control.trajectory import ReachingTrajectory
+    from nmsim.simulation.batch import simulate_batch
+
+    m = one_joint_model()
+    cases = [(c, d) for d in delays for c in criteria]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(rates), desc="delay: control rates", unit="rate")
+    boundary = {}
+    for r in rates:
+        b = stability_boundaries(m, cases, control_rate=r, kf=kf, rel_tol=rel_tol)
+        boundary[r] = dict(zip(cases, b))
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    reach = ReachingTrajectory((0.5 * math.pi - 0.5,), (0.5 * math.pi + 0.5,), move_time=1.0, hold_time=0.5,
+                               returns=False)
+    gains = {d: gain_margin * delay_margin(d, kf) for d in delays}
+    ds = simulate_batch([{"criterion": c, "sensory_delay": d, "kp": gains[d], "kd": 2 * math.sqrt(gains[d])}
+                         for c, d in cases], model=m, trajectory=reach, duration=1.5, kf=kf,
+                        control_rate=rates[0], variables=("q", "q_des"))
+    err = np.abs(ds.q.values[:, :, 0] - ds.q_des.values[:, :, 0])
+    r1, r2 = rates[-2], rates[-1]
+    rows, worst = [], 0.0
+    for d in delays:
+        ka = delay_margin(d, kf)
+        row = {"delay_ms": 1e3 * d, "kp_analytic": ka, "reach_kp": gains[d]}
+        for c in criteria:
+            for r in rates:
+                row[f"kp_{c}_{r / 1000:g}kHz"] = boundary[r][(c, d)]
+            extrap = 2 * boundary[r2][(c, d)] - boundary[r1][(c, d)]
+            row[f"kp_{c}_extrapolated"] = extrap
+            worst = max(worst, abs(extrap / ka - 1))
+            i = cases.index((c, d))
+            completed = str(ds.run_status.values[i]) == "completed"
+            row[f"peak_error_deg_{c}"] = math.degrees(float(np.nanmax(err[i]))) if completed else float("nan")
+        rows.append(row)
+    loops = [realized_force_loop(m, control_rate=r, kf=kf) for r in (rates[0], rates[-1])]
+    summary = {"experiment": "delay", "model": "elbow1 (one joint, horizontal forearm at rest; experiments.ELBOW1)",
+               "criteria": [str(c) for c in criteria], "kf_per_s": kf, "kd": "2 sqrt(kp)",
+               "control_rates_hz": list(rates), "reach": "pi/2 - 0.5 -> pi/2 + 0.5 rad in 1 s, held 0.5 s",
+               "reach_gains": f"kp = {gain_margin:g} x kp_analytic at the delay, kd = 2 sqrt(kp)", "table": rows,
+               "realized_force_loop": loops,
+               "worst_extrapolated_vs_analytic": worst, "boundary_within_10_percent": bool(worst <= 0.10)}
+    if out is not None:
+        _write_summary(out, summary)
+        _delay_figure(rows, criteria, rates, Path(out) / "delay.png")
+    return summary
+
+
+def _delay_figure(rows, criteria, rates, path):
+    from matplotlib.figure import Figure
+
+    from nmsim.plots.style import save_figure
+
+    fig = Figure(figsize=(10, 4.0), constrained_layout=True)
+    a1, a2 = fig.subplots(1, 2)
+    d = [r["delay_ms"] for r in rows]
+    a1.semilogy(d, [r["kp_analytic"] for r in rows], "k-", lw=2.5, alpha=0.5, label="linearized loop (analytic)")
+    marks = ("s", "^", "o")
+    for i, c in enumerate(criteria):
+        a1.semilogy(d, [r[f"kp_{c}_{rates[0] / 1000:g}kHz"] for r in rows], marks[i % 3] + ":", color=f"C{i}",
+                    mfc="none", label=f"({c}) at {rates[0] / 1000:g} kHz" if c != "activation-squared"
+                    else f"act.² at {rates[0] / 1000:g} kHz")
+        a1.semilogy(d, [r[f"kp_{c}_extrapolated"] for r in rows], marks[i % 3] + "-", color=f"C{i}", ms=4,
+                    label=f"({c}), step → 0" if c != "activation-squared" else "act.², step → 0")
+        a2.plot(d, [r[f"peak_error_deg_{c}"] for r in rows], marks[i % 3] + "-", color=f"C{i}",
+                label=f"criterion {c}")
+    a1.set_xlabel("outer-loop sensory delay (ms)")
+    a1.set_ylabel("largest stable kp (1/s²), kd = 2√kp")
+    a1.legend(fontsize=7)
+    a2.set_xlabel("outer-loop sensory delay (ms)")
+    a2.set_ylabel("peak error of a 1-rad reach in 1 s (deg),\nkp = half the analytic margin")
+    a2.legend(fontsize=8)
+    return save_figure(fig, path, force=True)
+
+
+EXPERIMENTS = {"curl-field": curl_field, "noise": noise, "delay": delay}
 
 
 def run_experiment(name, out, **options) -> dict:
