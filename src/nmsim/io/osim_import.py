@@ -20,8 +20,9 @@ What is imported, and how (OpenSim 4.x API):
    coordinate is dropped (the lock takes its force), listed in ``[[provenance.dropped]]``
    and warned about by every load. Anything else is refused with
    :class:`OsimImportError`, one line naming the component: FreeJoint and BallJoint,
-   other constraints, prescribed coordinates, a model with neither muscles nor actuators, other forces
-   (torque, point and path actuators, path springs, contact, other muscle classes), muscles
+   other constraints, prescribed coordinates, other forces (torque, point and path
+   actuators, path springs, other muscle classes; contact forces unless ``drop_forces``
+   names them), muscles
    with a rigid tendon (``ignore_tendon_compliance``) or without activation
    dynamics, paths that are not a ``GeometryPath``. Conditional and moving path
    points are read through OpenSim's own lengths; their coordinates count as crossed.
