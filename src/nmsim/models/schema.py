@@ -35,8 +35,8 @@ coordinate; ``lmt_rest > 0``.
 
 Cross-checks (:meth:`ModelSchema2._cross_checks`): at least one segment and one
 joint (``muscles = []`` is a model driven by its actuators alone, such as
-OpenSim's pendulums, or a passive one, which runs forward only); unique names among the segments, among the joints and
-among the muscles; the tree: each joint's child is a segment that no earlier
+OpenSim's pendulums, or a passive one, which runs forward only); unique names
+among the segments, among the joints and among the muscles; the tree: each joint's child is a segment that no earlier
 joint moves, each joint's parent is ``"ground"`` or the child of an *earlier*
 joint (joints are listed from the root outwards, so every chain of joints ends
 at the ground and there are no cycles; several roots at the ground are
