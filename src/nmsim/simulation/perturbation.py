@@ -257,71 +257,105 @@ def perturbation_work_size(n):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def perturbation_forces(tree, red, table, t, q, qd, out, scratch, work):
-    """``out`` (n,) = the generalized forces (N m or N) of the perturbations of
-    ``table`` (:func:`pack_perturbations`) on at time ``t`` (s), at the independent
-    ``q``, ``qd``: ``J^T F`` of each force (virtual work), the field's ``F = B v`` with
-    the point's ground velocity ``v_k = (J^T e_k) . qd`` (m/s), a torque on its
-    coordinate. ``scratch`` (:func:`perturbation_work_size`), ``work`` the reduced
-    dynamics' workspace. Returns the first non-zero tree status, else 0."""
-    n = out.shape[0]
-    for j in range(n):
-        out[j] = 0.0
+def point_force(tree, red, row, q, qd, F, scratch, work):
+    """``F`` (3,) N in ground: the force of the point force or field ``row`` (a row of
+    :func:`pack_perturbations`) at the independent ``q``, ``qd``: the constant force, or
+    the field's ``F = B v`` with the point's ground velocity ``v_a = (J^T e_a) . qd``
+    (m/s). ``scratch`` (:func:`perturbation_work_size`; its slots n..n+3 and n+6..n+9
+    are used), ``work`` the reduced dynamics' workspace. Returns the first non-zero tree
+    status, else 0. The one place the perturbations' force law is written: the kernel's
+    :func:`perturbation_forces` and the recorded ``perturbation_force`` call it."""
+    n = q.shape[0]
+    kind = int(row[P_KIND])
+    if kind == POINT_FORCE:
+        for c in range(3):
+            F[c] = row[P_VALUES + c]
+        return 0
     col = scratch[:n]
     e = scratch[n:n + 3]
-    F = scratch[n + 3:n + 6]
     zero = scratch[n + 6:n + 9]
     for c in range(3):
         zero[c] = 0.0
+        F[c] = 0.0
+    body = int(row[P_BODY])
+    point = row[P_POINT:P_POINT + 3]
+    status = 0
+    for a in range(3):                    # v_a = (J^T e_a) . qd
+        for c in range(3):
+            e[c] = 1.0 if c == a else 0.0
+        for j in range(n):
+            col[j] = 0.0
+        s = reduced_wrench_forces(tree, red, q, body, point, False, e, zero, False, col, work)
+        if s != 0 and status == 0:
+            status = s
+        v = 0.0
+        for j in range(n):
+            v += col[j] * qd[j]
+        for c in range(3):                # F += B[:, a] v_a
+            F[c] += row[P_VALUES + 3 * c + a] * v
+    return status
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def perturbation_forces(tree, red, table, t, q, qd, out, scratch, work):
+    """``out`` (n,) = the generalized forces (N m or N) of the perturbations of
+    ``table`` (:func:`pack_perturbations`) on at time ``t`` (s), at the independent
+    ``q``, ``qd``: ``J^T F`` of each force (virtual work; ``F`` from
+    :func:`point_force`), a torque on its coordinate. ``scratch``
+    (:func:`perturbation_work_size`), ``work`` the reduced dynamics' workspace. Returns
+    the first non-zero tree status, else 0."""
+    n = out.shape[0]
+    for j in range(n):
+        out[j] = 0.0
+    F = scratch[n + 3:n + 6]
+    zero = scratch[n + 6:n + 9]
     status = 0
     for k in range(table.shape[0]):
         row = table[k]
         if not (row[P_T0] <= t < row[P_T1]):
             continue
-        kind = int(row[P_KIND])
-        if kind == COORDINATE_TORQUE:
+        if int(row[P_KIND]) == COORDINATE_TORQUE:
             out[int(row[P_COORD])] += row[P_VALUES]
             continue
-        body = int(row[P_BODY])
-        point = row[P_POINT:P_POINT + 3]
-        if kind == POINT_FORCE:
-            for c in range(3):
-                F[c] = row[P_VALUES + c]
-        else:
-            for c in range(3):
-                F[c] = 0.0
-            for a in range(3):            # v_a = (J^T e_a) . qd
-                for c in range(3):
-                    e[c] = 1.0 if c == a else 0.0
-                for j in range(n):
-                    col[j] = 0.0
-                s = reduced_wrench_forces(tree, red, q, body, point, False, e, zero, False, col, work)
-                if s != 0 and status == 0:
-                    status = s
-                v = 0.0
-                for j in range(n):
-                    v += col[j] * qd[j]
-                for c in range(3):        # F += B[:, a] v_a
-                    F[c] += row[P_VALUES + 3 * c + a] * v
-        s = reduced_wrench_forces(tree, red, q, body, point, False, F, zero, False, out, work)
+        s = point_force(tree, red, row, q, qd, F, scratch, work)
+        if s != 0 and status == 0:
+            status = s
+        for c in range(3):
+            zero[c] = 0.0
+        s = reduced_wrench_forces(tree, red, q, int(row[P_BODY]), row[P_POINT:P_POINT + 3], False, F, zero, False,
+                                  out, work)
         if s != 0 and status == 0:
             status = s
     return status
 
 
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _force_table(tree, red, table, time, Q, QD, out, scratch, work):
+    """``out[i, k]`` (3,) N: :func:`point_force` of perturbation ``k`` at tick ``i``
+    where it is on (left as it is elsewhere, and for a coordinate torque)."""
+    status = 0
+    for i in range(time.shape[0]):
+        for k in range(table.shape[0]):
+            row = table[k]
+            if int(row[P_KIND]) == COORDINATE_TORQUE or not (row[P_T0] <= time[i] < row[P_T1]):
+                continue
+            s = point_force(tree, red, row, Q[i], QD[i], out[i, k], scratch, work)
+            if s != 0 and status == 0:
+                status = s
+    return status
+
+
 def perturbation_force_series(model, perturbations, time, q, qdot) -> np.ndarray:
     """The force (n_ticks, n_perturbations, 3) N in ground of each point force or field at
-    the recorded ticks (NaN for a coordinate torque, and where it is off): a field's from
-    the point's velocity ``J(q) qdot`` (:meth:`nmsim.Model.point_jacobian`)."""
-    out = np.full((len(time), len(perturbations), 3), np.nan)
-    for k, p in enumerate(perturbations):
-        if isinstance(p, CoordinateTorque):
-            continue
-        on = (time >= p.t_start) & (time < p.t_start + p.duration)
-        for i in np.flatnonzero(on):
-            if isinstance(p, PointForce):
-                out[i, k] = p.force
-            else:
-                v = model.point_jacobian(q[i], p.frame, p.point) @ qdot[i]
-                out[i, k] = p.matrix @ v
+    the recorded ticks (NaN for a coordinate torque, and where it is off), by the
+    kernel's own law (:func:`point_force`) at the recorded ``q`` and ``qdot``."""
+    from nmsim.skeleton.reduction import make_reduction_workspace
+
+    table = pack_perturbations(model, perturbations)
+    time = np.ascontiguousarray(time, dtype=float)
+    Q = np.ascontiguousarray(q, dtype=float).reshape(time.shape[0], model.n_coordinates)
+    QD = np.ascontiguousarray(qdot, dtype=float).reshape(time.shape[0], model.n_coordinates)
+    out = np.full((time.shape[0], len(perturbations), 3), np.nan)
+    _force_table(model.tree, model.reduction.reduction, table, time, Q, QD, out,
+                 np.zeros(perturbation_work_size(model.n_coordinates)), make_reduction_workspace(model.tree))
     return out
