@@ -284,3 +284,11 @@ def test_track_cli_takes_perturbations_and_delays(tmp_path):
             if name == "late":
                 assert s["sensory_delay_s"] == 0.005 and s["perturbation"][0]["kind"] == "point force"
     assert rms["late"] > 10 * rms["plain"], rms          # 59x, measured
+
+
+def test_delay_experiment_refuses_rates_it_cannot_extrapolate():
+    from nmsim.experiments import delay
+
+    for rates in ((1000.0,), (1000.0, 50000.0, 80000.0)):
+        with pytest.raises(OptionValueError, match="twice the one before"):
+            delay(rates=rates)

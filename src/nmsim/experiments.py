@@ -336,6 +336,18 @@ def growth_rates(ds, t_from) -> np.ndarray:
     return out
 
 
+def _hold_and_pulse(model, duration, pulse=0.05):
+    """A hold of ``model``'s rest posture for ``duration`` s (a trajectory that stays there
+    beyond it) and the delay experiment's disturbance: ``pulse`` N m on the first
+    coordinate for 20 ms at 0.05 s."""
+    from nmsim.control.trajectory import ReachingTrajectory
+    from nmsim.simulation.perturbation import CoordinateTorque
+
+    q0 = tuple(float(v) for v in model.q_rest)
+    return (ReachingTrajectory(q0, q0, move_time=duration + 1.0, hold_time=0.0, returns=False),
+            CoordinateTorque(model.coordinate_names[0], pulse, t_start=0.05, duration=0.02))
+
+
 def stability_boundaries(model, cases, *, control_rate=1000.0, kf=10.0, zeta=1.0, rel_tol=0.02,
                          pulse=0.05, progress=None) -> list:
     """The stability boundary (the largest kp, 1/s^2, with ``kd = 2 zeta sqrt(kp)``) of
@@ -348,24 +360,19 @@ def stability_boundaries(model, cases, *, control_rate=1000.0, kf=10.0, zeta=1.0
     at most 6 times), doubles until unstable, and bisects in log kp to ``rel_tol``. The cases of a
     step run as one batch; each run lasts six periods of the analytic loop's crossover
     at the case's kp (at least 1.5 s), so the envelope's trend is seen over whole cycles."""
-    from nmsim.control.trajectory import ReachingTrajectory
     from nmsim.simulation.batch import simulate_batch
-    from nmsim.simulation.perturbation import CoordinateTorque
 
-    q0 = tuple(float(v) for v in model.q_rest)
-    push = CoordinateTorque(model.coordinate_names[0], pulse, t_start=0.05, duration=0.02)
     every = max(1, int(round(control_rate / 1000.0)))
-    state, state_ka = [], []
+    state = []
     for crit, d in cases:
         ka = delay_margin(d, kf, zeta=zeta, hold=0.5 / control_rate)
-        state.append({"kp": 0.5 * ka, "lo": None, "hi": None, "phase": "down"})
-        state_ka.append(ka)
+        state.append({"kp": 0.5 * ka, "ka": ka, "lo": None, "hi": None, "phase": "down"})
 
     def run(idx):
         kps = [state[i]["kp"] for i in idx]
         periods = [2 * math.pi / crossover(kp, 2 * zeta * math.sqrt(kp), kf) for kp in kps]
         duration = round(0.1 + max(1.5, 6 * max(periods)) + max(cases[i][1] for i in idx), 2)
-        hold = ReachingTrajectory(q0, q0, move_time=duration + 1.0, hold_time=0.0, returns=False)
+        hold, push = _hold_and_pulse(model, duration, pulse)
         runs = [{"criterion": cases[i][0], "sensory_delay": cases[i][1], "kp": kp, "kd": 2 * zeta * math.sqrt(kp)}
                 for i, kp in zip(idx, kps)]
         ds = simulate_batch(runs, model=model, trajectory=hold, duration=duration, control_rate=control_rate,
@@ -384,7 +391,7 @@ def stability_boundaries(model, cases, *, control_rate=1000.0, kf=10.0, zeta=1.0
                     s["lo"], s["phase"], s["kp"] = s["kp"], "up", 2.0 * s["kp"]
                 else:
                     s["hi"], s["kp"] = s["kp"], 0.5 * s["kp"]
-                    if s["kp"] < state_ka[i] / 64:
+                    if s["kp"] < s["ka"] / 64:
                         raise RuntimeError(f"delay experiment: case {cases[i]} is unstable down to 1/64 of the "
                                            f"analytic margin, kp = {s['hi']:.3g} 1/s^2")
             elif s["phase"] == "up" and s["hi"] is None:
@@ -411,16 +418,13 @@ def realized_force_loop(model, *, control_rate=1000.0, kf=10.0, kp=300.0, criter
     value holding the rest posture against gravity, whose slope is zero there), next to
     the design's ``-kf``, ``-kf I kp`` and ``-kf I kd`` (I the joint's inertia, kg m^2):
     the design's loop ``dtau/dt = kf (tau_d - tau)`` holds when they agree."""
-    from nmsim.control.trajectory import ReachingTrajectory
     from nmsim.simulation.api import simulate
-    from nmsim.simulation.perturbation import CoordinateTorque
 
     q0 = np.asarray(model.q_rest, dtype=float)
     kd = 2 * math.sqrt(kp)
-    hold = ReachingTrajectory(tuple(q0), tuple(q0), move_time=2.0, hold_time=0.0, returns=False)
+    hold, push = _hold_and_pulse(model, 1.0)
     ds = simulate(model, criterion=criterion, trajectory=hold, duration=1.0, kp=kp, kd=kd, kf=kf,
-                  control_rate=control_rate, perturbation=CoordinateTorque(model.coordinate_names[0], 0.05,
-                                                                           t_start=0.05, duration=0.02))
+                  control_rate=control_rate, perturbation=push)
     t = ds.time.values
     tau, q, qd = ds.torque.values[:, 0], ds.q.values[:, 0] - q0[0], ds.qdot.values[:, 0]
     tau = tau - tau[0]
@@ -456,6 +460,11 @@ def delay(*, delays=(0.0, 0.025, 0.05, 0.1, 0.15), criteria=DELAY_CRITERIA, kf=1
     from nmsim.control.trajectory import ReachingTrajectory
     from nmsim.simulation.batch import simulate_batch
 
+    from nmsim.errors import OptionValueError
+
+    if len(rates) < 2 or abs(rates[-1] / rates[-2] - 2.0) > 1e-9:
+        raise OptionValueError(f"delay: rates must end with two control rates, the last twice the one before "
+                               f"(Richardson's extrapolation), got {tuple(rates)}")
     m = one_joint_model()
     cases = [(c, d) for d in delays for c in criteria]
     bar = None
