@@ -12,8 +12,8 @@ import pytest
 import nmsim
 from nmsim.control.reaching import HandReach, inverse_kinematics, minimum_jerk, reach
 from nmsim.errors import OptionValueError
-from nmsim.experiments import (ARM26_CENTRE, ARM26_HAND, curl_field, delay_margin, endpoint_ellipse, noise,
-                               one_joint_model, realized_force_loop, stability_boundaries)
+from nmsim.experiments import (ARM26_CENTRE, ARM26_HAND, curl_field, delay, delay_margin, endpoint_ellipse, noise,
+                               one_joint_model, realized_force_loop, richardson)
 
 FRAME, PT = ARM26_HAND
 
@@ -155,23 +155,35 @@ def test_force_loop_realizes_its_design_as_the_step_shrinks():
     assert slow["c_tau_per_s"] < 2 * slow["design_c_tau_per_s"], slow
 
 
-def test_delay_boundary_matches_the_linearized_loops_margin():
-    """The delay experiment's claim, on one case: the one-joint arm under criterion (27)
-    with a 50-ms sensory delay (kf = 10 1/s, kd = 2 sqrt(kp)). The simulated stability
-    boundary lies above the analytic margin by less at 100 kHz than at 50 kHz (the
-    sampled force loop's error shrinks with the step), and Richardson's extrapolation of
-    the two to a zero step agrees with the margin within 10 %."""
-    m = one_joint_model()
-    ka = delay_margin(0.05, 10.0)
-    b50, = stability_boundaries(m, [(27, 0.05)], control_rate=50000.0, rel_tol=0.03)
-    b100, = stability_boundaries(m, [(27, 0.05)], control_rate=100000.0, rel_tol=0.03)
-    assert ka < b100 < b50, (ka, b100, b50)
-    assert abs((2 * b100 - b50) / ka - 1) < 0.10, (ka, b100, b50)
+def test_richardson_removes_the_first_and_second_order_terms():
+    b = lambda h: 3.0 + 2.0 * h - 5.0 * h ** 2  # noqa: E731
+    assert richardson(b(0.4), b(0.2), b(0.1)) == pytest.approx(3.0, abs=1e-12)
+    assert abs(richardson(1.0, 1.0, 1.0) - 1.0) < 1e-15
+
+
+def test_delay_experiment_boundary_matches_the_linearized_loops_margin(tmp_path):
+    """The delay experiment's claim, whole, as ``nmsim experiment delay`` runs it (about a
+    minute): the one-joint arm under (21), (27) and activation-squared, at sensory delays
+    0-150 ms (kf = 10 1/s, kd = 2 sqrt(kp)). At every (criterion, delay) the simulated
+    stability boundary falls toward the analytic margin as the control rate rises (1, 5,
+    10, 20 kHz: the sampled force loop's error shrinks with the step), and Richardson's
+    extrapolation of the last three to a zero step agrees with the margin within 10 %
+    (measured: within 2.1 %). The figure and summary.json are written."""
+    s = delay(out=tmp_path)
+    assert s["boundary_within_10_percent"] and s["worst_extrapolated_vs_analytic"] <= 0.10, s
+    for row in s["table"]:
+        ka = row["kp_analytic"]
+        for c in s["criteria"]:
+            b = [row[f"kp_{c}_{r / 1000:g}kHz"] for r in s["control_rates_hz"]]
+            assert all(x > y for x, y in zip(b, b[1:])) and b[-1] > ka, (c, row["delay_ms"], b, ka)
+            assert abs(row[f"kp_{c}_extrapolated"] / ka - 1) <= 0.10, (c, row)
+    assert json.loads((tmp_path / "summary.json").read_text())["experiment"] == "delay"
+    assert (tmp_path / "delay.png").stat().st_size > 10000
 
 
 def test_experiment_cli_passes_the_delay_experiments_criterion(tmp_path, monkeypatch):
     """``nmsim experiment delay --criterion 21`` runs the delay experiment on (21) alone
-    (the run itself is the experiment's 20 minutes: replaced here by a recorder)."""
+    (the experiment itself is tested whole above: here a recorder stands in for it)."""
     from click.testing import CliRunner
 
     import nmsim.experiments as ex
@@ -287,8 +299,8 @@ def test_track_cli_takes_perturbations_and_delays(tmp_path):
 
 
 def test_delay_experiment_refuses_rates_it_cannot_extrapolate():
-    from nmsim.experiments import delay
 
-    for rates in ((1000.0,), (1000.0, 50000.0, 80000.0)):
+    for rates in ((1000.0,), (10000.0, 20000.0), (1000.0, 50000.0, 80000.0), (20000.0, 10000.0, 5000.0),
+                  (1000.0, 5000.0, 10000.0, 30000.0)):
         with pytest.raises(OptionValueError, match="twice the one before"):
             delay(rates=rates)

@@ -348,67 +348,92 @@ def _hold_and_pulse(model, duration, pulse=0.05):
             CoordinateTorque(model.coordinate_names[0], pulse, t_start=0.05, duration=0.02))
 
 
+def _integration_substeps(control_rate):
+    """Substeps per control step that keep the integration step at the paper's 200 us
+    (1 kHz, 5 substeps) or below: 1 from 5 kHz up."""
+    return max(1, int(math.ceil(5000.0 / control_rate - 1e-9)))
+
+
+def _next_probes(points, rel_tol):
+    """The next two log-kp probes of one case of :func:`stability_boundaries`, from its
+    ``points`` ``[(log kp, growth rate)]`` so far, or None when the boundary is bracketed
+    to ``rel_tol``. The growth rate is smooth in log kp through zero at the boundary:
+    between a stable and an unstable point it is interpolated linearly (bisected when the
+    unstable one has no finite rate), outside them extrapolated (clipped to a factor of 4),
+    and the pair is placed a third of the tolerance either side of the estimate, so a
+    good estimate ends the case in one more round."""
+    stable = [x for x, g in points if g < 0]
+    unstable = [x for x, g in points if not g < 0]
+    tol = math.log1p(rel_tol)
+    lo, hi = (max(stable) if stable else None), (min(unstable) if unstable else None)
+    if lo is not None and hi is not None:
+        if hi - lo <= tol:
+            return None
+        g_lo, g_hi = dict(points)[lo], dict(points)[hi]
+        x = lo + (hi - lo) * (-g_lo / (g_hi - g_lo)) if math.isfinite(g_hi) else 0.5 * (lo + hi)
+        x = min(max(x, lo + 0.5 * tol), hi - 0.5 * tol)
+    else:
+        # all on one side: extrapolate the two nearest to the boundary's side
+        side = sorted(points, key=lambda p: p[0], reverse=hi is None)[:2]
+        (x1, g1), (x2, g2) = side[0], side[1] if len(side) > 1 else side[0]
+        step = math.log(2.0)
+        if len(side) > 1 and math.isfinite(g1) and math.isfinite(g2) and g1 != g2:
+            step = min(max(abs(x1 - g1 * (x1 - x2) / (g1 - g2) - x1), math.log(1.05)), math.log(4.0))
+        x = x1 + (step if hi is None else -step)
+    return (x - tol / 3, x + tol / 3)
+
+
 def stability_boundaries(model, cases, *, control_rate=1000.0, kf=10.0, zeta=1.0, rel_tol=0.02,
-                         pulse=0.05, progress=None) -> list:
+                         pulse=0.05, guesses=None, progress=None) -> list:
     """The stability boundary (the largest kp, 1/s^2, with ``kd = 2 zeta sqrt(kp)``) of
     the loop holding ``model``'s rest posture, for each ``(criterion, delay)`` of
-    ``cases``, at ``control_rate`` Hz.
+    ``cases``, at ``control_rate`` Hz, to ``rel_tol``.
 
     A torque pulse (``pulse`` N m for 20 ms at 0.05 s) starts the response; the loop is
     stable when the error's envelope decays (:func:`growth_rates` < 0). The search per
-    case starts at half the analytic margin (:func:`delay_margin`, halved until stable,
-    at most 6 times), doubles until unstable, and bisects in log kp to ``rel_tol``. The cases of a
-    step run as one batch; each run lasts six periods of the analytic loop's crossover
-    at the case's kp (at least 1.5 s), so the envelope's trend is seen over whole cycles."""
+    case starts with a pair of gains 5 % either side of its guess (``guesses``, default
+    the analytic margin :func:`delay_margin`), and goes on by pairs placed by
+    interpolating the growth rate in log kp (:func:`_next_probes`), until a stable and an
+    unstable gain are within ``rel_tol``; the boundary is their geometric mean. A round's
+    runs of one delay are one batch; each run lasts six periods of the analytic loop's
+    crossover at the batch's smallest kp (at least 1.5 s), so the envelope's trend is seen
+    over whole cycles. The integration step is the paper's 200 us or less
+    (:func:`_integration_substeps`)."""
     from nmsim.simulation.batch import simulate_batch
 
     every = max(1, int(round(control_rate / 1000.0)))
-    state = []
-    for crit, d in cases:
-        ka = delay_margin(d, kf, zeta=zeta, hold=0.5 / control_rate)
-        state.append({"kp": 0.5 * ka, "ka": ka, "lo": None, "hi": None, "phase": "down"})
-
-    def run(idx):
-        kps = [state[i]["kp"] for i in idx]
-        periods = [2 * math.pi / crossover(kp, 2 * zeta * math.sqrt(kp), kf) for kp in kps]
-        duration = round(0.1 + max(1.5, 6 * max(periods)) + max(cases[i][1] for i in idx), 2)
-        hold, push = _hold_and_pulse(model, duration, pulse)
-        runs = [{"criterion": cases[i][0], "sensory_delay": cases[i][1], "kp": kp, "kd": 2 * zeta * math.sqrt(kp)}
-                for i, kp in zip(idx, kps)]
-        ds = simulate_batch(runs, model=model, trajectory=hold, duration=duration, control_rate=control_rate,
-                            kf=kf, perturbation=push, save_every=every, variables=("q", "q_des", "activation"))
-        return growth_rates(ds, 0.1 + max(cases[i][1] for i in idx))
-
-    while True:
-        todo = [i for i, s in enumerate(state) if s["phase"] != "done"]
-        if not todo:
-            break
-        for i, g in zip(todo, run(todo)):
-            s = state[i]
-            stable = g < 0
-            if s["phase"] == "down":
-                if stable:
-                    s["lo"], s["phase"], s["kp"] = s["kp"], "up", 2.0 * s["kp"]
-                else:
-                    s["hi"], s["kp"] = s["kp"], 0.5 * s["kp"]
-                    if s["kp"] < s["ka"] / 64:
-                        raise RuntimeError(f"delay experiment: case {cases[i]} is unstable down to 1/64 of the "
-                                           f"analytic margin, kp = {s['hi']:.3g} 1/s^2")
-            elif s["phase"] == "up" and s["hi"] is None:
-                if stable:
-                    s["lo"], s["kp"] = s["kp"], 2.0 * s["kp"]
-                else:
-                    s["hi"] = s["kp"]
-            else:
-                s["lo" if stable else "hi"] = s["kp"]
-            if s["lo"] is not None and s["hi"] is not None:
-                if s["hi"] / s["lo"] <= 1 + rel_tol:
-                    s["phase"], s["kp"] = "done", math.sqrt(s["lo"] * s["hi"])
-                else:
-                    s["phase"], s["kp"] = "bisect", math.sqrt(s["lo"] * s["hi"])
+    substeps = _integration_substeps(control_rate)
+    if guesses is None:
+        guesses = [delay_margin(d, kf, zeta=zeta, hold=0.5 / control_rate) for _, d in cases]
+    points = [[] for _ in cases]
+    probes = {i: (math.log(g) - math.log(1.05), math.log(g) + math.log(1.05)) for i, g in enumerate(guesses)}
+    rounds = 0
+    while probes:
+        rounds += 1
+        if rounds > 12:
+            raise RuntimeError(f"delay experiment: no boundary bracketed to {rel_tol:g} in 12 rounds at "
+                               f"{control_rate:g} Hz for cases {[cases[i] for i in probes]}")
+        for d in sorted({cases[i][1] for i in probes}):
+            runs = [(i, math.exp(x)) for i in probes if cases[i][1] == d for x in probes[i]]
+            period = max(2 * math.pi / crossover(kp, 2 * zeta * math.sqrt(kp), kf) for _, kp in runs)
+            duration = round(0.1 + max(1.5, 6 * period) + d, 2)
+            hold, push = _hold_and_pulse(model, duration, pulse)
+            ds = simulate_batch([{"criterion": cases[i][0], "sensory_delay": d, "kp": kp,
+                                  "kd": 2 * zeta * math.sqrt(kp)} for i, kp in runs],
+                                model=model, trajectory=hold, duration=duration, control_rate=control_rate,
+                                kf=kf, substeps=substeps, perturbation=push, save_every=every,
+                                variables=("q", "q_des", "activation"))
+            for (i, kp), g in zip(runs, growth_rates(ds, 0.1 + d)):
+                points[i].append((math.log(kp), float(g)))
+        probes = {i: p for i, p in ((i, _next_probes(points[i], rel_tol)) for i in probes) if p is not None}
         if progress is not None:
-            progress(len(todo))
-    return [s["kp"] for s in state]
+            progress(len(probes))
+    out = []
+    for pts in points:
+        lo = max(x for x, g in pts if g < 0)
+        hi = min(x for x, g in pts if not g < 0)
+        out.append(math.exp(0.5 * (lo + hi)))
+    return out
 
 
 def realized_force_loop(model, *, control_rate=1000.0, kf=10.0, kp=300.0, criterion=27) -> dict:
@@ -439,8 +464,35 @@ def realized_force_loop(model, *, control_rate=1000.0, kf=10.0, kp=300.0, criter
             "design_c_qd": -kf * inertia * kd, "r2": float(r2)}
 
 
+def richardson(b1, b2, b3) -> float:
+    """Richardson's extrapolation to a zero step of a quantity ``b`` measured at the steps
+    h, h/2 and h/4 (``b1``, ``b2``, ``b3``), removing the error's terms in h and h^2:
+    ``(8 b3 - 6 b2 + b1) / 3``."""
+    return (8.0 * b3 - 6.0 * b2 + b1) / 3.0
+
+
+def _next_rate_guesses(found, rate, margins):
+    """The guesses of the boundaries at control rate ``rate`` (Hz) from ``found``, the
+    boundaries at the lower rates before it (``{rate: list per case}``), and the analytic
+    ``margins``: the error to the margin is taken to fall as ``step^p``, p fitted to the
+    last two rates (first order, p = 1, with one)."""
+    if not found:
+        return list(margins)
+    r1 = max(found)
+    out = []
+    for i, ka in enumerate(margins):
+        e1, p = found[r1][i] - ka, 1.0
+        if len(found) > 1:
+            r0 = max(r for r in found if r < r1)
+            e0 = found[r0][i] - ka
+            if e0 > 0 and e1 > 0:
+                p = min(max(math.log(e0 / e1) / math.log(r1 / r0), 0.5), 2.0)
+        out.append(ka + e1 * (r1 / rate) ** p if e1 > 0 else ka)
+    return out
+
+
 def delay(*, delays=(0.0, 0.025, 0.05, 0.1, 0.15), criteria=DELAY_CRITERIA, kf=10.0,
-          rates=(1000.0, 50000.0, 100000.0), gain_margin=0.5, rel_tol=0.02, out=None,
+          rates=(1000.0, 5000.0, 10000.0, 20000.0), gain_margin=0.5, rel_tol=0.005, out=None,
           progress=False) -> dict:
     """The stability boundary of the one-joint arm (:func:`one_joint_model`) against the
     outer loop's sensory delay (s), per criterion, at each control rate of ``rates``
@@ -450,33 +502,38 @@ def delay(*, delays=(0.0, 0.025, 0.05, 0.1, 0.15), criteria=DELAY_CRITERIA, kf=1
     linearization of the tendon law at the start of each step, and over a finite step
     the stiff tendon and the joint move on, so the loop realizes its design only as the
     step shrinks (:func:`realized_force_loop` measures it at the first and last rate).
-    The error is first order in the step, so the two highest rates (the last twice the
-    one before) give Richardson's extrapolation to a zero step, ``2 b(r2) - b(r1)``,
-    which is the continuous loop the analytic margin describes; the claim is that it
-    agrees within 10 %. Also the price of a delay: the peak error of a 1-rad elbow reach
-    through the rest angle in 1 s (held 0.5 s), at the first rate, with the gains a design
-    with a gain margin would choose at that delay, ``kp = gain_margin x`` the analytic
-    margin and ``kd = 2 sqrt(kp)``."""
+    The last three rates, each twice the one before, give Richardson's extrapolation to a
+    zero step (:func:`richardson`), which is the continuous loop the analytic margin
+    describes; the claim is that it agrees within 10 %. (The error is near, not exactly,
+    first order in the step at these rates: docs/experiments.md.) Also the price of a
+    delay: the peak error of a 1-rad elbow reach through the rest angle in 1 s (held
+    0.5 s), at the first rate, with the gains a design with a gain margin would choose at
+    that delay, ``kp = gain_margin x`` the analytic margin and ``kd = 2 sqrt(kp)``."""
     from nmsim.control.trajectory import ReachingTrajectory
     from nmsim.simulation.batch import simulate_batch
 
     from nmsim.errors import OptionValueError
 
-    if len(rates) < 2 or abs(rates[-1] / rates[-2] - 2.0) > 1e-9:
-        raise OptionValueError(f"delay: rates must end with two control rates, the last twice the one before "
+    if (len(rates) < 3 or list(rates) != sorted(set(rates))
+            or any(abs(rates[i] / rates[i - 1] - 2.0) > 1e-9 for i in (-1, -2))):
+        raise OptionValueError(f"delay: rates must rise and end with three control rates, each twice the one before "
                                f"(Richardson's extrapolation), got {tuple(rates)}")
     m = one_joint_model()
     cases = [(c, d) for d in delays for c in criteria]
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=len(rates), desc="delay: control rates", unit="rate")
-    boundary = {}
+        # a run's cost grows with its control rate: the bar moves by each rate's share
+        bar = tqdm(total=sum(rates), desc="delay: the boundaries at " + ", ".join(f"{r / 1000:g}" for r in rates)
+                   + " kHz", bar_format="{l_bar}{bar}| {elapsed}<{remaining}")
+    boundary, found = {}, {}
     for r in rates:
-        b = stability_boundaries(m, cases, control_rate=r, kf=kf, rel_tol=rel_tol)
-        boundary[r] = dict(zip(cases, b))
+        margins = [delay_margin(d, kf, hold=0.5 / r) for _, d in cases]
+        found[r] = stability_boundaries(m, cases, control_rate=r, kf=kf, rel_tol=rel_tol,
+                                        guesses=_next_rate_guesses(found, r, margins))
+        boundary[r] = dict(zip(cases, found[r]))
         if bar is not None:
-            bar.update(1)
+            bar.update(r)
     if bar is not None:
         bar.close()
     reach = ReachingTrajectory((0.5 * math.pi - 0.5,), (0.5 * math.pi + 0.5,), move_time=1.0, hold_time=0.5,
@@ -486,7 +543,6 @@ def delay(*, delays=(0.0, 0.025, 0.05, 0.1, 0.15), criteria=DELAY_CRITERIA, kf=1
                          for c, d in cases], model=m, trajectory=reach, duration=1.5, kf=kf,
                         control_rate=rates[0], variables=("q", "q_des"))
     err = np.abs(ds.q.values[:, :, 0] - ds.q_des.values[:, :, 0])
-    r1, r2 = rates[-2], rates[-1]
     rows, worst = [], 0.0
     for d in delays:
         ka = delay_margin(d, kf)
@@ -494,7 +550,7 @@ def delay(*, delays=(0.0, 0.025, 0.05, 0.1, 0.15), criteria=DELAY_CRITERIA, kf=1
         for c in criteria:
             for r in rates:
                 row[f"kp_{c}_{r / 1000:g}kHz"] = boundary[r][(c, d)]
-            extrap = 2 * boundary[r2][(c, d)] - boundary[r1][(c, d)]
+            extrap = richardson(*(boundary[r][(c, d)] for r in rates[-3:]))
             row[f"kp_{c}_extrapolated"] = extrap
             worst = max(worst, abs(extrap / ka - 1))
             i = cases.index((c, d))

@@ -27,7 +27,7 @@ def experiment_cmd(name, out_dir, criterion, seeds):
     Mussa-Ivaldi's curl field at four strengths; noise, 100 seeds of an arm26 reach under
     signal-dependent motor noise at three movement times; delay, the stability boundary
     of a one-joint arm against the outer loop's delay, next to the linearized loop's
-    analytic margin (about 20 min: it runs the loop at up to 100 kHz)."""
+    analytic margin (about a minute: it runs the loop at up to 20 kHz)."""
     from nmsim.io.safety import check_output_folder
 
     check_output_folder(out_dir)
