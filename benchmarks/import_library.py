@@ -49,7 +49,7 @@ def row(models: Path, rel: str) -> str:
     if fits:
         errors = (f"{max(f['lmt_rms'] for f in fits) * 1e3:.3f} | "
                   f"{max(max(f['r_rms'].values()) for f in fits) * 1e3:.3f}")
-    return (f"| {rel} | {dt:.1f} | {m.n_coordinates} ({n_all}) | {m.n_muscles} | {len(m.forces)} | "
+    return (f"| {rel} | {dt:.1f} | {m.n_coordinates} ({n_all}) | {m.n_muscles} | {len(m.forces) + len(m.path_forces)} | "
             f"{m.n_actuators} | {errors} |")
 
 

@@ -162,7 +162,7 @@ def test_model_file_checks():
             "viscosity": 0.0}
     from nmsim.models.schema import _FORCE_TYPES
 
-    assert _FORCE_TYPES == fe.FORCE_TYPES            # the schema's types are the laws'
+    assert _FORCE_TYPES == fe.FORCE_TYPES + fe.PATH_FORCE_TYPES     # the schema's types are the laws'
     m = model_from_dict({**d, "forces": [good]})
     assert m.generalized_forces([0.0, 0.5], [0.0, 0.0]) == pytest.approx([0.0, -0.5])
     for bad, words in (({"coordinate": "elbow"}, "no coordinate named 'elbow'"),

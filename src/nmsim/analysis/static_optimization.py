@@ -72,7 +72,7 @@ from nmsim.models.builtin import motion_path
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.analysis.residuals import SHARE_LIMIT_DEFAULT, add_residual_report, check_share_limit
-from nmsim.skeleton.forces import A_FORCE, add_generalized_forces, fill_actuator_terms
+from nmsim.skeleton.forces import A_FORCE, add_passive_forces, fill_actuator_terms
 from nmsim.skeleton.reduction import reduced_inverse_dynamics, reduction_workspace_size
 from nmsim.skeleton.tree import TREE_OK
 
@@ -142,6 +142,9 @@ class SOWork(NamedTuple):
     qp_ws: np.ndarray
     path_ws: np.ndarray
     act_cols: np.ndarray  # (n_act, n) each actuator's generalized forces at unit control and q
+    fp_lmt: np.ndarray    # (n_p,) the path forces' path lengths, m (nmsim.skeleton.forces.add_passive_forces)
+    fp_R: np.ndarray      # (n, n_p) their moment arms
+    fp_ws: np.ndarray     # their paths' powers workspace
 
 
 class SOOutputs(NamedTuple):
@@ -178,10 +181,12 @@ def make_so_work(pk):
     m = pk.mus.shape[0]
     v = m + pk.actuators.shape[0]     # the QP's variables: muscles, then actuators
     deg = pk.paths.max_degree[0]
+    npf = pk.fpath_table.shape[0]
     return SOWork(np.empty(m), np.empty(m), np.empty((n, m)), np.zeros((n, v)), np.empty((m, cr.N_STATE)),
                   np.empty(v), np.empty(v), np.empty(v), np.empty(v), np.zeros(v), np.empty(m), np.empty(n),
                   np.empty(reduction_workspace_size(pk.tree.parent.shape[0], pk.tree.qstart[-1])),
-                  np.zeros(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros((pk.actuators.shape[0], n)))
+                  np.zeros(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros((pk.actuators.shape[0], n)),
+                  np.zeros(npf), np.zeros((n, npf)), np.zeros(n * (pk.fpaths.max_degree[0] + 1)))
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -196,7 +201,7 @@ def so_frame(pk, crit, crit_params, passive, q, qd, qdd, ext, wk):
     flags = 0
     if reduced_inverse_dynamics(pk.tree, pk.red, q, qd, qdd, wk.tau, wk.skeleton_ws) != TREE_OK:
         flags |= st.FLAG_NONFINITE
-    add_generalized_forces(pk.forces, q, qd, -1.0, wk.tau)   # the muscles' share: less the passive elements'
+    add_passive_forces(pk, wk, q, qd, -1.0, wk.tau)   # the muscles' share: less the passive elements'
     for j in range(nj):                                        # and the external loads'
         wk.tau[j] -= ext[j]
     path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)

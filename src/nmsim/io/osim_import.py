@@ -69,8 +69,8 @@ from pathlib import Path
 import numpy as np
 
 from nmsim.errors import ModelFileError, NmsimError
-from nmsim.io.path_fit import (DEGREE_SLACK, GLITCH_TOL, MOMENT_ARM_WEIGHT, OpenSimMissingError,  # noqa: F401
-                               _errors, _fit, _opensim)
+from nmsim.io.path_fit import (DEGREE_SLACK, GLITCH_TOL, MOMENT_ARM_WEIGHT, PATH_FORCE_CLASSES,  # noqa: F401
+                               OpenSimMissingError, _errors, _fit, _opensim)
 from nmsim.models.model import GROUND
 from nmsim.muscle.families import FAMILIES
 from nmsim.muscle.families import millard2012 as _millard
@@ -484,6 +484,26 @@ def _force_elements(osim, model, follows, dropped) -> list[dict]:
     return out
 
 
+def _path_forces(osim, model, drop=()) -> list[dict]:
+    """The ``[[forces]]`` tables (SI) of the model's PathSprings, without their paths
+    (fitted with the muscles'): stiffness N/m, resting length m, dissipation s/m, as
+    OpenSim gives them."""
+    out = []
+    for f in model.getForceSet():
+        if f.getConcreteClassName() not in PATH_FORCE_CLASSES or f.getName() in drop:
+            continue
+        e = osim.PathSpring.safeDownCast(f)
+        if not e.get_appliesForce():
+            raise OsimImportError(f"{f.getAbsolutePathString()}: appliesForce = false (a disabled force) is not "
+                                  f"supported")
+        if e.getPath().getConcreteClassName() != "GeometryPath":
+            raise OsimImportError(f"{f.getAbsolutePathString()}: path class {e.getPath().getConcreteClassName()} "
+                                  f"is not supported (only GeometryPath)")
+        out.append({"name": f.getName(), "type": "path_spring", "stiffness": float(e.getStiffness()),
+                    "resting_length": float(e.getRestingLength()), "dissipation": float(e.getDissipation())})
+    return out
+
+
 def _actuators(osim, model, follows, dropped) -> list[dict]:
     """The ``[[actuators]]`` tables of the model's CoordinateActuators: optimal force (N m
     or N per unit control) and control bounds (OpenSim's defaults: unbounded)."""
@@ -519,15 +539,15 @@ def _muscles(osim, model, where, joints, follows, drop=()):
     out = []
     for f in model.getForceSet():
         name, cls = f.getAbsolutePathString(), f.getConcreteClassName()
-        if cls in FORCE_CLASSES or cls in ACTUATOR_CLASSES or f.getName() in drop:
-            continue      # a passive element or an actuator (_force_elements, _actuators), or dropped
+        if cls in FORCE_CLASSES or cls in ACTUATOR_CLASSES or cls in PATH_FORCE_CLASSES or f.getName() in drop:
+            continue      # a passive element or an actuator (_force_elements, _actuators, _path_forces), or dropped
         if cls in CONTACT_CLASSES:
             raise OsimImportError(f"{name}: {cls} is a contact force, and nmsim has no contact; "
                                   f"--drop-force {f.getName()} imports the model without it")
         if cls not in MUSCLE_CLASSES:
             raise OsimImportError(f"{name}: force class {cls} is not supported (only "
                                   + ", ".join(f"{c} (family {fam!r})" for c, fam in MUSCLE_CLASSES.items())
-                                  + ", " + ", ".join(FORCE_CLASSES + ACTUATOR_CLASSES) + ")")
+                                  + ", " + ", ".join(FORCE_CLASSES + PATH_FORCE_CLASSES + ACTUATOR_CLASSES) + ")")
         family = MUSCLE_CLASSES[cls]
         mus = osim.Muscle.safeDownCast(f)
         for flag in ("ignore_tendon_compliance", "ignore_activation_dynamics"):
@@ -729,6 +749,10 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         dropped = _requested_drops(model, drop_forces)
         muscles = _muscles(osim, model, where, joints, follows, drop_forces)
         forces = _force_elements(osim, model, follows, dropped)
+        springs = _path_forces(osim, model, drop_forces)
+        if springs and sampler != "sobol":
+            raise OsimImportError(f"/forceset/{springs[0]['name']}: a PathSpring's path is fitted by the sobol "
+                                  f"sampler only (sampler={sampler!r})")
         actuators = _actuators(osim, model, follows, dropped)
         for d in dropped:
             log(f"dropped /forceset/{d['name']} ({d['osim_class']}): it {d['reason']}")
@@ -746,8 +770,8 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         for m in muscles:
             if not m["crosses"]:
                 raise OsimImportError(f"/forceset/{m['name']}: its path crosses no joint")
-        if sampler == "sobol" and muscles:        # no muscles (the pendulums): nothing to fit or sample below
-            from nmsim.io.path_fit import PathFitError, fit_muscle_paths
+        if sampler == "sobol" and (muscles or springs):   # no paths (the pendulums): nothing to fit below
+            from nmsim.io.path_fit import PathFitError, crossed_coordinates, fit_muscle_paths
 
             def progress(done, total, message):
                 if done == total:
@@ -755,6 +779,8 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
             t1 = time.perf_counter()
             try:
                 crossed = {c for m in muscles for c in m["crosses"]}   # a box over no path is not used
+                for f in springs:
+                    crossed.update(crossed_coordinates(model, state, f["name"], check=False))
                 use_box = {c: v for c, v in (box or {}).items() if c in crossed}
                 if motion is not None:
                     from nmsim.io import path_fit as pf
@@ -765,7 +791,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
                     use_box = {**pf.box_from_motion(motion, {c: kinds[c] for c in rest}, within=ranges), **use_box}
                     log(f"box from the motion {Path(motion).name}: " + ", ".join(
                         f"{c} [{use_box[c][0]:.4g}, {use_box[c][1]:.4g}]" for c in sorted(use_box)))
-                pfits, samples = fit_muscle_paths(model, [m["name"] for m in muscles], box=use_box,
+                pfits, samples = fit_muscle_paths(model, [m["name"] for m in muscles + springs], box=use_box,
                                                   degree=degree, max_degree=max_degree, state=state,
                                                   glitch_tol=glitch_tol, progress=progress)
             except PathFitError as exc:
@@ -825,7 +851,8 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         for i, m in enumerate(muscles):
             out_muscles.append({"name": m["name"], "family": m["family"], **m["params"],
                                 "path": paths[i]})
-        order = {m["name"]: k for k, m in enumerate(muscles)}
+        forces += [{**f, "path": paths[len(muscles) + k]} for k, f in enumerate(springs)]
+        order = {m["name"]: k for k, m in enumerate(muscles + springs)}
         fits.sort(key=lambda f: order[f["muscle"]])
         provenance = {
             "source": src.name,

@@ -162,13 +162,22 @@ def _independent(rc) -> dict[str, str | None]:
             for k, n in enumerate(rc.names)}
 
 
+#: Force classes besides muscles whose paths are sampled and fitted like a muscle's
+#: (their ``getLength``, ``getLengtheningSpeed`` and ``getPath`` are a muscle's).
+PATH_FORCE_CLASSES = ("PathSpring",)
+
+
 def _muscle(osim_model, muscle):
+    """The muscle, or the path force (:data:`PATH_FORCE_CLASSES`), named ``muscle``."""
     ms = osim_model.getMuscles()
     name = muscle if isinstance(muscle, str) else muscle.getName()
-    if not ms.contains(name):
-        names = [ms.get(i).getName() for i in range(ms.getSize())]
-        raise PathFitError(f"no muscle named {name!r} in {osim_model.getName()} (muscles: {', '.join(names)})")
-    return ms.get(name)
+    if ms.contains(name):
+        return ms.get(name)
+    fs = osim_model.getForceSet()
+    if fs.contains(name) and fs.get(name).getConcreteClassName() in PATH_FORCE_CLASSES:
+        return getattr(_opensim(), fs.get(name).getConcreteClassName()).safeDownCast(fs.get(name))
+    names = [ms.get(i).getName() for i in range(ms.getSize())]
+    raise PathFitError(f"no muscle named {name!r} in {osim_model.getName()} (muscles: {', '.join(names)})")
 
 
 def _path_elements(osim, mus):

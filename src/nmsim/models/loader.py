@@ -66,7 +66,7 @@ from nmsim.models.schema import (FORMAT, ModelSchema1, ModelSchema2, _got, actua
                                     format_validation_error, problem_message)
 from nmsim.muscle.families import FAMILIES, MuscleFamily
 from nmsim.skeleton.functions import constant, function_from_dict, function_to_dict, linear
-from nmsim.skeleton.forces import FORCE_PARAMETERS, GeneralizedForce
+from nmsim.skeleton.forces import FORCE_PARAMETERS, PATH_FORCE_PARAMETERS, GeneralizedForce, PathForce
 from nmsim.skeleton.reduction import Coupler
 
 __all__ = ["BUILTIN_MODELS", "builtin_text", "format1_to_format2", "load_model",
@@ -227,15 +227,6 @@ def model_to_dict(model: Model) -> dict:
     def floats(a):
         return [float(x) for x in a]
 
-    def path(p):
-        if p.type == "constant":
-            return {"type": "constant",
-                    "moment_arms": {str(k): float(v) for k, v in p.moment_arms.items()},
-                    "lmt_rest": float(p.lmt_rest)}
-        return {"type": "polynomial", "coordinates": [str(c) for c in p.coordinates],
-                "exponents": [[int(e) for e in row] for row in p.exponents],
-                "coefficients": floats(p.coefficients)}
-
     out = {
         "format": FORMAT,
         "name": model.name,
@@ -244,7 +235,7 @@ def model_to_dict(model: Model) -> dict:
                       "inertia": floats(s.inertia)} for s in model.segments],
         "joints": [_joint_dict(j) for j in model.joints],
         "muscles": [{"name": m.name, "family": m.family,
-                     **{k: float(v) for k, v in m.params.items()}, "path": path(m.path)}
+                     **{k: float(v) for k, v in m.params.items()}, "path": path_dict(m.path)}
                     for m in model.muscles],
     }
     if model.couplers:
@@ -258,15 +249,31 @@ def model_to_dict(model: Model) -> dict:
     if model.frames:
         out["frames"] = [{"name": f.name, "segment": f.segment, "origin": floats(f.origin),
                           "orientation": floats(f.orientation)} for f in model.frames]
-    if model.forces:
-        out["forces"] = [{"name": f.name, "type": f.type, "coordinate": f.coordinate,
-                          **{k: float(v) for k, v in f.params.items()}} for f in model.forces]
+    if model.forces or model.path_forces:
+        out["forces"] = [force_dict(f) for f in model.forces + model.path_forces]
     box = {n: floats(b) for n, b in zip(model.coordinate_names, model.path_box) if np.all(np.isfinite(b))}
     if box:
         out["path_box"] = box
     if model.provenance is not None:
         out["provenance"] = thaw(model.provenance)
     return out
+
+
+def path_dict(p) -> dict:
+    """The ``[muscles.path]`` (or ``[forces.path]``) table of a path."""
+    if p.type == "constant":
+        return {"type": "constant", "moment_arms": {str(k): float(v) for k, v in p.moment_arms.items()},
+                "lmt_rest": float(p.lmt_rest)}
+    return {"type": "polynomial", "coordinates": [str(c) for c in p.coordinates],
+            "exponents": [[int(e) for e in row] for row in p.exponents],
+            "coefficients": [float(x) for x in p.coefficients]}
+
+
+def force_dict(f) -> dict:
+    """The ``[[forces]]`` table of a :class:`GeneralizedForce` or a :class:`PathForce`."""
+    if hasattr(f, "path"):
+        return {"name": f.name, "type": f.type, **{k: float(v) for k, v in f.params.items()}, "path": path_dict(f.path)}
+    return {"name": f.name, "type": f.type, "coordinate": f.coordinate, **{k: float(v) for k, v in f.params.items()}}
 
 
 def _joint_dict(j: Joint) -> dict:
@@ -426,7 +433,11 @@ def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format
                   for c in s.couplers],
         locked=dict(s.locked),
         forces=[GeneralizedForce(f.name, f.type, f.coordinate,
-                                 {k: float(getattr(f, k)) for k in FORCE_PARAMETERS[f.type]}) for f in s.forces],
+                                 {k: float(getattr(f, k)) for k in FORCE_PARAMETERS[f.type]})
+                for f in s.forces if f.type in FORCE_PARAMETERS],
+        path_forces=[PathForce(f.name, f.type, path(f.path),
+                               {k: float(getattr(f, k)) for k in PATH_FORCE_PARAMETERS[f.type]})
+                     for f in s.forces if f.type in PATH_FORCE_PARAMETERS],
         actuators=[actuator_from_schema(a) for a in s.actuators],
         frames=[Frame(f.name, f.segment, f.origin, f.orientation) for f in s.frames],
         muscles=[Muscle(name=m.name, family=m.family,
@@ -576,7 +587,9 @@ def _dict_to_toml(d: dict) -> str:
                 lines += ["", f"[[provenance.{kind}]]", *_table(item)]
     for kind in ("segments", "joints", "frames", "couplers", "forces", "actuators"):
         for item in d.get(kind, ()):
-            lines += ["", f"[[{kind}]]", *_table(item)]
+            lines += ["", f"[[{kind}]]", *_table({k: v for k, v in item.items() if k != "path"})]
+            if "path" in item:                  # a path force's path: its own table, as a muscle's
+                lines += ["", f"[{kind}.path]", *_table(item["path"])]
     if d.get("locked"):
         lines += ["", "# rad or m: coordinates held at these values", "[locked]", *_table(d["locked"])]
     for m in d["muscles"]:

@@ -274,7 +274,9 @@ class Model:
       polynomials were fitted over); ``-inf, +inf`` for a joint not listed;
     - ``couplers``, ``locked``: coupled coordinates (:class:`nmsim.skeleton.reduction.Coupler`)
       and ``{name: value}`` of locked ones; ``forces``: the passive generalized-force
-      elements (:class:`nmsim.skeleton.forces.GeneralizedForce`, the file's ``[[forces]]``);
+      elements on one coordinate (:class:`nmsim.skeleton.forces.GeneralizedForce`, the file's
+      ``[[forces]]`` with a ``coordinate``); ``path_forces``: those with a path of their own
+      (:class:`nmsim.skeleton.forces.PathForce`, ``[[forces]]`` with a ``path``: OpenSim's PathSpring);
       ``actuators``: ideal actuators (:class:`nmsim.skeleton.forces.Actuator`, ``[[actuators]]``),
       which the force-sharing QP uses next to the muscles; ``frames``: named
       :class:`Frame` s fixed on segments (OpenSim's bodies welded to a segment);
@@ -305,12 +307,14 @@ class Model:
     forces: tuple = ()
     actuators: tuple = ()
     frames: tuple = ()
+    path_forces: tuple = ()
 
     def __post_init__(self):
         object.__setattr__(self, "gravity", _frozen(self.gravity))
         object.__setattr__(self, "frames", tuple(self.frames))
         object.__setattr__(self, "couplers", tuple(self.couplers))
         object.__setattr__(self, "forces", tuple(self.forces))
+        object.__setattr__(self, "path_forces", tuple(self.path_forces))
         object.__setattr__(self, "actuators", tuple(self.actuators))
         object.__setattr__(self, "locked", MappingProxyType({str(k): float(v)
                                                              for k, v in dict(self.locked or {}).items()}))
@@ -356,13 +360,15 @@ class Model:
         return len(self.coordinates)
 
     def generalized_forces(self, q, qdot) -> np.ndarray:
-        """The passive elements' generalized forces (:attr:`forces`, :mod:`nmsim.skeleton.forces`)
-        at the independent ``q`` (rad or m) and ``qdot`` (rad/s or m/s): (n_coordinates,), N m or N."""
+        """The passive elements' generalized forces (:attr:`forces` and :attr:`path_forces`,
+        :mod:`nmsim.skeleton.forces`) at the independent ``q`` (rad or m) and ``qdot`` (rad/s or
+        m/s): (n_coordinates,), N m or N."""
         from nmsim.skeleton.forces import generalized_forces
 
         n = self.n_coordinates
         q, qd = np.asarray(q, dtype=float).reshape(n), np.asarray(qdot, dtype=float).reshape(n)
-        return generalized_forces(self.forces, self.coordinate_names, q, qd)
+        return generalized_forces(self.forces, self.coordinate_names, q, qd, self.path_forces,
+                                  self.path_force_table)
 
     def full_coordinates(self, q) -> dict:
         """``{name: value}`` (rad or m) of every coordinate of the model at the
@@ -498,26 +504,32 @@ class Model:
             return build_reduction([c.name for c in self.all_coordinates], self.couplers, dict(self.locked))
         return self._cached("reduction", build)
 
+    def _path_table(self, paths):
+        """The sparse polynomial (:class:`nmsim.geometry.paths.PathTable`) of ``paths``, row i path i."""
+        from nmsim.geometry.paths import build_path_table
+
+        jidx = {n: i for i, n in enumerate(self.coordinate_names)}
+        terms = []
+        for i, p in enumerate(paths):
+            if p.type == "constant":
+                c0 = p.lmt_rest + sum(r * self.q_rest[jidx[jn]] for jn, r in p.moment_arms.items())
+                terms.append((i, c0, {}))
+                terms += [(i, -r, {jidx[jn]: 1}) for jn, r in p.moment_arms.items() if r != 0.0]
+            else:
+                cols = [jidx[c] for c in p.coordinates]
+                for coef, row in zip(p.coefficients, p.exponents):
+                    terms.append((i, float(coef), {cols[k]: int(e) for k, e in enumerate(row) if e}))
+        return build_path_table(self.n_joints, terms)
+
     @property
     def path_table(self):
-        """All paths as one sparse polynomial (:class:`nmsim.geometry.paths.PathTable`)."""
-        def build():
-            from nmsim.geometry.paths import build_path_table
+        """All muscles' paths as one sparse polynomial (:class:`nmsim.geometry.paths.PathTable`)."""
+        return self._cached("path_table", lambda: self._path_table([m.path for m in self.muscles]))
 
-            jidx = {n: i for i, n in enumerate(self.coordinate_names)}
-            terms = []
-            for i, mus in enumerate(self.muscles):
-                p = mus.path
-                if p.type == "constant":
-                    c0 = p.lmt_rest + sum(r * self.q_rest[jidx[jn]] for jn, r in p.moment_arms.items())
-                    terms.append((i, c0, {}))
-                    terms += [(i, -r, {jidx[jn]: 1}) for jn, r in p.moment_arms.items() if r != 0.0]
-                else:
-                    cols = [jidx[c] for c in p.coordinates]
-                    for coef, row in zip(p.coefficients, p.exponents):
-                        terms.append((i, float(coef), {cols[k]: int(e) for k, e in enumerate(row) if e}))
-            return build_path_table(self.n_joints, terms)
-        return self._cached("path_table", build)
+    @property
+    def path_force_table(self):
+        """The paths of :attr:`path_forces` as one sparse polynomial (row k: path force k)."""
+        return self._cached("path_force_table", lambda: self._path_table([f.path for f in self.path_forces]))
 
     @property
     def lmt_rest(self) -> np.ndarray:
@@ -723,10 +735,11 @@ class Model:
                                 c["q_rest"] = new[c["name"]]
                     elif jnt["name"] in new and "q_rest" in jnt:   # one coordinate, named as its joint
                         jnt["q_rest"] = new[jnt["name"]]
-            elif key == "forces":     # GeneralizedForce elements (or their tables); None removes them
+            elif key == "forces":     # GeneralizedForce and PathForce elements (or their tables); None removes them
+                from nmsim.models.loader import force_dict
+
                 items = [] if value is None else list(value)
-                d["forces"] = [{"name": f.name, "type": f.type, "coordinate": f.coordinate, **dict(f.params)}
-                               if hasattr(f, "params") else dict(f) for f in items]
+                d["forces"] = [force_dict(f) if hasattr(f, "params") else dict(f) for f in items]
                 if not d["forces"]:
                     d.pop("forces")
             elif key == "actuators":  # Actuator elements (or their tables); None removes them
@@ -747,4 +760,9 @@ class Model:
             else:
                 raise TypeError(f"Model.replace() got an unexpected field {key!r} (allowed: name, gravity, "
                                 f"mass, inertia, q_rest, lmt_rest, path_box, forces, actuators, {', '.join(sorted(params))})")
+        if d.get("provenance"):   # the fits and glitches of paths (a removed path force's) no longer in the model
+            have = {m["name"] for m in d["muscles"]} | {f["name"] for f in d.get("forces", ()) if "path" in f}
+            for kind in ("fits", "glitches"):
+                if kind in d["provenance"]:
+                    d["provenance"][kind] = [x for x in d["provenance"][kind] if x["muscle"] in have]
         return model_from_dict(d, origin=f"{self.path} (modified)")

@@ -528,6 +528,21 @@ class SpringForceSchema(BaseModel):
     viscosity: Finite = Field(description="N m s/rad")
 
 
+class PathSpringSchema(BaseModel):
+    """OpenSim's PathSpring along a path of its own (:class:`nmsim.skeleton.forces.PathForce`):
+    tension ``k max(0, l - l_0) (1 + c dl/dt)`` (SI), its path a ``[forces.path]`` table as a
+    muscle's."""
+
+    model_config = _Strict
+
+    name: Name
+    type: Literal["path_spring"]
+    stiffness: NonNegative = Field(description="N/m")
+    resting_length: NonNegative = Field(description="m")
+    dissipation: Finite = Field(description="s/m")
+    path: Path
+
+
 class ActuatorSchema(BaseModel):
     """An ideal actuator (:class:`nmsim.skeleton.forces.Actuator`): OpenSim's
     CoordinateActuator (``type = "coordinate"``, ``optimal_force x control`` on one
@@ -569,8 +584,10 @@ def actuator_from_schema(a):
                     direction=tuple(a.direction), force_is_global=a.force_is_global, body_b=a.body_b)
 
 
-ForceElement = Annotated[Union[CoordinateLimitSchema, SpringForceSchema], Field(discriminator="type")]
-_FORCE_TYPES = tuple(t.model_fields["type"].annotation.__args__[0] for t in (CoordinateLimitSchema, SpringForceSchema))
+ForceElement = Annotated[Union[CoordinateLimitSchema, SpringForceSchema, PathSpringSchema],
+                         Field(discriminator="type")]
+_FORCE_TYPES = tuple(t.model_fields["type"].annotation.__args__[0]
+                     for t in (CoordinateLimitSchema, SpringForceSchema, PathSpringSchema))
 
 
 def _no_such(kind: str, name: str, known: list[str]) -> str:
@@ -672,8 +689,8 @@ class ModelSchema2(BaseModel):
         for kind in ("forces", "actuators"):
             _check_unique(getattr(self, kind), kind)
             for k, f in enumerate(getattr(self, kind)):
-                if kind == "actuators" and f.type != "coordinate":
-                    continue
+                if (kind == "actuators" and f.type != "coordinate") or hasattr(f, "path"):
+                    continue        # on a body, or along a path (checked with the muscles' paths below)
                 if f.coordinate not in joints:
                     why = (f"it is coupled or locked ({kind} act on an independent coordinate)"
                            if f.coordinate in every else _no_such("coordinate", f.coordinate, joints))
@@ -681,18 +698,18 @@ class ModelSchema2(BaseModel):
         clash = set(m.name for m in self.muscles) & set(a.name for a in self.actuators)
         if clash:
             raise SchemaProblem(("actuators",), f"{sorted(clash)[0]!r} is also a muscle's name")
-        for i, mus in enumerate(self.muscles):
-            p = mus.path
+        pathed = [("muscles", i, m) for i, m in enumerate(self.muscles)]
+        pathed += [("forces", i, f) for i, f in enumerate(self.forces) if hasattr(f, "path")]
+        for kind, i, item in pathed:
+            p = item.path
             if p.type == "constant":
                 for jn in p.moment_arms:
                     if jn not in joints:
-                        raise SchemaProblem(("muscles", i, "path", "moment_arms"),
-                                            _no_such("joint", jn, joints))
+                        raise SchemaProblem((kind, i, "path", "moment_arms"), _no_such("joint", jn, joints))
             else:
                 for k, c in enumerate(p.coordinates):
                     if c not in joints:
-                        raise SchemaProblem(("muscles", i, "path", "coordinates", k),
-                                            _no_such("joint", c, joints))
+                        raise SchemaProblem((kind, i, "path", "coordinates", k), _no_such("joint", c, joints))
         for jn, (lo, hi) in self.path_box.items():
             if jn not in joints:
                 raise SchemaProblem(("path_box",), _no_such("joint", jn, joints))
@@ -700,7 +717,8 @@ class ModelSchema2(BaseModel):
                 raise SchemaProblem(("path_box", jn), f"must be [lo, hi] with lo < hi (rad), got "
                                                       f"[{lo!r}, {hi!r}]")
         if self.provenance is not None:
-            _check_provenance(self.provenance, joints, [m.name for m in self.muscles])
+            _check_provenance(self.provenance, joints, [m.name for m in self.muscles]
+                              + [f.name for f in self.forces if hasattr(f, "path")])
         return self
 
 

@@ -33,7 +33,7 @@ from nmsim.muscle.families import FAMILIES
 from nmsim.muscle.families.dispatch import FAMILY_CODES, LS
 from nmsim.simulation.perturbation import P_WIDTH, perturbation_work_size
 from nmsim.simulation.settings import runaway_limits
-from nmsim.skeleton.forces import pack_actuators, pack_forces
+from nmsim.skeleton.forces import pack_actuators, pack_forces, pack_path_forces
 from nmsim.skeleton.reduction import reduction_workspace_size
 
 
@@ -46,6 +46,9 @@ class PackedModel(NamedTuple):
     no rows if the model has none), ``runaway`` (n_joints x 2: the ``|q|``, ``|qd|``
     limits of each coordinate by its unit, :func:`nmsim.simulation.settings.runaway_limits`),
     ``actuators`` (the ideal actuators, :func:`nmsim.skeleton.forces.pack_actuators`),
+    ``fpaths`` and ``fpath_table`` (the path forces' paths, a
+    :class:`nmsim.geometry.paths.PathTable` of their rows, and their parameters,
+    :func:`nmsim.skeleton.forces.pack_path_forces`; no rows if the model has none),
     ``loads`` (n_grid x n_loads x 9: each external load's force N, point m and torque N m
     at the run's substep times g h, :func:`pack_loads`; no rows without loads) and
     ``load_info`` (n_loads x 3: tree body, point in ground (1) or in the body's M frame
@@ -65,6 +68,8 @@ class PackedModel(NamedTuple):
     loads: np.ndarray
     load_info: np.ndarray
     perturb: np.ndarray
+    fpaths: object
+    fpath_table: np.ndarray
 
 
 #: Scalar run options, in the order of :attr:`PackedSettings.scalars`.
@@ -158,7 +163,8 @@ def pack_model(model) -> PackedModel:
         return PackedModel(model.tree, model.reduction.reduction, model.path_table, mus, family, box, forces,
                            runaway_limits(model.coordinate_units),
                            pack_actuators(model.actuators, model.coordinate_names, model._frame_in_tree),
-                           np.zeros((0, 0, 9)), np.zeros((0, 3)), np.zeros((0, P_WIDTH)))
+                           np.zeros((0, 0, 9)), np.zeros((0, 3)), np.zeros((0, P_WIDTH)),
+                           model.path_force_table, pack_path_forces(model.path_forces))
     return model._cached("packed", build)
 
 
@@ -257,6 +263,9 @@ class Work(NamedTuple):
     q_s: np.ndarray       # (n,) q as the outer loop senses it (delayed, noisy), rad or m
     qd_s: np.ndarray      # (n,) qd as it senses it
     ft_s: np.ndarray      # (m,) the tendon forces as the force loop senses them, N
+    fp_lmt: np.ndarray    # (n_p,) the path forces' path lengths, m
+    fp_R: np.ndarray      # (n, n_p) their moment arms -d l / d q, m or dimensionless
+    fp_ws: np.ndarray     # the powers workspace of their paths (nmsim.geometry.paths.path_eval)
 
 
 @njit(cache=True)
@@ -274,6 +283,7 @@ def make_work(pk, sensory_delay=0, force_delay=0):
     na = pk.actuators.shape[0]
     v = m + na                 # the QP's variables: muscles, then actuators
     deg = pk.paths.max_degree[0]
+    npf = pk.fpath_table.shape[0]
     vguess = np.full(m, np.nan)
     vprev = np.full(m, np.nan)
     return Work(np.empty(m), np.empty(m), np.empty((n, m)), np.zeros((n, v)), np.empty(m), np.empty(m),
@@ -283,4 +293,4 @@ def make_work(pk, sensory_delay=0, force_delay=0):
                 np.zeros(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros(na), np.zeros(na), np.zeros((na, n)),
                 np.zeros(n), np.zeros(n), np.zeros(perturbation_work_size(n)), np.zeros((sensory_delay + 1, n)),
                 np.zeros((sensory_delay + 1, n)), np.zeros((force_delay + 1, m)), np.zeros(n), np.zeros(n),
-                np.zeros(m))
+                np.zeros(m), np.zeros(npf), np.zeros((n, npf)), np.zeros(n * (pk.fpaths.max_degree[0] + 1)))

@@ -8,7 +8,7 @@ from nmsim.control.force_sharing import criteria as cr
 from nmsim.control.force_sharing.qp import solve_qp
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation.data import pack_model
-from nmsim.skeleton.forces import actuator_generalized_forces, generalized_forces
+from nmsim.skeleton.forces import actuator_generalized_forces
 
 
 def initial_state(model, settings, external_loads=None):
@@ -47,8 +47,8 @@ def initial_state(model, settings, external_loads=None):
     else:
         tau = model.gravity_torque(q)
     qd0 = qd_des[0] if settings.start == "trajectory" else np.zeros_like(q)
-    if model.forces:
-        tau = tau - generalized_forces(model.forces, model.coordinate_names, q, qd0)
+    if model.forces or model.path_forces:
+        tau = tau - model.generalized_forces(q, qd0)
     if external_loads is not None:
         tau = tau - external_loads.generalized_forces(model, 0.0, q)
     na = model.n_actuators

@@ -43,7 +43,7 @@ from nmsim.simulation import status as st
 from nmsim.simulation.integrators.split import split_step
 from nmsim.simulation.noise import sample_index, standard_normal
 from nmsim.simulation.perturbation import perturbation_forces
-from nmsim.skeleton.forces import A_FORCE, add_generalized_forces, fill_actuator_terms, load_forces
+from nmsim.skeleton.forces import A_FORCE, add_passive_forces, fill_actuator_terms, load_forces
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -206,7 +206,7 @@ def control_tick(pk, ps, crit, k, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     # external loads' (wk.tau_ext, at this tick; wk.tau is free here)
     for j in range(nj):
         wk.tau[j] = wk.torque_des[j] - wk.tau_ext[j]
-    add_generalized_forces(pk.forces, q, qd, -1.0, wk.tau)
+    add_passive_forces(pk, wk, q, qd, -1.0, wk.tau)
     status, _ = qp_solve_warm(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)   # from the last tick's lambda
     for k in range(pk.actuators.shape[0]):      # held over the step, like the excitations
         wk.act_u[k] = wk.x[nm + k]

@@ -20,6 +20,16 @@ properties are per degree; the importer converts them):
   is non-zero; here it stays defined when one is zero.
 - ``spring``: OpenSim's ``SpringGeneralizedForce``, ``f = -k (q - q_0) - c qd``.
 
+**Path forces** (``[[forces]]`` with a ``path`` instead of a ``coordinate``,
+:class:`PathForce`): an element pulling along a path of its own, fitted like a
+muscle's (lmt(q), R(q) = -d lmt/dq, :mod:`nmsim.geometry.paths`), whose tension T (N)
+gives the generalized forces ``R T``:
+
+- ``path_spring``: OpenSim's ``PathSpring``,
+  ``T = k max(0, l - l_0) (1 + c dl/dt)``, k N/m, l_0 m, c s/m, the path's lengthening
+  speed ``dl/dt = -R^T qd``. As in OpenSim the tension is not clamped: a path shortening
+  faster than 1/c pushes.
+
 **Ideal actuators** (``[[actuators]]``, :class:`Actuator`): OpenSim's
 ``CoordinateActuator`` (a generalized force ``optimal_force x control`` on one
 coordinate), ``PointActuator`` and ``TorqueActuator`` (a force at a body's point or a
@@ -42,6 +52,7 @@ from types import MappingProxyType
 import numpy as np
 from numba import njit
 
+from nmsim.geometry.paths import path_eval
 from nmsim.skeleton.reduction import make_reduction_workspace, reduced_wrench_forces
 
 #: Force type names in code order (the packed table's TYPE column).
@@ -100,6 +111,62 @@ class GeneralizedForce:
         for k, name in enumerate(FORCE_PARAMETERS[self.type]):
             r[P0 + k] = self.params[name]
         return r
+
+
+#: Path-force types (the packed path-force table's PF_TYPE column) and their
+#: parameters, SI, in that table's order.
+PATH_FORCE_TYPES = ("path_spring",)
+PATH_SPRING = 0
+PATH_FORCE_PARAMETERS = {"path_spring": {"stiffness": "N/m", "resting_length": "m", "dissipation": "s/m"}}
+PF_TYPE, PF_P0 = 0, 1
+N_PF_COLUMNS = PF_P0 + max(len(p) for p in PATH_FORCE_PARAMETERS.values())
+
+
+@dataclass(frozen=True)
+class PathForce:
+    """One ``[[forces]]`` element with a path of its own: ``name``, ``type``
+    (:data:`PATH_FORCE_TYPES`), ``path`` (a muscle's path kind,
+    :class:`nmsim.models.model.PolynomialPath` or ``ConstantPath``) and ``params``
+    (:data:`PATH_FORCE_PARAMETERS`, SI: stiffness and resting length >= 0)."""
+
+    name: str
+    type: str
+    path: object
+    params: object = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.type not in PATH_FORCE_PARAMETERS:
+            raise ValueError(f"force {self.name!r}: type {self.type!r} is not one of {', '.join(PATH_FORCE_TYPES)}")
+        want = PATH_FORCE_PARAMETERS[self.type]
+        got = {str(k): float(v) for k, v in dict(self.params).items()}
+        missing = [k for k in want if k not in got]
+        unknown = [k for k in got if k not in want]
+        if missing or unknown:
+            raise ValueError(f"force {self.name!r} ({self.type}): "
+                             + "; ".join(s for s in (f"missing {', '.join(missing)}" if missing else "",
+                                                     f"unknown {', '.join(unknown)}" if unknown else "") if s))
+        bad = [k for k, v in got.items() if not math.isfinite(v)]
+        if bad:
+            raise ValueError(f"force {self.name!r}: {', '.join(bad)} must be finite")
+        neg = [k for k in ("stiffness", "resting_length") if got[k] < 0]
+        if neg:
+            raise ValueError(f"force {self.name!r}: {', '.join(neg)} must be >= 0")
+        object.__setattr__(self, "params", MappingProxyType(got))
+
+    def row(self) -> np.ndarray:
+        """The packed row of this element (its path is row ``k`` of the model's path-force table)."""
+        r = np.zeros(N_PF_COLUMNS)
+        r[PF_TYPE] = PATH_FORCE_TYPES.index(self.type)
+        for k, name in enumerate(PATH_FORCE_PARAMETERS[self.type]):
+            r[PF_P0 + k] = self.params[name]
+        return r
+
+
+def pack_path_forces(path_forces) -> np.ndarray:
+    """The read-only (n_path_forces, :data:`N_PF_COLUMNS`) table of ``path_forces``."""
+    table = np.array([f.row() for f in path_forces], dtype=np.float64).reshape(len(path_forces), N_PF_COLUMNS)
+    table.setflags(write=False)
+    return table
 
 
 #: Actuator types (the packed table's A_TYPE column): OpenSim's CoordinateActuator,
@@ -292,6 +359,47 @@ def add_generalized_forces(table, q, qd, sign, out):
 
 
 @njit(**_JIT)
+def path_spring_tension(length, lengthening_speed, stiffness, resting_length, dissipation):
+    """OpenSim 4.6's PathSpring tension, N: ``k max(0, l - l_0) (1 + c dl/dt)`` (module
+    docstring; k N/m, l and l_0 m, dl/dt m/s, c s/m), not clamped."""
+    return stiffness * max(0.0, length - resting_length) * (1.0 + dissipation * lengthening_speed)
+
+
+@njit(**_JIT)
+def add_path_forces(paths, table, q, qd, sign, out, lmt, R, powers):
+    """``out += sign * R_p(q) T_p`` (N m or N) for each path force p of the packed
+    ``table`` (:func:`pack_path_forces`), its path row p of ``paths`` (a
+    :class:`nmsim.geometry.paths.PathTable`): :func:`nmsim.geometry.paths.path_eval` fills
+    ``lmt`` (n_p,) m and ``R`` (n, n_p) m, ``powers`` its workspace; the lengthening speed
+    is ``-R^T qd``. A table of no rows does nothing."""
+    if table.shape[0] == 0:
+        return
+    path_eval(paths, q, lmt, R, powers)
+    n = q.shape[0]
+    for p in range(table.shape[0]):
+        r = table[p]
+        ldot = 0.0
+        for j in range(n):
+            ldot -= R[j, p] * qd[j]
+        if int(r[PF_TYPE]) == PATH_SPRING:
+            t = path_spring_tension(lmt[p], ldot, r[PF_P0], r[PF_P0 + 1], r[PF_P0 + 2])
+        else:
+            t = math.nan     # no law: the run stops on a non-finite state, never a substitute
+        for j in range(n):
+            out[j] += sign * R[j, p] * t
+
+
+@njit(**_JIT)
+def add_passive_forces(pk, wk, q, qd, sign, out):
+    """``out += sign *`` the passive elements' generalized forces (N m or N) at q, qd: the
+    coordinate elements (:func:`add_generalized_forces`) and the path forces
+    (:func:`add_path_forces`), from the packed model ``pk`` into the workspace ``wk``
+    (:class:`nmsim.simulation.data.PackedModel`, ``Work``)."""
+    add_generalized_forces(pk.forces, q, qd, sign, out)
+    add_path_forces(pk.fpaths, pk.fpath_table, q, qd, sign, out, wk.fp_lmt, wk.fp_R, wk.fp_ws)
+
+
+@njit(**_JIT)
 def actuator_column(tree, red, row, q, col, work):
     """``col`` (n,) = the generalized forces (N m or N) of one actuator (packed ``row``) at
     unit control and the independent q: the optimal force on its coordinate, or, for a
@@ -422,9 +530,16 @@ def actuator_generalized_forces(model, q, actuator_force) -> np.ndarray:
     return g
 
 
-def generalized_forces(forces, coordinate_names, q, qd) -> np.ndarray:
-    """The elements' generalized forces (n_coordinates,), N m or N, at ``q``, ``qd``."""
+def generalized_forces(forces, coordinate_names, q, qd, path_forces=(), path_table=None) -> np.ndarray:
+    """The elements' generalized forces (n_coordinates,), N m or N, at ``q``, ``qd``: the
+    coordinate elements ``forces`` and the ``path_forces`` (their paths the rows of
+    ``path_table``, :attr:`nmsim.Model.path_force_table`)."""
     table = pack_forces(forces, coordinate_names)
     out = np.zeros(len(coordinate_names))
-    add_generalized_forces(table, np.asarray(q, dtype=float), np.asarray(qd, dtype=float), 1.0, out)
+    q, qd = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(qd, dtype=float)
+    add_generalized_forces(table, q, qd, 1.0, out)
+    if path_forces:
+        n, npf = len(coordinate_names), len(path_forces)
+        add_path_forces(path_table, pack_path_forces(path_forces), q, qd, 1.0, out, np.empty(npf),
+                        np.empty((n, npf)), np.empty(n * (int(path_table.max_degree[0]) + 1)))
     return out

@@ -14,7 +14,7 @@ from nmsim.geometry.paths import path_eval
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.base import Integrator
-from nmsim.skeleton.forces import add_actuator_forces, add_generalized_forces
+from nmsim.skeleton.forces import add_actuator_forces, add_passive_forces
 from nmsim.skeleton.reduction import reduced_forward_dynamics
 
 
@@ -34,7 +34,7 @@ def plant_rhs(pk, u, x, dx, wk):
         f = fam.output_force(pk.family[i], L, wk.lmt[i], pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
-    add_generalized_forces(pk.forces, q, qd, 1.0, wk.tau)   # the passive elements
+    add_passive_forces(pk, wk, q, qd, 1.0, wk.tau)   # the passive elements
     add_actuator_forces(pk.tree, pk.red, pk.actuators, q, wk.act_u, wk.tau, wk.act_cols,   # the ideal actuators,
                         wk.skeleton_ws)                                                  # controls held
     reduced_forward_dynamics(pk.tree, pk.red, q, qd, wk.tau, wk.qdd, wk.skeleton_ws)

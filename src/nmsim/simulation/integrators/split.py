@@ -28,7 +28,7 @@ from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.base import Integrator
 from nmsim.simulation.integrators.fiber import fiber_backward_euler
-from nmsim.skeleton.forces import add_actuator_forces, add_generalized_forces
+from nmsim.skeleton.forces import add_actuator_forces, add_passive_forces
 from nmsim.skeleton.reduction import reduced_forward_dynamics
 
 
@@ -65,7 +65,7 @@ def split_step(pk, u, h, q, qd, a, L, wk):
         f = fam.output_force(pk.family[i], L[i], wk.lmt[i], pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
-    add_generalized_forces(pk.forces, q, qd, 1.0, wk.tau)   # the passive elements
+    add_passive_forces(pk, wk, q, qd, 1.0, wk.tau)   # the passive elements
     for j in range(nj):       # the external loads and the perturbations (the caller's, at this step)
         wk.tau[j] += wk.tau_ext[j] + wk.tau_pert[j]
     add_actuator_forces(pk.tree, pk.red, pk.actuators, q, wk.act_u, wk.tau, wk.act_cols,   # the ideal actuators,
