@@ -144,7 +144,7 @@ def test_tiny_paths_match_opensim(tmp_path):
     ({"muscle": "degroote"}, "/forceset/flexor: force class DeGrooteFregly2016Muscle is not supported "
                              "(only Thelen2003Muscle (family 'thelen2003'), Millard2012EquilibriumMuscle "
                              "(family 'millard2012'), CoordinateLimitForce, SpringGeneralizedForce, "
-                             "PathSpring, CoordinateActuator)"),
+                             "PathSpring, PathActuator, CoordinateActuator)"),
     ({"muscle": "millard_rigid"}, "/forceset/flexor: ignore_tendon_compliance = true is not supported "
                                   "(family 'millard2012' has a compliant tendon and activation dynamics in nmsim)"),
 ])

@@ -1,7 +1,8 @@
-"""Path forces (nmsim.skeleton.forces.PathForce): OpenSim's PathSpring along a path of its
-own, fitted with the muscles' paths, against OpenSim 4.6 run live: the tension law, the
-generalized forces of an imported spring (OpenSim's inverse dynamics with the spring on
-less off), forward runs whose motion it changes, static optimization's share of the
+"""Path forces and path actuators: OpenSim's PathSpring (nmsim.skeleton.forces.PathForce)
+and PathActuator (an Actuator of type ``path``), each along a path of its own fitted with
+the muscles' paths, against OpenSim 4.6 run live: the tension law, the generalized forces
+of an imported element (OpenSim's inverse dynamics with it on less off), forward runs whose
+motion a spring changes, the force-sharing QP's and static optimization's share of the
 torque, and the model file."""
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ osim = pytest.importorskip("opensim")
 MODELS = Path(os.environ.get("NMSIM_OPENSIM_MODELS", "/work/shared/opensim/models"))
 ARM26 = MODELS / "Arm26" / "arm26.osim"
 GAIT_SPRING = MODELS / "Gait10dof18musc" / "subject01_metabolics_path_spring.osim"
+GAIT_ACTUATOR = MODELS / "Gait10dof18musc" / "subject01_metabolics_path_actuator.osim"
 #: arm26's added spring: over the front of the elbow, from the humerus to the forearm (SI).
 BAND = {"stiffness": 5000.0, "dissipation": 0.05, "stretch": 0.9}
 
@@ -52,6 +54,60 @@ def _arm26_with_band(tmp_path, resting_length=None) -> Path:
     out = tmp_path / "arm26_band.osim"
     model.printToXML(str(out))
     return out
+
+
+def _arm26_with_path_actuator(tmp_path) -> Path:
+    """arm26 with a PathActuator along the band's path (optimal force 40 N, controls in
+    [-1, 1]), written as a new .osim."""
+    osim.Logger.setLevelString("error")
+    model = osim.Model(str(ARM26))
+    pa = osim.PathActuator()
+    pa.setName("elbow_assist")
+    pa.setOptimalForce(40.0)
+    pa.setMinControl(-1.0)
+    pa.setMaxControl(1.0)
+    bodies = model.getBodySet()
+    gp = pa.updGeometryPath()
+    gp.appendNewPathPoint("on_humerus", bodies.get("r_humerus"), osim.Vec3(0.03, -0.18, 0.0))
+    gp.appendNewPathPoint("on_forearm", bodies.get("r_ulna_radius_hand"), osim.Vec3(0.03, -0.06, 0.0))
+    model.addForce(pa)
+    model.finalizeConnections()
+    out = tmp_path / "arm26_assist.osim"
+    model.printToXML(str(out))
+    return out
+
+
+def _opensim_actuator_columns(path, name, m, qs, tension=30.0):
+    """OpenSim's generalized forces (in ``m``'s coordinates) per newton of the actuator
+    ``name`` at the postures ``qs``: its inverse dynamics with the actuator's force
+    overridden to ``tension`` and every other force off, less that with all off, over
+    ``tension``."""
+    runs = []
+    for on in (True, False):
+        model = osim.Model(str(path))
+        fs = model.getForceSet()
+        for k in range(fs.getSize()):
+            fs.get(k).set_appliesForce(on and fs.get(k).getName() == name)
+        s = model.initSystem()
+        if on:
+            act = osim.ScalarActuator.safeDownCast(model.getForceSet().get(name))
+            act.overrideActuation(s, True)
+            act.setOverrideActuation(s, tension)
+        runs.append((model, s))
+    idx = _uindex(*runs[0], m.coordinate_names)
+    out = []
+    for q in qs:
+        taus = []
+        for model, s in runs:
+            cs = model.getCoordinateSet()
+            for n, v in m.full_coordinates(q).items():
+                cs.get(n).setValue(s, float(v), False)
+            s.setU(osim.Vector(s.getNU(), 0.0))
+            model.realizeVelocity(s)
+            tau = osim.InverseDynamicsSolver(model).solve(s, osim.Vector(s.getNU(), 0.0))
+            taus.append(np.array([tau.get(i) for i in range(tau.size())]))
+        out.append((taus[1] - taus[0])[idx] / tension)
+    return np.array(out)
 
 
 def _uindex(model, state, names):
@@ -249,10 +305,102 @@ def test_gait10dof18musc_path_spring_file_against_opensim():
     assert max(dq) <= 0.01 and max(dF) <= 0.02, (dq, dF)
 
 
+@pytest.fixture(scope="module")
+def assist(tmp_path_factory):
+    from nmsim.io.osim_import import import_osim
+    from nmsim.models.loader import model_from_dict
+
+    _need(ARM26)
+    path = _arm26_with_path_actuator(tmp_path_factory.mktemp("assist"))
+    return path, model_from_dict(import_osim(path))
+
+
+def test_imported_path_actuator_gives_opensims_generalized_forces(assist):
+    """arm26 with a PathActuator, imported: an actuator of type ``path`` with OpenSim's
+    optimal force and control bounds, and its generalized forces per newton at 40 random
+    postures are OpenSim's (inverse dynamics with its force overridden, less without) to
+    1 % of their peak on the elbow, zero on the shoulder it does not cross."""
+    from nmsim.skeleton.forces import actuator_generalized_forces
+
+    path, m = assist
+    [a] = m.actuators
+    assert (a.type, a.optimal_force, a.min_control, a.max_control) == ("path", 40.0, -1.0, 1.0)
+    qs, _ = _random_states(m, 40, 6)
+    ref = _opensim_actuator_columns(path, "elbow_assist", m, qs)
+    got = actuator_generalized_forces(m, qs, np.ones((len(qs), 1)))[:, 0, :]
+    e = m.coordinate_names.index("r_elbow_flex")
+    peak = np.abs(ref[:, e]).max()
+    assert peak > 0.01 and np.abs(got[:, e] - ref[:, e]).max() <= 0.01 * peak, (got[:, e], ref[:, e])
+    assert np.all(got[:, 1 - e] == 0.0) and np.abs(ref[:, 1 - e]).max() < 1e-12
+
+
+def test_the_qp_shares_the_torque_with_a_path_actuator(assist, tmp_path):
+    """Static optimization and a closed-loop track of arm26 with the PathActuator: at each
+    frame and tick the muscles' ``R F`` and the actuator's ``G u`` (its columns computed apart,
+    by ``actuator_generalized_forces``) give the torque asked for, the actuator carries some
+    of it, and its force stays within its control bounds times its optimal force."""
+    import nmsim
+    from nmsim.skeleton.forces import actuator_generalized_forces
+
+    _, m = assist
+    t = np.linspace(0.0, 1.0, 101)
+    q = np.stack([0.3 + 0.2 * np.sin(2 * t), 0.05 + 0.3 * t ** 2], axis=1)
+    motion = tmp_path / "motion.csv"
+    np.savetxt(motion, np.column_stack([t, q]), delimiter=",", comments="",
+               header="time," + ",".join(m.coordinate_names))
+    so = nmsim.static_optimization(m, motion, cutoff_hz=None)
+    tr = nmsim.track(m, motion)
+    for ds, muscles in ((so, so.force.values), (tr, tr.force_des.values)):
+        ok = ds.qp_status.values == 0
+        assert ok.mean() > 0.9
+        f = ds.actuator_force.sel(actuator="elbow_assist").values
+        assert np.abs(f[ok]).max() > 1e-3 and np.all(np.abs(f) <= 40.0 + 1e-9)
+        g = actuator_generalized_forces(m, ds.q.values, ds.actuator_force.values).sum(axis=1)
+        total = np.einsum("tjm,tm->tj", ds.moment_arm.values, muscles) + g
+        np.testing.assert_allclose(total[ok], ds.torque_des.values[ok], rtol=1e-7, atol=1e-7)
+
+
+def test_gait10dof18musc_path_actuator_file_against_opensim():
+    """OpenSim's ``subject01_metabolics_path_actuator.osim`` (its PlantarFlexAssist, a
+    PathActuator from the shank to the heel) imports with the default sampler; its
+    generalized forces per newton at 30 random postures are OpenSim's to 3 % of their peak
+    on the coordinates it crosses, zero elsewhere; a 0.1-s forward run (the actuator's
+    control 0, as OpenSim's without a controller for it) ends within 0.01 rad or m of
+    OpenSim's Manager and 2 % of Fmax on every tendon force."""
+    import nmsim
+    from nmsim.io.osim_import import import_osim
+    from nmsim.models.loader import model_from_dict
+    from nmsim.skeleton.forces import actuator_generalized_forces
+    from oracles.opensim_forward import opensim_forward
+
+    _need(GAIT_ACTUATOR)
+    m = model_from_dict(import_osim(GAIT_ACTUATOR))
+    [a] = m.actuators
+    assert a.type == "path" and a.name == "PlantarFlexAssist"
+    crossed = [m.coordinate_names.index(c) for c in a.path.coordinates]
+    qs, _ = _random_states(m, 30, 7)
+    ref = _opensim_actuator_columns(GAIT_ACTUATOR, "PlantarFlexAssist", m, qs)
+    got = actuator_generalized_forces(m, qs, np.ones((len(qs), 1)))[:, 0, :]
+    for j in range(m.n_coordinates):
+        if j in crossed:
+            peak = np.abs(ref[:, j]).max()
+            assert peak > 0.01 and np.abs(got[:, j] - ref[:, j]).max() <= 0.03 * peak, m.coordinate_names[j]
+        else:
+            assert np.all(got[:, j] == 0.0) and np.abs(ref[:, j]).max() < 1e-9, m.coordinate_names[j]
+    ds = nmsim.forward(m, excitation=0.3, duration=0.1)
+    assert str(ds.attrs["run_status"]) == "completed"
+    q_ref, f_ref, _ = opensim_forward(GAIT_ACTUATOR, 0.3, 0.1)
+    q, f = ds.q.isel(time=-1).values, ds.force.isel(time=-1).values
+    dq = [abs(float(q[k]) - q_ref[n]) for k, n in enumerate(m.coordinate_names)]
+    dF = [abs(float(f[k]) - f_ref[n]) / float(m.fo[k]) for k, n in enumerate(m.muscle_names)]
+    assert max(dq) <= 0.01 and max(dF) <= 0.02, (dq, dF)
+
+
 def test_model_file_round_trip_and_checks():
     """A path spring is written as ``[[forces]]`` with a ``[forces.path]`` table and read back
-    the same (its generalized forces equal); a path over an unknown coordinate, a negative
-    stiffness or a missing path is one line naming it."""
+    the same (its generalized forces equal), a path actuator as ``[[actuators]]`` with an
+    ``[actuators.path]``; a path over an unknown coordinate, a negative stiffness or a
+    missing path is one line naming it."""
     import nmsim
     from nmsim.models.loader import model_from_dict, model_from_text, model_to_dict, model_to_toml
     from nmsim.models.schema import _FORCE_TYPES
@@ -270,6 +418,15 @@ def test_model_file_round_trip_and_checks():
     assert "[forces.path]" in text
     back = model_from_text(text)
     assert back.generalized_forces(q, qd) == pytest.approx(m.generalized_forces(q, qd), rel=1e-15)
+    act = {"name": "assist", "type": "path", "optimal_force": 20.0, "min_control": -1.0, "max_control": 1.0,
+           "path": good["path"]}
+    ma = model_from_dict({**d, "actuators": [act]})
+    assert "[actuators.path]" in model_to_toml(ma)
+    again = model_from_text(model_to_toml(ma))
+    [a] = again.actuators
+    assert a.type == "path" and list(a.path.coefficients) == [0.12, -0.02] and again.path_row("assist") == 0
+    with pytest.raises(ModelFileError, match="needs its path"):
+        model_from_dict({**d, "actuators": [{k: v for k, v in act.items() if k != "path"}]})
     for bad, words in (({"path": {**good["path"], "coordinates": ["elbow"]}},
                         r"forces\[0\].path.coordinates\[0\]: no joint named 'elbow'"),
                        ({"stiffness": -1.0}, "stiffness"),

@@ -238,7 +238,7 @@ def so_frame(pk, crit, crit_params, passive, q, qd, qdd, ext, wk):
         wk.lb[i] = min(max(wk.lb[i], lo), hi)
         wk.ub[i] = min(max(wk.ub[i], lo), hi)
     fill_actuator_terms(pk.tree, pk.red, pk.actuators, q, nm, wk.w, wk.c, wk.lb, wk.ub, wk.A,   # the actuators':
-                        wk.act_cols, wk.skeleton_ws)                                       # control^2, bounds
+                        wk.act_cols, wk.skeleton_ws, pk.fpaths, wk.fp_lmt, wk.fp_R, wk.fp_ws)   # control^2, bounds
     status, _ = qp_solve_warm(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)   # from the last frame's lambda
     return status, flags
 

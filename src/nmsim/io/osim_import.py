@@ -490,7 +490,7 @@ def _path_forces(osim, model, drop=()) -> list[dict]:
     OpenSim gives them."""
     out = []
     for f in model.getForceSet():
-        if f.getConcreteClassName() not in PATH_FORCE_CLASSES or f.getName() in drop:
+        if f.getConcreteClassName() != "PathSpring" or f.getName() in drop:
             continue
         e = osim.PathSpring.safeDownCast(f)
         if not e.get_appliesForce():
@@ -501,6 +501,28 @@ def _path_forces(osim, model, drop=()) -> list[dict]:
                                   f"is not supported (only GeometryPath)")
         out.append({"name": f.getName(), "type": "path_spring", "stiffness": float(e.getStiffness()),
                     "resting_length": float(e.getRestingLength()), "dissipation": float(e.getDissipation())})
+    return out
+
+
+def _path_actuators(osim, model, drop=()) -> list[dict]:
+    """The ``[[actuators]]`` tables of the model's PathActuators, without their paths (fitted
+    with the muscles'): optimal force N per unit control and control bounds."""
+    out = []
+    for f in model.getForceSet():
+        if f.getConcreteClassName() != "PathActuator" or f.getName() in drop:
+            continue
+        a = osim.PathActuator.safeDownCast(f)
+        name = f.getAbsolutePathString()
+        if not a.get_appliesForce():
+            raise OsimImportError(f"{name}: appliesForce = false (a disabled actuator) is not supported")
+        if a.getPath().getConcreteClassName() != "GeometryPath":
+            raise OsimImportError(f"{name}: path class {a.getPath().getConcreteClassName()} is not supported "
+                                  f"(only GeometryPath)")
+        lo, hi = float(a.getMinControl()), float(a.getMaxControl())
+        if not lo < hi:
+            raise OsimImportError(f"{name}: control bounds [{lo!r}, {hi!r}] must have min < max")
+        out.append({"name": f.getName(), "type": "path", "optimal_force": float(a.getOptimalForce()),
+                    "min_control": lo, "max_control": hi})
     return out
 
 
@@ -750,9 +772,11 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         muscles = _muscles(osim, model, where, joints, follows, drop_forces)
         forces = _force_elements(osim, model, follows, dropped)
         springs = _path_forces(osim, model, drop_forces)
-        if springs and sampler != "sobol":
-            raise OsimImportError(f"/forceset/{springs[0]['name']}: a PathSpring's path is fitted by the sobol "
-                                  f"sampler only (sampler={sampler!r})")
+        path_acts = _path_actuators(osim, model, drop_forces)
+        pathed = springs + path_acts           # fitted with the muscles' paths, after them
+        if pathed and sampler != "sobol":
+            raise OsimImportError(f"/forceset/{pathed[0]['name']}: a path force's or path actuator's path is "
+                                  f"fitted by the sobol sampler only (sampler={sampler!r})")
         actuators = _actuators(osim, model, follows, dropped)
         for d in dropped:
             log(f"dropped /forceset/{d['name']} ({d['osim_class']}): it {d['reason']}")
@@ -770,7 +794,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
         for m in muscles:
             if not m["crosses"]:
                 raise OsimImportError(f"/forceset/{m['name']}: its path crosses no joint")
-        if sampler == "sobol" and (muscles or springs):   # no paths (the pendulums): nothing to fit below
+        if sampler == "sobol" and (muscles or pathed):   # no paths (the pendulums): nothing to fit below
             from nmsim.io.path_fit import PathFitError, crossed_coordinates, fit_muscle_paths
 
             def progress(done, total, message):
@@ -779,7 +803,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
             t1 = time.perf_counter()
             try:
                 crossed = {c for m in muscles for c in m["crosses"]}   # a box over no path is not used
-                for f in springs:
+                for f in pathed:
                     crossed.update(crossed_coordinates(model, state, f["name"], check=False))
                 use_box = {c: v for c, v in (box or {}).items() if c in crossed}
                 if motion is not None:
@@ -791,7 +815,7 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
                     use_box = {**pf.box_from_motion(motion, {c: kinds[c] for c in rest}, within=ranges), **use_box}
                     log(f"box from the motion {Path(motion).name}: " + ", ".join(
                         f"{c} [{use_box[c][0]:.4g}, {use_box[c][1]:.4g}]" for c in sorted(use_box)))
-                pfits, samples = fit_muscle_paths(model, [m["name"] for m in muscles + springs], box=use_box,
+                pfits, samples = fit_muscle_paths(model, [m["name"] for m in muscles + pathed], box=use_box,
                                                   degree=degree, max_degree=max_degree, state=state,
                                                   glitch_tol=glitch_tol, progress=progress)
             except PathFitError as exc:
@@ -852,7 +876,8 @@ def import_osim(source, *, box=None, degree=None, glitch_tol=GLITCH_TOL, name=No
             out_muscles.append({"name": m["name"], "family": m["family"], **m["params"],
                                 "path": paths[i]})
         forces += [{**f, "path": paths[len(muscles) + k]} for k, f in enumerate(springs)]
-        order = {m["name"]: k for k, m in enumerate(muscles + springs)}
+        actuators += [{**a, "path": paths[len(muscles) + len(springs) + k]} for k, a in enumerate(path_acts)]
+        order = {m["name"]: k for k, m in enumerate(muscles + pathed)}
         fits.sort(key=lambda f: order[f["muscle"]])
         provenance = {
             "source": src.name,

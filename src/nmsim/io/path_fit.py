@@ -164,7 +164,7 @@ def _independent(rc) -> dict[str, str | None]:
 
 #: Force classes besides muscles whose paths are sampled and fitted like a muscle's
 #: (their ``getLength``, ``getLengtheningSpeed`` and ``getPath`` are a muscle's).
-PATH_FORCE_CLASSES = ("PathSpring",)
+PATH_FORCE_CLASSES = ("PathSpring", "PathActuator")
 
 
 def _muscle(osim_model, muscle):

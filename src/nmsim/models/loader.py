@@ -203,12 +203,14 @@ def actuator_dict(a) -> dict:
         d["coordinate"] = a.coordinate
     d.update(optimal_force=float(a.optimal_force), min_control=float(a.min_control),
              max_control=float(a.max_control))
-    if a.type != "coordinate":
+    if a.type in ("point", "torque"):
         d.update(body=a.body, direction=[float(x) for x in a.direction], force_is_global=bool(a.force_is_global))
     if a.type == "point":
         d.update(point=[float(x) for x in a.point], point_is_global=bool(a.point_is_global))
     if a.type == "torque":
         d["body_b"] = a.body_b
+    if a.type == "path":
+        d["path"] = path_dict(a.path)
     return d
 
 
@@ -438,7 +440,7 @@ def _build(s: ModelSchema2, data: dict, *, source: str, origin: str, file_format
         path_forces=[PathForce(f.name, f.type, path(f.path),
                                {k: float(getattr(f, k)) for k in PATH_FORCE_PARAMETERS[f.type]})
                      for f in s.forces if f.type in PATH_FORCE_PARAMETERS],
-        actuators=[actuator_from_schema(a) for a in s.actuators],
+        actuators=[actuator_from_schema(a, None if a.path is None else path(a.path)) for a in s.actuators],
         frames=[Frame(f.name, f.segment, f.origin, f.orientation) for f in s.frames],
         muscles=[Muscle(name=m.name, family=m.family,
                         params={k: float(getattr(m, k)) for k in FAMILIES[m.family].parameters

@@ -368,7 +368,7 @@ class Model:
         n = self.n_coordinates
         q, qd = np.asarray(q, dtype=float).reshape(n), np.asarray(qdot, dtype=float).reshape(n)
         return generalized_forces(self.forces, self.coordinate_names, q, qd, self.path_forces,
-                                  self.path_force_table)
+                                  self.path_force_table, self.n_path_rows - len(self.path_forces))
 
     def full_coordinates(self, q) -> dict:
         """``{name: value}`` (rad or m) of every coordinate of the model at the
@@ -528,8 +528,22 @@ class Model:
 
     @property
     def path_force_table(self):
-        """The paths of :attr:`path_forces` as one sparse polynomial (row k: path force k)."""
-        return self._cached("path_force_table", lambda: self._path_table([f.path for f in self.path_forces]))
+        """The paths of :attr:`path_forces`, then of the path actuators (:attr:`actuators` of
+        type ``path``), as one sparse polynomial (:meth:`path_row` gives an element's row)."""
+        return self._cached("path_force_table", lambda: self._path_table(
+            [f.path for f in self.path_forces] + [a.path for a in self.actuators if a.type == "path"]))
+
+    @property
+    def n_path_rows(self) -> int:
+        """The rows of :attr:`path_force_table`: path forces and path actuators."""
+        return len(self.path_forces) + sum(a.type == "path" for a in self.actuators)
+
+    def path_row(self, name: str) -> int:
+        """The row of the path force or path actuator ``name`` in :attr:`path_force_table`."""
+        names = [f.name for f in self.path_forces] + [a.name for a in self.actuators if a.type == "path"]
+        if name not in names:
+            raise KeyError(f"{name!r} is not a path force or path actuator of {self.name!r}")
+        return names.index(name)
 
     @property
     def lmt_rest(self) -> np.ndarray:
@@ -761,7 +775,7 @@ class Model:
                 raise TypeError(f"Model.replace() got an unexpected field {key!r} (allowed: name, gravity, "
                                 f"mass, inertia, q_rest, lmt_rest, path_box, forces, actuators, {', '.join(sorted(params))})")
         if d.get("provenance"):   # the fits and glitches of paths (a removed path force's) no longer in the model
-            have = {m["name"] for m in d["muscles"]} | {f["name"] for f in d.get("forces", ()) if "path" in f}
+            have = {x["name"] for kind in ("muscles", "forces", "actuators") for x in d.get(kind, ()) if "path" in x}
             for kind in ("fits", "glitches"):
                 if kind in d["provenance"]:
                     d["provenance"][kind] = [x for x in d["provenance"][kind] if x["muscle"] in have]

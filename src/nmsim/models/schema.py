@@ -547,13 +547,14 @@ class ActuatorSchema(BaseModel):
     """An ideal actuator (:class:`nmsim.skeleton.forces.Actuator`): OpenSim's
     CoordinateActuator (``type = "coordinate"``, ``optimal_force x control`` on one
     coordinate, N m or N), PointActuator (``"point"``: a force at a body's point) or
-    TorqueActuator (``"torque"``: a torque on a body, its reaction on ``body_b``), the
-    control in ``[min_control, max_control]`` (``-inf``/``inf`` allowed)."""
+    TorqueActuator (``"torque"``: a torque on a body, its reaction on ``body_b``) or
+    PathActuator (``"path"``: a tension along its ``[actuators.path]``, a table as a
+    muscle's path), the control in ``[min_control, max_control]`` (``-inf``/``inf`` allowed)."""
 
     model_config = _Strict
 
     name: Name
-    type: Literal["coordinate", "point", "torque"] = "coordinate"
+    type: Literal["coordinate", "point", "torque", "path"] = "coordinate"
     coordinate: str = Field("", description="coordinate actuators: the coordinate")
     optimal_force: Positive = Field(description="N m or N per unit control")
     min_control: float = Field(-math.inf, description="dimensionless")
@@ -565,6 +566,7 @@ class ActuatorSchema(BaseModel):
                             description="the force's direction or the torque's axis (normalized)")
     force_is_global: bool = True
     body_b: str = Field("ground", description="torque actuators: the body that takes the reaction")
+    path: Optional[Path] = Field(None, description="path actuators: the path")
 
     @model_validator(mode="after")
     def _checks(self):   # the element's own checks (nmsim.skeleton.forces.Actuator), one line
@@ -575,13 +577,15 @@ class ActuatorSchema(BaseModel):
         return self
 
 
-def actuator_from_schema(a):
-    """The :class:`nmsim.skeleton.forces.Actuator` of an ``[[actuators]]`` table (validated)."""
+def actuator_from_schema(a, path=None):
+    """The :class:`nmsim.skeleton.forces.Actuator` of an ``[[actuators]]`` table (validated);
+    ``path``: a path actuator's path as the model takes it (default: the table's, for the checks)."""
     from nmsim.skeleton.forces import Actuator
 
     return Actuator(a.name, a.coordinate, float(a.optimal_force), float(a.min_control), float(a.max_control), a.type,
                     body=a.body, point=tuple(a.point), point_is_global=a.point_is_global,
-                    direction=tuple(a.direction), force_is_global=a.force_is_global, body_b=a.body_b)
+                    direction=tuple(a.direction), force_is_global=a.force_is_global, body_b=a.body_b,
+                    path=a.path if path is None else path)
 
 
 ForceElement = Annotated[Union[CoordinateLimitSchema, SpringForceSchema, PathSpringSchema],
@@ -683,13 +687,13 @@ class ModelSchema2(BaseModel):
         joints = [c for c in every if c not in dependent]
         frames = [GROUND] + segments + [f.name for f in self.frames]
         for k, a in enumerate(self.actuators):
-            for field in (("body", "body_b") if a.type != "coordinate" else ()):
+            for field in (("body", "body_b") if a.type in ("point", "torque") else ()):
                 if getattr(a, field) not in frames:
                     raise SchemaProblem(("actuators", k, field), _no_such("frame", getattr(a, field), frames))
         for kind in ("forces", "actuators"):
             _check_unique(getattr(self, kind), kind)
             for k, f in enumerate(getattr(self, kind)):
-                if (kind == "actuators" and f.type != "coordinate") or hasattr(f, "path"):
+                if (kind == "actuators" and f.type != "coordinate") or getattr(f, "path", None) is not None:
                     continue        # on a body, or along a path (checked with the muscles' paths below)
                 if f.coordinate not in joints:
                     why = (f"it is coupled or locked ({kind} act on an independent coordinate)"
@@ -700,6 +704,7 @@ class ModelSchema2(BaseModel):
             raise SchemaProblem(("actuators",), f"{sorted(clash)[0]!r} is also a muscle's name")
         pathed = [("muscles", i, m) for i, m in enumerate(self.muscles)]
         pathed += [("forces", i, f) for i, f in enumerate(self.forces) if hasattr(f, "path")]
+        pathed += [("actuators", i, a) for i, a in enumerate(self.actuators) if a.path is not None]
         for kind, i, item in pathed:
             p = item.path
             if p.type == "constant":
@@ -718,7 +723,8 @@ class ModelSchema2(BaseModel):
                                                       f"[{lo!r}, {hi!r}]")
         if self.provenance is not None:
             _check_provenance(self.provenance, joints, [m.name for m in self.muscles]
-                              + [f.name for f in self.forces if hasattr(f, "path")])
+                              + [f.name for f in self.forces if hasattr(f, "path")]
+                              + [a.name for a in self.actuators if a.path is not None])
         return self
 
 

@@ -162,9 +162,11 @@ def pack_model(model) -> PackedModel:
         forces = pack_forces(model.forces, model.coordinate_names)
         return PackedModel(model.tree, model.reduction.reduction, model.path_table, mus, family, box, forces,
                            runaway_limits(model.coordinate_units),
-                           pack_actuators(model.actuators, model.coordinate_names, model._frame_in_tree),
+                           pack_actuators(model.actuators, model.coordinate_names, model._frame_in_tree,
+                                          model.path_row),
                            np.zeros((0, 0, 9)), np.zeros((0, 3)), np.zeros((0, P_WIDTH)),
-                           model.path_force_table, pack_path_forces(model.path_forces))
+                           model.path_force_table,
+                           pack_path_forces(model.path_forces, model.n_path_rows - len(model.path_forces)))
     return model._cached("packed", build)
 
 

@@ -201,7 +201,7 @@ def control_tick(pk, ps, crit, k, q, qd, a, L, q_des, qd_des, qdd_des, wk):
             wk.A[j, i] = wk.R[j, i] * p[fam.FO]
     crit(ps.crit_params, wk.state, wk.w[:nm], wk.c[:nm], wk.lb[:nm], wk.ub[:nm])
     fill_actuator_terms(pk.tree, pk.red, pk.actuators, q, nm, wk.w, wk.c, wk.lb, wk.ub, wk.A,   # the actuators'
-                        wk.act_cols, wk.skeleton_ws)                                       # terms and columns
+                        wk.act_cols, wk.skeleton_ws, pk.fpaths, wk.fp_lmt, wk.fp_R, wk.fp_ws)   # terms, columns
     # the muscles' and actuators' share: the outer loop's torque less the passive elements' and the
     # external loads' (wk.tau_ext, at this tick; wk.tau is free here)
     for j in range(nj):

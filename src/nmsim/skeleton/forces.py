@@ -34,6 +34,8 @@ gives the generalized forces ``R T``:
 ``CoordinateActuator`` (a generalized force ``optimal_force x control`` on one
 coordinate), ``PointActuator`` and ``TorqueActuator`` (a force at a body's point or a
 torque on a body, their generalized forces the wrench's virtual work at the current q),
+``PathActuator`` (a tension ``optimal_force x control`` along a path of its own, fitted as
+a path force's: generalized forces ``R T``),
 the control within ``[min_control, max_control]`` (infinite bounds
 allowed). The force-sharing QP shares the torque over the muscles and the
 actuators: an actuator's variable is its control (its force over its optimal
@@ -117,6 +119,8 @@ class GeneralizedForce:
 #: parameters, SI, in that table's order.
 PATH_FORCE_TYPES = ("path_spring",)
 PATH_SPRING = 0
+#: The PF_TYPE of a path actuator's row (its path is in the same table; its force is the actuator's).
+PATH_OF_ACTUATOR = -1
 PATH_FORCE_PARAMETERS = {"path_spring": {"stiffness": "N/m", "resting_length": "m", "dissipation": "s/m"}}
 PF_TYPE, PF_P0 = 0, 1
 N_PF_COLUMNS = PF_P0 + max(len(p) for p in PATH_FORCE_PARAMETERS.values())
@@ -162,17 +166,20 @@ class PathForce:
         return r
 
 
-def pack_path_forces(path_forces) -> np.ndarray:
-    """The read-only (n_path_forces, :data:`N_PF_COLUMNS`) table of ``path_forces``."""
-    table = np.array([f.row() for f in path_forces], dtype=np.float64).reshape(len(path_forces), N_PF_COLUMNS)
+def pack_path_forces(path_forces, n_path_actuators=0) -> np.ndarray:
+    """The read-only (n_path_forces + ``n_path_actuators``, :data:`N_PF_COLUMNS`) table of
+    ``path_forces``, then a row of type :data:`PATH_OF_ACTUATOR` per path actuator (the rows
+    of :attr:`nmsim.Model.path_force_table`)."""
+    rows = [f.row() for f in path_forces] + [np.r_[PATH_OF_ACTUATOR, np.zeros(N_PF_COLUMNS - 1)]] * n_path_actuators
+    table = np.array(rows, dtype=np.float64).reshape(len(rows), N_PF_COLUMNS)
     table.setflags(write=False)
     return table
 
 
 #: Actuator types (the packed table's A_TYPE column): OpenSim's CoordinateActuator,
 #: PointActuator and TorqueActuator.
-ACTUATOR_TYPES = ("coordinate", "point", "torque")
-ACT_COORDINATE, ACT_POINT, ACT_TORQUE = range(len(ACTUATOR_TYPES))
+ACTUATOR_TYPES = ("coordinate", "point", "torque", "path")
+ACT_COORDINATE, ACT_POINT, ACT_TORQUE, ACT_PATH = range(len(ACTUATOR_TYPES))
 
 
 def _vec3(name, what, v):
@@ -197,7 +204,9 @@ class Actuator:
     - ``torque`` (TorqueActuator): a torque ``optimal_force x control`` (N m) about the
       unit ``direction`` (its ``axis``; in the ground frame if ``force_is_global``, its
       ``torque_is_global``, else in ``body``'s frame) on ``body`` (its bodyA), and the
-      opposite torque on ``body_b`` (``"ground"``: none).
+      opposite torque on ``body_b`` (``"ground"``: none);
+    - ``path`` (PathActuator): a tension ``optimal_force x control`` (N) along ``path`` (a
+      muscle's path kind), whose generalized forces are ``R(q) T``.
 
     ``body`` and ``body_b`` name a model frame (:attr:`nmsim.Model.frame_names`)."""
 
@@ -213,6 +222,7 @@ class Actuator:
     direction: tuple = (1.0, 0.0, 0.0)
     force_is_global: bool = True
     body_b: str = "ground"
+    path: object = None
 
     def __post_init__(self):
         if self.type not in ACTUATOR_TYPES:
@@ -227,6 +237,11 @@ class Actuator:
         if self.type == "coordinate":
             if not self.coordinate:
                 raise ValueError(f"actuator {self.name!r}: a coordinate actuator needs its coordinate")
+            return
+        if self.type == "path":
+            if self.path is None:
+                raise ValueError(f"actuator {self.name!r}: a path actuator needs its path")
+            object.__setattr__(self, "coordinate", "")
             return
         if not self.body:
             raise ValueError(f"actuator {self.name!r}: a {self.type} actuator needs its body")
@@ -245,7 +260,8 @@ class Actuator:
                              f"bodyA's frame is not supported (give torque_is_global, or bodyB = ground)")
 
 
-#: Columns of the packed actuator table: type, coordinate index (coordinate actuators, else -1),
+#: Columns of the packed actuator table: type, coordinate index (coordinate actuators; path
+#: actuators: their path's row of the path-force table, :attr:`nmsim.Model.path_force_table`; else -1),
 #: optimal force, control bounds; the tree body (-1: ground) and, in its child-side frame M
 #: unless the flags say ground, the point (m) and the unit direction or axis; the flags; the
 #: second body of a torque actuator (-1: ground); three zeros (a zero vector for the wrench).
@@ -270,10 +286,11 @@ def _pack(items, coordinate_names, what, width, row) -> np.ndarray:
     return table
 
 
-def pack_actuators(actuators, coordinate_names, frame=None) -> np.ndarray:
+def pack_actuators(actuators, coordinate_names, frame=None, path_row=None) -> np.ndarray:
     """The (n_actuators, :data:`N_ACT_COLUMNS`) table of ``actuators`` (columns above).
     ``frame(name) -> (tree body, R, p)`` places a named frame in its tree body's child-side
     frame (:meth:`nmsim.Model._frame_in_tree`); needed for point and torque actuators.
+    ``path_row(name)`` is a path actuator's row of the model's path-force table.
     ValueError (one line) for a coordinate actuator on a coordinate that is not an
     independent one, or a body that is not a frame of the model."""
     names = list(coordinate_names)
@@ -288,6 +305,10 @@ def pack_actuators(actuators, coordinate_names, frame=None) -> np.ndarray:
                 raise ValueError(f"actuator {a.name!r}: coordinate {a.coordinate!r} is not an independent "
                                  f"coordinate of the model ({', '.join(names)})")
             r[A_COORD] = names.index(a.coordinate)
+        elif a.type == "path":
+            if path_row is None:
+                raise ValueError(f"actuator {a.name!r}: a path actuator needs the model's path-force table")
+            r[A_COORD] = path_row(a.name)
         else:
             if frame is None:
                 raise ValueError(f"actuator {a.name!r}: a {a.type} actuator needs the model's frames")
@@ -381,6 +402,8 @@ def add_path_forces(paths, table, q, qd, sign, out, lmt, R, powers):
         ldot = 0.0
         for j in range(n):
             ldot -= R[j, p] * qd[j]
+        if int(r[PF_TYPE]) == PATH_OF_ACTUATOR:
+            continue         # a path actuator's path: its force is the actuator's (add_actuator_forces)
         if int(r[PF_TYPE]) == PATH_SPRING:
             t = path_spring_tension(lmt[p], ldot, r[PF_P0], r[PF_P0 + 1], r[PF_P0 + 2])
         else:
@@ -400,10 +423,12 @@ def add_passive_forces(pk, wk, q, qd, sign, out):
 
 
 @njit(**_JIT)
-def actuator_column(tree, red, row, q, col, work):
+def actuator_column(tree, red, row, q, col, work, pR):
     """``col`` (n,) = the generalized forces (N m or N) of one actuator (packed ``row``) at
-    unit control and the independent q: the optimal force on its coordinate, or, for a
-    point or torque actuator, its wrench's virtual work (:func:`nmsim.skeleton.reduction.reduced_wrench_forces`).
+    unit control and the independent q: the optimal force on its coordinate; for a
+    point or torque actuator, its wrench's virtual work (:func:`nmsim.skeleton.reduction.reduced_wrench_forces`);
+    for a path actuator, the optimal force times its path's moment arms, column
+    ``row[A_COORD]`` of ``pR`` (:func:`eval_actuator_paths`, at this q).
     ``work`` is a reduced-dynamics workspace. Returns the tree's status code."""
     for j in range(col.shape[0]):
         col[j] = 0.0
@@ -418,6 +443,10 @@ def actuator_column(tree, red, row, q, col, work):
         if body >= 0:
             status = reduced_wrench_forces(tree, red, q, body, row[A_P:A_P + 3], row[A_PG] != 0.0,
                                            row[A_D:A_D + 3], zero, row[A_DG] == 0.0, col, work)
+    elif t == ACT_PATH:
+        p = int(row[A_COORD])
+        for j in range(col.shape[0]):
+            col[j] = pR[j, p]
     elif t == ACT_TORQUE:
         if body >= 0:
             status = reduced_wrench_forces(tree, red, q, body, zero, False, zero, row[A_D:A_D + 3],
@@ -437,30 +466,45 @@ def actuator_column(tree, red, row, q, col, work):
 
 
 @njit(**_JIT)
-def add_actuator_forces(tree, red, table, q, controls, out, cols, work):
+def eval_actuator_paths(table, fpaths, q, lmt, R, powers):
+    """Where the packed actuator ``table`` has a path actuator, its paths' lengths ``lmt``
+    (m) and moment arms ``R`` (m or dimensionless) at q: :func:`nmsim.geometry.paths.path_eval`
+    of the path-force table ``fpaths``, ``powers`` its workspace."""
+    for k in range(table.shape[0]):
+        if int(table[k, A_TYPE]) == ACT_PATH:
+            path_eval(fpaths, q, lmt, R, powers)
+            return
+
+
+@njit(**_JIT)
+def add_actuator_forces(tree, red, table, q, controls, out, cols, work, fpaths, plmt, pR, pws):
     """``out += G_k(q) * control_k`` for each actuator of the packed ``table``
     (:func:`pack_actuators`), G_k its generalized forces at unit control
-    (:func:`actuator_column`, into row k of ``cols``); N m or N."""
+    (:func:`actuator_column`, into row k of ``cols``); N m or N. ``fpaths``, ``plmt``,
+    ``pR``, ``pws``: the path-force table and its workspace (:func:`eval_actuator_paths`)."""
+    eval_actuator_paths(table, fpaths, q, plmt, pR, pws)
     for k in range(table.shape[0]):
         if int(table[k, A_TYPE]) == ACT_COORDINATE:
             out[int(table[k, A_COORD])] += table[k, A_FORCE] * controls[k]
             continue
-        actuator_column(tree, red, table[k], q, cols[k], work)
+        actuator_column(tree, red, table[k], q, cols[k], work, pR)
         for j in range(out.shape[0]):
             out[j] += cols[k, j] * controls[k]
 
 
 @njit(**_JIT)
-def fill_actuator_terms(tree, red, table, q, nm, w, c, lb, ub, A, cols, work):
+def fill_actuator_terms(tree, red, table, q, nm, w, c, lb, ub, A, cols, work, fpaths, plmt, pR, pws):
     """The actuators' entries of the force-sharing QP after the ``nm`` muscles' (module
     docstring): term ``control^2`` (w = 1, c = 0), bounds the control bounds, and column
     ``nm + k`` of A the actuator's generalized forces at unit control and q (N m or N:
-    :func:`actuator_column`, kept in row k of ``cols``)."""
+    :func:`actuator_column`, kept in row k of ``cols``; the path-force table and its
+    workspace as in :func:`add_actuator_forces`)."""
+    eval_actuator_paths(table, fpaths, q, plmt, pR, pws)
     for k in range(table.shape[0]):
         col = nm + k
         w[col], c[col] = 1.0, 0.0
         lb[col], ub[col] = table[k, A_MIN], table[k, A_MAX]
-        actuator_column(tree, red, table[k], q, cols[k], work)
+        actuator_column(tree, red, table[k], q, cols[k], work, pR)
         for j in range(A.shape[0]):
             A[j, col] = cols[k, j]
 
@@ -498,14 +542,16 @@ def load_forces_frames(tree, red, data, info, q, out, work):
 
 
 @njit(**_JIT)
-def actuator_forces_frames(tree, red, table, q, forces, out, col, work):
+def actuator_forces_frames(tree, red, table, q, forces, out, col, work, fpaths, plmt, pR, pws):
     """Each actuator's generalized forces (N m or N) at each frame: ``out[t, k]`` =
     ``G_k(q[t]) forces[t, k] / optimal_force_k`` (:func:`actuator_column`; ``forces`` in
-    N or N m). Returns the first non-zero tree status, else 0."""
+    N or N m; the path-force table and its workspace as in :func:`add_actuator_forces`).
+    Returns the first non-zero tree status, else 0."""
     status = 0
     for t in range(q.shape[0]):
+        eval_actuator_paths(table, fpaths, q[t], plmt, pR, pws)
         for k in range(table.shape[0]):
-            s = actuator_column(tree, red, table[k], q[t], col, work)
+            s = actuator_column(tree, red, table[k], q[t], col, work, pR)
             if s != 0 and status == 0:
                 status = s
             for j in range(col.shape[0]):
@@ -519,10 +565,12 @@ def actuator_generalized_forces(model, q, actuator_force) -> np.ndarray:
     (n_ticks, n_actuators; N or N m, control times optimal force)."""
     q = np.ascontiguousarray(q, dtype=float)
     f = np.ascontiguousarray(actuator_force, dtype=float)
-    table = pack_actuators(model.actuators, model.coordinate_names, model._frame_in_tree)
+    table = pack_actuators(model.actuators, model.coordinate_names, model._frame_in_tree, model.path_row)
     g = np.zeros((q.shape[0], table.shape[0], q.shape[1]))
-    status = actuator_forces_frames(model.tree, model.reduction.reduction, table, q, f, g, np.zeros(q.shape[1]),
-                                    make_reduction_workspace(model.tree))
+    paths, n, rows = model.path_force_table, q.shape[1], model.n_path_rows
+    status = actuator_forces_frames(model.tree, model.reduction.reduction, table, q, f, g, np.zeros(n),
+                                    make_reduction_workspace(model.tree), paths, np.empty(rows), np.empty((n, rows)),
+                                    np.empty(n * (int(paths.max_degree[0]) + 1)))
     if status != 0:
         from nmsim.skeleton.tree import TREE_STATUS_REASON
 
@@ -530,16 +578,18 @@ def actuator_generalized_forces(model, q, actuator_force) -> np.ndarray:
     return g
 
 
-def generalized_forces(forces, coordinate_names, q, qd, path_forces=(), path_table=None) -> np.ndarray:
+def generalized_forces(forces, coordinate_names, q, qd, path_forces=(), path_table=None,
+                       n_path_actuators=0) -> np.ndarray:
     """The elements' generalized forces (n_coordinates,), N m or N, at ``q``, ``qd``: the
-    coordinate elements ``forces`` and the ``path_forces`` (their paths the rows of
-    ``path_table``, :attr:`nmsim.Model.path_force_table`)."""
+    coordinate elements ``forces`` and the ``path_forces`` (their paths the first rows of
+    ``path_table``, :attr:`nmsim.Model.path_force_table`, whose last ``n_path_actuators``
+    rows are the path actuators')."""
     table = pack_forces(forces, coordinate_names)
     out = np.zeros(len(coordinate_names))
     q, qd = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(qd, dtype=float)
     add_generalized_forces(table, q, qd, 1.0, out)
     if path_forces:
-        n, npf = len(coordinate_names), len(path_forces)
-        add_path_forces(path_table, pack_path_forces(path_forces), q, qd, 1.0, out, np.empty(npf),
-                        np.empty((n, npf)), np.empty(n * (int(path_table.max_degree[0]) + 1)))
+        n, rows = len(coordinate_names), len(path_forces) + n_path_actuators
+        add_path_forces(path_table, pack_path_forces(path_forces, n_path_actuators), q, qd, 1.0, out,
+                        np.empty(rows), np.empty((n, rows)), np.empty(n * (int(path_table.max_degree[0]) + 1)))
     return out

@@ -36,7 +36,7 @@ def plant_rhs(pk, u, x, dx, wk):
             wk.tau[j] += wk.R[j, i] * f
     add_passive_forces(pk, wk, q, qd, 1.0, wk.tau)   # the passive elements
     add_actuator_forces(pk.tree, pk.red, pk.actuators, q, wk.act_u, wk.tau, wk.act_cols,   # the ideal actuators,
-                        wk.skeleton_ws)                                                  # controls held
+                        wk.skeleton_ws, pk.fpaths, wk.fp_lmt, wk.fp_R, wk.fp_ws)         # controls held
     reduced_forward_dynamics(pk.tree, pk.red, q, qd, wk.tau, wk.qdd, wk.skeleton_ws)
     for j in range(nj):
         dx[j] = qd[j]

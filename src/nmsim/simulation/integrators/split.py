@@ -69,7 +69,7 @@ def split_step(pk, u, h, q, qd, a, L, wk):
     for j in range(nj):       # the external loads and the perturbations (the caller's, at this step)
         wk.tau[j] += wk.tau_ext[j] + wk.tau_pert[j]
     add_actuator_forces(pk.tree, pk.red, pk.actuators, q, wk.act_u, wk.tau, wk.act_cols,   # the ideal actuators,
-                        wk.skeleton_ws)                                                  # controls held
+                        wk.skeleton_ws, pk.fpaths, wk.fp_lmt, wk.fp_R, wk.fp_ws)         # controls held
     if reduced_forward_dynamics(pk.tree, pk.red, q, qd, wk.tau, wk.qdd, wk.skeleton_ws) != 0:
         flags |= st.FLAG_NONFINITE
     for j in range(nj):
