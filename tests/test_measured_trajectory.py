@@ -159,3 +159,21 @@ def test_cli_trajectory(reach_file, tmp_path):
     res = CliRunner().invoke(cli, ["simulate", "--criterion", "21", "--trajectory", str(path), "--cutoff", "fast",
                                    "--duration", "0.05", "--out", str(tmp_path / "x.nc")])
     assert res.exit_code == 2 and "--cutoff must be a frequency" in res.output
+
+
+def test_lowpass_resampling_grid_is_opensims_accumulated_sums():
+    """The resampled grid of a non-uniform motion is t0, t0 + dt, (t0 + dt) + dt, ... up to
+    the last padded time, each the sum of the one before and dt as OpenSim's Storage loop
+    adds them: equal bit for bit to that loop, written out here."""
+    from nmsim.control.trajectory import _pad_opensim
+
+    rng = np.random.default_rng(3)
+    time = np.cumsum(rng.uniform(0.008, 0.012, 300))
+    values = np.sin(time)[:, None]
+    grid, _ = lowpass_opensim(time, values, 6.0)
+    t = _pad_opensim(time, time.size // 2)
+    dt = float(np.diff(t).min())
+    loop = [t[0]]
+    while loop[-1] + dt <= t[-1]:
+        loop.append(loop[-1] + dt)
+    assert grid.size == len(loop) > time.size and np.array_equal(grid, np.array(loop))

@@ -217,3 +217,22 @@ def test_damped_newton_flags_instead_of_raising():
 
 def test_zz_report_max_errors():
     print("\nmax relative error vs OpenSim:", {k: f"{v:.1e}" for k, v in sorted(MAX_ERR.items())})
+
+
+def test_packed_rows_are_remembered_but_never_shared():
+    """``Millard2012.packed_row`` remembers a muscle's row (a model rebuilt by
+    ``Model.replace`` does not build its curves again): the same bits as
+    ``row_from_params``, another row for another parameter, and a fresh, writable copy
+    each call (changing one leaves the next call's alone)."""
+    import nmsim
+    from nmsim.muscle.families.millard2012 import Millard2012, row_from_params
+
+    m = nmsim.load_model("gait10dof18musc")
+    p = dict(m.muscles[0].params)
+    a = Millard2012.packed_row(p, m.muscles[0].name)
+    assert np.array_equal(a, row_from_params(p, m.muscles[0].name))
+    b = Millard2012.packed_row({**p, "fiber_damping": 0.2}, m.muscles[0].name)
+    assert not np.array_equal(a, b)
+    a[:] = 0.0
+    c = Millard2012.packed_row(p, m.muscles[0].name)
+    assert np.array_equal(c, row_from_params(p, m.muscles[0].name)) and c.flags.writeable

@@ -333,10 +333,10 @@ def lowpass_opensim(time, values, cutoff_hz=CUTOFF_DEFAULT_HZ):
     if (t[-1] - t[0]) / (t.size - 1) - dt > _UNIFORM_TOL:
         natural = [(3, np.zeros(x.shape[1])), (4, np.zeros(x.shape[1]))]
         spline = make_interp_spline(t, x, k=5, bc_type=(natural, natural))
-        grid = [t[0]]
-        while grid[-1] + dt <= t[-1]:
-            grid.append(grid[-1] + dt)
-        t = np.array(grid)
+        # t0, t0 + dt, (t0 + dt) + dt, ... while <= the last time: cumsum adds in sequence, so
+        # these are the accumulated sums of OpenSim's loop (and of a Python one) bit for bit
+        sums = np.cumsum(np.concatenate([[t[0]], np.full(int((t[-1] - t[0]) / dt) + 2, dt)]))
+        t = sums[sums <= t[-1]]
         x = spline(t)
     fs = 1.0 / dt
     if not (isinstance(cutoff_hz, numbers.Real) and math.isfinite(cutoff_hz) and 0 < cutoff_hz < 0.5 * fs):

@@ -58,6 +58,7 @@ flags, or NaN in the kernel's laws (the run then stops on a non-finite state).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -181,8 +182,18 @@ class Millard2012(MuscleFamily):
 
     @classmethod
     def packed_row(cls, params: dict, name: str = "(unnamed)") -> np.ndarray:
-        """The kernel row of the muscle ``name``: :func:`row_from_params`."""
-        return row_from_params(params, name)
+        """The kernel row of the muscle ``name``: :func:`row_from_params`, remembered for
+        the same parameters and name (a pure function of them: a model rebuilt by
+        ``Model.replace``, or packed and checked again, does not build its Bezier curves
+        again); a fresh copy each call."""
+        return _remembered_row(tuple(sorted((str(k), float(v)) for k, v in dict(params).items())), name).copy()
+
+
+@functools.lru_cache(maxsize=2048)
+def _remembered_row(items: tuple, name: str) -> np.ndarray:
+    row = row_from_params(dict(items), name)
+    row.setflags(write=False)
+    return row
 
 
 # ---------------------------------------------------------------- packing
