@@ -201,7 +201,8 @@ def so_frame(pk, crit, crit_params, passive, q, qd, qdd, ext, wk):
     flags = 0
     if reduced_inverse_dynamics(pk.tree, pk.red, q, qd, qdd, wk.tau, wk.skeleton_ws) != TREE_OK:
         flags |= st.FLAG_NONFINITE
-    add_passive_forces(pk, wk, q, qd, -1.0, wk.tau)   # the muscles' share: less the passive elements'
+    # the muscles' share: less the passive elements'
+    add_passive_forces(pk.forces, pk.fpaths, pk.fpath_table, q, qd, -1.0, wk.tau, wk.fp_lmt, wk.fp_R, wk.fp_ws)
     for j in range(nj):                                        # and the external loads'
         wk.tau[j] -= ext[j]
     path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)

@@ -200,13 +200,14 @@ def control_tick(pk, ps, crit, k, q, qd, a, L, q_des, qd_des, qdd_des, wk):
         for j in range(nj):
             wk.A[j, i] = wk.R[j, i] * p[fam.FO]
     crit(ps.crit_params, wk.state, wk.w[:nm], wk.c[:nm], wk.lb[:nm], wk.ub[:nm])
-    fill_actuator_terms(pk.tree, pk.red, pk.actuators, q, nm, wk.w, wk.c, wk.lb, wk.ub, wk.A,   # the actuators'
-                        wk.act_cols, wk.skeleton_ws, pk.fpaths, wk.fp_lmt, wk.fp_R, wk.fp_ws)   # terms, columns
+    if pk.actuators.shape[0] > 0:    # the actuators' terms and columns
+        fill_actuator_terms(pk.tree, pk.red, pk.actuators, q, nm, wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.act_cols,
+                            wk.skeleton_ws, pk.fpaths, wk.fp_lmt, wk.fp_R, wk.fp_ws)
     # the muscles' and actuators' share: the outer loop's torque less the passive elements' and the
     # external loads' (wk.tau_ext, at this tick; wk.tau is free here)
     for j in range(nj):
         wk.tau[j] = wk.torque_des[j] - wk.tau_ext[j]
-    add_passive_forces(pk, wk, q, qd, -1.0, wk.tau)
+    add_passive_forces(pk.forces, pk.fpaths, pk.fpath_table, q, qd, -1.0, wk.tau, wk.fp_lmt, wk.fp_R, wk.fp_ws)
     status, _ = qp_solve_warm(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)   # from the last tick's lambda
     for k in range(pk.actuators.shape[0]):      # held over the step, like the excitations
         wk.act_u[k] = wk.x[nm + k]

@@ -412,14 +412,17 @@ def add_path_forces(paths, table, q, qd, sign, out, lmt, R, powers):
             out[j] += sign * R[j, p] * t
 
 
-@njit(**_JIT)
-def add_passive_forces(pk, wk, q, qd, sign, out):
+@njit(inline="always", **_JIT)
+def add_passive_forces(forces, fpaths, fpath_table, q, qd, sign, out, lmt, R, powers):
     """``out += sign *`` the passive elements' generalized forces (N m or N) at q, qd: the
-    coordinate elements (:func:`add_generalized_forces`) and the path forces
-    (:func:`add_path_forces`), from the packed model ``pk`` into the workspace ``wk``
-    (:class:`nmsim.simulation.data.PackedModel`, ``Work``)."""
-    add_generalized_forces(pk.forces, q, qd, sign, out)
-    add_path_forces(pk.fpaths, pk.fpath_table, q, qd, sign, out, wk.fp_lmt, wk.fp_R, wk.fp_ws)
+    coordinate elements ``forces`` (:func:`add_generalized_forces`) and the path forces
+    (:func:`add_path_forces`: ``fpaths``, ``fpath_table`` and the workspace ``lmt``, ``R``,
+    ``powers``; :class:`nmsim.simulation.data.PackedModel`'s and ``Work``'s). It sits in
+    every substep: inlined, and given these arrays rather than the whole packed model and
+    workspace (docs/performance.md, "Path forces in the kernel")."""
+    add_generalized_forces(forces, q, qd, sign, out)
+    if fpath_table.shape[0] > 0:     # no call at all in a model without path forces
+        add_path_forces(fpaths, fpath_table, q, qd, sign, out, lmt, R, powers)
 
 
 @njit(**_JIT)

@@ -65,11 +65,13 @@ def split_step(pk, u, h, q, qd, a, L, wk):
         f = fam.output_force(pk.family[i], L[i], wk.lmt[i], pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
-    add_passive_forces(pk, wk, q, qd, 1.0, wk.tau)   # the passive elements
+    # the passive elements
+    add_passive_forces(pk.forces, pk.fpaths, pk.fpath_table, q, qd, 1.0, wk.tau, wk.fp_lmt, wk.fp_R, wk.fp_ws)
     for j in range(nj):       # the external loads and the perturbations (the caller's, at this step)
         wk.tau[j] += wk.tau_ext[j] + wk.tau_pert[j]
-    add_actuator_forces(pk.tree, pk.red, pk.actuators, q, wk.act_u, wk.tau, wk.act_cols,   # the ideal actuators,
-                        wk.skeleton_ws, pk.fpaths, wk.fp_lmt, wk.fp_R, wk.fp_ws)         # controls held
+    if pk.actuators.shape[0] > 0:    # the ideal actuators, controls held (no call without any)
+        add_actuator_forces(pk.tree, pk.red, pk.actuators, q, wk.act_u, wk.tau, wk.act_cols, wk.skeleton_ws,
+                            pk.fpaths, wk.fp_lmt, wk.fp_R, wk.fp_ws)
     if reduced_forward_dynamics(pk.tree, pk.red, q, qd, wk.tau, wk.qdd, wk.skeleton_ws) != 0:
         flags |= st.FLAG_NONFINITE
     for j in range(nj):
