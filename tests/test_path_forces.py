@@ -278,10 +278,9 @@ def test_gait10dof18musc_path_spring_file_against_opensim():
     polynomial smooths), zero elsewhere; a 0.1-s forward run from the default pose (the
     pelvis falling) at excitation 0.3 ends within 0.01 rad or m of OpenSim's Manager on
     every coordinate and 2 % of Fmax on every tendon force."""
-    import nmsim
     from nmsim.io.osim_import import import_osim
     from nmsim.models.loader import model_from_dict
-    from oracles.opensim_forward import opensim_forward
+    from oracles.opensim_forward import forward_errors
 
     _need(GAIT_SPRING)
     m = model_from_dict(import_osim(GAIT_SPRING))
@@ -296,13 +295,8 @@ def test_gait10dof18musc_path_spring_file_against_opensim():
             assert peak > 5.0 and np.abs(got[:, j] - ref[:, j]).max() <= 0.03 * peak, m.coordinate_names[j]
         else:
             assert np.all(got[:, j] == 0.0) and np.abs(ref[:, j]).max() < 1e-9, m.coordinate_names[j]
-    ds = nmsim.forward(m, excitation=0.3, duration=0.1)
-    assert str(ds.attrs["run_status"]) == "completed"
-    q_ref, f_ref, _ = opensim_forward(GAIT_SPRING, 0.3, 0.1)
-    q, f = ds.q.isel(time=-1).values, ds.force.isel(time=-1).values
-    dq = [abs(float(q[k]) - q_ref[n]) for k, n in enumerate(m.coordinate_names)]
-    dF = [abs(float(f[k]) - f_ref[n]) / float(m.fo[k]) for k, n in enumerate(m.muscle_names)]
-    assert max(dq) <= 0.01 and max(dF) <= 0.02, (dq, dF)
+    status, dq, dF = forward_errors(m, GAIT_SPRING, 0.3, 0.1)
+    assert status == "completed" and max(dq) <= 0.01 and max(dF) <= 0.02, (dq, dF)
 
 
 @pytest.fixture(scope="module")
@@ -367,11 +361,10 @@ def test_gait10dof18musc_path_actuator_file_against_opensim():
     on the coordinates it crosses, zero elsewhere; a 0.1-s forward run (the actuator's
     control 0, as OpenSim's without a controller for it) ends within 0.01 rad or m of
     OpenSim's Manager and 2 % of Fmax on every tendon force."""
-    import nmsim
     from nmsim.io.osim_import import import_osim
     from nmsim.models.loader import model_from_dict
     from nmsim.skeleton.forces import actuator_generalized_forces
-    from oracles.opensim_forward import opensim_forward
+    from oracles.opensim_forward import forward_errors
 
     _need(GAIT_ACTUATOR)
     m = model_from_dict(import_osim(GAIT_ACTUATOR))
@@ -387,13 +380,8 @@ def test_gait10dof18musc_path_actuator_file_against_opensim():
             assert peak > 0.01 and np.abs(got[:, j] - ref[:, j]).max() <= 0.03 * peak, m.coordinate_names[j]
         else:
             assert np.all(got[:, j] == 0.0) and np.abs(ref[:, j]).max() < 1e-9, m.coordinate_names[j]
-    ds = nmsim.forward(m, excitation=0.3, duration=0.1)
-    assert str(ds.attrs["run_status"]) == "completed"
-    q_ref, f_ref, _ = opensim_forward(GAIT_ACTUATOR, 0.3, 0.1)
-    q, f = ds.q.isel(time=-1).values, ds.force.isel(time=-1).values
-    dq = [abs(float(q[k]) - q_ref[n]) for k, n in enumerate(m.coordinate_names)]
-    dF = [abs(float(f[k]) - f_ref[n]) / float(m.fo[k]) for k, n in enumerate(m.muscle_names)]
-    assert max(dq) <= 0.01 and max(dF) <= 0.02, (dq, dF)
+    status, dq, dF = forward_errors(m, GAIT_ACTUATOR, 0.3, 0.1)
+    assert status == "completed" and max(dq) <= 0.01 and max(dF) <= 0.02, (dq, dF)
 
 
 def test_model_file_round_trip_and_checks():

@@ -42,3 +42,17 @@ def opensim_forward(path, U, T, external_loads=None, q0=None):
     q = {cs.get(k).getName(): cs.get(k).getValue(state) for k in range(cs.getSize())}
     force = {muscles.get(k).getName(): muscles.get(k).getTendonForce(state) for k in range(muscles.getSize())}
     return q, force, wall
+
+
+def forward_errors(m, path, U, T):
+    """A ``T``-s forward run of the nmsim model ``m`` (``nmsim.forward`` at excitation ``U``)
+    against :func:`opensim_forward` of ``path``: ``(status, dq, dF)``, the run's status, the
+    end-of-run |q - q_OpenSim| per coordinate (rad or m) and |F - F_OpenSim| / Fmax per muscle."""
+    import nmsim
+
+    ds = nmsim.forward(m, excitation=U, duration=T)
+    q_ref, f_ref, _ = opensim_forward(path, U, T)
+    q, f = ds.q.isel(time=-1).values, ds.force.isel(time=-1).values
+    dq = [abs(float(q[k]) - q_ref[n]) for k, n in enumerate(m.coordinate_names)]
+    dF = [abs(float(f[k]) - f_ref[n]) / float(m.fo[k]) for k, n in enumerate(m.muscle_names)]
+    return str(ds.attrs["run_status"]), dq, dF

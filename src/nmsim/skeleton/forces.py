@@ -74,6 +74,26 @@ TYPE, COORD, P0 = 0, 1, 2
 N_COLUMNS = P0 + max(len(p) for p in FORCE_PARAMETERS.values())
 
 
+def _checked_params(name, kind, params, laws) -> dict:
+    """``params`` as ``{name: float}`` when they are exactly those of the law ``kind`` of
+    ``laws`` (:data:`FORCE_PARAMETERS`, :data:`PATH_FORCE_PARAMETERS`) and finite; else one
+    ValueError line naming the force."""
+    if kind not in laws:
+        raise ValueError(f"force {name!r}: type {kind!r} is not one of {', '.join(laws)}")
+    want = laws[kind]
+    got = {str(k): float(v) for k, v in dict(params).items()}
+    missing = [k for k in want if k not in got]
+    unknown = [k for k in got if k not in want]
+    if missing or unknown:
+        raise ValueError(f"force {name!r} ({kind}): "
+                         + "; ".join(s for s in (f"missing {', '.join(missing)}" if missing else "",
+                                                 f"unknown {', '.join(unknown)}" if unknown else "") if s))
+    bad = [k for k, v in got.items() if not math.isfinite(v)]
+    if bad:
+        raise ValueError(f"force {name!r}: {', '.join(bad)} must be finite")
+    return got
+
+
 @dataclass(frozen=True)
 class GeneralizedForce:
     """One ``[[forces]]`` element: ``name``, ``type`` (:data:`FORCE_TYPES`), the
@@ -85,19 +105,7 @@ class GeneralizedForce:
     params: object = field(default_factory=dict)
 
     def __post_init__(self):
-        if self.type not in FORCE_PARAMETERS:
-            raise ValueError(f"force {self.name!r}: type {self.type!r} is not one of {', '.join(FORCE_TYPES)}")
-        want = FORCE_PARAMETERS[self.type]
-        got = {str(k): float(v) for k, v in dict(self.params).items()}
-        missing = [k for k in want if k not in got]
-        unknown = [k for k in got if k not in want]
-        if missing or unknown:
-            raise ValueError(f"force {self.name!r} ({self.type}): "
-                             + "; ".join(s for s in (f"missing {', '.join(missing)}" if missing else "",
-                                                     f"unknown {', '.join(unknown)}" if unknown else "") if s))
-        bad = [k for k, v in got.items() if not math.isfinite(v)]
-        if bad:
-            raise ValueError(f"force {self.name!r}: {', '.join(bad)} must be finite")
+        got = _checked_params(self.name, self.type, self.params, FORCE_PARAMETERS)
         if self.type == "coordinate_limit":
             if got["transition"] <= 0:
                 raise ValueError(f"force {self.name!r}: transition must be > 0, got {got['transition']!r}")
@@ -139,19 +147,7 @@ class PathForce:
     params: object = field(default_factory=dict)
 
     def __post_init__(self):
-        if self.type not in PATH_FORCE_PARAMETERS:
-            raise ValueError(f"force {self.name!r}: type {self.type!r} is not one of {', '.join(PATH_FORCE_TYPES)}")
-        want = PATH_FORCE_PARAMETERS[self.type]
-        got = {str(k): float(v) for k, v in dict(self.params).items()}
-        missing = [k for k in want if k not in got]
-        unknown = [k for k in got if k not in want]
-        if missing or unknown:
-            raise ValueError(f"force {self.name!r} ({self.type}): "
-                             + "; ".join(s for s in (f"missing {', '.join(missing)}" if missing else "",
-                                                     f"unknown {', '.join(unknown)}" if unknown else "") if s))
-        bad = [k for k, v in got.items() if not math.isfinite(v)]
-        if bad:
-            raise ValueError(f"force {self.name!r}: {', '.join(bad)} must be finite")
+        got = _checked_params(self.name, self.type, self.params, PATH_FORCE_PARAMETERS)
         neg = [k for k in ("stiffness", "resting_length") if got[k] < 0]
         if neg:
             raise ValueError(f"force {self.name!r}: {', '.join(neg)} must be >= 0")
