@@ -31,6 +31,16 @@ def _need(path):
         pytest.skip(f"{path} is not on this machine")
 
 
+def _over_the_elbow(model, force):
+    """Give ``force`` (a PathSpring or PathActuator) the band's path, from the humerus to the
+    forearm over the front of the elbow, and add it to arm26's ``model``."""
+    bodies = model.getBodySet()
+    gp = force.updGeometryPath()
+    gp.appendNewPathPoint("on_humerus", bodies.get("r_humerus"), osim.Vec3(0.03, -0.18, 0.0))
+    gp.appendNewPathPoint("on_forearm", bodies.get("r_ulna_radius_hand"), osim.Vec3(0.03, -0.06, 0.0))
+    model.addForce(force)
+
+
 def _arm26_with_band(tmp_path, resting_length=None) -> Path:
     """arm26 with a PathSpring over the front of the elbow (a band from the humerus to the
     forearm; flexing the elbow shortens it: it flexes the elbow until slack), its resting
@@ -42,11 +52,7 @@ def _arm26_with_band(tmp_path, resting_length=None) -> Path:
     ps.setStiffness(BAND["stiffness"])
     ps.setDissipation(BAND["dissipation"])
     ps.setRestingLength(0.1)
-    bodies = model.getBodySet()
-    gp = ps.updGeometryPath()
-    gp.appendNewPathPoint("on_humerus", bodies.get("r_humerus"), osim.Vec3(0.03, -0.18, 0.0))
-    gp.appendNewPathPoint("on_forearm", bodies.get("r_ulna_radius_hand"), osim.Vec3(0.03, -0.06, 0.0))
-    model.addForce(ps)
+    _over_the_elbow(model, ps)
     state = model.initSystem()
     model.realizePosition(state)
     ps = osim.PathSpring.safeDownCast(model.getForceSet().get("elbow_band"))
@@ -66,11 +72,7 @@ def _arm26_with_path_actuator(tmp_path) -> Path:
     pa.setOptimalForce(40.0)
     pa.setMinControl(-1.0)
     pa.setMaxControl(1.0)
-    bodies = model.getBodySet()
-    gp = pa.updGeometryPath()
-    gp.appendNewPathPoint("on_humerus", bodies.get("r_humerus"), osim.Vec3(0.03, -0.18, 0.0))
-    gp.appendNewPathPoint("on_forearm", bodies.get("r_ulna_radius_hand"), osim.Vec3(0.03, -0.06, 0.0))
-    model.addForce(pa)
+    _over_the_elbow(model, pa)
     model.finalizeConnections()
     out = tmp_path / "arm26_assist.osim"
     model.printToXML(str(out))
@@ -79,35 +81,9 @@ def _arm26_with_path_actuator(tmp_path) -> Path:
 
 def _opensim_actuator_columns(path, name, m, qs, tension=30.0):
     """OpenSim's generalized forces (in ``m``'s coordinates) per newton of the actuator
-    ``name`` at the postures ``qs``: its inverse dynamics with the actuator's force
-    overridden to ``tension`` and every other force off, less that with all off, over
-    ``tension``."""
-    runs = []
-    for on in (True, False):
-        model = osim.Model(str(path))
-        fs = model.getForceSet()
-        for k in range(fs.getSize()):
-            fs.get(k).set_appliesForce(on and fs.get(k).getName() == name)
-        s = model.initSystem()
-        if on:
-            act = osim.ScalarActuator.safeDownCast(model.getForceSet().get(name))
-            act.overrideActuation(s, True)
-            act.setOverrideActuation(s, tension)
-        runs.append((model, s))
-    idx = _uindex(*runs[0], m.coordinate_names)
-    out = []
-    for q in qs:
-        taus = []
-        for model, s in runs:
-            cs = model.getCoordinateSet()
-            for n, v in m.full_coordinates(q).items():
-                cs.get(n).setValue(s, float(v), False)
-            s.setU(osim.Vector(s.getNU(), 0.0))
-            model.realizeVelocity(s)
-            tau = osim.InverseDynamicsSolver(model).solve(s, osim.Vector(s.getNU(), 0.0))
-            taus.append(np.array([tau.get(i) for i in range(tau.size())]))
-        out.append((taus[1] - taus[0])[idx] / tension)
-    return np.array(out)
+    ``name`` at the postures ``qs`` (at rest): :func:`_opensim_element_forces` with its force
+    overridden to ``tension``, over ``tension``."""
+    return _opensim_element_forces(path, name, m, qs, np.zeros_like(qs), tension) / tension
 
 
 def _uindex(model, state, names):
@@ -121,17 +97,22 @@ def _uindex(model, state, names):
     return out
 
 
-def _opensim_spring_forces(path, name, m, qs, qds):
+def _opensim_element_forces(path, name, m, qs, qds, tension=None):
     """OpenSim's generalized forces (in ``m``'s coordinates) of the force ``name`` alone at
     the states ``qs``, ``qds``: its inverse dynamics at zero acceleration with every other
-    force off, less that with all off."""
+    force off, less that with all off; an actuator's force overridden to ``tension`` (N)."""
     runs = []
     for on in (True, False):
         model = osim.Model(str(path))
         fs = model.getForceSet()
         for k in range(fs.getSize()):
             fs.get(k).set_appliesForce(on and fs.get(k).getName() == name)
-        runs.append((model, model.initSystem()))
+        s = model.initSystem()
+        if on and tension is not None:
+            act = osim.ScalarActuator.safeDownCast(model.getForceSet().get(name))
+            act.overrideActuation(s, True)
+            act.setOverrideActuation(s, tension)
+        runs.append((model, s))
     idx = _uindex(*runs[0], m.coordinate_names)
     out = []
     for q, qd in zip(qs, qds):
@@ -147,6 +128,18 @@ def _opensim_spring_forces(path, name, m, qs, qds):
             taus.append(np.array([tau.get(i) for i in range(tau.size())]))
         out.append((taus[1] - taus[0])[idx])
     return np.array(out)
+
+
+def _agree_where_crossed(m, got, ref, crossed, floor, share=0.03):
+    """nmsim's generalized forces ``got`` and OpenSim's ``ref`` (states x coordinates): on each
+    coordinate of ``crossed`` (indices) OpenSim's peak is above ``floor`` and they agree within
+    ``share`` of it; elsewhere nmsim's are zero and OpenSim's below 1e-9."""
+    for j in range(m.n_coordinates):
+        if j in crossed:
+            peak = np.abs(ref[:, j]).max()
+            assert peak > floor and np.abs(got[:, j] - ref[:, j]).max() <= share * peak, m.coordinate_names[j]
+        else:
+            assert np.all(got[:, j] == 0.0) and np.abs(ref[:, j]).max() < 1e-9, m.coordinate_names[j]
 
 
 def _random_states(m, n, seed):
@@ -212,7 +205,7 @@ def test_imported_path_spring_gives_opensims_generalized_forces(band):
     assert f["path"]["coordinates"] == ["r_elbow_flex"]
     assert [p.name for p in m.path_forces] == ["elbow_band"] and not m.forces
     qs, qds = _random_states(m, 40, 2)
-    ref = _opensim_spring_forces(path, "elbow_band", m, qs, qds)
+    ref = _opensim_element_forces(path, "elbow_band", m, qs, qds)
     got = np.array([m.generalized_forces(q, qd) for q, qd in zip(qs, qds)])
     e = m.coordinate_names.index("r_elbow_flex")
     assert np.abs(ref[:, e]).max() > 1.0                    # it pulls
@@ -286,15 +279,10 @@ def test_gait10dof18musc_path_spring_file_against_opensim():
     m = model_from_dict(import_osim(GAIT_SPRING))
     assert [p.name for p in m.path_forces] == ["BiarticularSpringDamper"]
     qs, qds = _random_states(m, 30, 4)
-    ref = _opensim_spring_forces(GAIT_SPRING, "BiarticularSpringDamper", m, qs, qds)
+    ref = _opensim_element_forces(GAIT_SPRING, "BiarticularSpringDamper", m, qs, qds)
     got = np.array([m.generalized_forces(q, qd) for q, qd in zip(qs, qds)])
     crossed = [m.coordinate_names.index(n) for n in ("knee_angle_r", "ankle_angle_r")]
-    for j in range(m.n_coordinates):
-        if j in crossed:
-            peak = np.abs(ref[:, j]).max()
-            assert peak > 5.0 and np.abs(got[:, j] - ref[:, j]).max() <= 0.03 * peak, m.coordinate_names[j]
-        else:
-            assert np.all(got[:, j] == 0.0) and np.abs(ref[:, j]).max() < 1e-9, m.coordinate_names[j]
+    _agree_where_crossed(m, got, ref, crossed, floor=5.0)
     status, dq, dF = forward_errors(m, GAIT_SPRING, 0.3, 0.1)
     assert status == "completed" and max(dq) <= 0.01 and max(dF) <= 0.02, (dq, dF)
 
@@ -374,12 +362,7 @@ def test_gait10dof18musc_path_actuator_file_against_opensim():
     qs, _ = _random_states(m, 30, 7)
     ref = _opensim_actuator_columns(GAIT_ACTUATOR, "PlantarFlexAssist", m, qs)
     got = actuator_generalized_forces(m, qs, np.ones((len(qs), 1)))[:, 0, :]
-    for j in range(m.n_coordinates):
-        if j in crossed:
-            peak = np.abs(ref[:, j]).max()
-            assert peak > 0.01 and np.abs(got[:, j] - ref[:, j]).max() <= 0.03 * peak, m.coordinate_names[j]
-        else:
-            assert np.all(got[:, j] == 0.0) and np.abs(ref[:, j]).max() < 1e-9, m.coordinate_names[j]
+    _agree_where_crossed(m, got, ref, crossed, floor=0.01)
     status, dq, dF = forward_errors(m, GAIT_ACTUATOR, 0.3, 0.1)
     assert status == "completed" and max(dq) <= 0.01 and max(dF) <= 0.02, (dq, dF)
 
