@@ -173,7 +173,7 @@ def pack_path_forces(path_forces, n_path_actuators=0) -> np.ndarray:
 
 
 #: Actuator types (the packed table's A_TYPE column): OpenSim's CoordinateActuator,
-#: PointActuator and TorqueActuator.
+#: PointActuator, TorqueActuator and PathActuator.
 ACTUATOR_TYPES = ("coordinate", "point", "torque", "path")
 ACT_COORDINATE, ACT_POINT, ACT_TORQUE, ACT_PATH = range(len(ACTUATOR_TYPES))
 
