@@ -484,44 +484,39 @@ def _force_elements(osim, model, follows, dropped) -> list[dict]:
     return out
 
 
+def _pathed(osim, model, cls, drop):
+    """``(name, element)`` of each force of class ``cls`` (PathSpring, PathActuator) not in
+    ``drop``, downcast; one line refusing one that applies no force or has no GeometryPath."""
+    for f in model.getForceSet():
+        if f.getConcreteClassName() != cls or f.getName() in drop:
+            continue
+        e, name = getattr(osim, cls).safeDownCast(f), f.getAbsolutePathString()
+        if not e.get_appliesForce():
+            raise OsimImportError(f"{name}: appliesForce = false (a disabled {cls}) is not supported")
+        if e.getPath().getConcreteClassName() != "GeometryPath":
+            raise OsimImportError(f"{name}: path class {e.getPath().getConcreteClassName()} is not supported "
+                                  f"(only GeometryPath)")
+        yield name, e
+
+
 def _path_forces(osim, model, drop=()) -> list[dict]:
     """The ``[[forces]]`` tables (SI) of the model's PathSprings, without their paths
     (fitted with the muscles'): stiffness N/m, resting length m, dissipation s/m, as
     OpenSim gives them."""
-    out = []
-    for f in model.getForceSet():
-        if f.getConcreteClassName() != "PathSpring" or f.getName() in drop:
-            continue
-        e = osim.PathSpring.safeDownCast(f)
-        if not e.get_appliesForce():
-            raise OsimImportError(f"{f.getAbsolutePathString()}: appliesForce = false (a disabled force) is not "
-                                  f"supported")
-        if e.getPath().getConcreteClassName() != "GeometryPath":
-            raise OsimImportError(f"{f.getAbsolutePathString()}: path class {e.getPath().getConcreteClassName()} "
-                                  f"is not supported (only GeometryPath)")
-        out.append({"name": f.getName(), "type": "path_spring", "stiffness": float(e.getStiffness()),
-                    "resting_length": float(e.getRestingLength()), "dissipation": float(e.getDissipation())})
-    return out
+    return [{"name": e.getName(), "type": "path_spring", "stiffness": float(e.getStiffness()),
+             "resting_length": float(e.getRestingLength()), "dissipation": float(e.getDissipation())}
+            for _, e in _pathed(osim, model, "PathSpring", drop)]
 
 
 def _path_actuators(osim, model, drop=()) -> list[dict]:
     """The ``[[actuators]]`` tables of the model's PathActuators, without their paths (fitted
     with the muscles'): optimal force N per unit control and control bounds."""
     out = []
-    for f in model.getForceSet():
-        if f.getConcreteClassName() != "PathActuator" or f.getName() in drop:
-            continue
-        a = osim.PathActuator.safeDownCast(f)
-        name = f.getAbsolutePathString()
-        if not a.get_appliesForce():
-            raise OsimImportError(f"{name}: appliesForce = false (a disabled actuator) is not supported")
-        if a.getPath().getConcreteClassName() != "GeometryPath":
-            raise OsimImportError(f"{name}: path class {a.getPath().getConcreteClassName()} is not supported "
-                                  f"(only GeometryPath)")
+    for name, a in _pathed(osim, model, "PathActuator", drop):
         lo, hi = float(a.getMinControl()), float(a.getMaxControl())
         if not lo < hi:
             raise OsimImportError(f"{name}: control bounds [{lo!r}, {hi!r}] must have min < max")
-        out.append({"name": f.getName(), "type": "path", "optimal_force": float(a.getOptimalForce()),
+        out.append({"name": a.getName(), "type": "path", "optimal_force": float(a.getOptimalForce()),
                     "min_control": lo, "max_control": hi})
     return out
 

@@ -388,18 +388,20 @@ def add_path_forces(paths, table, q, qd, sign, out, lmt, R, powers):
     ``table`` (:func:`pack_path_forces`), its path row p of ``paths`` (a
     :class:`nmsim.geometry.paths.PathTable`): :func:`nmsim.geometry.paths.path_eval` fills
     ``lmt`` (n_p,) m and ``R`` (n, n_p) m, ``powers`` its workspace; the lengthening speed
-    is ``-R^T qd``. A table of no rows does nothing."""
-    if table.shape[0] == 0:
+    is ``-R^T qd``. The path actuators' rows, which follow the path forces', are skipped
+    (their force is the actuator's, :func:`add_actuator_forces`): a table without path
+    forces does nothing, not even evaluate the paths."""
+    if table.shape[0] == 0 or int(table[0, PF_TYPE]) == PATH_OF_ACTUATOR:
         return
     path_eval(paths, q, lmt, R, powers)
     n = q.shape[0]
     for p in range(table.shape[0]):
         r = table[p]
+        if int(r[PF_TYPE]) == PATH_OF_ACTUATOR:
+            break            # the path actuators' rows: the path forces are done
         ldot = 0.0
         for j in range(n):
             ldot -= R[j, p] * qd[j]
-        if int(r[PF_TYPE]) == PATH_OF_ACTUATOR:
-            continue         # a path actuator's path: its force is the actuator's (add_actuator_forces)
         if int(r[PF_TYPE]) == PATH_SPRING:
             t = path_spring_tension(lmt[p], ldot, r[PF_P0], r[PF_P0 + 1], r[PF_P0 + 2])
         else:
@@ -417,7 +419,7 @@ def add_passive_forces(forces, fpaths, fpath_table, q, qd, sign, out, lmt, R, po
     every substep: inlined, and given these arrays rather than the whole packed model and
     workspace (docs/performance.md, "Path forces in the kernel")."""
     add_generalized_forces(forces, q, qd, sign, out)
-    if fpath_table.shape[0] > 0:     # no call at all in a model without path forces
+    if fpath_table.shape[0] > 0 and int(fpath_table[0, PF_TYPE]) != PATH_OF_ACTUATOR:   # path forces first
         add_path_forces(fpaths, fpath_table, q, qd, sign, out, lmt, R, powers)
 
 
