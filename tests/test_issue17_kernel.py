@@ -309,8 +309,8 @@ def test_radau_reports_a_failed_solve_as_an_integrator_failure(monkeypatch):
 # ---------------------------------------------------------------- 9 no silent fallbacks
 def test_an_unknown_family_code_gets_nan_not_rengifo():
     p = pack_model(PAPER).mus[0]
-    assert math.isfinite(fam.output_force(fam.RENGIFO2010, 1.0, 0.3, p))
-    assert math.isnan(fam.output_force(99, 1.0, 0.3, p))
+    assert math.isfinite(fam.output_force(fam.RENGIFO2010, 1.0, 0.1, 0.3, 0.0, p))
+    assert math.isnan(fam.output_force(99, 1.0, 0.1, 0.3, 0.0, p))
     assert all(math.isnan(x) for x in fam.envelope(99, 1.0, 0.0, p))
     L, ok = fam.equilibrium_fiber_length(99, 0.1, 0.3, p)
     assert math.isnan(L) and not ok
@@ -391,7 +391,7 @@ def test_thelen_fiber_solve_lands_on_brentqs_root():
             lmt = float(ds.lmt.values[j, i])
 
             def g(L):
-                return L - L0 - h * fam.fiber_velocity(fam.THELEN2003, L, a, lmt, p)[0]
+                return L - L0 - h * fam.fiber_velocity(fam.THELEN2003, L, a, lmt, 0.0, p)[0]
             v_lo, v_hi = fam.velocity_bounds(fam.THELEN2003, a, p)
             lo, hi = L0 + h * v_lo, L0 + h * v_hi
             if not g(lo) < 0.0 < g(hi):

@@ -98,11 +98,11 @@ def test_dispatch_laws_against_opensim(osim, elastic):
             mu.setFiberLength(s, lm)
             model.realizeDynamics(s)
             L = lm / lo
-            v, dv = fam.fiber_velocity(M, L, a, lmt, p)
+            v, dv = fam.fiber_velocity(M, L, a, lmt, mu.getLengtheningSpeed(s), p)
             check("fiber velocity (1/s)", v * lo, mu.getFiberVelocity(s), 1e-12)
             lt = fam.tendon_length(M, lmt, L, p)
             check("tendon length", lt, mu.getTendonLength(s), 1e-14)
-            ft = fam.output_force(M, L, lmt, p)
+            ft = fam.output_force(M, L, a, lmt, mu.getLengtheningSpeed(s), p)
             check("tendon force", ft, mu.getTendonForce(s), 1e-10 * fo)
             Lc = mu.getNormalizedFiberLength(s)
             clamped = v == 0.0 and Lc * lo <= p[mm.LMIN]
@@ -184,7 +184,7 @@ def test_equilibrium_against_opensim(osim, elastic):
             assert abs(r_os) <= 1.01e-8             # OpenSim's own tolerance, seen by nmsim's residual
             slope = (mm._equilibrium_residual(ac, lmt, L + 1e-7, p) - mm._equilibrium_residual(ac, lmt, L - 1e-7, p)) / 2e-7
             check("equilibrium fiber length", L, Los, 1e-14, rtol=max(RTOL, 2.0 * abs(r_os / slope) / Los))
-            assert abs(fam.fiber_velocity(M, L, a, lmt, p)[0]) <= 1e-9 * p[mm.VMAX]
+            assert abs(fam.fiber_velocity(M, L, a, lmt, 0.0, p)[0]) <= 1e-9 * p[mm.VMAX]
             n += 1
     assert n >= 40, (n, n_failed)
     print(f"\n{kind}: {n} equilibria compared, {n_failed} states where OpenSim's Newton failed")
@@ -217,6 +217,69 @@ def test_rigid_tendon_state_against_opensim(osim, tmp_path):
                 check("rigid: active force at a", a * fact * fo, mu.getActiveFiberForceAlongTendon(s), 1e-10 * fo)
                 n += 1
     assert n >= 20
+
+
+@needs_files
+def test_rigid_tendon_kernel_laws_against_opensim(osim, tmp_path):
+    """The kernel's contract on a rigid-tendon row (ignore_tendon_compliance: the fiber has
+    no state, its length is the path's): at random coordinates, speeds and activations,
+    output_force (from a, lmt and lmt_dot; the fiber-length argument is ignored),
+    fiber_velocity, tendon_length and the rigid fiber length against OpenSim's
+    ignore_tendon_compliance muscle; wanted_activation inverts output_force: the activation
+    it asks for gives the force rate over dt."""
+    model, s, rows = variant(osim, FILES[0], tmp_path, "rigid")
+    rng = np.random.default_rng(34)
+    n = n_pos = n_inv = 0
+    for _ in range(8):
+        random_state(osim, model, s, rng)
+        for mu in muscles(osim, model):
+            p = rows[mu.getName()]
+            assert fam.tendon_is_rigid(M, p)
+            fo, lo, ls = p[mm.FO], p[mm.LO], p[mm.LS]
+            a = float(rng.uniform(0.05, 1.0))
+            mu.setActivation(s, a)
+            model.realizeDynamics(s)
+            lmt, lmt_dot = mu.getLength(s), mu.getLengtheningSpeed(s)
+            L = fam.rigid_fiber_length(M, lmt, p)
+            check("rigid kernel: fiber length", L, mu.getNormalizedFiberLength(s), 1e-14)
+            for L_arg in (L, 0.5 * L, 2.0 * L):      # the state's L is not read
+                check("rigid kernel: tendon force", fam.output_force(M, L_arg, a, lmt, lmt_dot, p),
+                      mu.getTendonForce(s), 1e-10 * fo)
+            v, dv = fam.fiber_velocity(M, L, a, lmt, lmt_dot, p)
+            check("rigid kernel: fiber velocity", v * lo, mu.getFiberVelocity(s), 1e-12)
+            assert dv == 0.0
+            if mu.getTendonLength(s) >= ls:
+                assert fam.tendon_length(M, lmt, L, p) == ls
+            n += 1
+            ft = mu.getTendonForce(s)
+            n_pos += ft > 0.0
+            fal, fv = mu.getActiveForceLengthMultiplier(s), mu.getForceVelocityMultiplier(s)
+            if ft > 0.0 and fal * fv > 0.05:
+                # the force after dt at the activation asked for is ft + rate dt, the state held
+                rate, dt = float(rng.uniform(-0.5, 0.5)) * fo * 10.0, 1e-3
+                aw = fam.wanted_activation(M, L, lmt, lmt_dot, ft, rate, dt, p)
+                if p[mm.A_MIN] < aw < 1.0:
+                    check("rigid kernel: wanted activation", fam.output_force(M, L, aw, lmt, lmt_dot, p),
+                          ft + rate * dt, 1e-10 * fo)
+                    n_inv += 1
+    assert n >= 100 and n_pos >= 20 and n_inv >= 10, (n, n_pos, n_inv)
+
+
+@needs_files
+def test_compliant_rows_ignore_the_rigid_arguments(osim, elastic):
+    """An elastic-tendon row's force depends on (L, lmt) alone: the activation and lmt_dot
+    that the contract passes for rigid tendons change nothing, and its wanted_activation
+    is the inner loop's two laws composed."""
+    _, _, _, rows = elastic
+    p = next(iter(rows.values()))
+    assert not fam.tendon_is_rigid(M, p)
+    lmt = p[mm.LS] * 1.02 + p[mm.LO]
+    f = fam.output_force(M, 1.0, 0.3, lmt, 0.0, p)
+    assert fam.output_force(M, 1.0, 0.9, lmt, 0.7, p) == f
+    assert fam.fiber_velocity(M, 1.0, 0.3, lmt, 0.0, p) == fam.fiber_velocity(M, 1.0, 0.3, lmt, -0.4, p)
+    v = fam.wanted_velocity(M, 1.0, lmt, 0.1, 50.0, p)
+    assert fam.wanted_activation(M, 1.0, lmt, 0.1, f, 50.0, 1e-3, p) == \
+        fam.activation_for_velocity(M, 1.0, v, f / p[mm.FO], p)
 
 
 @needs_files

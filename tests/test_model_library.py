@@ -25,10 +25,11 @@ from nmsim.skeleton import reduction as rd  # noqa: E402
 MODELS = Path("/work/shared/opensim/models")
 RTOL = 1e-9
 #: Thelen-muscle files whose skeleton has joint types, couplers or locks beyond revolute joints,
-#: and the double pendulums (no muscles: two coordinate actuators).
+#: the double pendulums (no muscles: two coordinate actuators), and Rajagopal2016 (80 Millard
+#: muscles, 34 of them with a rigid tendon; walker knees, couplers, locked wrists, reserves).
 FILES = ["Leg6Dof9Musc/leg6dof9musc.osim", "Leg39/leg39.osim", "Tug_of_War/Tug_of_War.osim",
          "Gait2354_Simbody/gait2354_simbody.osim", "Arm26/arm26.osim", "DoublePendulum/double_pendulum.osim",
-         "Pendulum/double_pendulum.osim"]
+         "Pendulum/double_pendulum.osim", "Rajagopal/Rajagopal2016.osim"]
 
 
 def rel_err(got, ref):
@@ -117,8 +118,9 @@ def test_mass_matrix_and_inverse_dynamics_against_opensim(imported):
     for _ in range(3):
         qi = rng.uniform(np.maximum(lo, -3.0), np.minimum(hi, 3.0))
         qdi, qddi = rng.uniform(-2, 2, qi.size), rng.uniform(-10, 10, qi.size)
-        if "knee_angle_r" in model.coordinate_names and path.name.startswith("Rajagopal"):
-            qdi[model.coordinate_names.index("knee_angle_r")] = 0.0
+        if path.name.startswith("Rajagopal"):   # the walker knees: test_reduction.WALKER_KNEES
+            for knee in ("knee_angle_r", "knee_angle_l"):
+                qdi[model.coordinate_names.index(knee)] = 0.0
         q, qd = rd.full_state_py(red.reduction, qi, qdi)
         J, jd = rd.jacobian(red.reduction, qi, qdi)
         qdd = J @ qddi + jd

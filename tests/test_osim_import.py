@@ -61,7 +61,7 @@ def _tiny(path: Path, joint="pin", muscle="thelen", constraint=False, weld=False
         m.addBody(w)
         m.addJoint(osim.WeldJoint("fix", b, osim.Vec3(0.03, -0.4, 0.02), osim.Vec3(0.3, 0.1, -0.2),
                                   w, osim.Vec3(0.0, 0.01, 0.0), osim.Vec3(0.0, 0.0, 0.25)))
-    if muscle == "thelen":
+    if muscle == "thelen":     # (OpenSim 4.6's Thelen2003Muscle refuses a rigid tendon itself)
         mus = osim.Thelen2003Muscle("flexor", 300.0, 0.08, 0.12, 0.1)
     elif muscle == "degroote":
         mus = osim.DeGrooteFregly2016Muscle()
@@ -69,6 +69,7 @@ def _tiny(path: Path, joint="pin", muscle="thelen", constraint=False, weld=False
     else:
         mus = osim.Millard2012EquilibriumMuscle("flexor", 300.0, 0.08, 0.12, 0.1)
         mus.set_ignore_tendon_compliance(muscle == "millard_rigid")
+        mus.set_ignore_activation_dynamics(muscle == "millard_no_activation")
     mus.addNewPathPoint("origin", g, osim.Vec3(0.15, 0.45, 0.0))
     mus.addNewPathPoint("insertion", b, osim.Vec3(0.04, -0.15, 0.0))
     m.addForce(mus)
@@ -138,6 +139,12 @@ def test_tiny_paths_match_opensim(tmp_path):
     assert m.muscles[0].params["maximum_pennation_angle"] == pytest.approx(math.acos(0.1))
 
 
+def test_millard_rigid_tendon_imports(tmp_path):
+    """A Millard muscle's rigid tendon is imported (tests/test_rigid_tendon.py runs it)."""
+    m = model_from_dict(import_osim(_tiny(tmp_path / "rigid.osim", muscle="millard_rigid")))
+    assert m.muscles[0].params["ignore_tendon_compliance"] == 1.0
+
+
 @pytest.mark.parametrize("variant, message", [
     ({"constraint": True}, "constraintset: constraint 'constantdistanceconstraint': ConstantDistanceConstraint "
                            "is not supported"),
@@ -145,8 +152,8 @@ def test_tiny_paths_match_opensim(tmp_path):
                              "(only Thelen2003Muscle (family 'thelen2003'), Millard2012EquilibriumMuscle "
                              "(family 'millard2012'), CoordinateLimitForce, SpringGeneralizedForce, "
                              "PathSpring, PathActuator, CoordinateActuator)"),
-    ({"muscle": "millard_rigid"}, "/forceset/flexor: ignore_tendon_compliance = true is not supported "
-                                  "(family 'millard2012' has a compliant tendon and activation dynamics in nmsim)"),
+    ({"muscle": "millard_no_activation"}, "/forceset/flexor: ignore_activation_dynamics = true is not supported "
+                                          "(family 'millard2012' has activation dynamics in nmsim)"),
 ])
 def test_refusals_name_the_component(tmp_path, variant, message):
     path = _tiny(tmp_path / "bad.osim", **variant)

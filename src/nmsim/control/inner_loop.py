@@ -25,8 +25,12 @@ closes a delayed derivative loop. It is not offered.)
 
 The law is family-generic: ``k_t``, the pennation geometry and the inverse of
 the velocity law come from the muscle's family
-(:mod:`nmsim.muscle.families.dispatch`: ``wanted_velocity``,
-``activation_for_velocity``, ``excitation_for_activation``).
+(:mod:`nmsim.muscle.families.dispatch`: ``wanted_activation``, which composes
+``wanted_velocity`` and ``activation_for_velocity``; ``excitation_for_activation``).
+A rigid tendon (millard2012's ``ignore_tendon_compliance``) has no fiber velocity
+to choose: its force is algebraic in ``a`` at the path's fiber state, and the same law
+``dft/dt = kf (ft_d - ft)`` over one control step asks for the activation whose force
+is ``ft + kf (ft_d - ft) dt``.
 
 Why ``"paper"`` fails with (1) in the plant: the stiff fiber keeps
 ``ft ~ fp + a fl fo`` and the command differs from the current activation only by
@@ -57,8 +61,7 @@ def excitation(mode, family, force_des, force, lbar, lmt, lmt_dot, a, kf, dt, p)
     ``dt`` the control period (s), ``p`` the muscle's parameter row. Returns
     ``(u, clipped)`` with ``clipped`` True when the wanted activation was
     outside ``[a_min, 1]``."""
-    v_w = fam.wanted_velocity(family, lbar, lmt, lmt_dot, kf * (force_des - force), p)
-    raw = fam.activation_for_velocity(family, lbar, v_w, force / p[fam.FO], p)
+    raw = fam.wanted_activation(family, lbar, lmt, lmt_dot, force, kf * (force_des - force), dt, p)
     a_lo = fam.a_min(family, p)
     clipped = raw > 1.0 or raw < a_lo or raw != raw
     a_w = min(max(raw, a_lo), 1.0)

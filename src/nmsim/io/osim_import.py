@@ -22,9 +22,8 @@ What is imported, and how (OpenSim 4.x API):
    :class:`OsimImportError`, one line naming the component: FreeJoint and BallJoint,
    other constraints, prescribed coordinates, other forces (torque, point and path
    actuators, path springs, other muscle classes; contact forces unless ``drop_forces``
-   names them), muscles
-   with a rigid tendon (``ignore_tendon_compliance``) or without activation
-   dynamics, paths that are not a ``GeometryPath``. Conditional and moving path
+   names them), muscles without activation dynamics (a Millard muscle's rigid
+   tendon, ``ignore_tendon_compliance``, is imported), paths that are not a ``GeometryPath``. Conditional and moving path
    points are read through OpenSim's own lengths; their coordinates count as crossed.
 2. **Skeleton.** nmsim's segment frame is the joint's child frame (the two
    coincide at q = 0, :mod:`nmsim.skeleton.tree`), so each body's centre of
@@ -428,7 +427,9 @@ def _muscle_params(osim, mus, cls) -> dict:
     if cls == THELEN_CLASS:
         return {k: value(mus, k) for k in family.parameters}
     mus = osim.Millard2012EquilibriumMuscle.safeDownCast(mus)
-    out = {k: value(mus, k) for k in family.parameters if k.split("_")[0] not in _millard.CURVES}
+    out = {k: value(mus, k) for k in family.parameters
+           if k.split("_")[0] not in _millard.CURVES and k not in _millard.FLAGS}
+    out["ignore_tendon_compliance"] = float(mus.get_ignore_tendon_compliance())
     for kind in _millard.CURVES:
         curve = getattr(mus, f"get{kind}")()
         for prop in CURVE_DEFAULTS[kind]:
@@ -568,9 +569,12 @@ def _muscles(osim, model, where, joints, follows, drop=()):
         family = MUSCLE_CLASSES[cls]
         mus = osim.Muscle.safeDownCast(f)
         for flag in ("ignore_tendon_compliance", "ignore_activation_dynamics"):
-            if mus.getPropertyByName(flag).toString() == "true":
-                raise OsimImportError(f"{name}: {flag} = true is not supported (family "
-                                      f"{family!r} has a compliant tendon and activation dynamics in nmsim)")
+            if mus.getPropertyByName(flag).toString() == "true" and not (
+                    flag == "ignore_tendon_compliance" and family == MILLARD_FAMILY):
+                raise OsimImportError(f"{name}: {flag} = true is not supported (family {family!r} has "
+                                      + ("a compliant tendon in nmsim; millard2012 has a rigid one"
+                                         if flag == "ignore_tendon_compliance" else
+                                         "activation dynamics in nmsim") + ")")
         if not mus.get_appliesForce():
             raise OsimImportError(f"{name}: appliesForce = false (a disabled muscle) is not supported")
         path = mus.getPath()

@@ -65,7 +65,7 @@ def measure(pk, q, qd, a, L, wk, paths_current=False):
         for j in range(nj):
             s -= wk.R[j, i] * qd[j]
         wk.lmt_dot[i] = s
-        wk.ft[i] = fam.output_force(pk.family[i], L[i], wk.lmt[i], pk.mus[i])
+        wk.ft[i] = fam.output_force(pk.family[i], L[i], a[i], wk.lmt[i], s, pk.mus[i])
         finite = finite and math.isfinite(L[i]) and math.isfinite(a[i]) and math.isfinite(wk.ft[i])
     if not finite:
         return st.FLAG_NONFINITE
@@ -189,7 +189,7 @@ def control_tick(pk, ps, crit, k, q, qd, a, L, q_des, qd_des, qdd_des, wk):
                         wk.skeleton_ws)
     for i in range(nm):
         p = pk.mus[i]
-        v, _ = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], p)
+        v, _ = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], p)
         wk.vb[i] = v
         if sc[dt.ENVELOPE] == dt.ENVELOPE_REACHABLE:
             fmin, fmax, fpas, act = reachable_envelope(pk.family[i], L[i], v, a[i], sc[dt.DT_CONTROL], p)

@@ -80,26 +80,46 @@ def fiber_length_for_tendon(fam, lmt, lt, p):
 
 
 @njit(**_KW)
-def output_force(fam, L, lmt, p):
-    """Tendon (output) force in N."""
+def tendon_is_rigid(fam, p):
+    """Whether the muscle's tendon is inextensible (millard2012's
+    ``ignore_tendon_compliance``): then its fiber has no state of its own, the
+    integrators set ``L`` to :func:`rigid_fiber_length` of the path, and its force
+    depends on the activation and the path's speed (:func:`output_force`)."""
+    if fam == MILLARD2012:
+        return _ml.tendon_is_rigid(p)
+    return False
+
+
+@njit(**_KW)
+def rigid_fiber_length(fam, lmt, p):
+    """Normalized fiber length (lo) with the tendon at its slack length and the path at ``lmt`` (m)."""
+    return fiber_length_for_tendon(fam, lmt, p[LS], p)
+
+
+@njit(**_KW)
+def output_force(fam, L, a, lmt, lmt_dot, p):
+    """Tendon (output) force in N at the fiber length ``L`` (lo) and ``lmt`` (m);
+    ``a`` and ``lmt_dot`` (m/s) are read by a rigid tendon only (:func:`tendon_is_rigid`),
+    whose force is its fiber's at the path's length and speed."""
     if fam == THELEN2003:
         return _th.output_force(L, lmt, p)
     if fam == RENGIFO2010:
         return _rg.output_force(L, lmt, p)
     if fam == MILLARD2012:
-        return _ml.output_force(L, lmt, p)
+        return _ml.output_force(L, a, lmt, lmt_dot, p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 
 @njit(**_KW)
-def fiber_velocity(fam, L, a, lmt, p):
-    """``(dL/dt, d(dL/dt)/dL)`` in 1/s: the contraction dynamics."""
+def fiber_velocity(fam, L, a, lmt, lmt_dot, p):
+    """``(dL/dt, d(dL/dt)/dL)`` in 1/s: the contraction dynamics (a rigid tendon's
+    fiber follows the path at ``lmt_dot`` m/s, slope 0)."""
     if fam == THELEN2003:
         return _th.fiber_velocity(L, a, lmt, p)
     if fam == RENGIFO2010:
         return _rg.fiber_velocity(L, a, lmt, p)
     if fam == MILLARD2012:
-        return _ml.fiber_velocity(L, a, lmt, p)
+        return _ml.fiber_velocity(L, a, lmt, lmt_dot, p)
     return (_NAN, _NAN)   # an unknown family code: no law, never a substitute
 
 
@@ -172,6 +192,17 @@ def wanted_velocity(fam, L, lmt, lmt_dot, ft_rate, p):
     if fam == MILLARD2012:
         return _ml.wanted_velocity(L, lmt, lmt_dot, ft_rate, p)
     return _NAN   # an unknown family code: no law, never a substitute
+
+
+@njit(**_KW)
+def wanted_activation(fam, L, lmt, lmt_dot, force, ft_rate, dt, p):
+    """The (unclipped) activation of the inner loop's law ``dft/dt = ft_rate`` (N/s)
+    at the tendon force ``force`` (N): with an elastic tendon, the activation that gives
+    the :func:`wanted_velocity` at ``force``; with a rigid one (millard2012), the
+    activation whose force is ``force + ft_rate dt`` after the control period ``dt`` (s)."""
+    if fam == MILLARD2012:
+        return _ml.wanted_activation(L, lmt, lmt_dot, force, ft_rate, dt, p)
+    return activation_for_velocity(fam, L, wanted_velocity(fam, L, lmt, lmt_dot, ft_rate, p), force / p[FO], p)
 
 
 @njit(**_KW)

@@ -38,7 +38,10 @@ Laws (Millard et al. 2013 equation numbers; OpenSim's function in brackets):
   OpenSim's Newton [calcDampedNormFiberVelocity];
 - rigid tendon: ``v = cos(phi) lmt_dot/(lo vmax)`` (0 while the tendon is
   buckled), ``ft = max(a fal fv + fpe + beta v, 0) cos(phi)`` [calcFiberVelocityInfo,
-  calcMuscleDynamicsInfo];
+  calcMuscleDynamicsInfo]. In the kernel such a fiber has no state: its length is
+  the path's (:func:`rigid_fiber_length`, which the integrators set), and its force
+  is algebraic in the activation and the path's speed (:func:`output_force`,
+  :func:`wanted_activation`);
 - the fiber state is clamped (v = 0, fv = 1, no fiber force) when
   ``L < Lmin`` or ``L = Lmin`` and ``v <= 0`` [isFiberStateClamped];
 - first-order activation ``da/dt = (u - a)/tau``, ``tau = tau_act (0.5 + 1.5 a)``
@@ -177,6 +180,9 @@ class Millard2012(MuscleFamily):
                                              math.acos(0.1)),
         "fiber_damping": Parameter("-", "fiber damping beta (/fo per lo vmax; below 0.001: the undamped "
                                         "model, Millard et al. 2013 eq 6 instead of eq 8)", 0.1, positive=False),
+        "ignore_tendon_compliance": Parameter("0/1", "1: a rigid tendon (OpenSim's ignore_tendon_compliance; "
+                                                     "the fiber has no state, its force is algebraic in the "
+                                                     "activation and the path's speed)", 0.0, positive=False),
         **_curve_parameters(),
     }
 
@@ -200,8 +206,9 @@ def _remembered_row(items: tuple, name: str) -> np.ndarray:
 #: OpenSim 4.6's defaults of the three properties a model file must give (an
 #: .osim element may leave them out).
 _OPENSIM_SHARED_DEFAULTS = dict(max_isometric_force=1000.0, optimal_fiber_length=0.1, tendon_slack_length=0.2)
-#: The muscle's switches, read by :func:`row_from_params` but no family parameter
-#: (the kernel has no rigid tendon and always integrates the activation).
+#: The muscle's switches (0 or 1), read by :func:`row_from_params`: ignore_tendon_compliance
+#: is also a family parameter (the kernel honours it); ignore_activation_dynamics is not
+#: (the kernel always integrates the activation: the importer refuses it).
 FLAGS = ("ignore_tendon_compliance", "ignore_activation_dynamics")
 
 
@@ -222,7 +229,7 @@ def params_from_xml(muscle_element) -> dict:
     name = muscle_element.get("name") or "(unnamed)"
     out = {}
     for key, par in Millard2012.parameters.items():
-        if key.split("_")[0] in CURVES:
+        if key.split("_")[0] in CURVES or key in FLAGS:
             continue
         text = _text(muscle_element, key)
         try:
@@ -273,6 +280,9 @@ def row_from_params(params: dict, name: str = "(unnamed)") -> np.ndarray:
             raise ModelFileError(f"{where}: {key} is required (family millard2012)")
         return float(v)
 
+    for flag in FLAGS:
+        if float(params.get(flag, 0.0) or 0.0) not in (0.0, 1.0):
+            raise ModelFileError(f"{where}: {flag} must be 0 or 1, got {params[flag]!r}")
     rigid = bool(params.get("ignore_tendon_compliance", 0.0))
     props = {kind: {prop: params.get(curve_key(kind, prop), default)
                     for prop, default in CURVE_DEFAULTS[kind].items()} for kind in CURVES}
@@ -393,9 +403,22 @@ def rigid_fiber_length(lmt, p):
 
 
 @njit(**_KW)
+def tendon_is_rigid(p):
+    """Whether the row's tendon is inextensible (``ignore_tendon_compliance``): its
+    fiber has no state, its length is :func:`rigid_fiber_length` of the path's."""
+    return p[RIGID] != 0.0
+
+
+@njit(**_KW)
 def tendon_length(lmt, L, p):
-    """Tendon length (m): ``lmt - lm cos(phi)`` at the clamped fiber (calcTendonLength)."""
-    return geometry(L, lmt, p)[4]
+    """Tendon length (m): ``lmt - lm cos(phi)`` at the clamped fiber (calcTendonLength).
+    A rigid tendon is ``ls`` (the fiber, at :func:`rigid_fiber_length`, takes the rest),
+    unless it is buckled: shorter than ``ls - SignificantReal`` at the fiber's minimum."""
+    lt = geometry(L, lmt, p)[4]
+    if p[RIGID] != 0.0:
+        lt_r = geometry(rigid_fiber_length(lmt, p), lmt, p)[4]
+        return p[LS] if lt_r >= p[LS] - SIGNIFICANT_REAL else lt_r
+    return lt
 
 
 # ---------------------------------------------------------------- curves
@@ -420,8 +443,15 @@ def clamp_activation(a, p):
 
 
 @njit(**_KW)
-def output_force(L, lmt, p):
-    """Tendon force (N) = fo fse(lt/ls) (getTendonForce), also when the fiber is clamped."""
+def output_force(L, a, lmt, lmt_dot, p):
+    """Tendon force (N), getTendonForce: ``fo fse(lt/ls)`` at the fiber length L (/lo)
+    with an elastic tendon (also when the fiber is clamped; ``a`` and ``lmt_dot`` unused);
+    with a rigid tendon the fiber force along it, ``fo (a fal fv + fpe + beta vn)
+    cos(phi)`` floored at 0, at activation ``a`` (clamped to [minimum_activation, 1]),
+    the path's length ``lmt`` (m) and lengthening speed ``lmt_dot`` (m/s)
+    (:func:`fiber_state`; ``L`` unused: the fiber is :func:`rigid_fiber_length`)."""
+    if p[RIGID] != 0.0:
+        return p[FO] * fiber_state(L, a, lmt, lmt_dot, p)[3]
     return p[FO] * tendon_force_multiplier(tendon_length(lmt, L, p), p)[0]
 
 
@@ -430,7 +460,9 @@ def tendon_length_for_force(ft, p):
     """The tendon length (m) carrying ``ft`` (/fo): ``ls x`` with ``fse(x) = ft``
     (the TendonForceLengthCurve inverted,
     :func:`~nmsim.muscle.families.millard_curves.curve_inverse`); ``ls`` for
-    ``ft <= 0`` (the slack end)."""
+    ``ft <= 0`` (the slack end), and for any force with a rigid tendon."""
+    if p[RIGID] != 0.0:
+        return p[LS]
     return p[LS] * curve_inverse(p, OFF_FSE, ft)
 
 
@@ -590,7 +622,7 @@ def fiber_state(L, a, lmt, lmt_dot, p):
 
 # ---------------------------------------------------------------- the kernel's contract: v = dL/dt (1/s)
 @njit(**_KW)
-def fiber_velocity(L, a, lmt, p):
+def fiber_velocity(L, a, lmt, lmt_dot, p):
     """Fiber velocity ``(v, dv/dL)`` in 1/s: OpenSim's getFiberVelocity / lo
     (``vmax`` times the normalized velocity of :func:`_elastic_velocity`: eq (8)
     damped, eq (6) undamped) at activation a (clamped to [minimum_activation, 1]),
@@ -598,7 +630,11 @@ def fiber_velocity(L, a, lmt, p):
     and lmt, analytic (the implicit-function derivative of eq (8) when damped).
     0 (and slope 0) when the fiber state is clamped. NaN where OpenSim throws
     (the damped Newton did not converge; the undamped model's cos(phi), a or fal
-    at most SignificantReal): the kernel stops on the non-finite state."""
+    at most SignificantReal): the kernel stops on the non-finite state.
+    ``lmt_dot`` (m/s) is read by a rigid tendon only, whose fiber follows the path:
+    ``(cos(phi) lmt_dot / lo, 0)`` (:func:`_rigid_fiber`; 0 while buckled or clamped)."""
+    if p[RIGID] != 0.0:
+        return p[VMAX] * _rigid_fiber(lmt, lmt_dot, p)[4], 0.0
     v, dv, _, _, _, _, _, _, ok = _elastic_velocity(L, a, lmt, p)
     if not ok:
         return math.nan, math.nan
@@ -749,6 +785,20 @@ def wanted_velocity(L, lmt, lmt_dot, ft_rate, p):
     return c * (lmt_dot - ft_rate * p[LS] / (p[FO] * k)) / p[LO]
 
 
+@njit(**_KW)
+def wanted_activation(L, lmt, lmt_dot, force, ft_rate, dt, p):
+    """The (unclipped) activation of the inner loop's force law ``dft/dt = ft_rate``
+    (N/s) at the tendon force ``force`` (N). Elastic tendon: the activation that gives
+    the :func:`wanted_velocity` at ``force`` (:func:`activation_for_velocity`). Rigid
+    tendon, where the force is algebraic in a at the path's fiber state: the activation
+    whose force is ``force + ft_rate dt`` after the control period ``dt`` (s), at the
+    fiber length and velocity of ``lmt`` (m), ``lmt_dot`` (m/s) (``L`` unused)."""
+    if p[RIGID] != 0.0:
+        Lr, _, _, _, v, _, _ = _rigid_fiber(lmt, lmt_dot, p)
+        return activation_for_velocity(Lr, p[VMAX] * v, (force + ft_rate * dt) / p[FO], p)
+    return activation_for_velocity(L, wanted_velocity(L, lmt, lmt_dot, ft_rate, p), force / p[FO], p)
+
+
 # ---------------------------------------------------------------- activation dynamics
 @njit(**_KW)
 def a_min(p):
@@ -795,8 +845,10 @@ def equilibrium_fiber_length(a, lmt, p):
     root below it, by the scan from L_s down to Lmin and bisection that
     thelen2003 uses (:func:`nmsim.muscle.families.equilibrium.longest_root`).
     ``(L_s, False)`` when no sample is positive (e.g. a slack musculotendon:
-    then L_s = Lmin)."""
+    then L_s = Lmin). A rigid tendon's fiber is ``(L_s, True)``: the path's, at any a."""
     from_slack = fiber_length_for_tendon(lmt, p[LS], p)
+    if p[RIGID] != 0.0:
+        return from_slack, True
     return _eq.longest_root(_eq.MILLARD2012, clamp_activation(a, p), lmt, from_slack, min_fiber_length(p), p)
 
 

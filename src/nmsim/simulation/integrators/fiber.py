@@ -44,10 +44,14 @@ def fiber_backward_euler(family, L0, a, lmt, h, p, v_guess):
     :func:`~nmsim.muscle.families.dispatch.fiber_curvature_s`) is at most
     FIBER_LANDING_RTOL (relative), and returns that landing point: with the
     kernel's velocity predictor most solves take one evaluation of (10).
+    A rigid tendon (:func:`~nmsim.muscle.families.dispatch.tendon_is_rigid`) has
+    no equation to solve: ``L`` is the path's fiber length at ``lmt``.
     Returns ``(L, capped)``, ``capped`` True if FIBER_MAX_ITER was reached, or
     if the solve ended on a bracket end where ``g != 0`` (the velocity law
     left the family's bounds: the result is the bound, not a root).
     """
+    if fam.tendon_is_rigid(family, p):    # no fiber state: the path's fiber, exactly
+        return fam.rigid_fiber_length(family, lmt, p), False
     L, capped, _, _, _ = fiber_newton(family, L0, a, lmt, h, p, v_guess, FIBER_LANDING_RTOL)
     return L, capped
 
@@ -57,7 +61,8 @@ def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
     """The iteration of :func:`fiber_backward_euler`, with its landing-point
     tolerance as an argument (0: the FIBER_RTOL step rule alone) and its
     bookkeeping: ``(L, capped, evaluations of (10), |first Newton step|, dv/dL
-    at the first iterate)``. Inlined into the kernel, where the unused
+    at the first iterate)``. The velocity law is an elastic tendon's, which does not
+    read the path's speed (0 is passed). Inlined into the kernel, where the unused
     bookkeeping is compiled away; ``benchmarks/fiber_stats.py`` reads it."""
     n = 0
     first = 0.0
@@ -68,13 +73,13 @@ def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
     hi_b = L0 + h * v_hi
     lo_end, hi_end = lo_b, hi_b
     if math.isnan(v_guess):
-        v_guess = fam.fiber_velocity(family, L0, a, lmt, p)[0]
+        v_guess = fam.fiber_velocity(family, L0, a, lmt, 0.0, p)[0]
         n += 1
     L = min(max(L0 + h * v_guess, lo_b), hi_b)
     lo_seen = False   # was g evaluated at lo_b (so g(lo_b) < 0)?
     hi_seen = False
     for it in range(FIBER_MAX_ITER):
-        v, dv = fam.fiber_velocity(family, L, a, lmt, p)
+        v, dv = fam.fiber_velocity(family, L, a, lmt, 0.0, p)
         n += 1
         g = L - L0 - h * v
         if g < 0.0:
@@ -101,7 +106,7 @@ def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
         if abs(Ln - L) <= FIBER_RTOL * abs(L) or not hi_b > lo_b:
             # the bracket has collapsed onto the root, or onto an end the root lies beyond
             if Ln == lo_end or Ln == hi_end:
-                miss = abs(Ln - L0 - h * fam.fiber_velocity(family, Ln, a, lmt, p)[0])
+                miss = abs(Ln - L0 - h * fam.fiber_velocity(family, Ln, a, lmt, 0.0, p)[0])
                 return Ln, miss > _END_TOL, n + 1, first, dv_first
             return Ln, False, n, first, dv_first
         L = Ln

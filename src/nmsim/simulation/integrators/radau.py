@@ -31,7 +31,11 @@ def plant_rhs(pk, u, x, dx, wk):
         wk.tau[j] = 0.0
     for i in range(nm):
         L = x[2 * nj + nm + i]
-        f = fam.output_force(pk.family[i], L, wk.lmt[i], pk.mus[i])
+        s = 0.0      # dlmt/dt = -R^T qd (a rigid tendon's force and fiber read it)
+        for j in range(nj):
+            s -= wk.R[j, i] * qd[j]
+        wk.lmt_dot[i] = s
+        f = fam.output_force(pk.family[i], L, x[2 * nj + i], wk.lmt[i], s, pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
     # the passive elements
@@ -46,7 +50,8 @@ def plant_rhs(pk, u, x, dx, wk):
     for i in range(nm):
         a = x[2 * nj + i]
         dx[2 * nj + i] = fam.activation_rate(pk.family[i], u[i], a, pk.mus[i])
-        dx[2 * nj + nm + i] = fam.fiber_velocity(pk.family[i], x[2 * nj + nm + i], a, wk.lmt[i], pk.mus[i])[0]
+        dx[2 * nj + nm + i] = fam.fiber_velocity(pk.family[i], x[2 * nj + nm + i], a, wk.lmt[i], wk.lmt_dot[i],
+                                                 pk.mus[i])[0]
 
 
 class RadauReference(Integrator):

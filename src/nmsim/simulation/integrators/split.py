@@ -4,10 +4,12 @@ One step of ``h`` seconds with the excitation ``u`` held:
 
 1. activation (1), solved exactly (it is linear on each branch);
 2. skeleton (13), semi-implicit Euler with the tendon forces (11) at the
-   current fiber lengths and the model's passive elements
+   current fiber lengths (a rigid tendon's at the new ``a`` and the path's
+   speed) and the model's passive elements
    (:mod:`nmsim.skeleton.forces`): ``qd += h qdd(q, qd, R(q) F + tau_e(q, qd))``,
    then ``q += h qd``;
-3. fibers (10), backward Euler at the new ``a`` and ``lmt(q)``, each muscle's
+3. fibers (10), backward Euler at the new ``a`` and ``lmt(q)`` (a rigid
+   tendon's fiber takes the path's length, :func:`~nmsim.simulation.integrators.fiber.fiber_backward_euler`), each muscle's
    scalar equation by safeguarded Newton
    (:func:`~nmsim.simulation.integrators.fiber.fiber_backward_euler`), warm
    started from the fiber velocity extrapolated linearly from the two
@@ -62,7 +64,11 @@ def split_step(pk, u, h, q, qd, a, L, wk):
     for j in range(nj):
         wk.tau[j] = 0.0
     for i in range(nm):
-        f = fam.output_force(pk.family[i], L[i], wk.lmt[i], pk.mus[i])
+        s = 0.0      # dlmt/dt = -R^T qd at this step's qd (a rigid tendon's force reads it)
+        for j in range(nj):
+            s -= wk.R[j, i] * qd[j]
+        wk.lmt_dot[i] = s
+        f = fam.output_force(pk.family[i], L[i], a[i], wk.lmt[i], s, pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
     # the passive elements
