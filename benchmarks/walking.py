@@ -11,7 +11,9 @@ kinematics, unfiltered as CMC's setup says, with the loads and the reserves). ``
 runs OpenSim's CMC live (about 75 s) for its wall time, its tracking errors, residuals and
 activations; without it CMC's wall time is the pipeline README's (58 s per simulated second)
 and tracking and residuals are compared with CMC's reference results (``CMC/reference``,
-shipped with the pipeline), over 0.65-1.9 s either way; so are the reserves' forces, RMS per
+shipped with the pipeline), over 0.65-1.9 s either way (the residuals over 0.6-1.9 s), each an
+RMS over time (:func:`time_rms`: CMC's rows, at its integrator's variable steps, weighted by
+their steps); so are the reserves' forces, RMS per
 reserve (``--reserve-cover SHARE``: the share of the muscles' torque shortfall the reserves take
 in track, :func:`nmsim.simulate`'s ``reserve_cover``; default 0). nmsim times are min and median of the repeats
 after one warm-up call. Prints one table: each row, nmsim, OpenSim, the ratio or the error,
@@ -43,6 +45,16 @@ RESERVES = GAIT / "gait10dof_Reserve_Actuators.xml"
 #: The pipeline README's CMC wall time per simulated second (s), when CMC is not run here.
 CMC_S_PER_S = 58.0
 T0, T1 = 0.6, 1.9
+
+
+def time_rms(t, y):
+    """RMS over time of the samples ``y`` at the times ``t`` (s), each weighted by its share of
+    the span (trapezoids): OpenSim's CMC writes its results at its integrator's variable steps,
+    from 4 µs to 2 ms, the short ones bunched where the motion is fast (heel strikes), so a
+    plain mean over its rows is not an RMS over time (its FY: 7.30 N by rows, 7.52 N over time;
+    nmsim's FY sampled at CMC's rows: 7.43 N, over its uniform ticks 7.67 N)."""
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    return float(np.sqrt(np.trapezoid(y ** 2, t) / (t[-1] - t[0])))
 
 
 def _timed(fn, repeats):
@@ -251,30 +263,30 @@ def main(argv=None):
     keep = ds.time.values + T0 >= 0.65
     for j, c in enumerate(ds.joint.values):
         lab = next((lb for lb in perr.labels if lb == str(c) or lb.endswith("/" + str(c))), None)
-        ours = float(np.sqrt(np.mean(err[keep, j] ** 2)))
+        ours = time_rms(ds.time.values[keep], err[keep, j])
         if lab is None:
             continue
         pe = perr.column(lab)
         win = (perr.time >= 0.65) & (perr.time <= T1)
-        theirs = float(np.sqrt(np.mean(pe[win] ** 2)))
+        theirs = time_rms(perr.time[win], pe[win])
         unit = "mm" if model.coordinate_units[j] == "m" else "mrad"
         rows.append((f"  tracking RMS {c}", f"{ours * 1e3:.3f} {unit}", f"{theirs * 1e3:.3f} {unit} ({who})",
                      "", "<= CMC's", "met" if ours <= theirs else "not met"))
     force = read_sto(cmc_dir / "walk_subject_Actuation_force.sto")
     for a in ("FX", "FY", "MZ"):
-        ours = float(np.sqrt(np.mean(ds.actuator_force.sel(actuator=a).values ** 2)))
+        ours = time_rms(ds.time.values, ds.actuator_force.sel(actuator=a).values)
         win = (force.time >= T0) & (force.time <= T1)
-        theirs = float(np.sqrt(np.mean(force.column(a)[win] ** 2)))
+        theirs = time_rms(force.time[win], force.column(a)[win])
         unit = "N m" if a == "MZ" else "N"
         rows.append((f"  residual RMS {a}", f"{ours:.2f} {unit}", f"{theirs:.2f} {unit} ({who})", "", "<= CMC's",
                      "met" if ours <= theirs else "not met"))
     for a in ds.actuator.values:
         if str(a) in ("FX", "FY", "MZ"):
             continue
-        ours = float(np.sqrt(np.mean(ds.actuator_force.sel(actuator=a).values[keep] ** 2)))
+        ours = time_rms(ds.time.values[keep], ds.actuator_force.sel(actuator=a).values[keep])
         win = (force.time >= 0.65) & (force.time <= T1)
         lab = next((lb for lb in force.labels if lb == str(a) or lb.endswith("/" + str(a))), None)
-        theirs = float(np.sqrt(np.mean(force.column(lab)[win] ** 2))) if lab else float("nan")
+        theirs = time_rms(force.time[win], force.column(lab)[win]) if lab else float("nan")
         over = int(ds.actuator_over_limit.sel(actuator=a).values.sum())
         rows.append((f"  reserve RMS {a}", f"{ours:.3f} N m ({over} ticks over 5 %)", f"{theirs:.3f} N m ({who})",
                      "", "", ""))
@@ -285,9 +297,9 @@ def main(argv=None):
     cmc_act = read_sto(states) if states.is_file() else None
     if cmc_act is not None:
         win = (cmc_act.time >= 0.65) & (cmc_act.time <= T1)
-        rms = {str(mu): float(np.sqrt(np.mean((np.interp(cmc_act.time[win], ds.time.values + T0,
-                                                          ds.activation.sel(muscle=mu).values)
-                                                - cmc_act.column(f"/forceset/{mu}/activation")[win]) ** 2)))
+        rms = {str(mu): time_rms(cmc_act.time[win], np.interp(cmc_act.time[win], ds.time.values + T0,
+                                                              ds.activation.sel(muscle=mu).values)
+                                 - cmc_act.column(f"/forceset/{mu}/activation")[win])
                for mu in ds.muscle.values}
         worst = max(rms, key=rms.get)
         rows.append((f"  activation RMS nmsim - {who}, {len(rms)} muscles", f"median {np.median(list(rms.values())):.3f}, "

@@ -126,3 +126,17 @@ def test_disturbance_ab_prints_its_json_line(capsys):
     out = json.loads(capsys.readouterr().out)
     assert set(out) == {"label", "plain", "delays_and_noise", "torque_pulse"}
     assert out["plain"]["min_ms"] > 0
+
+
+def test_walking_time_rms_weights_rows_by_their_steps():
+    """benchmarks/walking.py compares RMS values over time: CMC's rows come at its integrator's
+    variable steps, bunched where the motion is fast, and a plain mean over them is biased."""
+    walking = _load("walking")
+    t_uniform = np.linspace(0.0, 1.0, 20001)
+    y = np.sin(2 * np.pi * 3 * t_uniform) + (t_uniform > 0.5)
+    exact = walking.time_rms(t_uniform, y)
+    rng = np.random.default_rng(5)
+    t = np.sort(np.concatenate([[0.0, 1.0], rng.uniform(0.0, 1.0, 3000), rng.uniform(0.5, 0.52, 3000)]))
+    ys = np.sin(2 * np.pi * 3 * t) + (t > 0.5)
+    assert walking.time_rms(t, ys) == pytest.approx(exact, rel=2e-3)
+    assert abs(float(np.sqrt(np.mean(ys ** 2))) - exact) > 0.02      # the rows' plain mean: 3.6 % off
