@@ -107,7 +107,8 @@ def test_bench_table_reports_the_measurements():
     assert _cells(slow, "(d)")[4:6] == ["<= 30 s for 1,000 runs", "yes"]
 
 
-@pytest.mark.parametrize("script", ["bench.py", "qp_bench.py", "chain_bench.py"])
+@pytest.mark.parametrize("script", ["bench.py", "qp_bench.py", "chain_bench.py", "substep_convergence.py",
+                                    "tick_profile.py", "walking.py", "library_forward.py"])
 def test_bench_scripts_parse(script):
     if not (BENCH / script).exists():
         pytest.skip(f"benchmarks/{script} not written yet")

@@ -1,0 +1,228 @@
+"""Where a closed-loop tick goes: each part of the kernel timed alone, in a compiled loop.
+
+    python benchmarks/tick_profile.py [paper | gait]
+
+``paper``: rengifo2010, criterion (27), the paper's settings (1 kHz, 5 substeps), at t = 1.25 s.
+``gait``: gait10dof18musc on benchmarks/scaling.py's library case (a 0.1-rad reach of the
+muscle-crossed rotations, reserves on every coordinate) at track's settings (activation-squared,
+reachable bounds, kf 400, 2 substeps), at t = 0.25 s. The state is the run's own at that tick;
+each part runs N times on it (the same inputs: the QP's warm start is the tick's own, the fiber
+solve starts from the explicit-Euler predictor, a cold start). Prints µs per call, min and
+median of 5 repeats, and the whole loop's ms per simulated second, then the substep count's
+effect on the whole loop (1, 2 and 4 substeps). A profile, not a sum: the parts overlap (the
+control tick includes its parts) and each alone runs hotter in cache than in the loop.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+import nmsim
+from nmsim.codes import N_TALLY
+from nmsim.control.computed_torque import computed_torque
+from nmsim.control.force_sharing.qp import qp_solve_warm
+from nmsim.control.inner_loop import excitation
+from nmsim.geometry.paths import path_eval
+from nmsim.muscle.families import dispatch as fam
+from nmsim.simulation import runner
+from nmsim.simulation.data import KF, allocate_outputs, make_work_for, pack_model, pack_settings
+from nmsim.simulation.initial import initial_state
+from nmsim.simulation.integrators.fiber import fiber_backward_euler
+from nmsim.simulation.integrators.split import split_step
+from nmsim.simulation.kernel import closed_loop_kernel, control_tick, measure, reachable_envelope
+from nmsim.simulation.settings import make_settings
+from nmsim.skeleton.reduction import reduced_forward_dynamics
+
+N = 2000
+
+
+def case(name, substeps=None):
+    """``(model, settings, tick)`` of the case ``name``."""
+    if name == "paper":
+        m = nmsim.load_model("rengifo2010")
+        kw = dict(criterion="27", duration=5.0)
+        if substeps:
+            kw["substeps"] = substeps
+        return m, make_settings(m.n_joints, **kw), 1250
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from scaling import library_case
+    from nmsim.analysis.track import TRACK_ENVELOPE, TRACK_GAINS, TRACK_INNER_LOOP, TRACK_SUBSTEPS
+
+    m, tr = library_case(nmsim.load_model("gait10dof18musc"))
+    kw = dict(criterion="activation-squared", trajectory=tr, duration=1.0, envelope=TRACK_ENVELOPE,
+              inner_loop=TRACK_INNER_LOOP, substeps=substeps or TRACK_SUBSTEPS, **TRACK_GAINS)
+    return m, make_settings(m.n_joints, **kw), 250
+
+
+def loop(m, settings):
+    """The whole closed loop: ``(outputs, pk, ps, crits, samples, (min, median) s)``."""
+    q0, a0, L0, _, _ = initial_state(m, settings)
+    pk, ps = pack_model(m), pack_settings(settings)
+    _, qdes, qddes, qdddes = runner.trajectory_samples(settings)
+    out = allocate_outputs(1, runner.n_saved_max(settings), m.n_joints, m.n_muscles, n_actuators=m.n_actuators)
+    crits = runner.criterion_list([settings.criterion])
+    tally = np.zeros(N_TALLY, dtype=np.int64)
+    ts = []
+    for _ in range(6):
+        t = time.perf_counter()
+        closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q0, a0, L0, out, tally)
+        ts.append(time.perf_counter() - t)
+    ts = ts[1:]
+    return out, pk, ps, crits, (qdes, qddes, qdddes), (min(ts), float(np.median(ts)))
+
+
+@njit
+def _paths(pk, q, wk, n):
+    for _ in range(n):
+        path_eval(pk.paths, q, wk.lmt, wk.R, wk.path_ws)
+
+
+@njit
+def _dynamics(pk, q, qd, wk, n):
+    for _ in range(n):
+        reduced_forward_dynamics(pk.tree, pk.red, q, qd, wk.tau, wk.qdd, wk.skeleton_ws)
+
+
+@njit
+def _fibers(pk, a, L, wk, h, n):
+    s = 0.0
+    for _ in range(n):
+        for i in range(L.shape[0]):
+            s += fiber_backward_euler(pk.family[i], L[i], a[i], wk.lmt[i], h, pk.mus[i], np.nan)[0]
+    return s
+
+
+@njit
+def _forces(pk, a, L, wk, n):
+    s = 0.0
+    for _ in range(n):
+        for i in range(L.shape[0]):
+            s += fam.output_force(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], pk.mus[i])
+    return s
+
+
+@njit
+def _substep(pk, u, h, q, qd, a, L, wk, n):
+    for _ in range(n):
+        q2, qd2, a2, L2 = q.copy(), qd.copy(), a.copy(), L.copy()
+        path_eval(pk.paths, q2, wk.lmt, wk.R, wk.path_ws)
+        split_step(pk, u, h, q2, qd2, a2, L2, wk)
+
+
+@njit
+def _measure(pk, q, qd, a, L, wk, n):
+    s = 0
+    for _ in range(n):
+        s += measure(pk, q, qd, a, L, wk, False)
+    return s
+
+
+@njit
+def _tick(pk, ps, crits, q, qd, a, L, qdes, qddes, qdddes, wk, j, n):
+    for _ in range(n):
+        control_tick(pk, ps, crits[0], j, q, qd, a, L, qdes[j], qddes[j], qdddes[j], wk)
+
+
+@njit
+def _outer(pk, ps, q, qd, qdes, qddes, qdddes, wk, j, n):
+    for _ in range(n):
+        computed_torque(pk.tree, pk.red, q, qd, qdes[j], qddes[j], qdddes[j], ps.kp, ps.kd, wk.eta, wk.torque_des,
+                        wk.skeleton_ws)
+
+
+@njit
+def _envelopes(pk, a, L, wk, reachable, n):
+    s = 0.0
+    for _ in range(n):
+        for i in range(L.shape[0]):
+            p = pk.mus[i]
+            v, _ = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], p)
+            if reachable:
+                s += reachable_envelope(pk.family[i], L[i], v, a[i], 1e-3, p)[0]
+            else:
+                s += fam.envelope(pk.family[i], L[i], v, p)[0]
+    return s
+
+
+@njit
+def _qp(wk, n):
+    s = 0
+    for _ in range(n):
+        s += qp_solve_warm(wk.w, wk.c, wk.lb, wk.ub, wk.A, wk.tau, wk.x, wk.qp_ws)[0]
+    return s
+
+
+@njit
+def _inner(pk, ps, a, L, wk, mode, n):
+    s = 0.0
+    for _ in range(n):
+        for i in range(L.shape[0]):
+            s += excitation(mode, pk.family[i], wk.fdes[i], wk.ft[i], L[i], wk.lmt[i], wk.lmt_dot[i], a[i], ps.scalars[KF],
+                            1e-3, pk.mus[i])[0]
+    return s
+
+
+def per_call(f, *args):
+    """µs per call of ``f(*args, N)``: (min, median) of 5 repeats after a warm-up."""
+    f(*args, 1)
+    ts = []
+    for _ in range(5):
+        t = time.perf_counter()
+        f(*args, N)
+        ts.append(time.perf_counter() - t)
+    return min(ts) / N * 1e6, float(np.median(ts)) / N * 1e6
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    name = argv[0] if argv else "paper"
+    if name not in ("paper", "gait"):
+        raise SystemExit(f"usage: tick_profile.py [paper | gait], got {name!r}")
+    m, settings = case(name)[:2]
+    j = case(name)[2]
+    out, pk, ps, crits, (qdes, qddes, qdddes), (lo, med) = loop(m, settings)
+    T = settings.n_steps * settings.dt_control
+    nsub = settings.substeps
+    h = settings.dt_control / nsub
+    q, qd = out.q[0, j].copy(), out.qdot[0, j].copy()
+    a, L, u = out.activation[0, j].copy(), out.fiber_length_norm[0, j].copy(), out.excitation[0, j].copy()
+    wk = make_work_for(pk, ps)
+    measure(pk, q, qd, a, L, wk, False)
+    control_tick(pk, ps, crits[0], j, q, qd, a, L, qdes[j], qddes[j], qdddes[j], wk)
+    reachable = settings.envelope == "reachable"
+    mode = 0 if settings.inner_loop == "paper" else 1
+    print(f"{name}: {m.n_coordinates} coordinates, {m.n_muscles} muscles, {m.n_actuators} actuators, "
+          f"{nsub} substeps; the whole loop {lo / T * 1e3:.1f} / {med / T * 1e3:.1f} ms per simulated second "
+          f"(min / median of 5)\n")
+    print("| part | µs per call (min / median) | calls per tick |")
+    print("|---|---|---|")
+    rows = [("control tick (outer loop, envelopes, criterion, actuators, QP, inner loop)",
+             per_call(_tick, pk, ps, crits, q, qd, a, L, qdes, qddes, qdddes, wk, j), "1"),
+            ("  outer loop (computed torque)", per_call(_outer, pk, ps, q, qd, qdes, qddes, qdddes, wk, j), "1"),
+            ("  fiber velocities and envelopes, all muscles", per_call(_envelopes, pk, a, L, wk, reachable), "1"),
+            ("  QP (warm start)", per_call(_qp, wk), "1"),
+            ("  inner loop, all muscles", per_call(_inner, pk, ps, a, L, wk, mode), "1"),
+            ("measure (paths, tendon forces, state checks)", per_call(_measure, pk, q, qd, a, L, wk), "1"),
+            ("integration substep (split step, paths after it)", per_call(_substep, pk, u, h, q, qd, a, L, wk),
+             str(nsub)),
+            ("  paths, all muscles", per_call(_paths, pk, q, wk), ""),
+            ("  skeleton forward dynamics", per_call(_dynamics, pk, q, qd, wk), ""),
+            ("  fiber solves, all muscles (cold start)", per_call(_fibers, pk, a, L, wk, h), ""),
+            ("  tendon forces, all muscles", per_call(_forces, pk, a, L, wk), "")]
+    for part, (p_lo, p_med), calls in rows:
+        print(f"| {part} | {p_lo:.2f} / {p_med:.2f} | {calls} |")
+    print("\n| substeps | whole loop, ms per simulated second (min / median) |")
+    print("|---|---|")
+    for ns in (1, 2, 4):
+        m2, s2, _ = case(name, ns)
+        *_, (lo2, med2) = loop(m2, s2)
+        print(f"| {ns} | {lo2 / T * 1e3:.1f} / {med2 / T * 1e3:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
