@@ -106,7 +106,36 @@ class OpenSimDynamics:
 
 
 def test_mass_matrix_and_inverse_dynamics_against_opensim(imported):
-    path, model = imported
+    assert_dynamics_match(*imported)
+
+
+#: The library's other files (docs/opensim.md's table), each imported here with a box of +-0.05
+#: and degree-1 paths (the import's pipeline, not its fits: benchmarks/import_library.py times
+#: and measures the full imports), so that a test covers every one of issue 18's 24 files.
+OTHER_FILES = ["Arm26/arm26_with_bucket.osim", "Gait2392_Simbody/gait2392_thelen2003muscle.osim",
+               "Gait2392_Simbody/gait2392_millard2012muscle.osim",
+               "Gait2392_Simbody/subject01.osim", "Gait2392_Simbody/subject01_adjusted.osim",
+               "Gait2392_Simbody/subject01_simbody_adjusted.osim", "Gait2354_Simbody/subject01_simbody.osim",
+               "Hamner/FullBodyModel_Hamner2010_v2_0.osim", "Gait10dof18musc/subject01.osim",
+               "Gait10dof18musc/subject01_metabolics.osim", "Rajagopal/RajagopalLaiUhlrich2023.osim"]
+
+
+@pytest.mark.parametrize("rel", OTHER_FILES)
+def test_every_other_library_file_imports_and_matches_opensim(rel):
+    """Each imports whole (every muscle, its enabled actuators), and its mass matrix and inverse
+    dynamics agree with OpenSim's as above."""
+    path = MODELS / rel
+    if not path.is_file():
+        pytest.skip(f"{path} is not on this machine")
+    model = model_from_dict(import_osim(path, box=_small_box(path), degree=1, log=lambda s: None))
+    om = osim.Model(str(path))
+    assert model.n_muscles == om.getMuscles().getSize() > 0
+    assert_dynamics_match(path, model, n_states=2)
+
+
+def assert_dynamics_match(path, model, n_states=3):
+    """M and ID of ``model`` (independent coordinates) against OpenSim's, projected through the
+    couplers' Jacobian, at ``n_states`` random states within the ranges, to RTOL."""
     ref = OpenSimDynamics(path)
     red = model.reduction
     full = [c.name for c in model.all_coordinates]
@@ -115,7 +144,7 @@ def test_mass_matrix_and_inverse_dynamics_against_opensim(imported):
     rng = np.random.default_rng(11)
     lo, hi = model.q_range[:, 0], model.q_range[:, 1]
     worst = [0.0, 0.0]
-    for _ in range(3):
+    for _ in range(n_states):
         qi = rng.uniform(np.maximum(lo, -3.0), np.minimum(hi, 3.0))
         qdi, qddi = rng.uniform(-2, 2, qi.size), rng.uniform(-10, 10, qi.size)
         if path.name.startswith("Rajagopal"):   # the walker knees: test_reduction.WALKER_KNEES
