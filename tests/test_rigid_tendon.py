@@ -121,3 +121,17 @@ def test_rigid_closed_loop_force_follows_the_force_law(rigid_gait):
     assert np.median(rel) < 0.05, np.percentile(rel, [50, 90, 99])     # measured 0.026
     assert np.sqrt(np.mean((F - Fd) ** 2)) < 0.03 * np.sqrt(np.mean(Fd ** 2))   # measured 0.011
 
+
+
+def test_rigid_split_step_converges_to_the_radau_oracle(rigid_gait):
+    """The split step on rigid tendons against scipy's Radau (rtol 1e-10 per step), 30 ms of
+    the rigid gait model's fall at excitation 0.3: first order, the error 4 times smaller for a
+    step 4 times shorter (measured 4.1), and within 1e-4 rad (or m) at dt = 25 µs (5.2e-5)."""
+    _, m = rigid_gait
+    ref = nmsim.forward(m, excitation=0.3, duration=0.03, integrator="radau")
+    assert str(ref.attrs["run_status"]) == "completed"
+    err = {}
+    for dt in (1e-4, 2.5e-5):
+        ds = nmsim.forward(m, excitation=0.3, duration=0.03, dt=dt)
+        err[dt] = float(np.abs(ds.q.values[-1] - ref.q.values[-1]).max())
+    assert err[2.5e-5] < 1e-4 and err[1e-4] / err[2.5e-5] > 3.0, err
