@@ -263,9 +263,10 @@ def interrupt_writes_nothing(ctx, out):
 
 
 #: What a run command compiles on its first call: (module, function, what, about how long on 2 cores),
-#: the times those of the README (benchmarks/bench.py (f), fresh venvs).
+#: the times those of the README (benchmarks/bench.py (f), fresh venvs; the closed loop's 4 min 13 s
+#: in the README's `nmsim reproduce` of 2026-12-21, session 5).
 COMPILED = {
-    "closed loop": ("simulation/kernel", "closed_loop_kernel", "the closed-loop kernel", "2-4 min"),
+    "closed loop": ("simulation/kernel", "closed_loop_kernel", "the closed-loop kernel", "2-5 min"),
     "forward": ("simulation/forward", "forward_kernel", "the forward-run kernel", "about 1-3 min"),
 }
 
