@@ -183,8 +183,7 @@ def main(argv=None):
     name = argv[0] if argv else "paper"
     if name not in ("paper", "gait"):
         raise SystemExit(f"usage: tick_profile.py [paper | gait], got {name!r}")
-    m, settings = case(name)[:2]
-    j = case(name)[2]
+    m, settings, j = case(name)
     out, pk, ps, crits, (qdes, qddes, qdddes), (lo, med) = loop(m, settings)
     T = settings.n_steps * settings.dt_control
     nsub = settings.substeps

@@ -76,6 +76,16 @@ def build_path_table(n_joints, terms):
                      np.ascontiguousarray(exps), np.array([deg], dtype=np.int64), count, nz_joint, nz_exp)
 
 
+@njit(inline="always", cache=True, _nrt=False)
+def lengthening_speed(R, qd, i):
+    """``dlmt_i/dt = -sum_j R[j, i] qd[j]`` (m/s): muscle ``i``'s path lengthening speed from
+    the moment arms ``R`` (n_joints, m_muscles), m, and the coordinates' speeds ``qd``."""
+    s = 0.0
+    for j in range(qd.shape[0]):
+        s -= R[j, i] * qd[j]
+    return s
+
+
 @njit(cache=True, _nrt=False)
 def path_eval(paths, q, lmt_out, R_out, powers):
     """Musculotendon lengths ``lmt_out`` (m_muscles,), m, and moment arms

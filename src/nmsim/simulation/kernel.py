@@ -36,7 +36,7 @@ from nmsim.control.computed_torque import computed_torque
 from nmsim.control.force_sharing import criteria as cr
 from nmsim.control.force_sharing.qp import qp_solve_warm
 from nmsim.control.inner_loop import excitation
-from nmsim.geometry.paths import path_eval
+from nmsim.geometry.paths import lengthening_speed, path_eval
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import data as dt
 from nmsim.simulation import status as st
@@ -61,11 +61,8 @@ def measure(pk, q, qd, a, L, wk, paths_current=False):
     for j in range(nj):
         finite = finite and math.isfinite(q[j]) and math.isfinite(qd[j])
     for i in range(nm):
-        s = 0.0
-        for j in range(nj):
-            s -= wk.R[j, i] * qd[j]
-        wk.lmt_dot[i] = s
-        wk.ft[i] = fam.output_force(pk.family[i], L[i], a[i], wk.lmt[i], s, pk.mus[i])
+        wk.lmt_dot[i] = lengthening_speed(wk.R, qd, i)
+        wk.ft[i] = fam.output_force(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], pk.mus[i])
         finite = finite and math.isfinite(L[i]) and math.isfinite(a[i]) and math.isfinite(wk.ft[i])
     if not finite:
         return st.FLAG_NONFINITE

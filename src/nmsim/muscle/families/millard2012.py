@@ -414,11 +414,10 @@ def tendon_length(lmt, L, p):
     """Tendon length (m): ``lmt - lm cos(phi)`` at the clamped fiber (calcTendonLength).
     A rigid tendon is ``ls`` (the fiber, at :func:`rigid_fiber_length`, takes the rest),
     unless it is buckled: shorter than ``ls - SignificantReal`` at the fiber's minimum."""
-    lt = geometry(L, lmt, p)[4]
     if p[RIGID] != 0.0:
         lt_r = geometry(rigid_fiber_length(lmt, p), lmt, p)[4]
         return p[LS] if lt_r >= p[LS] - SIGNIFICANT_REAL else lt_r
-    return lt
+    return geometry(L, lmt, p)[4]
 
 
 # ---------------------------------------------------------------- curves

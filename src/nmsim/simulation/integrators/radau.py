@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from nmsim.geometry.paths import path_eval
+from nmsim.geometry.paths import lengthening_speed, path_eval
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.base import Integrator
@@ -31,11 +31,8 @@ def plant_rhs(pk, u, x, dx, wk):
         wk.tau[j] = 0.0
     for i in range(nm):
         L = x[2 * nj + nm + i]
-        s = 0.0      # dlmt/dt = -R^T qd (a rigid tendon's force and fiber read it)
-        for j in range(nj):
-            s -= wk.R[j, i] * qd[j]
-        wk.lmt_dot[i] = s
-        f = fam.output_force(pk.family[i], L, x[2 * nj + i], wk.lmt[i], s, pk.mus[i])
+        wk.lmt_dot[i] = lengthening_speed(wk.R, qd, i)     # a rigid tendon's force and fiber read it
+        f = fam.output_force(pk.family[i], L, x[2 * nj + i], wk.lmt[i], wk.lmt_dot[i], pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
     # the passive elements

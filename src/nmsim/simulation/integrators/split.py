@@ -25,7 +25,7 @@ import math
 
 from numba import njit
 
-from nmsim.geometry.paths import path_eval
+from nmsim.geometry.paths import lengthening_speed, path_eval
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.simulation.integrators.base import Integrator
@@ -64,11 +64,8 @@ def split_step(pk, u, h, q, qd, a, L, wk):
     for j in range(nj):
         wk.tau[j] = 0.0
     for i in range(nm):
-        s = 0.0      # dlmt/dt = -R^T qd at this step's qd (a rigid tendon's force reads it)
-        for j in range(nj):
-            s -= wk.R[j, i] * qd[j]
-        wk.lmt_dot[i] = s
-        f = fam.output_force(pk.family[i], L[i], a[i], wk.lmt[i], s, pk.mus[i])
+        wk.lmt_dot[i] = lengthening_speed(wk.R, qd, i)     # at this step's qd: a rigid tendon's force reads it
+        f = fam.output_force(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], pk.mus[i])
         for j in range(nj):
             wk.tau[j] += wk.R[j, i] * f
     # the passive elements
