@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from nmsim._nonliteral import FALSE
 from nmsim.errors import OptionTypeError, OptionValueError
 from nmsim.skeleton.reduction import reduced_wrench_forces
 
@@ -285,7 +286,7 @@ def point_force(tree, red, row, q, qd, F, scratch, work):
             e[c] = 1.0 if c == a else 0.0
         for j in range(n):
             col[j] = 0.0
-        s = reduced_wrench_forces(tree, red, q, body, point, False, e, zero, False, col, work)
+        s = reduced_wrench_forces(tree, red, q, body, point, FALSE, e, zero, FALSE, col, work)
         if s != 0 and status == 0:
             status = s
         v = 0.0
@@ -322,7 +323,7 @@ def perturbation_forces(tree, red, table, t, q, qd, out, scratch, work):
             status = s
         for c in range(3):
             zero[c] = 0.0
-        s = reduced_wrench_forces(tree, red, q, int(row[P_BODY]), row[P_POINT:P_POINT + 3], False, F, zero, False,
+        s = reduced_wrench_forces(tree, red, q, int(row[P_BODY]), row[P_POINT:P_POINT + 3], FALSE, F, zero, FALSE,
                                   out, work)
         if s != 0 and status == 0:
             status = s

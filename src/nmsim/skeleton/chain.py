@@ -48,6 +48,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from nmsim._nonliteral import FALSE, TRUE, ZERO
+
 __all__ = [
     "CHAIN_BAD_SIZE",
     "CHAIN_NONFINITE",
@@ -544,7 +546,7 @@ def rnea(chain, q, qd, qdd, tau_out, work):
         _fill_nan(tau_out, n)
         return CHAIN_BAD_SIZE
     _joint_rotations(chain.packed, n, q, work)
-    _rnea_pass(chain.packed, chain.parent, chain.gravity, n, qd, qdd, True, tau_out, 0, work)
+    _rnea_pass(chain.packed, chain.parent, chain.gravity, n, qd, qdd, TRUE, tau_out, ZERO, work)
     return CHAIN_OK
 
 
@@ -559,7 +561,7 @@ def bias(chain, q, qd, out, work):
         _fill_nan(out, n)
         return CHAIN_BAD_SIZE
     _joint_rotations(chain.packed, n, q, work)
-    _rnea_pass(chain.packed, chain.parent, chain.gravity, n, qd, qd, False, out, 0, work)
+    _rnea_pass(chain.packed, chain.parent, chain.gravity, n, qd, qd, FALSE, out, ZERO, work)
     return CHAIN_OK
 
 
@@ -581,7 +583,7 @@ def forward_dynamics(chain, q, qd, tau, qdd_out, work):
     _joint_rotations(P, n, q, work)
     _crba_pass(P, chain.parent, n, work)
     ob = 37 * n + n * n
-    _rnea_pass(P, chain.parent, chain.gravity, n, qd, qd, False, work, ob, work)
+    _rnea_pass(P, chain.parent, chain.gravity, n, qd, qd, FALSE, work, ob, work)
     for i in range(n):
         work[ob + i] = tau[i] - work[ob + i]
     return _cholesky_solve(work, 37 * n, ob, n, qdd_out)

@@ -54,6 +54,7 @@ from types import MappingProxyType
 import numpy as np
 from numba import njit
 
+from nmsim._nonliteral import FALSE
 from nmsim.geometry.paths import path_eval
 from nmsim.skeleton.reduction import make_reduction_workspace, reduced_wrench_forces
 
@@ -450,13 +451,13 @@ def actuator_column(tree, red, row, q, col, work, pR):
             col[j] = pR[j, p]
     elif t == ACT_TORQUE:
         if body >= 0:
-            status = reduced_wrench_forces(tree, red, q, body, zero, False, zero, row[A_D:A_D + 3],
+            status = reduced_wrench_forces(tree, red, q, body, zero, FALSE, zero, row[A_D:A_D + 3],
                                            row[A_DG] == 0.0, col, work)
         bb = int(row[A_BODYB])
         if bb >= 0 and status == 0:     # the reaction on body B: -T (global, checked when packed)
             for j in range(col.shape[0]):
                 col[j] = -col[j]
-            status = reduced_wrench_forces(tree, red, q, bb, zero, False, zero, row[A_D:A_D + 3], False, col, work)
+            status = reduced_wrench_forces(tree, red, q, bb, zero, FALSE, zero, row[A_D:A_D + 3], FALSE, col, work)
             for j in range(col.shape[0]):
                 col[j] = -col[j]
     else:

@@ -83,6 +83,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from nmsim._nonliteral import AXES, TRUE, ZERO
 from nmsim.skeleton.chain import _cross   # each law once
 from nmsim.skeleton.functions import (FN_CONSTANT, FN_LINEAR, FunctionData, constant, evaluate, fn_eval, linear,
                                       pack_functions)
@@ -322,12 +323,12 @@ def _spatial_transform(jtype, jpar, jint, i, nq, fk, fo, fd, q, qd, qo, with_c, 
     column j of S sums ``f_k'(q_j) (w_k, 0)`` and ``f_{3+k}'(q_j) (0, u_k)`` over
     the axes k that coordinate j drives.
     """
-    f0, d0, e0 = _axis_value(jtype, jpar, jint, i, 0, fk, fo, fd, q, qo)
-    f1, d1, e1 = _axis_value(jtype, jpar, jint, i, 1, fk, fo, fd, q, qo)
-    f2, d2, e2 = _axis_value(jtype, jpar, jint, i, 2, fk, fo, fd, q, qo)
-    f3, d3, e3 = _axis_value(jtype, jpar, jint, i, 3, fk, fo, fd, q, qo)
-    f4, d4, e4 = _axis_value(jtype, jpar, jint, i, 4, fk, fo, fd, q, qo)
-    f5, d5, e5 = _axis_value(jtype, jpar, jint, i, 5, fk, fo, fd, q, qo)
+    f0, d0, e0 = _axis_value(jtype, jpar, jint, i, AXES[0], fk, fo, fd, q, qo)
+    f1, d1, e1 = _axis_value(jtype, jpar, jint, i, AXES[1], fk, fo, fd, q, qo)
+    f2, d2, e2 = _axis_value(jtype, jpar, jint, i, AXES[2], fk, fo, fd, q, qo)
+    f3, d3, e3 = _axis_value(jtype, jpar, jint, i, AXES[3], fk, fo, fd, q, qo)
+    f4, d4, e4 = _axis_value(jtype, jpar, jint, i, AXES[4], fk, fo, fd, q, qo)
+    f5, d5, e5 = _axis_value(jtype, jpar, jint, i, AXES[5], fk, fo, fd, q, qo)
     a = _ROT
     t = _TRANS
     R1 = _rot_axis(jpar[i, a], jpar[i, a + 1], jpar[i, a + 2], f0)
@@ -415,10 +416,15 @@ def joint_calc(jtype, i, nq, jpar, jint, fk, fo, fd, q, qd, qo, with_c, out, oX,
     return 0
 
 
+#: The offset of S in joint_calc's output after R (9) and p (3), as a plain int64 (nmsim._nonliteral).
+_R_AND_P = np.int64(12)
+
+
 @njit(**_JIT)
 def _joint_calc_one(jtype, nq, jpar, jint, fk, fo, fd, q, qd, out):
     """joint_calc of a one-joint table into out = [R (9), p (3), S (6 nq), c_J (6)]."""
-    return joint_calc(jtype, 0, nq, jpar, jint, fk, fo, fd, q, qd, 0, True, out, 0, 12, 12 + 6 * nq)
+    return joint_calc(jtype, ZERO, nq, jpar, jint, fk, fo, fd, q, qd, ZERO, TRUE, out, ZERO, _R_AND_P,
+                      _R_AND_P + 6 * nq)
 
 
 # --------------------------------------------------------------------------- Python side

@@ -38,6 +38,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from nmsim._nonliteral import TRUE, ZERO
 from nmsim.skeleton import functions as fn
 from nmsim.skeleton import tree as tr
 
@@ -365,12 +366,12 @@ def reduced_forward_dynamics(tree, red, qi, qdi, taui, qddi_out, work):
     _map(red, qi, qdi, q, qd, work[oJ:oJ + n], jdqd)
     # one joint pass shared by the CRBA and the RNEA, as tree.forward_dynamics
     oX, oS, oC, oV, oA, oF, oI, oMt, oB, oT = tr._layout(nb, n)[:10]
-    if tr._kinematics(tree, nb, q, qd, True, work, oX, oS, oC) != tr.TREE_OK:
+    if tr._kinematics(tree, nb, q, qd, TRUE, work, oX, oS, oC) != tr.TREE_OK:
         for a in range(ni):
             qddi_out[a] = np.nan
         return tr.TREE_BAD_JOINT
     tr._crba_pass(tree, nb, n, work, oX, oS, oI, oMt, oT)
-    tr._rnea_pass(tree, nb, qd, jdqd, True, tau, 0, work, oX, oS, oC, oV, oA, oF)
+    tr._rnea_pass(tree, nb, qd, jdqd, TRUE, tau, ZERO, work, oX, oS, oC, oV, oA, oF)
     for a in range(ni):
         qddi_out[a] = taui[a]
     for k in range(n):

@@ -63,6 +63,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from nmsim._nonliteral import FALSE, TRUE, ZERO
 from nmsim.skeleton.chain import _add_transformed_inertia, _cross, _rot, _rot_t   # each law once
 from nmsim.skeleton.functions import pack_functions
 from nmsim.skeleton.joints import JOINT_REVOLUTE, N_JINT, N_JPAR, Joint, joint_calc
@@ -801,7 +802,7 @@ def crba(tree, q, M_out, work):
             _fill_nan(M_out[i], M_out.shape[1])
         return TREE_BAD_SIZE
     oX, oS, oC, oV, oA, oF, oI, oM, oB, oT = _layout(nb, nv)[:10]
-    if _kinematics(tree, nb, q, q, False, work, oX, oS, oC) != TREE_OK:
+    if _kinematics(tree, nb, q, q, FALSE, work, oX, oS, oC) != TREE_OK:
         for i in range(nv):
             _fill_nan(M_out[i], nv)
         return TREE_BAD_JOINT
@@ -827,10 +828,10 @@ def rnea(tree, q, qd, qdd, tau_out, work):
         _fill_nan(tau_out, nv)
         return TREE_BAD_SIZE
     oX, oS, oC, oV, oA, oF = _layout(nb, nv)[:6]
-    if _kinematics(tree, nb, q, qd, True, work, oX, oS, oC) != TREE_OK:
+    if _kinematics(tree, nb, q, qd, TRUE, work, oX, oS, oC) != TREE_OK:
         _fill_nan(tau_out, nv)
         return TREE_BAD_JOINT
-    _rnea_pass(tree, nb, qd, qdd, True, tau_out, 0, work, oX, oS, oC, oV, oA, oF)
+    _rnea_pass(tree, nb, qd, qdd, TRUE, tau_out, ZERO, work, oX, oS, oC, oV, oA, oF)
     return TREE_OK
 
 
@@ -846,10 +847,10 @@ def bias(tree, q, qd, out, work):
         _fill_nan(out, nv)
         return TREE_BAD_SIZE
     oX, oS, oC, oV, oA, oF = _layout(nb, nv)[:6]
-    if _kinematics(tree, nb, q, qd, True, work, oX, oS, oC) != TREE_OK:
+    if _kinematics(tree, nb, q, qd, TRUE, work, oX, oS, oC) != TREE_OK:
         _fill_nan(out, nv)
         return TREE_BAD_JOINT
-    _rnea_pass(tree, nb, qd, qd, False, out, 0, work, oX, oS, oC, oV, oA, oF)
+    _rnea_pass(tree, nb, qd, qd, FALSE, out, ZERO, work, oX, oS, oC, oV, oA, oF)
     return TREE_OK
 
 
@@ -870,11 +871,11 @@ def forward_dynamics(tree, q, qd, tau, qdd_out, work):
         _fill_nan(qdd_out, nv)
         return TREE_BAD_SIZE
     oX, oS, oC, oV, oA, oF, oI, oM, oB, oT = _layout(nb, nv)[:10]
-    if _kinematics(tree, nb, q, qd, True, work, oX, oS, oC) != TREE_OK:
+    if _kinematics(tree, nb, q, qd, TRUE, work, oX, oS, oC) != TREE_OK:
         _fill_nan(qdd_out, nv)
         return TREE_BAD_JOINT
     _crba_pass(tree, nb, nv, work, oX, oS, oI, oM, oT)
-    _rnea_pass(tree, nb, qd, qd, False, qdd_out, 0, work, oX, oS, oC, oV, oA, oF)
+    _rnea_pass(tree, nb, qd, qd, FALSE, qdd_out, ZERO, work, oX, oS, oC, oV, oA, oF)
     for i in range(nv):
         qdd_out[i] = tau[i] - qdd_out[i]
     if not _chol_factor(work, oM, nv):
@@ -901,7 +902,7 @@ def aba(tree, q, qd, tau, qdd_out, work):
         _fill_nan(qdd_out, nv)
         return TREE_BAD_SIZE
     oX, oS, oC, oV, oA, oF, oI, oM, oB, oT, oIA, oPA, oU, oD, ou = _layout(nb, nv)[:15]
-    if _kinematics(tree, nb, q, qd, True, work, oX, oS, oC) != TREE_OK:
+    if _kinematics(tree, nb, q, qd, TRUE, work, oX, oS, oC) != TREE_OK:
         _fill_nan(qdd_out, nv)
         return TREE_BAD_JOINT
     status = _aba_pass(tree, nb, qd, tau, qdd_out, work, oX, oS, oC, oV, oA, oT, oIA, oPA, oU, oD, ou)
@@ -921,7 +922,7 @@ def _poses(tree, q, R_out, p_out, work):
     nb = tree.parent.shape[0]
     nv = tree.qstart[nb]
     oX, oS, oC = _layout(nb, nv)[:3]
-    if _kinematics(tree, nb, q, q, False, work, oX, oS, oC) != TREE_OK:
+    if _kinematics(tree, nb, q, q, FALSE, work, oX, oS, oC) != TREE_OK:
         return TREE_BAD_JOINT
     for i in range(nb):
         o = oX + 12 * i
@@ -966,7 +967,7 @@ def wrench_forces(tree, q, body, point, in_ground, force, torque, in_body, tau_o
             or body < 0 or body >= nb or point.shape[0] < 3 or force.shape[0] < 3 or torque.shape[0] < 3):
         return TREE_BAD_SIZE
     oX, oS, oC, oV, oA, oF, oI, oM, oB, oT, oIA = _layout(nb, nv)[:11]
-    if _kinematics(tree, nb, q, q, False, work, oX, oS, oC) != TREE_OK:
+    if _kinematics(tree, nb, q, q, FALSE, work, oX, oS, oC) != TREE_OK:
         return TREE_BAD_JOINT
     for i in range(body + 1):             # ground poses of M_0..M_body at oIA + 12 i (R row-major, p)
         o = oX + 12 * i

@@ -147,6 +147,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from nmsim._nonliteral import FALSE, TRUE
 from nmsim.codes import QP_BAD_INPUT, QP_INFEASIBLE_FALLBACK, QP_MAX_ITER, QP_OPTIMAL
 
 __all__ = [
@@ -176,7 +177,7 @@ QP_STATUS_REASON = {
     QP_BAD_INPUT: "bad input (non-finite w, c, A or b, w <= 0, lb > ub, or shapes): x is NaN",
 }
 
-_MAX_ITER = 100
+_MAX_ITER = np.int64(100)   # numpy, not a Python int: no literal specialization (nmsim._nonliteral)
 """Newton iterations per solve; the paper's problems take 1-4."""
 _RES_RTOL = 1e-13
 """Converged when |A x - b|_j <= _RES_RTOL * (roundoff scale of row j) (about 450 eps)."""
@@ -1149,7 +1150,7 @@ def _face_solve(w, c, lb, ub, clo, chi, sublb, subub, G, r, n, g, x, xf, d, tolv
             for j in range(r):
                 g[j] -= G[j * n + k] * v
                 G[j * n + k] = 0.0
-        r = _reduce_basis(G, r, n, g, d, True, Gs, Qb, ld, tmp)
+        r = _reduce_basis(G, r, n, g, d, TRUE, Gs, Qb, ld, tmp)
         try_newton = True
     return False, its
 
@@ -1247,7 +1248,7 @@ def _general(w, c, lb, ub, Af, m, n, b, x, xkeep, sublb, subub, ws, gw):
                 g[j] -= a * clo[k]
                 a = 0.0
             G[j * n + k] = a
-    r = _reduce_basis(G, m, n, g, d, False, Gs, Qb, m, tmp)
+    r = _reduce_basis(G, m, n, g, d, FALSE, Gs, Qb, m, tmp)
     fok, it2 = _face_solve(w, c, lb, ub, clo, chi, sublb, subub, G, r, n, g, x, xls, d, tolv,
                            y, lo2, hi2, Gs, bst, rej, fidx, zb, res, Qf, Rf, m, Qb, tmp, lam2, ws,
                            _MAX_ITER)
@@ -1368,14 +1369,14 @@ def qp_solve(w, c, lb, ub, A, b, x_out, work):
     counts the Newton iterations, plus the BVLS and active-set iterations of the
     fallback when it runs.
     """
-    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, False, _MAX_ITER)
+    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, FALSE, _MAX_ITER)
 
 
 @njit(cache=True, error_model="numpy")
 def qp_solve_warm(w, c, lb, ub, A, b, x_out, work):
     """As ``qp_solve`` but starts the Newton iteration from ``lambda = work[:m]``
     (a multiplier that is not finite starts at 0, as in ``qp_solve``)."""
-    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, True, _MAX_ITER)
+    return _qp_solve_impl(w, c, lb, ub, A, b, x_out, work, TRUE, _MAX_ITER)
 
 
 # ---------------------------------------------------------------- Python wrapper

@@ -110,8 +110,10 @@ assert (TAU_ACT, TAU_DEACT, A_MIN) == (_th.TAU_ACT, _th.TAU_DEACT, _th.A_MIN_P),
     "millard2012 calls thelen2003's activation laws: the activation columns must be the same"
 CURVE_BASE = len(SCALARS)
 #: offsets in the row of the five curves (segment counts 5, 4, 4, 2, 2 are fixed
-#: by OpenSim's factory, so every muscle's row has the same length)
-OFF_FAL, OFF_FV, OFF_FVINV, OFF_FPE, OFF_FSE = (CURVE_BASE + o for o in (0, 1067, 1922, 2777, 3208))
+#: by OpenSim's factory, so every muscle's row has the same length). numpy integers, not
+#: Python ints: numba types a Python int constant argument as a literal and compiles the
+#: curve evaluation once per offset (five times); an np.int64 is a plain int64.
+OFF_FAL, OFF_FV, OFF_FVINV, OFF_FPE, OFF_FSE = (np.int64(CURVE_BASE + o) for o in (0, 1067, 1922, 2777, 3208))
 ROW_LENGTH = CURVE_BASE + 3639
 
 #: calcDampedNormFiberVelocity: Newton's iteration cap and its tolerance 1e-10 fo (N),
