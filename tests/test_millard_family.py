@@ -137,6 +137,19 @@ def test_dispatch_laws_against_opensim(osim, elastic):
                 check("envelope at a", (fpas + mu.getActivation(s) * fact) * fo, mu.getFiberForceAlongTendon(s),
                       1e-10 * fo)
                 check("envelope at a_min", fmin, fpas + p[mm.A_MIN] * fact, 1e-14)
+            # the control tick's fused law (one evaluation of the curves): OpenSim's velocity and fiber
+            # force, and the separate laws' velocity and envelope to roundoff, instantaneous and reaching
+            ldot = mu.getLengtheningSpeed(s)
+            vf, *fused = fam.velocity_envelope(M, L, a, lmt, ldot, p)
+            assert vf == v
+            a_lo, a_hi = sorted(rng.uniform(0.0, 1.0, 2))
+            vr, *reaching = fam.velocity_envelope_reaching(M, L, a, lmt, ldot, a_lo, a_hi, p)
+            assert vr == v
+            for got, want in ((fused, fam.envelope(M, L, v, p)), (reaching, fam.envelope_reaching(M, L, v, a_lo, a_hi, p))):
+                assert np.allclose(got, want, rtol=1e-13, atol=1e-15), (got, want)
+            if not clamped:
+                check("velocity_envelope at a", (fused[2] + mu.getActivation(s) * fused[3]) * fo,
+                      mu.getFiberForceAlongTendon(s), 1e-10 * fo)
             check("minimum fiber length", fam.valid_ranges(M, p)[0] * lo, mu.getMinimumFiberLength(), 1e-15)
             assert fam.a_min(M, p) == mu.getMinimumActivation()
             # velocity_bounds' guarantee: the states whose fiber force lies in its range move inside

@@ -65,8 +65,7 @@ def _record(j, t, q, qd, a, L, u, wk, pk, flags, out_t, out_j, out_m, out_flags)
         out_j[2, j, k] = tau
     for i in range(nm):
         p = pk.mus[i]
-        v, _ = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], p)
-        fmin, fmax, _, _ = fam.envelope(pk.family[i], L[i], v, p)
+        v, fmin, fmax, _, _ = fam.velocity_envelope(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], p)
         fo = p[fam.FO]
         out_m[0, j, i] = wk.ft[i]
         out_m[1, j, i] = fmin * fo

@@ -109,9 +109,16 @@ def reachable_envelope(family, L, v, a, h, p):
     can deliver by the next tick, a sub-interval of the instantaneous envelope (12),
     which assumes any activation in ``[a_min, 1]`` now (``RunSettings.envelope =
     "reachable"``)."""
-    a_lo = fam.activation_step(family, fam.a_min(family, p), a, h, p)
-    a_hi = fam.activation_step(family, 1.0, a, h, p)
+    a_lo, a_hi = reachable_activations(family, a, h, p)
     return fam.envelope_reaching(family, L, v, a_lo, a_hi, p)
+
+
+@njit(cache=True, error_model="numpy")
+def reachable_activations(family, a, h, p):
+    """``(a_lo, a_hi)``: the activations that the activation dynamics (1) reach from ``a`` in
+    ``h`` s under ``u = a_min`` and ``u = 1`` (the ends of :func:`reachable_envelope`)."""
+    return (fam.activation_step(family, fam.a_min(family, p), a, h, p),
+            fam.activation_step(family, 1.0, a, h, p))
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -186,12 +193,13 @@ def control_tick(pk, ps, crit, k, q, qd, a, L, q_des, qd_des, qdd_des, wk):
                         wk.skeleton_ws)
     for i in range(nm):
         p = pk.mus[i]
-        v, _ = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], p)
-        wk.vb[i] = v
         if sc[dt.ENVELOPE] == dt.ENVELOPE_REACHABLE:
-            fmin, fmax, fpas, act = reachable_envelope(pk.family[i], L[i], v, a[i], sc[dt.DT_CONTROL], p)
+            a_lo, a_hi = reachable_activations(pk.family[i], a[i], sc[dt.DT_CONTROL], p)
+            v, fmin, fmax, fpas, act = fam.velocity_envelope_reaching(pk.family[i], L[i], a[i], wk.lmt[i],
+                                                                      wk.lmt_dot[i], a_lo, a_hi, p)
         else:
-            fmin, fmax, fpas, act = fam.envelope(pk.family[i], L[i], v, p)
+            v, fmin, fmax, fpas, act = fam.velocity_envelope(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], p)
+        wk.vb[i] = v
         if cr.fill_state_row(wk.state[i], p[fam.FO], fmin, fmax, fpas, act, a[i], L[i], v):
             flags |= st.FLAG_ENVELOPE_CLAMPED
         for j in range(nj):

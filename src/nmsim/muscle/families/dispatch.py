@@ -159,6 +159,30 @@ def envelope_reaching(fam, L, v, a_lo, a_hi, p):
 
 
 @njit(**_KW)
+def velocity_envelope(fam, L, a, lmt, lmt_dot, p):
+    """``(dL/dt (1/s), fbar_min, fbar_max, fbar_passive, fbar_active)`` (/fo): :func:`fiber_velocity`
+    and :func:`envelope` at the velocity it gives, in one call (millard2012 from one evaluation
+    of its curves, :func:`~nmsim.muscle.families.millard2012.velocity_envelope`)."""
+    if fam == MILLARD2012:
+        return _ml.velocity_envelope(L, a, lmt, lmt_dot, p[_ml.A_MIN], 1.0, p)
+    v = fiber_velocity(fam, L, a, lmt, lmt_dot, p)[0]
+    fmin, fmax, fpas, act = envelope(fam, L, v, p)
+    return v, fmin, fmax, fpas, act
+
+
+@njit(**_KW)
+def velocity_envelope_reaching(fam, L, a, lmt, lmt_dot, a_lo, a_hi, p):
+    """:func:`velocity_envelope` with the envelope's ends at activations ``a_lo`` and ``a_hi``
+    (:func:`envelope_reaching`): ``(dL/dt (1/s), force_at(a_lo), force_at(a_hi), fbar_passive,
+    fbar_active)`` (/fo)."""
+    if fam == MILLARD2012:
+        return _ml.velocity_envelope(L, a, lmt, lmt_dot, a_lo, a_hi, p)
+    v = fiber_velocity(fam, L, a, lmt, lmt_dot, p)[0]
+    f_lo, f_hi, fpas, act = envelope_reaching(fam, L, v, a_lo, a_hi, p)
+    return v, f_lo, f_hi, fpas, act
+
+
+@njit(**_KW)
 def force_at(fam, L, v, a, p):
     """Tendon-direction force (/fo) at ``(L, v)`` and activation ``a``."""
     if fam == THELEN2003:

@@ -701,6 +701,29 @@ def envelope_reaching(L, v, a_lo, a_hi, p):
 
 
 @njit(**_KW)
+def velocity_envelope(L, a, lmt, lmt_dot, a_lo, a_hi, p):
+    """:func:`fiber_velocity`'s v (1/s) and :func:`envelope_reaching` at ``(L, v)`` with
+    its ends at activations ``a_lo``, ``a_hi``, in one call: ``(v, fbar(a_lo), fbar(a_hi),
+    fbar_passive, fbar_active)`` (/fo). With a damped elastic tendon the curves are
+    evaluated once: the damped Newton's fal, fpe, fv(vn) and cos(phi) at its root vn are the
+    envelope's (a separate envelope evaluates fv at ``(vmax vn)/vmax``, the same to
+    roundoff). Undamped (the inverse curve is not the fv curve's exact inverse) and rigid
+    tendons call the two laws in turn. NaN everywhere where :func:`fiber_velocity` is NaN."""
+    if p[RIGID] != 0.0 or not p[BETA] >= MIN_NONZERO_DAMPING:
+        v = fiber_velocity(L, a, lmt, lmt_dot, p)[0]
+        f_lo, f_hi, fpas, fact = envelope_reaching(L, v, a_lo, a_hi, p)
+        return v, f_lo, f_hi, fpas, fact
+    vn, _, fv, fal, fpe, _, c, clamped, ok = _elastic_velocity(L, a, lmt, p)
+    if not ok:
+        return math.nan, math.nan, math.nan, math.nan, math.nan
+    if clamped:     # the envelope of a clamped fiber state carries nothing (_fiber_parts)
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    act = fal * fv
+    pas = fpe + p[BETA] * vn
+    return p[VMAX] * vn, (a_lo * act + pas) * c, (a_hi * act + pas) * c, pas * c, ((act + pas) - pas) * c
+
+
+@njit(**_KW)
 def _fiber_parts(L, v, p):
     """``(fal fv(vn), fpe + beta vn, cos(phi))`` at the fiber state (L, v), the
     parts of eqs 6/8's fiber force; all 0 in a clamped fiber state."""
