@@ -34,7 +34,7 @@ from nmsim.simulation.data import KF, allocate_outputs, make_work_for, pack_mode
 from nmsim.simulation.initial import initial_state
 from nmsim.simulation.integrators.fiber import fiber_backward_euler
 from nmsim.simulation.integrators.split import split_step
-from nmsim.simulation.kernel import closed_loop_kernel, control_tick, measure, reachable_envelope
+from nmsim.simulation.kernel import closed_loop_kernel, control_tick, measure, reachable_activations
 from nmsim.simulation.settings import make_settings
 from nmsim.skeleton.reduction import reduced_forward_dynamics
 
@@ -141,9 +141,28 @@ def _envelopes(pk, a, L, wk, reachable, n):
     for _ in range(n):
         for i in range(L.shape[0]):
             p = pk.mus[i]
+            if reachable:       # as the kernel's control tick calls them
+                a_lo, a_hi = reachable_activations(pk.family[i], a[i], 1e-3, p)
+                s += fam.velocity_envelope_reaching(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], a_lo, a_hi,
+                                                    p)[1]
+            else:
+                s += fam.velocity_envelope(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], p)[1]
+    return s
+
+
+@njit
+def _envelopes_separate(pk, a, L, wk, reachable, n):
+    """The same velocities and envelopes by two laws per muscle, as the kernel called them before
+    session 6 (fiber_velocity, then the envelope at its velocity): the fused law's saving, measured
+    in the same process."""
+    s = 0.0
+    for _ in range(n):
+        for i in range(L.shape[0]):
+            p = pk.mus[i]
             v, _ = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], p)
             if reachable:
-                s += reachable_envelope(pk.family[i], L[i], v, a[i], 1e-3, p)[0]
+                a_lo, a_hi = reachable_activations(pk.family[i], a[i], 1e-3, p)
+                s += fam.envelope_reaching(pk.family[i], L[i], v, a_lo, a_hi, p)[0]
             else:
                 s += fam.envelope(pk.family[i], L[i], v, p)[0]
     return s
@@ -204,6 +223,8 @@ def main(argv=None):
              per_call(_tick, pk, ps, crits, q, qd, a, L, qdes, qddes, qdddes, wk, j), "1"),
             ("  outer loop (computed torque)", per_call(_outer, pk, ps, q, qd, qdes, qddes, qdddes, wk, j), "1"),
             ("  fiber velocities and envelopes, all muscles", per_call(_envelopes, pk, a, L, wk, reachable), "1"),
+            ("  the same by two laws per muscle (before session 6)",
+             per_call(_envelopes_separate, pk, a, L, wk, reachable), ""),
             ("  QP (warm start)", per_call(_qp, wk), "1"),
             ("  inner loop, all muscles", per_call(_inner, pk, ps, a, L, wk, mode), "1"),
             ("measure (paths, tendon forces, state checks)", per_call(_measure, pk, q, qd, a, L, wk), "1"),
