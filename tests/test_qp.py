@@ -927,3 +927,24 @@ def test_warm_start_from_a_multiplier_that_is_not_finite(start):
     assert flag == 1 and st_ == QP_OPTIMAL and it > 0
     assert np.all(np.isfinite(work[:4]))
     assert rel_err(x, ref) <= 1e-9
+
+
+def test_solve_qp_is_qp_solve_exactly():
+    """solve_qp runs the kernel's entry point (qp_solve_warm from lambda = 0, so that a run
+    compiles one solver): the same forces, status and iterations as qp_solve, bit for bit,
+    on feasible and infeasible (fallback) problems."""
+    rng = np.random.default_rng(2026)
+    n_fallback = 0
+    for trial in range(200):
+        m, n = int(rng.integers(1, 5)), int(rng.integers(4, 13))
+        A = rows_A(rng, m, n, "dense")
+        lb, ub = random_box(rng, n, 0.2)
+        w, c = rng.uniform(0.5, 2.0, n), rng.uniform(-0.5, 0.5, n)
+        b = A @ rng.uniform(lb, np.where(np.isinf(ub), lb + 1.0, ub)) * (1.0 if trial % 3 else 50.0)
+        x = np.empty(n)
+        st_, it = qp_solve(w, c, lb, ub, A, b, x, np.zeros(qp_work_size(n, m)))
+        res = solve_qp(w, c, lb, ub, A, b)
+        assert (res.status, res.iterations) == (st_, it)
+        assert np.array_equal(res.x, x)
+        n_fallback += st_ == QP_INFEASIBLE_FALLBACK
+    assert n_fallback >= 10

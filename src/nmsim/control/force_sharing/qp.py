@@ -1413,7 +1413,8 @@ def _vec(name, v, n=None):
 def solve_qp(w, c, lb, ub, A, b, *, validate=True) -> QPResult:
     """Solve ``min sum w (x - c)^2  s.t.  A x = b, lb <= x <= ub`` exactly.
 
-    Thin wrapper around the compiled ``qp_solve``; see the module docstring for
+    Thin wrapper around the compiled solver (``qp_solve_warm`` from ``lambda = 0``, which is
+    ``qp_solve``: the kernel's entry point, so that a run compiles one); see the module docstring for
     the criteria (20), (21), (25), (27), units and the infeasible fallback.
     ``A`` is (m, n) = R diag(fo) in N m, ``b`` (m,) in N m, the rest (n,) in
     normalized force.  With ``validate=True`` (default) bad shapes or values
@@ -1460,6 +1461,6 @@ def solve_qp(w, c, lb, ub, A, b, *, validate=True) -> QPResult:
             raise ValueError("lb must be < +inf and ub > -inf")
     x = np.empty(n)
     work = np.zeros(qp_work_size(n, m))
-    status, iters = qp_solve(w, c, lb, ub, Am, b, x, work)
+    status, iters = qp_solve_warm(w, c, lb, ub, Am, b, x, work)   # work is zeroed: lambda starts at 0
     tq = Am @ x if status != QP_BAD_INPUT else np.full(m, np.nan)
     return QPResult(x, int(status), int(iters), tq)
