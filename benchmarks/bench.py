@@ -22,6 +22,12 @@ Measures, in one process run on one machine, and prints a markdown table:
     (``NUMBA_CACHE_DIR`` = empty temp dir) and with the warm default cache, and
     whole-process times of ``nmsim simulate`` and ``nmsim reproduce``.
 
+Then issue 20's table, each row with its target and met / not met: the paper run (c27), the
+cold first ``simulate`` (f), ``nmsim.forward("arm26", excitation=0.3, duration=1, q0=[0, 1])``,
+a sweep of 2,000 paper runs on the local cluster scaled to 100,000 (an upper bound: the cluster's
+start-up is scaled with it), and ``nmsim.track`` on benchmarks/walking.py's walk per simulated
+second (needs OpenSim and the pipeline's files; skipped without them).
+
 ``--quick`` shortens every case (for a smoke test; its numbers are not the
 targets' measurements).
 """
@@ -39,6 +45,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -397,6 +404,111 @@ def bench_cli(quick):
     return res
 
 
+# ---------------------------------------------------------------- issue 20's rows
+#: The walk of benchmarks/walking.py (OpenSim's Gait10dof18musc pipeline); its row is skipped without it.
+GAIT = Path(os.environ.get("NMSIM_OPENSIM_GAIT", "/work/shared/opensim/gait10dof18musc"))
+
+
+def bench_forward(repeats):
+    """Issue 20's open-loop row: ``nmsim.forward("arm26", excitation=0.3, duration=1, q0=[0, 1])``,
+    min and median of ``repeats`` calls after a warm-up (s)."""
+    import nmsim
+
+    call = dict(excitation=0.3, duration=1.0, q0=[0.0, 1.0])
+    ds = nmsim.forward("arm26", **call)
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        ds = nmsim.forward("arm26", **call)
+        ts.append(time.perf_counter() - t0)
+    return {"min_s": min(ts), "median_s": statistics.median(ts), "status": str(ds.attrs.get("run_status", ""))}
+
+
+def bench_walk(repeats):
+    """Issue 20's walk row: ``nmsim.track`` with its defaults on benchmarks/walking.py's walk
+    (subject01 with the ground reactions and the reserve set, RRA's kinematics over 0.6-1.9 s),
+    seconds per simulated second (min, median of ``repeats`` after a warm-up). Needs the
+    pipeline's files and OpenSim (the model is imported from its .osim): else ``{"skipped": why}``."""
+    files = {"model": GAIT / "subject01.osim", "reserves": GAIT / "gait10dof_Reserve_Actuators.xml",
+             "loads": GAIT / "ExperimentalData" / "subject01_walk_grf.xml",
+             "motion": GAIT / "RRA" / "subject_adjusted_Kinematics_q.sto"}
+    missing = [str(f) for f in files.values() if not f.is_file()]
+    if missing:
+        return {"skipped": f"no {missing[0]}"}
+    import importlib.util
+    import warnings
+
+    if importlib.util.find_spec("opensim") is None:
+        return {"skipped": "opensim is not installed (the walk's model is imported from its .osim)"}
+
+    import nmsim
+    from nmsim.io.actuator_set import read_actuator_set
+    from nmsim.io.external_loads import read_external_loads
+    from nmsim.io.osim_import import import_osim
+    from nmsim.models.loader import model_from_dict
+
+    model = model_from_dict(import_osim(files["model"])).replace(actuators=read_actuator_set(files["reserves"]))
+    loads = read_external_loads(files["loads"])
+    t0, t1 = 0.6, 1.9
+
+    def call():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return nmsim.track(model, files["motion"], external_loads=loads, t_start=t0, t_end=t1, cutoff_hz=None)
+
+    ds = call()
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        ds = call()
+        ts.append(time.perf_counter() - t)
+    return {"min_s_per_s": min(ts) / (t1 - t0), "median_s_per_s": statistics.median(ts) / (t1 - t0),
+            "status": str(ds.attrs["run_status"])}
+
+
+def bench_sweep(n_runs):
+    """Issue 20's sweep row: a sweep of ``n_runs`` paper runs on the local cluster
+    (benchmarks/sweep_bench.py's case, in a subprocess), its wall time (s) and that time
+    scaled to 100,000 runs (linear: the cluster's start-up counted 100,000/n_runs times, so
+    the scaled time is an upper bound)."""
+    import sweep_bench
+
+    with tempfile.TemporaryDirectory(prefix="nmsim-bench-sweep-") as work:
+        r = sweep_bench._run_child({"case": "sweep", "n_runs": n_runs, "workdir": work})
+    r["scaled_100k_s"] = r["wall_s"] * 100_000 / r["n_runs"]
+    return r
+
+
+def issue20_rows(R, quick=False) -> list[str]:
+    """Issue 20's table: each row with its target and met / not met (``R`` from :func:`run`)."""
+    rows = ["| issue 20's case | measured | target | met? |", "|---|---|---|---|"]
+    c = R["c27"]
+    rows.append(f"| one 5-s paper run, criterion (27), 1 kHz, all ticks kept (median; min {_fmt_t(c['min_s'])}) "
+                f"| {_fmt_t(c['wall_s'])} | <= 10 ms median | {'yes' if c['wall_s'] <= 0.010 else '**no**'} |")
+    cold = R["f"]["cold"]
+    rows.append(f"| first `simulate` in a fresh process, empty numba cache (compile and run) "
+                f"| {_fmt_t(cold['simulate_s'])} | <= 30 s of compile | "
+                f"{'yes' if cold['simulate_s'] <= 30.0 else '**no**'} |")
+    fw = R["fwd"]
+    rows.append(f"| `nmsim.forward(\"arm26\", excitation=0.3, duration=1, q0=[0, 1])` (median; min "
+                f"{_fmt_t(fw['min_s'])}; {fw['status']}) | {_fmt_t(fw['median_s'])} | <= 5 ms (>= 250x ForwardTool's "
+                f"1.31 s) | {'yes' if fw['median_s'] <= 0.005 else '**no**'} |")
+    sw = R["sweep"]
+    ok = sw["completed"] == sw["n_runs"]
+    rows.append(f"| sweep of paper runs, local cluster: {sw['n_runs']} runs in {_fmt_t(sw['wall_s'])} "
+                f"({sw['completed']} completed), scaled to 100,000 (an upper bound) | {sw['scaled_100k_s'] / 60:.0f} min "
+                f"| 100,000 runs <= 10 min | "
+                f"{'' if quick else ('yes' if ok and sw['scaled_100k_s'] <= 600 else '**no**')} |")
+    wk = R["walk"]
+    if "skipped" in wk:
+        rows.append(f"| gait10dof18musc track per simulated second: skipped ({wk['skipped']}) | n/a | <= 25 ms | |")
+    else:
+        rows.append(f"| gait10dof18musc track (subject01's walk, loads and reserves, track's defaults) per simulated "
+                    f"second (median; min {_fmt_t(wk['min_s_per_s'])}; {wk['status']}) | {_fmt_t(wk['median_s_per_s'])} "
+                    f"| <= 25 ms | {'yes' if wk['median_s_per_s'] <= 0.025 else '**no**'} |")
+    return rows
+
+
 # ---------------------------------------------------------------- table
 def _row(case, wall, per, ratio, target, met):
     mark = "" if met is None else ("yes" if met else "**no**")
@@ -444,6 +556,13 @@ def run(quick=False, log=print):
     R["f"] = bench_first_call()
     log("(f) whole-process CLI ...")
     R["cli"] = bench_cli(quick)
+    log("issue 20: open-loop forward run of arm26 ...")
+    R["fwd"] = bench_forward(repeats)
+    log("issue 20: track on the walk ...")
+    R["walk"] = bench_walk(2 if quick else 5)
+    n_sweep = 100 if quick else 2000
+    log(f"issue 20: sweep of {n_sweep} paper runs (subprocess) ...")
+    R["sweep"] = bench_sweep(n_sweep)
     return R
 
 
@@ -541,6 +660,8 @@ def main(argv=None):
         print(f"- {k}: {v}")
     print(f"\n## Results{' (--quick)' if args.quick else ''}\n")
     print(table(R, args.quick))
+    print("\n## Issue 20's targets\n")
+    print("\n".join(issue20_rows(R, args.quick)))
     print(f"\n(benchmark wall time {time.perf_counter() - t0:.0f} s)")
     if args.json:
         with open(args.json, "w") as fh:

@@ -107,6 +107,28 @@ def test_bench_table_reports_the_measurements():
     assert _cells(slow, "(d)")[4:6] == ["<= 30 s for 1,000 runs", "yes"]
 
 
+def test_issue20_rows_report_targets():
+    """Issue 20's table from made-up measurements: each row's value, target and verdict,
+    the sweep scaled to 100,000 runs, and a walk without OpenSim's files reported as skipped."""
+    bench = _load("bench")
+    R = _measurements(c27_wall_s=0.009)
+    R["f"]["cold"]["simulate_s"] = 226.0
+    R["fwd"] = {"min_s": 0.004, "median_s": 0.0045, "status": "completed"}
+    R["sweep"] = {"n_runs": 2000, "wall_s": 30.0, "completed": 2000, "scaled_100k_s": 1500.0}
+    R["walk"] = {"min_s_per_s": 0.09, "median_s_per_s": 0.1, "status": "completed"}
+    rows = bench.issue20_rows(R)
+    assert all(line.count("|") == 5 for line in rows), "a '|' inside a cell splits the row"
+    assert _cells("\n".join(rows), "one 5-s paper run")[1:] == ["9.0 ms", "<= 10 ms median", "yes"]
+    assert _cells("\n".join(rows), "first `simulate`")[1:] == ["226.00 s", "<= 30 s of compile", "**no**"]
+    assert _cells("\n".join(rows), "`nmsim.forward")[1:] == ["4.5 ms", "<= 5 ms (>= 250x ForwardTool's 1.31 s)",
+                                                                "yes"]
+    assert _cells("\n".join(rows), "sweep of paper runs")[1:] == ["25 min", "100,000 runs <= 10 min", "**no**"]
+    assert _cells("\n".join(rows), "gait10dof18musc track")[1:] == ["100.0 ms", "<= 25 ms", "**no**"]
+    R["walk"] = {"skipped": "no subject01.osim"}
+    walk = _cells("\n".join(bench.issue20_rows(R)), "gait10dof18musc track")
+    assert walk[0].endswith("skipped (no subject01.osim)") and walk[3] == ""
+
+
 @pytest.mark.parametrize("script", ["bench.py", "qp_bench.py", "chain_bench.py", "substep_convergence.py",
                                     "tick_profile.py", "walking.py", "library_forward.py"])
 def test_bench_scripts_parse(script):
