@@ -45,7 +45,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -405,10 +404,6 @@ def bench_cli(quick):
 
 
 # ---------------------------------------------------------------- issue 20's rows
-#: The walk of benchmarks/walking.py (OpenSim's Gait10dof18musc pipeline); its row is skipped without it.
-GAIT = Path(os.environ.get("NMSIM_OPENSIM_GAIT", "/work/shared/opensim/gait10dof18musc"))
-
-
 def bench_forward(repeats):
     """Issue 20's open-loop row: ``nmsim.forward("arm26", excitation=0.3, duration=1, q0=[0, 1])``,
     min and median of ``repeats`` calls after a warm-up (s)."""
@@ -426,35 +421,30 @@ def bench_forward(repeats):
 
 def bench_walk(repeats):
     """Issue 20's walk row: ``nmsim.track`` with its defaults on benchmarks/walking.py's walk
-    (subject01 with the ground reactions and the reserve set, RRA's kinematics over 0.6-1.9 s),
-    seconds per simulated second (min, median of ``repeats`` after a warm-up). Needs the
-    pipeline's files and OpenSim (the model is imported from its .osim): else ``{"skipped": why}``."""
-    files = {"model": GAIT / "subject01.osim", "reserves": GAIT / "gait10dof_Reserve_Actuators.xml",
-             "loads": GAIT / "ExperimentalData" / "subject01_walk_grf.xml",
-             "motion": GAIT / "RRA" / "subject_adjusted_Kinematics_q.sto"}
-    missing = [str(f) for f in files.values() if not f.is_file()]
-    if missing:
-        return {"skipped": f"no {missing[0]}"}
+    (:func:`walking.walk_case`: subject01 with the ground reactions and the reserve set; RRA's
+    kinematics over 0.6-1.9 s), seconds per simulated second (min, median of ``repeats`` after a
+    warm-up). Needs the pipeline's files and OpenSim (the model is imported from its .osim):
+    else ``{"skipped": why}``."""
     import importlib.util
     import warnings
 
+    import walking
+
+    missing = [str(f) for f in (walking.GAIT / "subject01.osim", walking.RESERVES, walking.GRF, walking.RRA)
+               if not f.is_file()]
+    if missing:
+        return {"skipped": f"no {missing[0]}"}
     if importlib.util.find_spec("opensim") is None:
         return {"skipped": "opensim is not installed (the walk's model is imported from its .osim)"}
-
     import nmsim
-    from nmsim.io.actuator_set import read_actuator_set
-    from nmsim.io.external_loads import read_external_loads
-    from nmsim.io.osim_import import import_osim
-    from nmsim.models.loader import model_from_dict
 
-    model = model_from_dict(import_osim(files["model"])).replace(actuators=read_actuator_set(files["reserves"]))
-    loads = read_external_loads(files["loads"])
-    t0, t1 = 0.6, 1.9
+    _, model, loads = walking.walk_case()
+    t0, t1 = walking.T0, walking.T1
 
     def call():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return nmsim.track(model, files["motion"], external_loads=loads, t_start=t0, t_end=t1, cutoff_hz=None)
+            return nmsim.track(model, walking.RRA, external_loads=loads, t_start=t0, t_end=t1, cutoff_hz=None)
 
     ds = call()
     ts = []

@@ -57,6 +57,18 @@ def time_rms(t, y):
     return float(np.sqrt(np.trapezoid(y ** 2, t) / (t[-1] - t[0])))
 
 
+def walk_case():
+    """``(model, model with the reserve set, ground reactions)`` of the walk: subject01 imported
+    from its .osim (needs OpenSim: the importer samples its paths), RESERVES, GRF."""
+    from nmsim.io.actuator_set import read_actuator_set
+    from nmsim.io.external_loads import read_external_loads
+    from nmsim.io.osim_import import import_osim
+    from nmsim.models.loader import model_from_dict
+
+    model = model_from_dict(import_osim(GAIT / "subject01.osim"))
+    return model, model.replace(actuators=read_actuator_set(RESERVES)), read_external_loads(GRF)
+
+
 def _timed(fn, repeats):
     fn()
     ts = []
@@ -149,13 +161,8 @@ def sweep_lines(cases=SWEEP) -> list[str]:
     0.65-1.9 s (the worst of each pair of coordinates, mrad; the pelvis translations in mm),
     residual RMS, the joint reserves' RMS (lowest-highest, N m) and QP fallbacks."""
     import nmsim
-    from nmsim.io.actuator_set import read_actuator_set
-    from nmsim.io.external_loads import read_external_loads
-    from nmsim.io.osim_import import import_osim
-    from nmsim.models.loader import model_from_dict
 
-    model = model_from_dict(import_osim(GAIT / "subject01.osim")).replace(actuators=read_actuator_set(RESERVES))
-    loads = read_external_loads(GRF)
+    _, model, loads = walk_case()
     groups = {"pelvis tilt": ("pelvis_tilt",), "pelvis tx, ty (mm)": ("pelvis_tx", "pelvis_ty"),
               "hips": ("hip_flexion_r", "hip_flexion_l"), "knees": ("knee_angle_r", "knee_angle_l"),
               "ankles": ("ankle_angle_r", "ankle_angle_l"), "lumbar": ("lumbar_extension",)}
@@ -196,11 +203,7 @@ def main(argv=None):
 
     import nmsim
     from nmsim.analysis.inverse_dynamics import sto_label
-    from nmsim.io.actuator_set import read_actuator_set
-    from nmsim.io.external_loads import read_external_loads
     from nmsim.io.opensim_files import read_sto
-    from nmsim.io.osim_import import import_osim
-    from nmsim.models.loader import model_from_dict
 
     if args.sweep or args.cover_sweep:
         for line in sweep_lines(COVER_SWEEP if args.cover_sweep else SWEEP):
@@ -211,10 +214,9 @@ def main(argv=None):
     work = work / "gait"
     rows = []
     t = time.perf_counter()
-    model = model_from_dict(import_osim(GAIT / "subject01.osim"))
-    rows.append(("import subject01.osim (18 Millard muscles)", f"{time.perf_counter() - t:.1f} s", "", "", "", ""))
-    loads = read_external_loads(GRF)
-    with_res = model.replace(actuators=read_actuator_set(RESERVES))
+    model, with_res, loads = walk_case()
+    rows.append(("import subject01.osim (18 Millard muscles), read the reserves and loads",
+                 f"{time.perf_counter() - t:.1f} s", "", "", "", ""))
 
     # inverse dynamics
     os_id = _opensim_id(work)
