@@ -87,7 +87,8 @@ def report():
     for (cat, kind, j), e in sorted(WORST.items()):
         print(f"{cat:9s} {kind:26s} order {j}: worst {e:.2e}")
     for (cat, kind), n in sorted(COUNT.items()):
-        print(f"{cat:9s} {kind:26s} {n} points, {REFEREED.get((cat, kind), 0)} (point, order) refereed")
+        print(f"{cat:9s} {kind:26s} {n} points, {REFEREED.get((cat, kind), 0)} (point, order) refereed, "
+              f"{OPENSIM_THREW.get((cat, kind), 0)} where OpenSim threw")
 
 
 # --------------------------------------------------------------------------- the measure
@@ -104,8 +105,24 @@ def grid(curve, n=2001) -> np.ndarray:
                                      np.nextafter(j, -np.inf), np.nextafter(j, np.inf), *near]))
 
 
+#: Points where OpenSim's own Newton for u failed and it threw (calcU's "tolerance ... not met"),
+#: per (category, kind): nmsim's bracketed fallback is refereed alone there (:func:`compare`).
+OPENSIM_THREW: dict = {}
+
+
 def opensim_eval(ref, xs) -> np.ndarray:
-    return np.array([[ref.calcValue(x), ref.calcDerivative(x, 1), ref.calcDerivative(x, 2)] for x in xs])
+    """OpenSim's orders 0-2 at each x; a row of NaN where OpenSim throws because its Newton on
+    x(u) = x did not converge (SegmentedQuinticBezierToolkit::calcU, the departure the
+    millard_curves docstring names); any other error propagates."""
+    rows = []
+    for x in xs:
+        try:
+            rows.append([ref.calcValue(x), ref.calcDerivative(x, 1), ref.calcDerivative(x, 2)])
+        except RuntimeError as exc:
+            if "calcU" not in str(exc):
+                raise
+            rows.append([math.nan] * 3)
+    return np.array(rows)
 
 
 def bernstein(mp, p, u, order):
@@ -190,7 +207,22 @@ def compare(curve, ref, xs=None, category="") -> list[float]:
     mine = np.column_stack(curve.eval(xs))
     theirs = opensim_eval(ref, xs)
     assert np.all(np.isfinite(mine))
-    scale = np.maximum(np.max(np.abs(theirs), axis=0), 1e-300)
+    threw = np.isnan(theirs).any(axis=1)
+    # where OpenSim's Newton failed, nmsim's fallback answers alone: its u must meet OpenSim's
+    # tolerance and its orders be the exact curve's at that u, to its rounding (the referee);
+    # such points must stay rare (at most 1 % of the grid), or the comparison would say little
+    assert threw.sum() <= 0.01 * len(xs), f"{curve.kind}: OpenSim threw at {threw.sum()} of {len(xs)} points"
+    scale = np.maximum(np.nanmax(np.abs(np.where(threw[:, None], mine, theirs)), axis=0), 1e-300)
+    for i in np.flatnonzero(threw):
+        x = float(xs[i])
+        dist, at_u, mine_bound, _, _ = referee(curve, x)
+        assert dist <= mc.UTOL, f"{curve.kind} at x = {x!r}: nmsim's u leaves |x(u) - x| = {dist:.2e}"
+        for j in range(3):
+            d = max(abs(float(at_u[j])), FLOOR * scale[j])
+            assert abs(mine[i, j] - float(at_u[j])) / d <= REFEREE_TOL + mine_bound[j] / d, (
+                f"{curve.kind} at x = {x!r} (OpenSim threw): order {j}, nmsim {mine[i, j]!r}, exact {at_u[j]}")
+        OPENSIM_THREW[(category, curve.kind)] = OPENSIM_THREW.get((category, curve.kind), 0) + 1
+    theirs = np.where(threw[:, None], mine, theirs)     # those points are checked: no OpenSim error there
     denom = np.maximum(np.abs(theirs), FLOOR * scale)
     err = np.abs(mine - theirs) / denom
     lo, hi = curve.domain
@@ -714,3 +746,19 @@ def test_compare_catches_other_control_points(osim):
     with pytest.raises(AssertionError):
         compare(bad, osim.ActiveForceLengthCurve(), grid(bad, n=501))
     compare(good, osim.ActiveForceLengthCurve(), grid(good, n=501))
+
+
+def test_where_opensim_throws_nmsim_is_refereed(osim):
+    """Properties hypothesis found (CI, 2026-12-21) where OpenSim's inverse force-velocity curve
+    throws at x = 2.4999999975: its Newton for u stops short of its own tolerance. nmsim's
+    bracketed fallback answers there, and the 30-digit referee checks it alone."""
+    kind, x = "ForceVelocityInverseCurve", 2.4999999975
+    props = {"concentric_slope_at_vmax": 0.5, "concentric_slope_near_vmax": 0.75, "isometric_slope": 2.0,
+             "eccentric_slope_at_vmax": 0.5546393116176538, "eccentric_slope_near_vmax": 0.5546393116176538,
+             "max_eccentric_velocity_force_multiplier": 2.5, "concentric_curviness": 0.0, "eccentric_curviness": 0.0}
+    ref, mine = opensim_curve(osim, kind, props), build(kind, props)
+    with pytest.raises(RuntimeError, match="calcU"):
+        ref.calcValue(x)
+    before = OPENSIM_THREW.get(("threw", kind), 0)
+    compare(mine, ref, np.append(grid(mine, n=201), x), "threw")
+    assert OPENSIM_THREW[("threw", kind)] > before     # x, and any grid point where OpenSim throws too
