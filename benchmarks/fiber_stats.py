@@ -13,8 +13,11 @@ of :mod:`nmsim.simulation.integrators.fiber` (docs/performance.md).
    1e-12 step rule alone; the linear predictor with that rule; and the linear
    predictor with the landing-point rule as well (nmsim's default). It compares
    every result against the same solve converged with the 1e-12 rule and, for
-   the steps above 1e-9, measures the ratio ``error / (|dv/dL| s^2)`` that
-   each family's FIBER_CURVATURE_S bounds.
+   the steps above 1e-9, measures the ratio ``error / (K s^2)`` of the first landing
+   point's error to the stop rule's own estimate (K: the residual's curvature factor,
+   ``S max(|dv/dL|, 1)`` with the family's FIBER_CURVATURE_S S, or millard2012's
+   damped tendon's estimate from its direct residual); the rule is safe where the
+   ratio stays below 1.
 
 Run:  python benchmarks/fiber_stats.py [CASE ...]   (about 3 min; CASE: keys of CASES, default all)
 """
@@ -99,14 +102,14 @@ def _solver():
         same muscle's previous step (NaN for the first); ``P[row[k]]`` its parameter row."""
         N = L0s.shape[0]
         out, ns = np.empty(N), np.empty(N, np.int64)
-        firsts, dvs = np.empty(N), np.empty(N)
+        firsts, ks = np.empty(N), np.empty(N)
         for k in range(N):
             vg = v1[k]
             if predictor and k >= nm and not math.isnan(vg) and not math.isnan(v1[k - nm]):
                 vg = 2.0 * vg - v1[k - nm]      # the linear predictor of split.velocity_predictor
-            out[k], _, ns[k], firsts[k], dvs[k] = fiber_newton(fams[k], L0s[k], As[k], lmts[k], hs[k], P[row[k]], vg,
+            out[k], _, ns[k], firsts[k], ks[k] = fiber_newton(fams[k], L0s[k], As[k], lmts[k], hs[k], P[row[k]], vg,
                                                                landing_rtol)
-        return out, ns, firsts, dvs
+        return out, ns, firsts, ks
 
     return replay
 
@@ -149,21 +152,21 @@ def main() -> int:
                 print(f"| {crit} | {label} | {rule} | {ns.mean():.3f} | {' / '.join(str(int(x)) for x in hist)} | "
                       f"{np.median(rel):.1e} | {diff:.1e} |")
             # the curvature factor: stop after the first step whatever its size, against the converged root
-            out, ns, first, dv1 = replay(fams, L0s, As, lmts, hs, v1, P, row, math.inf, False, nm)
+            out, ns, first, k1 = replay(fams, L0s, As, lmts, hs, v1, P, row, math.inf, False, nm)
             big = first > 1e-9 * np.abs(ref)
             err = np.abs(out - ref)[big]
-            ratio = err / (np.maximum(np.abs(dv1[big]), 1.0) * first[big] ** 2)
+            ratio = err / (k1[big] * first[big] ** 2)
             # where the error is at roundoff (a few eps of L) the ratio measures roundoff / step^2,
             # not the curvature: the bound is read where the error is measurable
             measurable = err > _MEASURABLE * np.abs(ref[big])
             ratios[crit] = (ratio, ratio[measurable])
     print()
     for crit, (r, rm) in ratios.items():
-        print(f"{crit}: error of the first Newton landing point / (|dv/dL| s^2), over {r.size} solves whose "
-              f"first step exceeds 1e-9: median {np.median(r):.2f} s, max {r.max():.2f} s; over the "
-              f"{rm.size} whose error exceeds {_MEASURABLE:g} (relative, above roundoff): max "
-              f"{rm.max() if rm.size else float('nan'):.2f} s "
-              f"(the family's FIBER_CURVATURE_S = {_curvature_s(CASES[crit]):g} s)")
+        print(f"{crit}: error of the first Newton landing point / the stop rule's estimate K s^2, over "
+              f"{r.size} solves whose first step exceeds 1e-9: median {np.median(r):.3f}, max {r.max():.3f}; "
+              f"over the {rm.size} whose error exceeds {_MEASURABLE:g} (relative, above roundoff): max "
+              f"{rm.max() if rm.size else float('nan'):.3f} (safe below 1; the family's FIBER_CURVATURE_S = "
+              f"{_curvature_s(CASES[crit]):g} s)")
     return 0
 
 

@@ -124,6 +124,24 @@ def fiber_velocity(fam, L, a, lmt, lmt_dot, p):
 
 
 @njit(**_KW)
+def backward_euler_residual(fam, L, L0, h, a, lmt, p):
+    """``(g, dg/dL, K)``: a residual of the backward-Euler fiber step ``L = L0 + h
+    v(L)`` over ``h`` s at the fiber length ``L`` (lo), with the sign of ``L - L0 - h
+    v(L)``, its slope, and the curvature factor K (1/lo units) of the Newton
+    landing-point estimate ``K step^2`` (:func:`nmsim.simulation.integrators.fiber.fiber_newton`).
+    By default ``g = L - L0 - h v``, ``dg = 1 - h dv/dL`` from the velocity law
+    (:func:`fiber_velocity`, an elastic tendon's: the path's speed is not read) and
+    ``K = S max(|dv/dL|, 1)`` (S: :func:`fiber_curvature_s`). A family whose
+    velocity is itself an implicit equation's root may give the step's residual
+    directly instead (millard2012's damped tendon:
+    :func:`nmsim.muscle.families.millard2012.backward_euler_residual`, no inner solve)."""
+    if fam == MILLARD2012 and _ml.has_direct_residual(L, p):
+        return _ml.backward_euler_residual(L, L0, h, a, lmt, p)
+    v, dv = fiber_velocity(fam, L, a, lmt, 0.0, p)
+    return L - L0 - h * v, 1.0 - h * dv, fiber_curvature_s(fam) * max(abs(dv), 1.0)
+
+
+@njit(**_KW)
 def velocity_bounds(fam, a, p):
     """``(v_lo, v_hi)`` in 1/s: the bracket of a backward-Euler fiber solve."""
     if fam == THELEN2003:

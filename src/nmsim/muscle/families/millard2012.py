@@ -97,15 +97,17 @@ SCALARS = (
     ("pennation_min_fiber_length_along_tendon", "m", "derived: the above times cos(max pennation)"),
     ("minimum_activation", "-", "a_min (default 0.01)"),
     ("min_fiber_length", "m", "derived: the muscle's clamp, max(SignificantReal, Lmin_active lo, the above)"),
+    ("tendon_slack_stiffness", "-", "derived: d fse/d(lt/ls) at the toe's foot (tendon_slack_stiffness)"),
 )
 _NAMES = [s[0] for s in SCALARS]
 (FO, LO, LS, PENNATION, VMAX, TAU_ACT, TAU_DEACT, A_MIN, MAX_PENNATION, BETA, RIGID, NO_ACT_DYN,
- HEIGHT, MAX_SIN, PEN_LMIN, PEN_LMIN_AT, LMIN) = (_NAMES.index(k) for k in (
+ HEIGHT, MAX_SIN, PEN_LMIN, PEN_LMIN_AT, LMIN, K_SLACK) = (_NAMES.index(k) for k in (
     "max_isometric_force", "optimal_fiber_length", "tendon_slack_length", "pennation_angle_at_optimal",
     "max_contraction_velocity", "activation_time_constant", "deactivation_time_constant",
     "minimum_activation", "maximum_pennation_angle", "fiber_damping", "ignore_tendon_compliance",
     "ignore_activation_dynamics", "parallelogram_height", "max_sin_pennation",
-    "pennation_min_fiber_length", "pennation_min_fiber_length_along_tendon", "min_fiber_length"))
+    "pennation_min_fiber_length", "pennation_min_fiber_length_along_tendon", "min_fiber_length",
+    "tendon_slack_stiffness"))
 assert (TAU_ACT, TAU_DEACT, A_MIN) == (_th.TAU_ACT, _th.TAU_DEACT, _th.A_MIN_P), \
     "millard2012 calls thelen2003's activation laws: the activation columns must be the same"
 CURVE_BASE = len(SCALARS)
@@ -311,11 +313,13 @@ def row_from_params(params: dict, name: str = "(unnamed)") -> np.ndarray:
                 fiber_damping=c.fiber_damping, ignore_tendon_compliance=float(rigid),
                 ignore_activation_dynamics=float(bool(params.get("ignore_activation_dynamics", 0.0))),
                 parallelogram_height=h, max_sin_pennation=max_sin, pennation_min_fiber_length=pen_lmin,
-                pennation_min_fiber_length_along_tendon=pen_lmin_at, min_fiber_length=lmin)
+                pennation_min_fiber_length_along_tendon=pen_lmin_at, min_fiber_length=lmin,
+                tendon_slack_stiffness=math.nan)
     assert tuple(c.offsets) == tuple(o - CURVE_BASE for o in (OFF_FAL, OFF_FV, OFF_FVINV, OFF_FPE, OFF_FSE))
     row = np.empty(ROW_LENGTH)
     row[:CURVE_BASE] = [vals[k] for k in _NAMES]
     row[CURVE_BASE:] = c.data
+    row[K_SLACK] = _slack_stiffness(row)       # from the packed tendon curve
     return row
 
 
@@ -642,6 +646,70 @@ def fiber_velocity(L, a, lmt, lmt_dot, p):
     return p[VMAX] * v, p[VMAX] * dv
 
 
+#: The margin on the curvature estimate of :func:`backward_euler_residual`: its ``K`` is
+#: the residual's own ``|R''| / (2 |R'|)`` at the iterate, times this (the landing point
+#: lies within one step, where R'' may differ).
+DIRECT_CURVATURE_MARGIN: float = 4.0
+
+
+@njit(**_KW)
+def backward_euler_residual(L, L0, h, a, lmt, p):
+    """The residual of a backward-Euler step of the damped equilibrium (Millard et
+    al. 2013 eq 8) over ``h`` s, written directly in the fiber length: ``(R, dR/dL,
+    K)`` at the normalized fiber length L (1/lo units of L), from ``L0``, at
+    activation a (clamped to [minimum_activation, 1]) and path length lmt (m):
+
+    ``R(L) = G(vn(L), L) = (a fal(L) fv(vn) + fpe(L) + beta vn) cos(phi) - fse(lt/ls)``
+    (/fo), ``vn = (L - L0)/(h vmax)``,
+
+    so that ``R(L) = 0`` is ``L = L0 + h v(L)`` with v eq (8)'s root at L (what
+    :func:`fiber_velocity` finds by OpenSim's Newton, to 1e-10 fo), without an inner
+    solve. G increases in vn (``dG/dvn = (a fal fv' + beta) cos(phi) > 0`` for beta >=
+    0.001), so R has the sign of ``L - L0 - h v(L)``, and a bracketed Newton on either
+    keeps the same bracket. ``dR/dL = w G_v + G_L`` and ``R'' = w^2 G_vv + 2 w G_vL +
+    G_LL`` (``w = 1/(h vmax)``), every partial derivative from the curves' first and
+    second derivatives, the fixed-width pennation (``d cos(phi)/dL = s^2/(L c)``,
+    ``d^2 cos(phi)/dL^2 = -(s^2/(L^2 c)) (3 + s^2/c^2)``, ``s = sin(phi)``, ``c =
+    cos(phi)``) and the tendon's stretch ``d(lt/ls)/dL = -lo/(c ls)``,
+    ``d^2(lt/ls)/dL^2 = lo c'/(c^2 ls)``. ``K = DIRECT_CURVATURE_MARGIN |R''|/(2 |R'|)``
+    (1/lo units): a Newton step s from L lands within about ``K s^2`` of the root.
+    Only for a damped, elastic tendon above the fiber's clamp (``L lo > Lmin``):
+    the caller uses the velocity law elsewhere (:func:`has_direct_residual`)."""
+    a = clamp_activation(a, p)
+    lo, ls, beta = p[LO], p[LS], p[BETA]
+    Lc, phi, c, _, lt = geometry(L, lmt, p)
+    s2 = math.sin(phi) ** 2
+    dc = s2 / (Lc * c)
+    ddc = -(s2 / (Lc * Lc * c)) * (3.0 + s2 / (c * c))
+    dx = -lo / (c * ls)                  # d(lt/ls)/dL
+    ddx = lo * dc / (c * c * ls)
+    fal, dfal, ddfal = bezier_curve_eval(p, OFF_FAL, Lc)
+    fpe, dfpe, ddfpe = bezier_curve_eval(p, OFF_FPE, Lc)
+    fse, dfse, ddfse = bezier_curve_eval(p, OFF_FSE, lt / ls)
+    w = 1.0 / (h * p[VMAX])
+    vn = (L - L0) * w
+    fv, dfv, ddfv = bezier_curve_eval(p, OFF_FV, vn)
+    act = a * fal * fv + fpe + beta * vn
+    R = act * c - fse
+    G_v = (a * fal * dfv + beta) * c
+    G_L = (a * dfal * fv + dfpe) * c + act * dc - dfse * dx
+    G_vv = a * fal * ddfv * c
+    G_vL = a * dfal * dfv * c + (a * fal * dfv + beta) * dc
+    G_LL = ((a * ddfal * fv + ddfpe) * c + 2.0 * (a * dfal * fv + dfpe) * dc + act * ddc
+            - (ddfse * dx * dx + dfse * ddx))
+    dR = w * G_v + G_L
+    ddR = w * w * G_vv + 2.0 * w * G_vL + G_LL
+    return R, dR, DIRECT_CURVATURE_MARGIN * abs(ddR) / (2.0 * abs(dR))
+
+
+@njit(**_KW)
+def has_direct_residual(L, p):
+    """Whether :func:`backward_euler_residual` applies at L: a damped (beta >= 0.001),
+    elastic tendon, the fiber above its clamp (``L lo > Lmin``, where eq 8 holds
+    with no clamping)."""
+    return p[RIGID] == 0.0 and p[BETA] >= MIN_NONZERO_DAMPING and L * p[LO] > p[LMIN]
+
+
 #: velocity_bounds: the bracket covers the fiber states whose force ``fse/cos(phi) -
 #: fpe`` (/fo) lies in ``[-X_BELOW, fmax + X_ABOVE]`` (fmax the eccentric plateau).
 X_BELOW: float = 10.0
@@ -770,6 +838,13 @@ def activation_for_velocity(L, v, ft, p):
     0; ``|fal fv| < 1e-300`` is floored there (sign kept: a huge a, which the
     caller clips). The clamp at Lmin is ignored."""
     Lc, _, c, _, _ = geometry(L, 0.0, p)
+    return _activation_at(Lc, c, v, ft, p)
+
+
+@njit(**_KW)
+def _activation_at(Lc, c, v, ft, p):
+    """:func:`activation_for_velocity` at the clamped fiber length ``Lc`` (lo) and its
+    ``cos(phi)`` (:func:`geometry`'s)."""
     fal, fpe = fiber_force_length(Lc, p)
     vn = v / p[VMAX]
     F = ft / max(c, _COS_FLOOR) - fpe
@@ -785,13 +860,20 @@ def activation_for_velocity(L, v, ft, p):
 
 
 @njit(**_KW)
+def _slack_stiffness(p):
+    """:func:`tendon_slack_stiffness` from the row's packed tendon curve (at pack time)."""
+    x_toe = curve_limits(p, OFF_FSE)[1]
+    return bezier_curve_eval(p, OFF_FSE, 1.0 + 0.1 * (x_toe - 1.0))[1]
+
+
+@njit(**_KW)
 def tendon_slack_stiffness(p):
     """The tendon stiffness floor of :func:`wanted_velocity`, d fse/d(lt/ls) at the
     toe's foot ``1 + (x_toe - 1)/10`` (dimensionless; x_toe = the curve's end of
     the toe, where createTendonForceLengthCurve puts its foot point): the tendon
-    curve starts with slope 0 at lt = ls, where the wanted velocity would divide by 0."""
-    x_toe = curve_limits(p, OFF_FSE)[1]
-    return bezier_curve_eval(p, OFF_FSE, 1.0 + 0.1 * (x_toe - 1.0))[1]
+    curve starts with slope 0 at lt = ls, where the wanted velocity would divide by 0.
+    A constant of the muscle, evaluated once when its row is packed (``K_SLACK``)."""
+    return p[K_SLACK]
 
 
 @njit(**_KW)
@@ -805,6 +887,12 @@ def wanted_velocity(L, lmt, lmt_dot, ft_rate, p):
     slack or barely taut tendon uses the foot's). At L <= Lmin the geometry of
     Lmin is used."""
     _, _, c, _, lt = geometry(L, lmt, p)
+    return _wanted_velocity_at(c, lt, lmt_dot, ft_rate, p)
+
+
+@njit(**_KW)
+def _wanted_velocity_at(c, lt, lmt_dot, ft_rate, p):
+    """:func:`wanted_velocity` at the fiber's ``cos(phi)`` and tendon length ``lt`` (m)."""
     k = max(tendon_force_multiplier(lt, p)[1], tendon_slack_stiffness(p))
     return c * (lmt_dot - ft_rate * p[LS] / (p[FO] * k)) / p[LO]
 
@@ -820,7 +908,8 @@ def wanted_activation(L, lmt, lmt_dot, force, ft_rate, dt, p):
     if p[RIGID] != 0.0:
         Lr, _, _, _, v, _, _ = _rigid_fiber(lmt, lmt_dot, p)
         return activation_for_velocity(Lr, p[VMAX] * v, (force + ft_rate * dt) / p[FO], p)
-    return activation_for_velocity(L, wanted_velocity(L, lmt, lmt_dot, ft_rate, p), force / p[FO], p)
+    Lc, _, c, _, lt = geometry(L, lmt, p)      # once for both laws
+    return _activation_at(Lc, c, _wanted_velocity_at(c, lt, lmt_dot, ft_rate, p), force / p[FO], p)
 
 
 # ---------------------------------------------------------------- activation dynamics

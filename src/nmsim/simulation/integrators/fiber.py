@@ -18,7 +18,10 @@ FIBER_RTOL = 1e-12
 #: convergence: its error is ``K s^2`` with ``K = |g''| / (2 |g'|)``, bounded
 #: by ``S |dv/dL|`` with ``S`` (s) a property of the family's velocity law
 #: (:func:`nmsim.muscle.families.dispatch.fiber_curvature_s`: rengifo2010
-#: 10 s, thelen2003 1000 s, each measured by ``benchmarks/fiber_stats.py``).
+#: 10 s, thelen2003 1000 s, each measured by ``benchmarks/fiber_stats.py``), or
+#: the family's own estimate where it writes the step's residual directly
+#: (:func:`nmsim.muscle.families.dispatch.backward_euler_residual`: millard2012's
+#: damped tendon, 4 times its residual's |R''| / (2 |R'|) at the iterate).
 FIBER_LANDING_RTOL = 1e-14
 #: |g| above which a solve that ended on a bracket end is reported (it is not a root there).
 _END_TOL = 1e-10
@@ -40,8 +43,9 @@ def fiber_backward_euler(family, L0, a, lmt, h, p, v_guess):
     onto an end already evaluated (where g != 0) would never shrink the
     bracket, so it is replaced by bisection. It stops after a Newton step of
     at most FIBER_RTOL (relative), or one whose landing point's estimated
-    error ``S max(|dv/dL|, 1/s) step^2`` (``S``: the family's
-    :func:`~nmsim.muscle.families.dispatch.fiber_curvature_s`) is at most
+    error ``K step^2`` (by default ``K = S max(|dv/dL|, 1/s)``, ``S`` the family's
+    :func:`~nmsim.muscle.families.dispatch.fiber_curvature_s`; millard2012's damped
+    tendon estimates K from its residual's own derivatives) is at most
     FIBER_LANDING_RTOL (relative), and returns that landing point: with the
     kernel's velocity predictor most solves take one evaluation of (10).
     A rigid tendon (:func:`~nmsim.muscle.families.dispatch.tendon_is_rigid`) has
@@ -60,15 +64,18 @@ def fiber_backward_euler(family, L0, a, lmt, h, p, v_guess):
 def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
     """The iteration of :func:`fiber_backward_euler`, with its landing-point
     tolerance as an argument (0: the FIBER_RTOL step rule alone) and its
-    bookkeeping: ``(L, capped, evaluations of (10), |first Newton step|, dv/dL
-    at the first iterate)``. The velocity law is an elastic tendon's, which does not
-    read the path's speed (0 is passed). Inlined into the kernel, where the unused
-    bookkeeping is compiled away; ``benchmarks/fiber_stats.py`` reads it."""
+    bookkeeping: ``(L, capped, evaluations of the residual, |first Newton step|, the
+    curvature factor K at the first iterate)``. The residual, its slope and K are
+    the family's :func:`~nmsim.muscle.families.dispatch.backward_euler_residual`
+    (by default ``L - L0 - h v(L)`` from the velocity law of an elastic tendon,
+    which does not read the path's speed; millard2012's damped tendon writes eq 8's
+    residual at ``v = (L - L0)/h`` directly, with no inner solve). Inlined into
+    the kernel, where the unused bookkeeping is compiled away;
+    ``benchmarks/fiber_stats.py`` reads it."""
     n = 0
     first = 0.0
-    dv_first = 0.0
+    k_first = 0.0
     v_lo, v_hi = fam.velocity_bounds(family, a, p)
-    curvature_s = fam.fiber_curvature_s(family)   # NaN for an unknown family: no landing stop
     lo_b = L0 + h * v_lo
     hi_b = L0 + h * v_hi
     lo_end, hi_end = lo_b, hi_b
@@ -79,9 +86,8 @@ def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
     lo_seen = False   # was g evaluated at lo_b (so g(lo_b) < 0)?
     hi_seen = False
     for it in range(FIBER_MAX_ITER):
-        v, dv = fam.fiber_velocity(family, L, a, lmt, 0.0, p)
+        g, dg, kappa = fam.backward_euler_residual(family, L, L0, h, a, lmt, p)
         n += 1
-        g = L - L0 - h * v
         if g < 0.0:
             lo_b = L
             lo_seen = True
@@ -89,16 +95,14 @@ def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
             hi_b = L
             hi_seen = True
         else:
-            return L, False, n, first, dv_first
-        dg = 1.0 - h * dv
+            return L, False, n, first, k_first
         Ln = 0.5 * (lo_b + hi_b)
         if dg > 0.0:
             step = g / dg
             if it == 0:
-                first, dv_first = abs(step), dv
-            if (abs(step) <= FIBER_RTOL * abs(L)
-                    or curvature_s * max(abs(dv), 1.0) * step * step <= landing_rtol * abs(L)):
-                return L - step, False, n, first, dv_first   # converged: the landing point is off by ~K step^2
+                first, k_first = abs(step), kappa
+            if abs(step) <= FIBER_RTOL * abs(L) or kappa * step * step <= landing_rtol * abs(L):
+                return L - step, False, n, first, k_first   # converged: the landing point is off by ~K step^2
             newton = L - step
             if ((newton > lo_b or (newton == lo_b and not lo_seen))
                     and (newton < hi_b or (newton == hi_b and not hi_seen))):
@@ -107,7 +111,7 @@ def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
             # the bracket has collapsed onto the root, or onto an end the root lies beyond
             if Ln == lo_end or Ln == hi_end:
                 miss = abs(Ln - L0 - h * fam.fiber_velocity(family, Ln, a, lmt, 0.0, p)[0])
-                return Ln, miss > _END_TOL, n + 1, first, dv_first
-            return Ln, False, n, first, dv_first
+                return Ln, miss > _END_TOL, n + 1, first, k_first
+            return Ln, False, n, first, k_first
         L = Ln
-    return L, True, n, first, dv_first
+    return L, True, n, first, k_first
