@@ -7,7 +7,8 @@
 muscle-crossed rotations, reserves on every coordinate) at track's settings (activation-squared,
 reachable bounds, kf 400, 2 substeps), at t = 0.25 s. The state is the run's own at that tick;
 each part runs N times on it (the same inputs: the QP's warm start is the tick's own, the fiber
-solve starts from the explicit-Euler predictor, a cold start). Prints µs per call, min and
+solve starts from the explicit-Euler predictor, a cold start; the velocities the kernel takes
+from the last substep, Work.v_root, are set to the velocity law's at that state). Prints µs per call, min and
 median of 5 repeats, and the whole loop's ms per simulated second, then the substep count's
 effect on the whole loop (1, 2 and 4 substeps). A profile, not a sum: the parts overlap (the
 control tick includes its parts) and each alone runs hotter in cache than in the loop.
@@ -34,7 +35,8 @@ from nmsim.simulation.data import KF, allocate_outputs, make_work_for, pack_mode
 from nmsim.simulation.initial import initial_state
 from nmsim.simulation.integrators.fiber import fiber_backward_euler
 from nmsim.simulation.integrators.split import split_step
-from nmsim.simulation.kernel import closed_loop_kernel, control_tick, measure, reachable_activations
+from nmsim.simulation.kernel import (closed_loop_kernel, control_tick, measure, reachable_activations,
+                                     tick_velocity_envelope)
 from nmsim.simulation.settings import make_settings
 from nmsim.skeleton.reduction import reduced_forward_dynamics
 
@@ -137,11 +139,29 @@ def _outer(pk, ps, q, qd, qdes, qddes, qdddes, wk, j, n):
 
 @njit
 def _envelopes(pk, a, L, wk, reachable, n):
+    """As the kernel's control tick: from the last substep's velocity where it is the
+    dynamics' own (Work.v_root), else the fused law."""
     s = 0.0
     for _ in range(n):
         for i in range(L.shape[0]):
             p = pk.mus[i]
-            if reachable:       # as the kernel's control tick calls them
+            a_lo = a_hi = 0.0
+            if reachable:
+                a_lo, a_hi = reachable_activations(pk.family[i], a[i], 1e-3, p)
+            s += tick_velocity_envelope(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], wk.v_root[i], reachable,
+                                        a_lo, a_hi, p)[1]
+    return s
+
+
+@njit
+def _envelopes_law(pk, a, L, wk, reachable, n):
+    """The velocity law and the envelope in one call per muscle (the fused law, as the
+    control tick called it before session 7)."""
+    s = 0.0
+    for _ in range(n):
+        for i in range(L.shape[0]):
+            p = pk.mus[i]
+            if reachable:
                 a_lo, a_hi = reachable_activations(pk.family[i], a[i], 1e-3, p)
                 s += fam.velocity_envelope_reaching(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], a_lo, a_hi,
                                                     p)[1]
@@ -211,6 +231,9 @@ def main(argv=None):
     a, L, u = out.activation[0, j].copy(), out.fiber_length_norm[0, j].copy(), out.excitation[0, j].copy()
     wk = make_work_for(pk, ps)
     measure(pk, q, qd, a, L, wk, False)
+    for i in range(m.n_muscles):   # as after a substep: the velocities the fiber steps solved directly
+        if fam.velocity_is_step_root(pk.family[i], L[i], pk.mus[i]):
+            wk.v_root[i] = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], pk.mus[i])[0]
     control_tick(pk, ps, crits[0], j, q, qd, a, L, qdes[j], qddes[j], qdddes[j], wk)
     reachable = settings.envelope == "reachable"
     mode = 0 if settings.inner_loop == "paper" else 1
@@ -223,6 +246,8 @@ def main(argv=None):
              per_call(_tick, pk, ps, crits, q, qd, a, L, qdes, qddes, qdddes, wk, j), "1"),
             ("  outer loop (computed torque)", per_call(_outer, pk, ps, q, qd, qdes, qddes, qdddes, wk, j), "1"),
             ("  fiber velocities and envelopes, all muscles", per_call(_envelopes, pk, a, L, wk, reachable), "1"),
+            ("  the same by the velocity law (before session 7)", per_call(_envelopes_law, pk, a, L, wk, reachable),
+             ""),
             ("  the same by two laws per muscle (before session 6)",
              per_call(_envelopes_separate, pk, a, L, wk, reachable), ""),
             ("  QP (warm start)", per_call(_qp, wk), "1"),

@@ -23,7 +23,8 @@ import nmsim
 
 #: Functions each compiled as one version for the kernel (several call sites each).
 FUNCTIONS = {"bezier_curve_eval", "curve_inverse", "wrench_forces", "reduced_wrench_forces", "_rnea_pass",
-             "_kinematics", "_spatial_transform", "_axis_value", "_qp_solve_impl", "_reduce_basis"}
+             "_kinematics", "_spatial_transform", "_axis_value", "_qp_solve_impl", "_reduce_basis",
+             "tick_velocity_envelope"}
 SRC = Path(nmsim.__file__).resolve().parent
 
 

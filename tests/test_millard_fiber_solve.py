@@ -12,6 +12,7 @@ opensim, scipy or the shared models."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,7 +23,7 @@ from nmsim.muscle.families import millard2012 as mm
 from nmsim.simulation.data import pack_model
 from nmsim.simulation.integrators.fiber import fiber_newton
 from test_millard2012 import muscles, random_state
-from test_millard_family import FILES, check, elastic, needs_files, osim  # noqa: F401  (fixtures)
+from test_millard_family import FILES, arm26_millard, check, elastic, needs_files, osim  # noqa: F401  (fixtures)
 
 M = fam.MILLARD2012
 STEPS = (1e-4, 5e-4, 1e-3)
@@ -166,3 +167,58 @@ def test_the_landing_stop_returns_brentqs_root(gait_rows):
                 assert abs(out - ref) <= 1e-14 * ref, (out, ref, off)
             n += 1
     assert n >= 200
+
+
+def _check_recorded_velocities(ds, model, reach_dt=None):
+    """Every saved state after the first: the recorded fiber velocity (the last substep's,
+    Work.v_root) is eq 8's root at the recorded (L, a, lmt) as OpenSim's Newton finds it
+    (fiber_velocity, checked against OpenSim to 1e-8 in test_millard_family), to that
+    Newton's own tolerance (1e-10 fo, about 1e-9 vmax; 1e-7 1/s here); the maximal force
+    is the envelope (12) at that velocity to 1e-8 fo (its reachable form over ``reach_dt``
+    s when given). Returns the number of states checked."""
+    from nmsim.simulation.kernel import reachable_envelope
+
+    pk = pack_model(model)
+    V, Lr, A, LMT = (ds[k].values for k in ("fiber_velocity_norm", "fiber_length_norm", "activation", "lmt"))
+    fmax = ds.force_max.values
+    n = 0
+    for j in range(1, ds.time.size):
+        for i in range(pk.mus.shape[0]):
+            p = pk.mus[i]
+            if not mm.has_direct_residual(Lr[j, i], p):
+                continue
+            v_law = fam.fiber_velocity(M, Lr[j, i], A[j, i], LMT[j, i], 0.0, p)[0]
+            assert abs(V[j, i] - v_law) <= 1e-7, (j, i, V[j, i], v_law)
+            if reach_dt is None:
+                f_law = fam.envelope(M, Lr[j, i], v_law, p)[1] * p[mm.FO]
+            else:
+                f_law = reachable_envelope(M, Lr[j, i], v_law, A[j, i], reach_dt, p)[1] * p[mm.FO]
+            assert abs(fmax[j, i] - f_law) <= 1e-8 * p[mm.FO], (j, i, fmax[j, i], f_law)
+            n += 1
+    return n
+
+
+def test_forward_records_the_dynamics_velocity():
+    """A 50-ms forward run of the built-in gait10dof18musc (every muscle damped, elastic):
+    the velocities that the recorder takes from the fiber steps are eq 8's at each state."""
+    model = nmsim.load_model("gait10dof18musc")
+    ds = nmsim.forward(model, excitation=0.3, duration=0.05, save_rate=1000.0)
+    assert ds.attrs["run_status"] == "completed"
+    assert np.ptp(ds.fiber_velocity_norm.values) > 0.1       # the fibers move: the check means something
+    assert _check_recorded_velocities(ds, model) >= 0.9 * 50 * model.n_muscles
+
+
+@needs_files
+def test_track_records_the_dynamics_velocity(arm26_millard):
+    """The closed loop on the Millard arm (test_millard_family's track): the control
+    tick's velocities, taken from the fiber steps, are eq 8's at each tick's state, and so
+    is its envelope (track's: the reachable one over the 1-ms control step)."""
+    from nmsim.analysis.track import ARM26_IK
+
+    if not Path(ARM26_IK).is_file():
+        pytest.skip(f"{ARM26_IK} not available")
+    _, model = arm26_millard
+    ds = nmsim.track(model, ARM26_IK, t_end=0.2)
+    assert ds.attrs["run_status"] == "completed"
+    assert float(ds.time[1] - ds.time[0]) == pytest.approx(1e-3)
+    assert _check_recorded_velocities(ds, model, reach_dt=1e-3) >= 0.9 * (ds.time.size - 1) * model.n_muscles

@@ -250,6 +250,7 @@ class Work(NamedTuple):
     qdd: np.ndarray       # (n,) rad/s^2
     vguess: np.ndarray    # (m,) fiber velocity of the last substep, 1/s (NaN before the first)
     vprev: np.ndarray     # (m,) fiber velocity of the substep before it, 1/s (NaN before the second)
+    v_root: np.ndarray    # (m,) the last substep's velocity where it is the dynamics' own at L (else NaN), 1/s
     skeleton_ws: np.ndarray   # the reduced dynamics' (nmsim.skeleton.reduction)
     qp_ws: np.ndarray
     path_ws: np.ndarray
@@ -288,9 +289,10 @@ def make_work(pk, sensory_delay=0, force_delay=0):
     npf = pk.fpath_table.shape[0]
     vguess = np.full(m, np.nan)
     vprev = np.full(m, np.nan)
+    v_root = np.full(m, np.nan)
     return Work(np.empty(m), np.empty(m), np.empty((n, m)), np.zeros((n, v)), np.empty(m), np.empty(m),
                 np.empty((m, N_STATE)), np.empty(v), np.empty(v), np.empty(v), np.empty(v), np.zeros(v),
-                np.empty(m), np.empty(m), np.empty(n), np.empty(n), np.empty(n), np.empty(n), vguess, vprev,
+                np.empty(m), np.empty(m), np.empty(n), np.empty(n), np.empty(n), np.empty(n), vguess, vprev, v_root,
                 np.empty(reduction_workspace_size(pk.tree.parent.shape[0], pk.tree.qstart[-1])),
                 np.zeros(qp_work_size(v, n)), np.empty(n * (deg + 1)), np.zeros(na), np.zeros(na), np.zeros((na, n)),
                 np.zeros(n), np.zeros(n), np.zeros(perturbation_work_size(n)), np.zeros((sensory_delay + 1, n)),

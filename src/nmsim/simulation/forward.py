@@ -24,6 +24,7 @@ import xarray as xr
 from numba import njit
 
 from nmsim import __version__
+from nmsim._nonliteral import FALSE
 from nmsim.errors import OptionValueError
 from nmsim.io.dataset import CONVENTIONS, VARIABLE_META, annotate
 from nmsim.models.loader import load_model
@@ -31,7 +32,7 @@ from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import status as st
 from nmsim.simulation.data import make_work, pack_loads, pack_model
 from nmsim.simulation.integrators.split import split_step
-from nmsim.simulation.kernel import external_forces, measure
+from nmsim.simulation.kernel import external_forces, measure, tick_velocity_envelope
 
 #: Integration step of :func:`forward`, s (an explicit-split step small enough for the
 #: stiffest tendon of the built-in models; OpenSim's ForwardTool steps are error-controlled).
@@ -65,7 +66,8 @@ def _record(j, t, q, qd, a, L, u, wk, pk, flags, out_t, out_j, out_m, out_flags)
         out_j[2, j, k] = tau
     for i in range(nm):
         p = pk.mus[i]
-        v, fmin, fmax, _, _ = fam.velocity_envelope(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], p)
+        v, fmin, fmax, _, _ = tick_velocity_envelope(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], wk.v_root[i],
+                                                     FALSE, 0.0, 0.0, p)
         fo = p[fam.FO]
         out_m[0, j, i] = wk.ft[i]
         out_m[1, j, i] = fmin * fo

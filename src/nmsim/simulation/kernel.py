@@ -121,6 +121,25 @@ def reachable_activations(family, a, h, p):
             fam.activation_step(family, 1.0, a, h, p))
 
 
+@njit(cache=True, error_model="numpy")
+def tick_velocity_envelope(family, L, a, lmt, lmt_dot, v_root, reachable, a_lo, a_hi, p):
+    """``(v (1/s), fbar_min, fbar_max, fbar_passive, fbar_active)`` (/fo) of a muscle at a
+    tick: the fiber velocity and the envelope (12) at it, with its ends at ``a_lo`` and
+    ``a_hi`` if ``reachable`` (:func:`reachable_activations`), else the instantaneous one.
+    ``v_root``: the last substep's velocity where it solved the dynamics at L itself
+    (``Work.v_root``), taken as the velocity; NaN: the family's velocity law
+    (:func:`~nmsim.muscle.families.dispatch.velocity_envelope`, one call with the envelope)."""
+    if math.isnan(v_root):
+        if reachable:
+            return fam.velocity_envelope_reaching(family, L, a, lmt, lmt_dot, a_lo, a_hi, p)
+        return fam.velocity_envelope(family, L, a, lmt, lmt_dot, p)
+    if reachable:
+        fmin, fmax, fpas, act = fam.envelope_reaching(family, L, v_root, a_lo, a_hi, p)
+    else:
+        fmin, fmax, fpas, act = fam.envelope(family, L, v_root, p)
+    return v_root, fmin, fmax, fpas, act
+
+
 @njit(cache=True, error_model="numpy", _nrt=False)
 def cover_shortfall(nm, share, wk):
     """The coordinate actuators take ``share`` (in [0, 1]) of the muscles' torque
@@ -177,7 +196,11 @@ def control_tick(pk, ps, crit, k, q, qd, a, L, q_des, qd_des, qdd_des, wk):
     and a tick where it had to be clamped is flagged FLAG_ENVELOPE_CLAMPED.
     With a sensory delay or noise the outer loop sees ``q``, ``qd`` through
     :func:`sense`, with a force delay the force loop sees the tendon forces of an
-    earlier tick, and with motor noise the excitations carry it (:func:`motor_noise`)."""
+    earlier tick, and with motor noise the excitations carry it (:func:`motor_noise`).
+    A muscle whose last substep solved its contraction dynamics at L directly
+    (``wk.v_root``, :func:`~nmsim.muscle.families.dispatch.velocity_is_step_root`:
+    millard2012's damped tendon) takes that step's velocity instead of its velocity
+    law's, and the envelope at it."""
     nm = pk.mus.shape[0]
     nj = q.shape[0]
     sc = ps.scalars
@@ -193,12 +216,12 @@ def control_tick(pk, ps, crit, k, q, qd, a, L, q_des, qd_des, qdd_des, wk):
                         wk.skeleton_ws)
     for i in range(nm):
         p = pk.mus[i]
-        if sc[dt.ENVELOPE] == dt.ENVELOPE_REACHABLE:
+        reachable = sc[dt.ENVELOPE] == dt.ENVELOPE_REACHABLE
+        a_lo = a_hi = 0.0
+        if reachable:
             a_lo, a_hi = reachable_activations(pk.family[i], a[i], sc[dt.DT_CONTROL], p)
-            v, fmin, fmax, fpas, act = fam.velocity_envelope_reaching(pk.family[i], L[i], a[i], wk.lmt[i],
-                                                                      wk.lmt_dot[i], a_lo, a_hi, p)
-        else:
-            v, fmin, fmax, fpas, act = fam.velocity_envelope(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], p)
+        v, fmin, fmax, fpas, act = tick_velocity_envelope(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i],
+                                                          wk.v_root[i], reachable, a_lo, a_hi, p)
         wk.vb[i] = v
         if cr.fill_state_row(wk.state[i], p[fam.FO], fmin, fmax, fpas, act, a[i], L[i], v):
             flags |= st.FLAG_ENVELOPE_CLAMPED

@@ -142,6 +142,18 @@ def backward_euler_residual(fam, L, L0, h, a, lmt, p):
 
 
 @njit(**_KW)
+def velocity_is_step_root(fam, L, p):
+    """Whether a converged backward-Euler step that ends at ``L`` (lo) gives the
+    contraction dynamics' own velocity there: ``(L - L0)/h`` solves the family's
+    equation at L to the step's tolerance (1e-14 relative in L), where its residual
+    is that equation itself (:func:`backward_euler_residual`: millard2012's damped
+    tendon above its clamp, eq 8). Then the control tick takes that velocity instead
+    of solving eq 8 again by OpenSim's Newton (to 1e-10 fo); every other family and
+    state evaluates its velocity law."""
+    return fam == MILLARD2012 and _ml.has_direct_residual(L, p)
+
+
+@njit(**_KW)
 def velocity_bounds(fam, a, p):
     """``(v_lo, v_hi)`` in 1/s: the bracket of a backward-Euler fiber solve."""
     if fam == THELEN2003:

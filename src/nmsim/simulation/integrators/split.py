@@ -87,6 +87,9 @@ def split_step(pk, u, h, q, qd, a, L, wk):
                                             velocity_predictor(wk.vguess[i], wk.vprev[i]))
         wk.vprev[i] = wk.vguess[i]
         wk.vguess[i] = (L[i] - L0) / h
+        # the step's velocity is the dynamics' own at the new L where the step solved them directly
+        wk.v_root[i] = (wk.vguess[i] if not capped and fam.velocity_is_step_root(pk.family[i], L[i], pk.mus[i])
+                        else math.nan)
         if capped:
             flags |= st.FLAG_FIBER_NEWTON
     return flags
