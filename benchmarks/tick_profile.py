@@ -1,11 +1,15 @@
 """Where a closed-loop tick goes: each part of the kernel timed alone, in a compiled loop.
 
-    python benchmarks/tick_profile.py [paper | gait]
+    python benchmarks/tick_profile.py [paper | gait | walk]
 
 ``paper``: rengifo2010, criterion (27), the paper's settings (1 kHz, 5 substeps), at t = 1.25 s.
 ``gait``: gait10dof18musc on benchmarks/scaling.py's library case (a 0.1-rad reach of the
 muscle-crossed rotations, reserves on every coordinate) at track's settings (activation-squared,
-reachable bounds, kf 400, 2 substeps), at t = 0.25 s. The state is the run's own at that tick;
+reachable bounds, kf 400, 2 substeps), at t = 0.25 s. ``walk``: issue 19's track of the walk
+(benchmarks/walking.py: subject01 with its reserves and ground reactions, RRA's kinematics over
+0.6-1.9 s, kp 20000, kf 1000, reserve_cover 1; needs OpenSim and the pipeline's files), the
+kernel's own arguments as ``nmsim.track`` passes them, at its tick 650 (t = 1.25 s), with a row
+for the external loads' generalized forces (once per substep). The state is the run's own at that tick;
 each part runs N times on it (the same inputs: the QP's warm start is the tick's own, the fiber
 solve starts from the explicit-Euler predictor, a cold start; the velocities the kernel takes
 from the last substep, Work.v_root, are set to the velocity law's at that state). Prints µs per call, min and
@@ -31,12 +35,13 @@ from nmsim.control.inner_loop import excitation
 from nmsim.geometry.paths import path_eval
 from nmsim.muscle.families import dispatch as fam
 from nmsim.simulation import runner
-from nmsim.simulation.data import KF, allocate_outputs, make_work_for, pack_model, pack_settings
+from nmsim.simulation.data import (DT_CONTROL, ENVELOPE, ENVELOPE_REACHABLE, INNER_MODE, KF, SUBSTEPS,
+                                   allocate_outputs, make_work_for, pack_model, pack_settings)
 from nmsim.simulation.initial import initial_state
 from nmsim.simulation.integrators.fiber import fiber_backward_euler
 from nmsim.simulation.integrators.split import split_step
 from nmsim.simulation.kernel import (closed_loop_kernel, control_tick, measure, reachable_activations,
-                                     tick_velocity_envelope)
+                                     substep_forces, tick_velocity_envelope)
 from nmsim.simulation.settings import make_settings
 from nmsim.skeleton.reduction import reduced_forward_dynamics
 
@@ -61,13 +66,8 @@ def case(name, substeps=None):
     return m, make_settings(m.n_joints, **kw), 250
 
 
-def loop(m, settings):
-    """The whole closed loop: ``(outputs, pk, ps, crits, samples, (min, median) s)``."""
-    q0, a0, L0, _, _ = initial_state(m, settings)
-    pk, ps = pack_model(m), pack_settings(settings)
-    _, qdes, qddes, qdddes = runner.trajectory_samples(settings)
-    out = allocate_outputs(1, runner.n_saved_max(settings), m.n_joints, m.n_muscles, n_actuators=m.n_actuators)
-    crits = runner.criterion_list([settings.criterion])
+def _timed_kernel(pk, ps, crits, qdes, qddes, qdddes, q0, a0, L0, out):
+    """min and median (s) of 5 kernel runs after a warm-up."""
     tally = np.zeros(N_TALLY, dtype=np.int64)
     ts = []
     for _ in range(6):
@@ -75,7 +75,51 @@ def loop(m, settings):
         closed_loop_kernel(pk, ps, crits, 0, qdes, qddes, qdddes, q0, a0, L0, out, tally)
         ts.append(time.perf_counter() - t)
     ts = ts[1:]
-    return out, pk, ps, crits, (qdes, qddes, qdddes), (min(ts), float(np.median(ts)))
+    return min(ts), float(np.median(ts))
+
+
+def walk_loop(substeps=None):
+    """:func:`loop` for the walk: the kernel's arguments as ``nmsim.track`` passes them
+    (captured from its call), timed the same way; also returns the control period (s)."""
+    import warnings
+
+    from nmsim.simulation import kernel as kernel_module
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import walking
+
+    model, with_res, loads = walking.walk_case()
+    seen = {}
+
+    def capture(*args):
+        seen["args"] = args
+        return closed_loop_kernel(*args)
+
+    kernel_module.closed_loop_kernel = capture     # runner.run_single imports it at call time
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")     # RRA's file repeats a row (the reader says so)
+            kw = dict(external_loads=loads, t_start=walking.T0, t_end=walking.T1, cutoff_hz=None, kp=20000.0,
+                      kd=2.0 * 20000.0 ** 0.5, kf=1000.0, reserve_cover=1.0)
+            if substeps:
+                kw["substeps"] = substeps
+            nmsim.track(with_res, walking.RRA, **kw)
+    finally:
+        kernel_module.closed_loop_kernel = closed_loop_kernel
+    pk, ps, crits, _, qdes, qddes, qdddes, q0, a0, L0, out, _ = seen["args"]
+    return (out, pk, ps, crits, (qdes, qddes, qdddes),
+            _timed_kernel(pk, ps, crits, qdes, qddes, qdddes, q0, a0, L0, out), with_res)
+
+
+def loop(m, settings):
+    """The whole closed loop: ``(outputs, pk, ps, crits, samples, (min, median) s)``."""
+    q0, a0, L0, _, _ = initial_state(m, settings)
+    pk, ps = pack_model(m), pack_settings(settings)
+    _, qdes, qddes, qdddes = runner.trajectory_samples(settings)
+    out = allocate_outputs(1, runner.n_saved_max(settings), m.n_joints, m.n_muscles, n_actuators=m.n_actuators)
+    crits = runner.criterion_list([settings.criterion])
+    return out, pk, ps, crits, (qdes, qddes, qdddes), _timed_kernel(pk, ps, crits, qdes, qddes, qdddes, q0, a0, L0,
+                                                                     out)
 
 
 @njit
@@ -105,6 +149,14 @@ def _forces(pk, a, L, wk, n):
     for _ in range(n):
         for i in range(L.shape[0]):
             s += fam.output_force(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], pk.mus[i])
+    return s
+
+
+@njit
+def _loads(pk, g, h, q, qd, wk, n):
+    s = 0
+    for _ in range(n):
+        s += substep_forces(pk, g, h, q, qd, wk)
     return s
 
 
@@ -220,23 +272,29 @@ def per_call(f, *args):
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     name = argv[0] if argv else "paper"
-    if name not in ("paper", "gait"):
-        raise SystemExit(f"usage: tick_profile.py [paper | gait], got {name!r}")
-    m, settings, j = case(name)
-    out, pk, ps, crits, (qdes, qddes, qdddes), (lo, med) = loop(m, settings)
-    T = settings.n_steps * settings.dt_control
-    nsub = settings.substeps
-    h = settings.dt_control / nsub
+    if name not in ("paper", "gait", "walk"):
+        raise SystemExit(f"usage: tick_profile.py [paper | gait | walk], got {name!r}")
+    if name == "walk":
+        out, pk, ps, crits, (qdes, qddes, qdddes), (lo, med), m = walk_loop()
+        j = 650
+        dt_c, nsub = ps.scalars[DT_CONTROL], int(ps.scalars[SUBSTEPS])
+        reachable, mode = ps.scalars[ENVELOPE] == ENVELOPE_REACHABLE, int(ps.scalars[INNER_MODE])
+    else:
+        m, settings, j = case(name)
+        out, pk, ps, crits, (qdes, qddes, qdddes), (lo, med) = loop(m, settings)
+        dt_c, nsub = settings.dt_control, settings.substeps
+        reachable, mode = settings.envelope == "reachable", 0 if settings.inner_loop == "paper" else 1
+    T = (qdes.shape[0] - 1) * dt_c
+    h = dt_c / nsub
     q, qd = out.q[0, j].copy(), out.qdot[0, j].copy()
     a, L, u = out.activation[0, j].copy(), out.fiber_length_norm[0, j].copy(), out.excitation[0, j].copy()
     wk = make_work_for(pk, ps)
+    substep_forces(pk, j * nsub, h, q, qd, wk)    # the loads at the tick, if any (the walk's)
     measure(pk, q, qd, a, L, wk, False)
     for i in range(m.n_muscles):   # as after a substep: the velocities the fiber steps solved directly
         if fam.velocity_is_step_root(pk.family[i], L[i], pk.mus[i]):
             wk.v_root[i] = fam.fiber_velocity(pk.family[i], L[i], a[i], wk.lmt[i], wk.lmt_dot[i], pk.mus[i])[0]
     control_tick(pk, ps, crits[0], j, q, qd, a, L, qdes[j], qddes[j], qdddes[j], wk)
-    reachable = settings.envelope == "reachable"
-    mode = 0 if settings.inner_loop == "paper" else 1
     print(f"{name}: {m.n_coordinates} coordinates, {m.n_muscles} muscles, {m.n_actuators} actuators, "
           f"{nsub} substeps; the whole loop {lo / T * 1e3:.1f} / {med / T * 1e3:.1f} ms per simulated second "
           f"(min / median of 5)\n")
@@ -255,6 +313,8 @@ def main(argv=None):
             ("measure (paths, tendon forces, state checks)", per_call(_measure, pk, q, qd, a, L, wk), "1"),
             ("integration substep (split step, paths after it)", per_call(_substep, pk, u, h, q, qd, a, L, wk),
              str(nsub)),
+            ("external loads' generalized forces (0 without loads)", per_call(_loads, pk, j * nsub, h, q, qd, wk),
+             str(nsub) if pk.loads.shape[0] else ""),
             ("  paths, all muscles", per_call(_paths, pk, q, wk), ""),
             ("  skeleton forward dynamics", per_call(_dynamics, pk, q, qd, wk), ""),
             ("  fiber solves, all muscles (cold start)", per_call(_fibers, pk, a, L, wk, h), ""),
@@ -264,8 +324,11 @@ def main(argv=None):
     print("\n| substeps | whole loop, ms per simulated second (min / median) |")
     print("|---|---|")
     for ns in (1, 2, 4):
-        m2, s2, _ = case(name, ns)
-        *_, (lo2, med2) = loop(m2, s2)
+        if name == "walk":
+            lo2, med2 = walk_loop(ns)[5]
+        else:
+            m2, s2, _ = case(name, ns)
+            *_, (lo2, med2) = loop(m2, s2)
         print(f"| {ns} | {lo2 / T * 1e3:.1f} / {med2 / T * 1e3:.1f} |")
 
 

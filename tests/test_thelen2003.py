@@ -507,6 +507,31 @@ def test_excitation_for_activation_inverts_activation_step(u, a, dt):
     assert th.activation_step(u2, a, dt, p) == pytest.approx(a1, abs=1e-12)
 
 
+def test_excitation_for_activation_stops_at_roundoff(monkeypatch):
+    """The safeguarded Newton stops once its time residual is at roundoff (64 ulps of dt)
+    or its bracket is a few ulps wide: at most 6 evaluations of the time law, the clip
+    test included, on 1-ms steps whose target lies within 5 % of a. (It ran to its cap of
+    200 on about 6 % of them: the bracket ended one ulp wide, just over its 2e-16 relative
+    test, and every step landed on an end; others wandered in the residual's roundoff for
+    up to 10 evaluations after converging.) Counted through the pure-Python function,
+    the time law patched to count its calls; the result still inverts the step to 1e-13."""
+    p = P["BRA"]
+    calls = []
+    law = th._time_to_reach
+    monkeypatch.setattr(th, "_time_to_reach", lambda *args: calls.append(1) or law(*args))
+    rng = np.random.default_rng(5)
+    worst = 0
+    for _ in range(2000):
+        a = float(rng.uniform(0.01, 0.9))
+        target = a * (1.0 + float(rng.uniform(-0.05, 0.05)))
+        calls.clear()
+        u = th.excitation_for_activation.py_func(target, a, 1e-3, p)
+        worst = max(worst, len(calls))
+        if p[th.A_MIN_P] < u < 1.0:
+            assert th.activation_step(u, a, 1e-3, p) == pytest.approx(target, rel=1e-13)
+    assert worst <= 6, worst
+
+
 def test_excitation_for_activation_clips():
     p = P["BRA"]
     assert th.excitation_for_activation(0.99, 0.01, 1e-3, p) == 1.0     # unreachable rise

@@ -613,6 +613,17 @@ def _time_to_reach(u, a, a1, p):
     return t, p[TAU_DEACT] * (dlg / c - 1.5 * lg / (c * c))
 
 
+#: Machine epsilon, and the width (in it, relative) at which excitation_for_activation's
+#: bracket is spent: 4 ulps, so a bracket one or two floats wide ends the search (a test at
+#: 2e-16, under one ulp of some u, let the Newton run to its cap of 200 there).
+_EPS: float = 2.220446049250313e-16
+_U_ULPS: float = 4.0
+#: ... and the time residual (relative to dt) below which it stops: the roundoff of the time
+#: law's terms, measured 2-10 ulps of dt once the Newton has converged (it then wandered in
+#: that noise for up to 10 more evaluations).
+_T_ULPS: float = 64.0
+
+
 @njit(**_KW)
 def excitation_for_activation(a_target, a, dt, p):
     """The constant excitation u in [a_min, 1] that takes a to a_target in dt
@@ -620,7 +631,9 @@ def excitation_for_activation(a_target, a, dt, p):
     full (or minimal) excitation cannot get there. Solves ``T(u) = dt`` for the
     time T of _time_to_reach, which is monotone in u (infinite at u =
     a_target), by Newton's method safeguarded with bisection on the bracket
-    between a_target and the clip value. a is clamped to [a_min, 1];
+    between a_target and the clip value, until the time residual is within 64 ulps
+    of dt (its roundoff), the bracket is 4 ulps wide or a Newton step is at most one
+    ulp. a is clamped to [a_min, 1];
     ``dt <= 0`` returns a_target clipped."""
     lo_ = p[A_MIN_P]
     a = _clamp_activation(a, p)
@@ -648,10 +661,10 @@ def excitation_for_activation(a_target, a, dt, p):
             u_in = u
         else:
             u_out = u
-        if r == 0.0 or abs(u_out - u_in) <= 2e-16 * abs(u):
+        if abs(r) <= _T_ULPS * _EPS * dt or abs(u_out - u_in) <= _U_ULPS * _EPS * abs(u):
             break
         u_new = u - r / dtdu if dtdu != 0.0 else 0.5 * (u_in + u_out)
-        if abs(u_new - u) <= 1e-16 * abs(u):
+        if abs(u_new - u) <= _EPS * abs(u):
             u = u_new
             break
         u = u_new
