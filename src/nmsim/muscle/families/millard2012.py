@@ -648,8 +648,13 @@ def fiber_velocity(L, a, lmt, lmt_dot, p):
 
 #: The margin on the curvature estimate of :func:`backward_euler_residual`: its ``K`` is
 #: the residual's own ``|R''| / (2 |R'|)`` at the iterate, times this (the landing point
-#: lies within one step, where R'' may differ).
-DIRECT_CURVATURE_MARGIN: float = 4.0
+#: lies within one step, where R'' may differ: the Bézier curves' second derivatives jump
+#: at their segments' joins and vanish on their end lines). Measured by
+#: ``benchmarks/fiber_stats.py "arm26 millard2012 forward"`` (2026-12-21, session 7): the
+#: first landing point's error is at most 18.2 times the local estimate ``|R''| s^2 /
+#: (2 |R'|)`` over the 29,954 solves whose first step exceeds 1e-9 (median 1.0); 32 keeps a
+#: margin of 1.8.
+DIRECT_CURVATURE_MARGIN: float = 32.0
 
 
 @njit(**_KW)
@@ -672,7 +677,7 @@ def backward_euler_residual(L, L0, h, a, lmt, p):
     ``d^2 cos(phi)/dL^2 = -(s^2/(L^2 c)) (3 + s^2/c^2)``, ``s = sin(phi)``, ``c =
     cos(phi)``) and the tendon's stretch ``d(lt/ls)/dL = -lo/(c ls)``,
     ``d^2(lt/ls)/dL^2 = lo c'/(c^2 ls)``. ``K = DIRECT_CURVATURE_MARGIN |R''|/(2 |R'|)``
-    (1/lo units): a Newton step s from L lands within about ``K s^2`` of the root.
+    (1/lo units): a Newton step s from L lands within ``K s^2`` of the root (measured).
     Only for a damped, elastic tendon above the fiber's clamp (``L lo > Lmin``):
     the caller uses the velocity law elsewhere (:func:`has_direct_residual`)."""
     a = clamp_activation(a, p)

@@ -21,7 +21,7 @@ FIBER_RTOL = 1e-12
 #: 10 s, thelen2003 1000 s, each measured by ``benchmarks/fiber_stats.py``), or
 #: the family's own estimate where it writes the step's residual directly
 #: (:func:`nmsim.muscle.families.dispatch.backward_euler_residual`: millard2012's
-#: damped tendon, 4 times its residual's |R''| / (2 |R'|) at the iterate).
+#: damped tendon, 32 times its residual's |R''| / (2 |R'|) at the iterate).
 FIBER_LANDING_RTOL = 1e-14
 #: |g| above which a solve that ended on a bracket end is reported (it is not a root there).
 _END_TOL = 1e-10
