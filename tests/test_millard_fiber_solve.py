@@ -97,7 +97,8 @@ def _opensim_velocity(model, s, mu, lm):
 def test_the_step_lands_on_opensims_equilibrium(osim, elastic):
     """At random coordinates, speeds, activations and fiber lengths (the states of
     test_millard_family), one backward-Euler step of h in STEPS from that fiber length,
-    cold (the explicit predictor) and warm (a guess 1e-9 off the root): the returned L
+    cold (the explicit predictor) and warm (a guess 1e-10 off the root, as the kernel's
+    linear predictor: fiber_stats.py's median first step 3.5e-10): the returned L
     is a root of OpenSim's own equation, ``(L - L0)/h`` = OpenSim's fiber velocity at L
     to 1e-7 1/s (OpenSim's Newton stops at 1e-10 fo, about 1e-9 vmax); the solve is
     neither capped nor on a bracket end, and the warm start takes one evaluation. The
@@ -128,7 +129,7 @@ def test_the_step_lands_on_opensims_equilibrium(osim, elastic):
             v_os = _opensim_velocity(model, s, mu, L * lo) / lo
             check("backward-Euler root: (L - L0)/h against OpenSim's velocity (1/s)", (L - L0) / h, v_os,
                   1e-7, rtol=1e-8)
-            guess = ((L * (1.0 + 1e-9)) - L0) / h
+            guess = ((L * (1.0 + 1e-10)) - L0) / h
             Lw, capped, evals, _, _ = fiber_newton(M, L0, a, lmt, h, p, guess, 1e-14)
             assert not capped
             assert abs(Lw - L) <= 1e-13 * L

@@ -137,8 +137,24 @@ def backward_euler_residual(fam, L, L0, h, a, lmt, p):
     :func:`nmsim.muscle.families.millard2012.backward_euler_residual`, no inner solve)."""
     if fam == MILLARD2012 and _ml.has_direct_residual(L, p):
         return _ml.backward_euler_residual(L, L0, h, a, lmt, p)
+    return velocity_law_residual(fam, L, L0, h, a, lmt, p)
+
+
+@njit(**_KW)
+def velocity_law_residual(fam, L, L0, h, a, lmt, p):
+    """:func:`backward_euler_residual`'s default, from the velocity law: ``(L - L0 - h v,
+    1 - h dv/dL, S max(|dv/dL|, 1))`` (:func:`fiber_velocity` of an elastic tendon,
+    :func:`fiber_curvature_s`)."""
     v, dv = fiber_velocity(fam, L, a, lmt, 0.0, p)
     return L - L0 - h * v, 1.0 - h * dv, fiber_curvature_s(fam) * max(abs(dv), 1.0)
+
+
+@njit(**_KW)
+def has_own_residual(fam):
+    """Whether the family may give :func:`backward_euler_residual` other than
+    :func:`velocity_law_residual` (millard2012), so that the fiber solve of every other
+    family is compiled with the default alone."""
+    return fam == MILLARD2012
 
 
 @njit(**_KW)

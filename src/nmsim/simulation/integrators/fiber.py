@@ -56,12 +56,25 @@ def fiber_backward_euler(family, L0, a, lmt, h, p, v_guess):
     """
     if fam.tendon_is_rigid(family, p):    # no fiber state: the path's fiber, exactly
         return fam.rigid_fiber_length(family, lmt, p), False
-    L, capped, _, _, _ = fiber_newton(family, L0, a, lmt, h, p, v_guess, FIBER_LANDING_RTOL)
+    if fam.has_own_residual(family):
+        L, capped, _, _, _ = _newton(fam.backward_euler_residual, family, L0, a, lmt, h, p, v_guess,
+                                     FIBER_LANDING_RTOL)
+    else:   # the same iteration, compiled with the velocity law's residual alone (a tighter loop)
+        L, capped, _, _, _ = _newton(fam.velocity_law_residual, family, L0, a, lmt, h, p, v_guess,
+                                     FIBER_LANDING_RTOL)
     return L, capped
 
 
 @njit(inline="always", cache=True, error_model="numpy", _nrt=False)
 def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
+    """:func:`_newton` with the family's residual
+    (:func:`~nmsim.muscle.families.dispatch.backward_euler_residual`), as
+    :func:`fiber_backward_euler` runs it."""
+    return _newton(fam.backward_euler_residual, family, L0, a, lmt, h, p, v_guess, landing_rtol)
+
+
+@njit(inline="always", cache=True, error_model="numpy", _nrt=False)
+def _newton(residual, family, L0, a, lmt, h, p, v_guess, landing_rtol):
     """The iteration of :func:`fiber_backward_euler`, with its landing-point
     tolerance as an argument (0: the FIBER_RTOL step rule alone) and its
     bookkeeping: ``(L, capped, evaluations of the residual, |first Newton step|, the
@@ -71,7 +84,10 @@ def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
     which does not read the path's speed; millard2012's damped tendon writes eq 8's
     residual at ``v = (L - L0)/h`` directly, with no inner solve). Inlined into
     the kernel, where the unused bookkeeping is compiled away;
-    ``benchmarks/fiber_stats.py`` reads it."""
+    ``benchmarks/fiber_stats.py`` reads it. ``residual``: the residual function, the
+    family's (``backward_euler_residual``) or the velocity law's alone
+    (``velocity_law_residual``, the same for every family but millard2012's); numba
+    compiles the iteration once for each."""
     n = 0
     first = 0.0
     k_first = 0.0
@@ -86,7 +102,7 @@ def fiber_newton(family, L0, a, lmt, h, p, v_guess, landing_rtol):
     lo_seen = False   # was g evaluated at lo_b (so g(lo_b) < 0)?
     hi_seen = False
     for it in range(FIBER_MAX_ITER):
-        g, dg, kappa = fam.backward_euler_residual(family, L, L0, h, a, lmt, p)
+        g, dg, kappa = residual(family, L, L0, h, a, lmt, p)
         n += 1
         if g < 0.0:
             lo_b = L
