@@ -8,7 +8,7 @@ of :mod:`nmsim.simulation.integrators.fiber` (docs/performance.md).
    with numba's JIT disabled and records the
    inputs ``(L0, a, lmt, h, p, v_guess)`` and result of every fiber solve.
 2. The parent replays each solve with the solver's own iteration
-   (``fiber_newton``, which counts the evaluations of the fiber velocity), for three
+   (``fiber_newton``, which counts the evaluations of the step's residual), for three
    variants: the warm start of nmsim <= 0.2 (the last step's velocity) with the
    1e-12 step rule alone; the linear predictor with that rule; and the linear
    predictor with the landing-point rule as well (nmsim's default). It compares

@@ -135,7 +135,7 @@ def backward_euler_residual(fam, L, L0, h, a, lmt, p):
     velocity is itself an implicit equation's root may give the step's residual
     directly instead (millard2012's damped tendon:
     :func:`nmsim.muscle.families.millard2012.backward_euler_residual`, no inner solve)."""
-    if fam == MILLARD2012 and _ml.has_direct_residual(L, p):
+    if velocity_is_step_root(fam, L, p):      # the step's residual is the family's equation itself
         return _ml.backward_euler_residual(L, L0, h, a, lmt, p)
     return velocity_law_residual(fam, L, L0, h, a, lmt, p)
 

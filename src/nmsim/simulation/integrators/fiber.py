@@ -57,8 +57,7 @@ def fiber_backward_euler(family, L0, a, lmt, h, p, v_guess):
     if fam.tendon_is_rigid(family, p):    # no fiber state: the path's fiber, exactly
         return fam.rigid_fiber_length(family, lmt, p), False
     if fam.has_own_residual(family):
-        L, capped, _, _, _ = _newton(fam.backward_euler_residual, family, L0, a, lmt, h, p, v_guess,
-                                     FIBER_LANDING_RTOL)
+        L, capped, _, _, _ = fiber_newton(family, L0, a, lmt, h, p, v_guess, FIBER_LANDING_RTOL)
     else:   # the same iteration, compiled with the velocity law's residual alone (a tighter loop)
         L, capped, _, _, _ = _newton(fam.velocity_law_residual, family, L0, a, lmt, h, p, v_guess,
                                      FIBER_LANDING_RTOL)
