@@ -11,7 +11,7 @@ reachable bounds, kf 400, 2 substeps), at t = 0.25 s. ``walk``: issue 19's track
 kernel's own arguments as ``nmsim.track`` passes them, at its tick 650 (t = 1.25 s), with a row
 for the external loads' generalized forces (once per substep). The state is the run's own at that tick;
 each part runs N times on it (the same inputs: the QP's warm start is the tick's own, the fiber
-solve starts from the explicit-Euler predictor, a cold start; the velocities the kernel takes
+solve starts from the explicit-Euler predictor, a cold start, and again from the tick's fiber velocity, a warm one; the velocities the kernel takes
 from the last substep, Work.v_root, are set to the velocity law's at that state). Prints µs per call, min and
 median of 5 repeats, and the whole loop's ms per simulated second, then the substep count's
 effect on the whole loop (1, 2 and 4 substeps). A profile, not a sum: the parts overlap (the
@@ -43,6 +43,7 @@ from nmsim.simulation.integrators.split import split_step
 from nmsim.simulation.kernel import (closed_loop_kernel, control_tick, measure, reachable_activations,
                                      substep_forces, tick_velocity_envelope)
 from nmsim.simulation.settings import make_settings
+from nmsim.skeleton.forces import add_actuator_forces
 from nmsim.skeleton.reduction import reduced_forward_dynamics
 
 N = 2000
@@ -141,6 +142,22 @@ def _fibers(pk, a, L, wk, h, n):
         for i in range(L.shape[0]):
             s += fiber_backward_euler(pk.family[i], L[i], a[i], wk.lmt[i], h, pk.mus[i], np.nan)[0]
     return s
+
+
+@njit
+def _fibers_warm(pk, a, L, wk, h, n):
+    s = 0.0
+    for _ in range(n):
+        for i in range(L.shape[0]):
+            s += fiber_backward_euler(pk.family[i], L[i], a[i], wk.lmt[i], h, pk.mus[i], wk.vb[i])[0]
+    return s
+
+
+@njit
+def _actuators(pk, q, wk, n):
+    for _ in range(n):
+        add_actuator_forces(pk.tree, pk.red, pk.actuators, q, wk.act_u, wk.tau, wk.act_cols, wk.skeleton_ws,
+                            pk.fpaths, wk.fp_lmt, wk.fp_R, wk.fp_ws)
 
 
 @njit
@@ -318,6 +335,9 @@ def main(argv=None):
             ("  paths, all muscles", per_call(_paths, pk, q, wk), ""),
             ("  skeleton forward dynamics", per_call(_dynamics, pk, q, qd, wk), ""),
             ("  fiber solves, all muscles (cold start)", per_call(_fibers, pk, a, L, wk, h), ""),
+            ("  fiber solves, all muscles (warm: the tick's fiber velocity as the guess)",
+             per_call(_fibers_warm, pk, a, L, wk, h), ""),
+            ("  actuators' generalized forces (0 without actuators)", per_call(_actuators, pk, q, wk), ""),
             ("  tendon forces, all muscles", per_call(_forces, pk, a, L, wk), "")]
     for part, (p_lo, p_med), calls in rows:
         print(f"| {part} | {p_lo:.2f} / {p_med:.2f} | {calls} |")

@@ -73,6 +73,27 @@ def test_wrench_forces_match_pinocchio(seed):
 
 
 @needs_pin
+@pytest.mark.parametrize("seed", range(4))
+def test_wrench_reads_only_the_body_and_its_ancestors(seed):
+    """wrench_forces evaluates the joints of bodies 0..body only (an ancestor always has a
+    lower index): in a workspace whose every other entry is NaN, each body's wrench is
+    still pinocchio's, to 1e-12 relative, and finite."""
+    rng = np.random.default_rng(100 + seed)
+    kw = random_model(rng, int(rng.integers(3, 9)))
+    tree, ref = tr.build_tree(**kw), PinTree(kw)
+    nv = int(tree.qstart[-1])
+    q = rng.uniform(-1.2, 1.2, nv)
+    for body in ref.pin_joint:
+        point, F, T = rng.normal(0, 0.2, 3), rng.normal(0, 100, 3), rng.normal(0, 10, 3)
+        want, _ = _pin_wrench_forces(ref, tree, q, body, point, F, T)
+        work = np.full(tr.make_workspace(tree).shape, np.nan)
+        got = np.zeros(nv)
+        assert tr.wrench_forces(tree, q, body, point, False, F, T, False, got, work) == tr.TREE_OK
+        assert np.isfinite(got).all()
+        assert np.linalg.norm(got - want) / max(np.linalg.norm(want), 1e-300) < WRENCH_RTOL, (seed, body)
+
+
+@needs_pin
 def test_wrench_comparison_can_fail():
     """A point 1 mm off is caught by the comparison above."""
     rng = np.random.default_rng(5)

@@ -179,6 +179,35 @@ def test_csv_errors_and_reading(tmp_path, model):
     assert of.read_motion(p, model).q.values.tolist() == [[0, 0], [0.1, 0.2]]
 
 
+def test_numbers_parse_as_python_floats(tmp_path):
+    """The rows' one-pass parse (numpy's C parser) gives each token's Python float() bit for
+    bit: random values of every magnitude written as OpenSim (%.10f), repr, %e, with a '+'
+    sign, nan and inf; and OpenSim's own RRA file, token by token."""
+    rng = np.random.default_rng(3)
+    vals = rng.standard_normal((200, 3)) * 10.0 ** rng.integers(-12, 12, (200, 3))
+    fmts = ["%.10f", "%r", "%.17e", "%+.6g", "%.3E"]
+    rows = []
+    for k, (a, b, c) in enumerate(vals):
+        f = fmts[k % len(fmts)]
+        b_txt = "nan" if k == 7 else "-inf" if k == 8 else (f % b if f != "%r" else repr(float(b)))
+        rows.append(f"{k * 0.01!r}\t{(f % a) if f != '%r' else repr(float(a))}\t{b_txt}")
+    p = tmp_path / "many.sto"
+    p.write_text(GOOD_HEAD.replace("nRows=3", f"nRows={len(rows)}") + "\n".join(rows) + "\n")
+    tab = of.read_sto(p)
+    want = np.array([[float(t) for t in r.split()] for r in rows])
+    assert np.array_equal(np.column_stack([tab.time, tab.data]), want, equal_nan=True)
+    rra = Path("/work/shared/opensim/gait10dof18musc/RRA/subject_adjusted_Kinematics_q.sto")
+    if rra.is_file():
+        lines = rra.read_text().splitlines()
+        body = [ln.split() for ln in lines[lines.index("endheader") + 2:] if ln.strip()]
+        with pytest.warns(UserWarning, match="repeat the row before"):
+            tab = of.read_sto(rra)
+        want = np.array([[float(t) for t in r] for r in body])
+        keep = np.ones(len(body), dtype=bool)
+        keep[1:] = ~((want[1:, 0] == want[:-1, 0]))
+        assert np.array_equal(np.column_stack([tab.time, tab.data]), want[keep])
+
+
 def test_missing_file(tmp_path):
     with pytest.raises(FileNotFoundError, match="no such file"):
         of.read_sto(tmp_path / "nope.mot")

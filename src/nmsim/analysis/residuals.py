@@ -81,7 +81,7 @@ def add_residual_report(ds: xr.Dataset, model, *, muscle_forces, external=None, 
     ds["actuator_share"] = (("time", "actuator"), peak, {
         "units": "1", "long_name": "largest share of a coordinate's gross generalized force that the actuator "
                                    "supplies (nmsim.analysis.residuals)"})
-    ds["actuator_share_coordinate"] = (("time", "actuator"), np.asarray(names, dtype=object)[jmax].astype(str),
+    ds["actuator_share_coordinate"] = (("time", "actuator"), np.asarray(names, dtype=str)[jmax],
                                        {"long_name": "the coordinate of actuator_share"})
     over = peak > limit
     ds["actuator_over_limit"] = (("time", "actuator"), over, {

@@ -107,10 +107,12 @@ def _parse_rows(path, lines, start, labels):
     """The numeric rows ``lines[start:]`` (blank lines skipped) as (line numbers, array)."""
     width = len(labels) + 1
     numbers = [i + 1 for i in range(start, len(lines)) if lines[i].strip()]
-    try:        # the common case in one go; a bad row is then found and named below
-        data = np.array([lines[n - 1].split() for n in numbers], dtype=float)
-        if data.shape == (len(numbers), width) or (not numbers and width):
-            return numbers, data.reshape(len(numbers), width)
+    if not numbers:
+        return numbers, np.empty((0, width))
+    try:        # the common case in one go (numpy's C parser); a bad row is then found and named below
+        data = np.loadtxt([lines[n - 1] for n in numbers], dtype=float, comments=None, ndmin=2)
+        if data.shape == (len(numbers), width):
+            return numbers, data
     except ValueError:
         pass
     rows, numbers = [], []

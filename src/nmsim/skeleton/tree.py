@@ -957,9 +957,12 @@ def wrench_forces(tree, q, body, point, in_ground, force, torque, in_body, tau_o
     ancestor j of the body (itself included) and each of its coordinates with
     motion subspace column ``S = (s_w, s_v)`` in M_j: ``tau += (R_j s_w) . (T + (x - p_j)
     x F) + (R_j s_v) . F``, with (R_j, p_j) the pose of M_j and x the point, both in
-    ground. Uses the workspace's articulated-inertia region for the poses (not
-    to be called between the passes of another kernel). Returns TREE_OK,
-    TREE_BAD_SIZE (nothing added) or TREE_BAD_JOINT.
+    ground. Only the joints of bodies ``0..body`` are evaluated (the tree's
+    topological order puts every ancestor there): a wrench on the pelvis of a
+    12-body leg model evaluates one joint, not twelve. Uses the workspace's
+    articulated-inertia region for the poses (not to be called between the passes
+    of another kernel). Returns TREE_OK, TREE_BAD_SIZE (nothing added) or
+    TREE_BAD_JOINT.
     """
     nb = tree.parent.shape[0]
     nv = tree.qstart[nb]
@@ -967,7 +970,7 @@ def wrench_forces(tree, q, body, point, in_ground, force, torque, in_body, tau_o
             or body < 0 or body >= nb or point.shape[0] < 3 or force.shape[0] < 3 or torque.shape[0] < 3):
         return TREE_BAD_SIZE
     oX, oS, oC, oV, oA, oF, oI, oM, oB, oT, oIA = _layout(nb, nv)[:11]
-    if _kinematics(tree, nb, q, q, FALSE, work, oX, oS, oC) != TREE_OK:
+    if _kinematics(tree, body + 1, q, q, FALSE, work, oX, oS, oC) != TREE_OK:
         return TREE_BAD_JOINT
     for i in range(body + 1):             # ground poses of M_0..M_body at oIA + 12 i (R row-major, p)
         o = oX + 12 * i
