@@ -69,6 +69,31 @@ def walk_case():
     return model, model.replace(actuators=read_actuator_set(RESERVES)), read_external_loads(GRF)
 
 
+def required_residuals(with_res, loads):
+    """``(time, forces)``: the residuals FX, FY (N) and MZ (N m) that RRA's kinematics
+    themselves require over T0-T1, tracked exactly: nmsim's inverse dynamics of the file
+    (unfiltered, its quintic spline's accelerations, the ground reactions; within 1e-5 of
+    OpenSim's ID tool to 0.1 % of each peak, measured 1e-5: tests/test_external_loads.py), its three pelvis rows solved for
+    the three residual actuators' forces through their generalized-force columns at each
+    frame's q (the reserves act on the other coordinates only). Any plant that follows
+    the kinematics exactly carries these: they are the data's dynamic inconsistency."""
+    import nmsim
+    from nmsim.skeleton.forces import actuator_generalized_forces
+
+    ds = nmsim.inverse_dynamics(with_res, RRA, external_loads=loads, cutoff_hz=None, t_start=T0, t_end=T1)
+    names, coords = list(with_res.actuator_names), list(ds.coordinate.values)
+    ai = [names.index(a) for a in ("FX", "FY", "MZ")]
+    ci = [coords.index(c) for c in ("pelvis_tilt", "pelvis_tx", "pelvis_ty")]
+    q = ds.q.values
+    cols = np.zeros((q.shape[0], 3, 3))
+    for k, a in enumerate(ai):
+        unit = np.zeros((q.shape[0], len(names)))
+        unit[:, a] = 1.0
+        cols[:, k, :] = actuator_generalized_forces(with_res, q, unit)[:, a, :][:, ci]
+    tau = ds.generalized_force.values[:, ci]
+    return ds.time.values, np.linalg.solve(np.transpose(cols, (0, 2, 1)), tau[..., None])[..., 0]
+
+
 def _timed(fn, repeats):
     fn()
     ts = []
@@ -275,12 +300,19 @@ def main(argv=None):
         rows.append((f"  tracking RMS {c}", f"{ours * 1e3:.3f} {unit}", f"{theirs * 1e3:.3f} {unit} ({who})",
                      "", "<= CMC's", "met" if ours <= theirs else "not met"))
     force = read_sto(cmc_dir / "walk_subject_Actuation_force.sto")
-    for a in ("FX", "FY", "MZ"):
+    ref = read_sto(GAIT / "CMC" / "reference" / "walk_subject_Actuation_force.sto") if args.cmc else None
+    t_req, req = required_residuals(with_res, loads)
+    for k, a in enumerate(("FX", "FY", "MZ")):
         ours = time_rms(ds.time.values, ds.actuator_force.sel(actuator=a).values)
         win = (force.time >= T0) & (force.time <= T1)
         theirs = time_rms(force.time[win], force.column(a)[win])
         unit = "N m" if a == "MZ" else "N"
-        rows.append((f"  residual RMS {a}", f"{ours:.2f} {unit}", f"{theirs:.2f} {unit} ({who})", "", "<= CMC's",
+        extra = ""
+        if ref is not None:
+            rw = (ref.time >= T0) & (ref.time <= T1)
+            extra = f"; the pipeline's reference run {time_rms(ref.time[rw], ref.column(a)[rw]):.2f}"
+        rows.append((f"  residual RMS {a} (the kinematics' own, by ID: {time_rms(t_req, req[:, k]):.2f} {unit})",
+                     f"{ours:.2f} {unit}", f"{theirs:.2f} {unit} ({who}{extra})", "", "<= CMC's",
                      "met" if ours <= theirs else "not met"))
     for a in ds.actuator.values:
         if str(a) in ("FX", "FY", "MZ"):

@@ -61,8 +61,9 @@ def _tiny(path: Path, joint="pin", muscle="thelen", constraint=False, weld=False
         m.addBody(w)
         m.addJoint(osim.WeldJoint("fix", b, osim.Vec3(0.03, -0.4, 0.02), osim.Vec3(0.3, 0.1, -0.2),
                                   w, osim.Vec3(0.0, 0.01, 0.0), osim.Vec3(0.0, 0.0, 0.25)))
-    if muscle == "thelen":     # (OpenSim 4.6's Thelen2003Muscle refuses a rigid tendon itself)
+    if muscle in ("thelen", "thelen_no_activation"):  # (OpenSim 4.6's Thelen2003Muscle refuses a rigid tendon itself)
         mus = osim.Thelen2003Muscle("flexor", 300.0, 0.08, 0.12, 0.1)
+        mus.set_ignore_activation_dynamics(muscle == "thelen_no_activation")
     elif muscle == "degroote":
         mus = osim.DeGrooteFregly2016Muscle()
         mus.setName("flexor")
@@ -145,6 +146,24 @@ def test_millard_rigid_tendon_imports(tmp_path):
     assert m.muscles[0].params["ignore_tendon_compliance"] == 1.0
 
 
+def test_thelen_without_activation_dynamics_is_refused_in_one_line(tmp_path):
+    """OpenSim 4.6 itself refuses a Thelen2003Muscle's ignore_activation_dynamics at initSystem;
+    the import passes its reason on, one line naming the file."""
+    path = _tiny(tmp_path / "bad.osim", muscle="thelen_no_activation")
+    with pytest.raises(OsimImportError) as exc:
+        import_osim(path)
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith(f"{path}: OpenSim cannot load it") and "not currently implemented" in msg
+
+
+def test_millard_without_activation_dynamics_imports(tmp_path):
+    """A Millard muscle's ignore_activation_dynamics is imported (tests/test_ignore_activation_dynamics.py
+    runs it against OpenSim)."""
+    m = model_from_dict(import_osim(_tiny(tmp_path / "noact.osim", muscle="millard_no_activation")))
+    assert m.muscles[0].params["ignore_activation_dynamics"] == 1.0
+    assert m.muscles[0].params["ignore_tendon_compliance"] == 0.0
+
+
 @pytest.mark.parametrize("variant, message", [
     ({"constraint": True}, "constraintset: constraint 'constantdistanceconstraint': ConstantDistanceConstraint "
                            "is not supported"),
@@ -152,8 +171,6 @@ def test_millard_rigid_tendon_imports(tmp_path):
                              "(only Thelen2003Muscle (family 'thelen2003'), Millard2012EquilibriumMuscle "
                              "(family 'millard2012'), CoordinateLimitForce, SpringGeneralizedForce, "
                              "PathSpring, PathActuator, CoordinateActuator)"),
-    ({"muscle": "millard_no_activation"}, "/forceset/flexor: ignore_activation_dynamics = true is not supported "
-                                          "(family 'millard2012' has activation dynamics in nmsim)"),
 ])
 def test_refusals_name_the_component(tmp_path, variant, message):
     path = _tiny(tmp_path / "bad.osim", **variant)

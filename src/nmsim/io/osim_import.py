@@ -22,8 +22,10 @@ What is imported, and how (OpenSim 4.x API):
    :class:`OsimImportError`, one line naming the component: FreeJoint and BallJoint,
    other constraints, prescribed coordinates, other forces (torque, point and path
    actuators, path springs, other muscle classes; contact forces unless ``drop_forces``
-   names them), muscles without activation dynamics (a Millard muscle's rigid
-   tendon, ``ignore_tendon_compliance``, is imported), paths that are not a ``GeometryPath``. Conditional and moving path
+   names them), Thelen muscles with ``ignore_tendon_compliance`` or
+   ``ignore_activation_dynamics`` (OpenSim refuses both itself; a Millard muscle's
+   rigid tendon and its ``ignore_activation_dynamics`` are imported), paths that are not a
+   ``GeometryPath``. Conditional and moving path
    points are read through OpenSim's own lengths; their coordinates count as crossed.
 2. **Skeleton.** nmsim's segment frame is the joint's child frame (the two
    coincide at q = 0, :mod:`nmsim.skeleton.tree`), so each body's centre of
@@ -430,6 +432,7 @@ def _muscle_params(osim, mus, cls) -> dict:
     out = {k: value(mus, k) for k in family.parameters
            if k.split("_")[0] not in _millard.CURVES and k not in _millard.FLAGS}
     out["ignore_tendon_compliance"] = float(mus.get_ignore_tendon_compliance())
+    out["ignore_activation_dynamics"] = float(mus.get_ignore_activation_dynamics())
     for kind in _millard.CURVES:
         curve = getattr(mus, f"get{kind}")()
         for prop in CURVE_DEFAULTS[kind]:
@@ -569,12 +572,12 @@ def _muscles(osim, model, where, joints, follows, drop=()):
         family = MUSCLE_CLASSES[cls]
         mus = osim.Muscle.safeDownCast(f)
         for flag in ("ignore_tendon_compliance", "ignore_activation_dynamics"):
-            if mus.getPropertyByName(flag).toString() == "true" and not (
-                    flag == "ignore_tendon_compliance" and family == MILLARD_FAMILY):
-                raise OsimImportError(f"{name}: {flag} = true is not supported (family {family!r} has "
-                                      + ("a compliant tendon in nmsim; millard2012 has a rigid one"
+            if mus.getPropertyByName(flag).toString() == "true" and family != MILLARD_FAMILY:
+                raise OsimImportError(f"{name}: {flag} = true is not supported for family {family!r} "
+                                      + ("(a compliant tendon in nmsim; millard2012 has a rigid one)"
                                          if flag == "ignore_tendon_compliance" else
-                                         "activation dynamics in nmsim") + ")")
+                                         "(OpenSim 4.6's Thelen2003Muscle refuses it at initSystem, before "
+                                         "this check; millard2012 honours it)"))
         if not mus.get_appliesForce():
             raise OsimImportError(f"{name}: appliesForce = false (a disabled muscle) is not supported")
         path = mus.getPath()

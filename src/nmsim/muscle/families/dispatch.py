@@ -282,9 +282,19 @@ def activation_rate(fam, u, a, p):
         return _th.activation_rate(u, a, p)
     if fam == RENGIFO2010:
         return _rg.activation_rate(u, a, p)
-    if fam == MILLARD2012:   # the same activation model, on the same columns
-        return _th.activation_rate(u, a, p)
+    if fam == MILLARD2012:   # thelen2003's model on the same columns, or none (ignore_activation_dynamics)
+        return 0.0 if _ml.ignores_activation_dynamics(p) else _th.activation_rate(u, a, p)
     return _NAN   # an unknown family code: no law, never a substitute
+
+
+@njit(**_KW)
+def activation_is_excitation(fam, p):
+    """Whether the muscle has no activation dynamics, its activation being its excitation
+    clamped (millard2012's ``ignore_activation_dynamics``; OpenSim's Thelen2003Muscle refuses
+    the flag, and rengifo2010 has none)."""
+    if fam == MILLARD2012:
+        return _ml.ignores_activation_dynamics(p)
+    return False
 
 
 @njit(**_KW)
@@ -294,8 +304,8 @@ def activation_step(fam, u, a, h, p):
         return _th.activation_step(u, a, h, p)
     if fam == RENGIFO2010:
         return _rg.activation_step(u, a, h, p)
-    if fam == MILLARD2012:   # the same activation model, on the same columns
-        return _th.activation_step(u, a, h, p)
+    if fam == MILLARD2012:   # thelen2003's model on the same columns, or none (ignore_activation_dynamics)
+        return _ml.activation_step(u, a, h, p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 
@@ -306,8 +316,8 @@ def excitation_for_activation(fam, a_target, a, dt, p):
         return _th.excitation_for_activation(a_target, a, dt, p)
     if fam == RENGIFO2010:
         return _rg.excitation_for_activation(a_target, a, dt, p)
-    if fam == MILLARD2012:   # the same activation model, on the same columns
-        return _th.excitation_for_activation(a_target, a, dt, p)
+    if fam == MILLARD2012:   # thelen2003's model on the same columns, or none (ignore_activation_dynamics)
+        return _ml.excitation_for_activation(a_target, a, dt, p)
     return _NAN   # an unknown family code: no law, never a substitute
 
 

@@ -187,6 +187,10 @@ class Millard2012(MuscleFamily):
         "ignore_tendon_compliance": Parameter("0/1", "1: a rigid tendon (OpenSim's ignore_tendon_compliance; "
                                                      "the fiber has no state, its force is algebraic in the "
                                                      "activation and the path's speed)", 0.0, positive=False),
+        "ignore_activation_dynamics": Parameter("0/1", "1: no activation dynamics (OpenSim's "
+                                                       "ignore_activation_dynamics; the activation is the "
+                                                       "excitation clamped to [minimum_activation, 1])", 0.0,
+                                                positive=False),
         **_curve_parameters(),
     }
 
@@ -210,9 +214,8 @@ def _remembered_row(items: tuple, name: str) -> np.ndarray:
 #: OpenSim 4.6's defaults of the three properties a model file must give (an
 #: .osim element may leave them out).
 _OPENSIM_SHARED_DEFAULTS = dict(max_isometric_force=1000.0, optimal_fiber_length=0.1, tendon_slack_length=0.2)
-#: The muscle's switches (0 or 1), read by :func:`row_from_params`: ignore_tendon_compliance
-#: is also a family parameter (the kernel honours it); ignore_activation_dynamics is not
-#: (the kernel always integrates the activation: the importer refuses it).
+#: The muscle's switches (0 or 1), read by :func:`row_from_params`; both are also family
+#: parameters, and the kernel honours both (:func:`rigid_tendon`, :func:`activation_step`).
 FLAGS = ("ignore_tendon_compliance", "ignore_activation_dynamics")
 
 
@@ -922,6 +925,39 @@ def wanted_activation(L, lmt, lmt_dot, force, ft_rate, dt, p):
 def a_min(p):
     """minimum_activation (dimensionless): the floor of activation and excitation."""
     return p[A_MIN]
+
+
+@njit(**_KW)
+def ignores_activation_dynamics(p):
+    """Whether the row's muscle has no activation dynamics (``ignore_activation_dynamics``):
+    Millard2012EquilibriumMuscle then has no activation state, and its activation is the
+    excitation clamped to [minimum_activation, 1] (OpenSim 4.6, checked live in
+    tests/test_ignore_activation_dynamics.py)."""
+    return p[NO_ACT_DYN] != 0.0
+
+
+@njit(**_KW)
+def activation_step(u, a, h, p):
+    """The activation (dimensionless) after ``h`` s with the excitation ``u`` held: with
+    ``ignore_activation_dynamics``, ``u`` clamped to [minimum_activation, 1] whatever ``h``
+    and ``a`` (the activation is the excitation); else the first-order model (1) of
+    :func:`activation_rate`, integrated exactly by thelen2003's
+    :func:`~nmsim.muscle.families.thelen2003.activation_step` (the same model, on the same
+    columns)."""
+    if p[NO_ACT_DYN] != 0.0:
+        return clamp_activation(u, p)
+    return _th.activation_step(u, a, h, p)
+
+
+@njit(**_KW)
+def excitation_for_activation(a_target, a, dt, p):
+    """The constant excitation in [minimum_activation, 1] that takes the activation from
+    ``a`` to ``a_target`` in ``dt`` s, clipped (the inverse of :func:`activation_step`):
+    with ``ignore_activation_dynamics``, ``a_target`` clamped; else thelen2003's
+    :func:`~nmsim.muscle.families.thelen2003.excitation_for_activation`."""
+    if p[NO_ACT_DYN] != 0.0:
+        return clamp_activation(a_target, p)
+    return _th.excitation_for_activation(a_target, a, dt, p)
 
 
 @njit(**_KW)

@@ -65,6 +65,9 @@ class RadauReference(Integrator):
 
         nj, nm = q.shape[0], a.shape[0]
         dx = np.empty(2 * nj + 2 * nm)
+        for i in range(nm):     # no activation dynamics: the activation is the clamped excitation (rate 0)
+            if fam.activation_is_excitation(pk.family[i], pk.mus[i]):
+                a[i] = fam.activation_step(pk.family[i], u[i], a[i], dt, pk.mus[i])
 
         def rhs(t, x):
             plant_rhs(pk, u, np.ascontiguousarray(x), dx, wk)
