@@ -121,14 +121,17 @@ def reachable_activations(family, a, h, p):
             fam.activation_step(family, 1.0, a, h, p))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy", _nrt=False)
 def tick_velocity_envelope(family, L, a, lmt, lmt_dot, v_root, reachable, a_lo, a_hi, p):
     """``(v (1/s), fbar_min, fbar_max, fbar_passive, fbar_active)`` (/fo) of a muscle at a
     tick: the fiber velocity and the envelope (12) at it, with its ends at ``a_lo`` and
     ``a_hi`` if ``reachable`` (:func:`reachable_activations`), else the instantaneous one.
     ``v_root``: the last substep's velocity where it solved the dynamics at L itself
     (``Work.v_root``), taken as the velocity; NaN: the family's velocity law
-    (:func:`~nmsim.muscle.families.dispatch.velocity_envelope`, one call with the envelope)."""
+    (:func:`~nmsim.muscle.families.dispatch.velocity_envelope`, one call with the envelope).
+    Inlined into its callers: called, it cost the paper's control tick about 0.2 µs of its
+    2 µs (benchmarks/tick_profile.py paper: the envelopes 0.58 against 0.50 µs, the whole
+    loop 12.8-13.0 against 11.6-12.0 ms per simulated second)."""
     if math.isnan(v_root):
         if reachable:
             return fam.velocity_envelope_reaching(family, L, a, lmt, lmt_dot, a_lo, a_hi, p)
