@@ -958,8 +958,8 @@ def wrench_forces(tree, q, body, point, in_ground, force, torque, in_body, tau_o
     motion subspace column ``S = (s_w, s_v)`` in M_j: ``tau += (R_j s_w) . (T + (x - p_j)
     x F) + (R_j s_v) . F``, with (R_j, p_j) the pose of M_j and x the point, both in
     ground. Only the joints of bodies ``0..body`` are evaluated (the tree's
-    topological order puts every ancestor there): a wrench on the pelvis of a
-    12-body leg model evaluates one joint, not twelve. Uses the workspace's
+    topological order puts every ancestor there): a wrench on the pelvis of
+    gait10dof18musc's 8-body tree evaluates one joint, not eight. Uses the workspace's
     articulated-inertia region for the poses (not to be called between the passes
     of another kernel). Returns TREE_OK, TREE_BAD_SIZE (nothing added) or
     TREE_BAD_JOINT.
