@@ -42,6 +42,9 @@ GRF = GAIT / "ExperimentalData" / "subject01_walk_grf.xml"
 IK = GAIT / "IK" / "subject01_walk_IK.mot"
 RRA = GAIT / "RRA" / "subject_adjusted_Kinematics_q.sto"
 RESERVES = GAIT / "gait10dof_Reserve_Actuators.xml"
+#: Issue 19's ankle-spring variant: subject01 with a CoordinateLimitForce on the right ankle.
+SPRING = Path(os.environ.get("NMSIM_OPENSIM_MODELS", "/work/shared/opensim/models")) / \
+    "Gait10dof18musc" / "subject01_metabolics_spring.osim"
 #: The pipeline README's CMC wall time per simulated second (s), when CMC is not run here.
 CMC_S_PER_S = 58.0
 T0, T1 = 0.6, 1.9
@@ -92,6 +95,97 @@ def required_residuals(with_res, loads):
         cols[:, k, :] = actuator_generalized_forces(with_res, q, unit)[:, a, :][:, ci]
     tau = ds.generalized_force.values[:, ci]
     return ds.time.values, np.linalg.solve(np.transpose(cols, (0, 2, 1)), tau[..., None])[..., 0]
+
+
+def opensim_limit_torque(path, force, q, qd, names):
+    """The generalized force (N m) of the CoordinateLimitForce ``force`` of the model file
+    ``path`` at each row of ``q``, ``qd`` (rad, rad/s; the coordinates ``names``), by OpenSim
+    4.6 run live (``calcLimitForce``): the oracle of the ankle-spring variant's rows."""
+    import opensim as osim
+
+    m = osim.Model(str(path))
+    s = m.initSystem()
+    clf = osim.CoordinateLimitForce.safeDownCast(m.getForceSet().get(force))
+    cs = m.getCoordinateSet()
+    out = np.empty(q.shape[0])
+    for k in range(q.shape[0]):
+        for i, n in enumerate(names):
+            cs.get(n).setValue(s, float(q[k, i]), False)
+            cs.get(n).setSpeedValue(s, float(qd[k, i]))
+        m.realizeVelocity(s)
+        out[k] = clf.calcLimitForce(s)
+    return out
+
+
+def spring_comparison(plain_ds, tk):
+    """The ankle-spring variant (``SPRING``, issue 19) beside the plain walk ``plain_ds``:
+    nmsim's track on it with the same options ``tk`` (loads included), the spring's torque
+    by OpenSim at that run's states (:func:`opensim_limit_torque`), and what the plain run's
+    muscles and ankle reserve supply at the right ankle beyond the spring run's (it should
+    be the spring's torque where it acts, 0 elsewhere). A dict: ``ds`` (the spring run),
+    ``t`` (s, the motion's clock), ``tau`` and ``diff`` (N m per tick), ``on`` (the ticks
+    where the spring's torque exceeds 1 % of its peak) and ``soleus`` (soleus_r's mean force
+    there, N: plain, spring)."""
+    import nmsim
+    from nmsim.io.actuator_set import read_actuator_set
+    from nmsim.io.osim_import import import_osim
+    from nmsim.models.loader import model_from_dict
+
+    m = model_from_dict(import_osim(SPRING, log=lambda s: None)).replace(actuators=read_actuator_set(RESERVES))
+    ds = nmsim.track(m, RRA, **tk)
+    names = [str(c) for c in ds.joint.values]
+    j = names.index("ankle_angle_r")
+    tau = opensim_limit_torque(SPRING, "AnkleLimitSpringDamper", ds.q.values, ds.qdot.values, names)
+    on = np.abs(tau) > 0.01 * np.abs(tau).max()
+
+    def share(d):
+        return d.torque.values[:, j] + d.actuator_force.sel(actuator="ankle_angle_r_reserve").values
+
+    return dict(ds=ds, t=ds.time.values + T0, tau=tau, on=on, diff=share(plain_ds) - share(ds),
+                soleus=tuple(float(d.force.sel(muscle="soleus_r").values[on].mean()) for d in (plain_ds, ds)))
+
+
+def spring_figure(plain_ds, c, out_dir):
+    """Two panels of :func:`spring_comparison` ``c``, in the motion's time: the spring's torque
+    (OpenSim) with the plain run's extra muscle and reserve torque at the right ankle, and
+    soleus_r's force in both runs. Returns the PNG's path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    a1.plot(c["t"], c["tau"], "k-", lw=2.5, alpha=0.4, label="the spring's torque (OpenSim)")
+    a1.plot(c["t"], c["diff"], "C3-", lw=1, label="muscles + ankle reserve, plain - spring (nmsim)")
+    a1.set_ylabel("right ankle, N m")
+    a1.legend(fontsize=8)
+    a2.plot(c["t"], plain_ds.force.sel(muscle="soleus_r").values, "C0-", label="plain subject01")
+    a2.plot(c["t"], c["ds"].force.sel(muscle="soleus_r").values, "C1-", label="with the ankle spring")
+    a2.set_ylabel("soleus_r force, N")
+    a2.set_xlabel("time, s")
+    a2.legend(fontsize=8)
+    return _save(fig, "nmsim track of the walk, subject01 and subject01_metabolics_spring", out_dir,
+                 "walk_spring.png", 110)
+
+
+def spring_rows(plain_ds, tk, figures=None):
+    """The table's rows of :func:`spring_comparison` (and its figure in ``figures``, a folder)."""
+    c = spring_comparison(plain_ds, tk)
+    if figures is not None:
+        print(f"figure: {spring_figure(plain_ds, c, Path(figures))}")
+    status, tau, on, diff, t = str(c["ds"].attrs["run_status"]), c["tau"], c["on"], c["diff"], c["t"]
+    return [
+        ("ankle-spring variant (subject01_metabolics_spring.osim): track", status, "", "", "runs",
+         "met" if status == "completed" else "not met"),
+        ("  the spring's torque (OpenSim at the run's states)", f"peak {np.abs(tau).max():.1f} N m, acting "
+         f"{t[on].min():.3f}-{t[on].max():.3f} s", "", "", "", ""),
+        ("  muscles + ankle reserve, plain - spring, against the spring's torque",
+         f"RMS {np.sqrt(np.mean((diff - tau) ** 2)):.3f} N m (where it does not act: "
+         f"{np.sqrt(np.mean(diff[~on] ** 2)):.3f})", "", "", "differs where the spring acts",
+         "met" if np.abs(diff[on]).max() > 0.5 * np.abs(tau).max() else "not met"),
+        ("  soleus_r mean force where the spring acts, plain / spring",
+         f"{c['soleus'][0]:.0f} / {c['soleus'][1]:.0f} N", "", "", "", ""),
+    ]
 
 
 def _timed(fn, repeats):
@@ -164,11 +258,19 @@ def activation_figure(ds, cmc, is_states, who, out_dir):
     for ax in axes[:, 0]:
         ax.set_ylabel(var)
     axes.flat[0].legend(fontsize=8, loc="upper right")
-    fig.suptitle(f"Gait10dof18musc walk, 0.6-1.9 s: {var} per muscle, nmsim track (defaults) against {who}")
+    return _save(fig, f"Gait10dof18musc walk, 0.6-1.9 s: {var} per muscle, nmsim track (defaults) against {who}",
+                 out_dir, "walking_activations.png", 90)
+
+
+def _save(fig, title, out_dir, name, dpi):
+    """``fig`` titled, laid out and written to ``out_dir / name`` (created), then closed: its path."""
+    import matplotlib.pyplot as plt
+
+    fig.suptitle(title)
     fig.tight_layout()
     out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / "walking_activations.png"
-    fig.savefig(path, dpi=90)
+    path = out_dir / name
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
 
@@ -223,6 +325,8 @@ def main(argv=None):
                     help="track's reserve_cover: the share of the muscles' torque shortfall the reserves take")
     ap.add_argument("--kp", type=float, default=None, help="track's kp (1/s^2; kd = 2 sqrt(kp)); default track's")
     ap.add_argument("--kf", type=float, default=None, help="track's kf (1/s); default track's")
+    ap.add_argument("--spring", action="store_true", help="also track the ankle-spring variant "
+                                                          "(subject01_metabolics_spring.osim) and compare")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore", UserWarning)         # RRA's repeated last row, said once per read
 
@@ -338,6 +442,8 @@ def main(argv=None):
         worst = max(rms, key=rms.get)
         rows.append((f"  activation RMS nmsim - {who}, {len(rms)} muscles", f"median {np.median(list(rms.values())):.3f}, "
                      f"max {rms[worst]:.3f} ({worst})", "", "", "", ""))
+    if args.spring:
+        rows += spring_rows(ds, tk, args.figures)
     if args.figures:
         path = activation_figure(ds, cmc_act if cmc_act is not None else read_sto(
             cmc_dir / "walk_subject_controls.sto"), cmc_act is not None, who, Path(args.figures))

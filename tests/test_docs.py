@@ -48,7 +48,8 @@ ARM26_FILES = ("arm26.osim", "arm26_InverseKinematics.mot", "std_arm26_CMC_state
 GAIT_DIR = Path(os.environ.get("NMSIM_OPENSIM_GAIT", "/work/shared/opensim/gait10dof18musc"))
 GAIT_FILES = ("subject01.osim", "IK/subject01_walk_IK.mot", "ExperimentalData/subject01_walk_grf.xml",
               "ExperimentalData/subject01_walk_grf.mot", "gait10dof_Reserve_Actuators.xml",
-              "../models/Gait10dof18musc/gait10dof18musc.osim")
+              "RRA/subject_adjusted_Kinematics_q.sto", "../models/Gait10dof18musc/gait10dof18musc.osim",
+              "../models/Gait10dof18musc/subject01_metabolics_spring.osim")
 
 #: Commands not run, by the start of the command (after continuations are
 #: joined), with the reason. Keep it short: a command that can run in a test runs.

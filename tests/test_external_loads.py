@@ -56,7 +56,9 @@ def _pin_wrench_forces(ref, tree, q, body, point, F, T):
 def test_wrench_forces_match_pinocchio(seed):
     """Random branching trees of every joint type (custom joints with spline axes, child
     offsets): J_p^T F + J_w^T T on each moving body, the point given in the body's frame
-    and in the ground frame, to 1e-12 relative."""
+    and in the ground frame, to 1e-12 relative; and again in a workspace whose every
+    entry is NaN, because wrench_forces evaluates the joints of bodies 0..body only (an
+    ancestor always has a lower index) and must read nothing else."""
     rng = np.random.default_rng(seed)
     kw = random_model(rng, int(rng.integers(2, 9)))
     tree, ref = tr.build_tree(**kw), PinTree(kw)
@@ -70,27 +72,9 @@ def test_wrench_forces_match_pinocchio(seed):
         assert np.linalg.norm(got - want) / scale < WRENCH_RTOL, (seed, body, got, want)
         got_g = tr.wrench_generalized_forces(tree, q, body, x, F, T, in_ground=True)
         assert np.linalg.norm(got_g - want) / scale < WRENCH_RTOL
-
-
-@needs_pin
-@pytest.mark.parametrize("seed", range(4))
-def test_wrench_reads_only_the_body_and_its_ancestors(seed):
-    """wrench_forces evaluates the joints of bodies 0..body only (an ancestor always has a
-    lower index): in a workspace whose every other entry is NaN, each body's wrench is
-    still pinocchio's, to 1e-12 relative, and finite."""
-    rng = np.random.default_rng(100 + seed)
-    kw = random_model(rng, int(rng.integers(3, 9)))
-    tree, ref = tr.build_tree(**kw), PinTree(kw)
-    nv = int(tree.qstart[-1])
-    q = rng.uniform(-1.2, 1.2, nv)
-    for body in ref.pin_joint:
-        point, F, T = rng.normal(0, 0.2, 3), rng.normal(0, 100, 3), rng.normal(0, 10, 3)
-        want, _ = _pin_wrench_forces(ref, tree, q, body, point, F, T)
-        work = np.full(tr.make_workspace(tree).shape, np.nan)
-        got = np.zeros(nv)
-        assert tr.wrench_forces(tree, q, body, point, False, F, T, False, got, work) == tr.TREE_OK
-        assert np.isfinite(got).all()
-        assert np.linalg.norm(got - want) / max(np.linalg.norm(want), 1e-300) < WRENCH_RTOL, (seed, body)
+        got_n, work = np.zeros(nv), np.full(tr.make_workspace(tree).shape, np.nan)
+        assert tr.wrench_forces(tree, q, body, point, False, F, T, False, got_n, work) == tr.TREE_OK
+        assert np.isfinite(got_n).all() and np.linalg.norm(got_n - want) / scale < WRENCH_RTOL
 
 
 @needs_pin

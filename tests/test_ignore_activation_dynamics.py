@@ -2,7 +2,7 @@
 
 OpenSim 4.6's Millard2012EquilibriumMuscle then has no activation state: its activation is
 the excitation clamped to [minimum_activation, 1]. (Its Thelen2003Muscle refuses the flag at
-``initSystem``: "not currently implemented", and nmsim's importer refuses it for thelen2003.)
+``initSystem``: "not currently implemented", and nmsim's import passes that reason on.)
 Checked here against OpenSim run live: the activation it reports for controls inside and
 outside the bounds, and forward runs under a step of the excitation against its Manager; and
 in nmsim's own closed loop and reference integrator."""
@@ -21,6 +21,7 @@ from nmsim.control.trajectory import ReachingTrajectory  # noqa: E402
 from nmsim.io.osim_import import OsimImportError, import_osim  # noqa: E402
 from nmsim.models.loader import model_from_dict, model_from_text, model_to_toml  # noqa: E402
 from nmsim.skeleton.forces import Actuator  # noqa: E402
+from test_rigid_tendon import _box  # noqa: E402
 
 MODELS = Path("/work/shared/opensim/models")
 FILES = {"tug": MODELS / "Tug_of_War/Tug_of_War_Millard.osim",
@@ -31,29 +32,19 @@ U0, U1, T_STEP, T = 0.05, 0.6, 0.03, 0.1
 STEP_POINTS = ((0.0, U0), (T_STEP, U0), (T_STEP + 1e-4, U1), (1.0, U1))
 
 
-def _flagged(src, tmp, flag=True):
-    """``src`` with every Millard muscle's ignore_activation_dynamics set to ``flag``, printed to ``tmp``."""
+def _flagged(src, tmp):
+    """``src`` with every Millard muscle's ignore_activation_dynamics set, printed to ``tmp``."""
     if not src.is_file():
         pytest.skip(f"{src} is not on this machine")
     model = osim.Model(str(src))
     for i in range(model.getMuscles().getSize()):
         mu = osim.Millard2012EquilibriumMuscle.safeDownCast(model.getMuscles().get(i))
         if mu is not None:
-            mu.set_ignore_activation_dynamics(flag)
+            mu.set_ignore_activation_dynamics(True)
     out = tmp / f"{src.stem}_noactdyn.osim"
     model.finalizeFromProperties()
     model.printToXML(str(out))
     return out
-
-
-def _box(path, half):
-    """``half`` (rad or m) either side of each independent coordinate's default."""
-    from nmsim.skeleton.opensim_tree import reduction_from_opensim
-
-    m = osim.Model(str(path))
-    cs = m.getCoordinateSet()
-    return {n: (cs.get(n).getDefaultValue() - half, cs.get(n).getDefaultValue() + half)
-            for n in reduction_from_opensim(m).coordinate_names}
 
 
 @pytest.fixture(scope="module", params=sorted(FILES))

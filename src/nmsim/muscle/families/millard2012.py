@@ -215,7 +215,7 @@ def _remembered_row(items: tuple, name: str) -> np.ndarray:
 #: .osim element may leave them out).
 _OPENSIM_SHARED_DEFAULTS = dict(max_isometric_force=1000.0, optimal_fiber_length=0.1, tendon_slack_length=0.2)
 #: The muscle's switches (0 or 1), read by :func:`row_from_params`; both are also family
-#: parameters, and the kernel honours both (:func:`rigid_tendon`, :func:`activation_step`).
+#: parameters, and the kernel honours both (:func:`tendon_is_rigid`, :func:`activation_step`).
 FLAGS = ("ignore_tendon_compliance", "ignore_activation_dynamics")
 
 
