@@ -136,20 +136,12 @@ def _dynamics(pk, q, qd, wk, n):
 
 
 @njit
-def _fibers(pk, a, L, wk, h, n):
+def _fibers(pk, a, L, wk, h, guess, n):
+    """The fiber solves from the velocity guesses ``guess`` (NaN: the explicit-Euler predictor)."""
     s = 0.0
     for _ in range(n):
         for i in range(L.shape[0]):
-            s += fiber_backward_euler(pk.family[i], L[i], a[i], wk.lmt[i], h, pk.mus[i], np.nan)[0]
-    return s
-
-
-@njit
-def _fibers_warm(pk, a, L, wk, h, n):
-    s = 0.0
-    for _ in range(n):
-        for i in range(L.shape[0]):
-            s += fiber_backward_euler(pk.family[i], L[i], a[i], wk.lmt[i], h, pk.mus[i], wk.vb[i])[0]
+            s += fiber_backward_euler(pk.family[i], L[i], a[i], wk.lmt[i], h, pk.mus[i], guess[i])[0]
     return s
 
 
@@ -334,9 +326,10 @@ def main(argv=None):
              str(nsub) if pk.loads.shape[0] else ""),
             ("  paths, all muscles", per_call(_paths, pk, q, wk), ""),
             ("  skeleton forward dynamics", per_call(_dynamics, pk, q, qd, wk), ""),
-            ("  fiber solves, all muscles (cold start)", per_call(_fibers, pk, a, L, wk, h), ""),
+            ("  fiber solves, all muscles (cold start)", per_call(_fibers, pk, a, L, wk, h, np.full(L.shape, np.nan)),
+             ""),
             ("  fiber solves, all muscles (warm: the tick's fiber velocity as the guess)",
-             per_call(_fibers_warm, pk, a, L, wk, h), ""),
+             per_call(_fibers, pk, a, L, wk, h, wk.vb.copy()), ""),
             ("  actuators' generalized forces (0 without actuators)", per_call(_actuators, pk, q, wk), ""),
             ("  tendon forces, all muscles", per_call(_forces, pk, a, L, wk), "")]
     for part, (p_lo, p_med), calls in rows:

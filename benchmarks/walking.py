@@ -88,11 +88,8 @@ def required_residuals(with_res, loads):
     ai = [names.index(a) for a in ("FX", "FY", "MZ")]
     ci = [coords.index(c) for c in ("pelvis_tilt", "pelvis_tx", "pelvis_ty")]
     q = ds.q.values
-    cols = np.zeros((q.shape[0], 3, 3))
-    for k, a in enumerate(ai):
-        unit = np.zeros((q.shape[0], len(names)))
-        unit[:, a] = 1.0
-        cols[:, k, :] = actuator_generalized_forces(with_res, q, unit)[:, a, :][:, ci]
+    # each actuator's generalized forces per N (or N m) of its force, at every frame, in one pass
+    cols = actuator_generalized_forces(with_res, q, np.ones((q.shape[0], len(names))))[:, ai][:, :, ci]
     tau = ds.generalized_force.values[:, ci]
     return ds.time.values, np.linalg.solve(np.transpose(cols, (0, 2, 1)), tau[..., None])[..., 0]
 

@@ -944,7 +944,7 @@ def activation_step(u, a, h, p):
     :func:`activation_rate`, integrated exactly by thelen2003's
     :func:`~nmsim.muscle.families.thelen2003.activation_step` (the same model, on the same
     columns)."""
-    if p[NO_ACT_DYN] != 0.0:
+    if ignores_activation_dynamics(p):
         return clamp_activation(u, p)
     return _th.activation_step(u, a, h, p)
 
@@ -955,7 +955,7 @@ def excitation_for_activation(a_target, a, dt, p):
     ``a`` to ``a_target`` in ``dt`` s, clipped (the inverse of :func:`activation_step`):
     with ``ignore_activation_dynamics``, ``a_target`` clamped; else thelen2003's
     :func:`~nmsim.muscle.families.thelen2003.excitation_for_activation`."""
-    if p[NO_ACT_DYN] != 0.0:
+    if ignores_activation_dynamics(p):
         return clamp_activation(a_target, p)
     return _th.excitation_for_activation(a_target, a, dt, p)
 
@@ -969,7 +969,7 @@ def activation_rate(u, a, p):
     ``(u - a)/tau`` (u, the excitation, not clamped: OpenSim's min_control does that).
     The kernel's activation laws are thelen2003's (the same model, with u clamped
     to [minimum_activation, 1], the muscle's control bounds)."""
-    if p[NO_ACT_DYN] != 0.0:
+    if ignores_activation_dynamics(p):
         return 0.0
     a = clamp_activation(a, p)
     if u > a:
